@@ -1,0 +1,11 @@
+"""byovla-jax: BYOVLA (Bring Your Own VLA) in JAX.
+
+Data flow (Algorithm 1 of the paper):
+
+    localize/   names + masks of task-irrelevant regions      -> list[Region]
+    probe.py    perturb each region, sample actions, Eq. 1    -> Delta per region
+    editors/    inpaint sensitive objects, recolour backgrounds
+    byovla.py   the wrapper policy that ties the three together
+"""
+
+__version__ = "0.1.0"

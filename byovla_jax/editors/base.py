@@ -1,0 +1,24 @@
+"""Editor interfaces and registries.
+
+An object editor removes an object: ``edit(image uint8[H,W,3], mask bool[H,W]) -> image``.
+Object editors are chosen by name from ``OBJECT_EDITORS`` (OpenCV inpainting by default,
+LaMa through the torch adapter).
+"""
+
+from __future__ import annotations
+
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+from byovla_jax.registry import Registry
+
+
+@runtime_checkable
+class ObjectEditor(Protocol):
+    def __call__(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """Returns a copy of ``image`` (uint8[H, W, 3]) with the ``mask`` (bool[H, W]) area filled."""
+        ...
+
+
+OBJECT_EDITORS: Registry[ObjectEditor] = Registry("object editor")

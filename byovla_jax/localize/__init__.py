@@ -1,0 +1,5 @@
+"""Step 1 of Algorithm 1: find the task-irrelevant regions of a frame."""
+
+from byovla_jax.localize.base import LOCALIZERS, FixedLocalizer, Localizer, check_regions
+
+__all__ = ["LOCALIZERS", "FixedLocalizer", "Localizer", "check_regions"]
