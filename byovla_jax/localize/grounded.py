@@ -275,10 +275,9 @@ class GroundedSegmenter:
         self.sam_model.to(self.device).eval()
 
         settings = _image_processor_settings(segmenter, **hub)
-        size = settings.get("size") or {}
-        self.sam_size = int(
-            size.get("height", self.sam_model.config.prompt_encoder_config.image_size)
-        )
+        # preprocessor_config.json has "size"; a bare processor_config.json has "target_size".
+        size = (settings.get("size") or {}).get("height") or settings.get("target_size")
+        self.sam_size = int(size or self.sam_model.config.prompt_encoder_config.image_size)
         self.sam_mean = tuple(settings.get("image_mean") or IMAGENET_MEAN)
         self.sam_std = tuple(settings.get("image_std") or IMAGENET_STD)
         self.max_text_len = int(getattr(self.det_model.config, "max_text_len", 256))
@@ -355,7 +354,8 @@ class GroundedSegmenter:
         torch = self._torch
         tok = self.det_processor.tokenizer
         dot = tok.convert_tokens_to_ids(".")
-        special = set(tok.all_special_ids)
+        # Unknown words still belong to their phrase; only the framing tokens are skipped.
+        special = {tok.cls_token_id, tok.sep_token_id, tok.pad_token_id}
         probs = torch.sigmoid(outputs.logits[0]).float()  # [Q, max_text_len]
         probs = probs[probs.max(dim=-1).values > self.box_threshold]  # [kept, max_text_len]
         ids = input_ids.tolist()

@@ -248,6 +248,26 @@ def test_no_names_and_high_thresholds_give_no_regions(tiny_checkpoints, tiny_seg
     assert strict(frame, ["blue cup"], ["wall"]) == []
 
 
+def test_name_scores_read_each_phrase_tokens(tiny_segmenter):
+    import torch
+
+    tok = tiny_segmenter.det_processor.tokenizer
+    ids = tok("blue cup. towel.", return_tensors="pt")["input_ids"][0]
+    # [CLS] blue cup . towel . [SEP]
+    assert tok.convert_ids_to_tokens(ids.tolist())[1:6] == ["blue", "cup", ".", "towel", "."]
+    logits = torch.full((1, 2, 32), -20.0)
+    logits[0, 0, 2] = np.log(0.9 / 0.1)  # query 0: "cup" at p = 0.9
+    logits[0, 1, 4] = np.log(0.8 / 0.2)  # query 1: "towel" at p = 0.8
+    logits[0, 1, 1] = np.log(0.3 / 0.7)  # and "blue" at p = 0.3
+    outputs = type("Out", (), {"logits": logits})()
+    scores = tiny_segmenter._name_scores(outputs, ids, num_phrases=2)
+    np.testing.assert_allclose(scores, [[0.9, 0.0], [0.3, 0.8]], atol=1e-6)
+    # A merged label goes to the phrase the detector scored highest.
+    names = ["blue cup", "towel"]
+    assert match_name("blue cup towel", names, tuple(scores[0])) == 0
+    assert match_name("cup towel", names, tuple(scores[1])) == 1
+
+
 def test_long_name_lists_are_split_to_fit_the_detector(tiny_segmenter, frame):
     names = [
         f"{c} {o}" for c in ("blue", "green", "yellow", "carrot") for o in ("cup", "plate", "towel")
