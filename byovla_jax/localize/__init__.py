@@ -1,6 +1,14 @@
 """Step 1 of Algorithm 1: find the task-irrelevant regions of a frame."""
 
 from byovla_jax.localize.base import LOCALIZERS, FixedLocalizer, Localizer, check_regions
-from byovla_jax.localize.grounded import VlmGroundedLocalizer  # registers "vlm_grounded"
 
-__all__ = ["LOCALIZERS", "FixedLocalizer", "Localizer", "VlmGroundedLocalizer", "check_regions"]
+
+@LOCALIZERS.register("vlm_grounded")
+def _vlm_grounded(*args, **kwargs) -> Localizer:
+    """VLM names + Grounding DINO/SAM2 masks (``grounded.VlmGroundedLocalizer``), lazily."""
+    from byovla_jax.localize.grounded import VlmGroundedLocalizer
+
+    return VlmGroundedLocalizer(*args, **kwargs)
+
+
+__all__ = ["LOCALIZERS", "FixedLocalizer", "Localizer", "check_regions"]

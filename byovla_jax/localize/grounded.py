@@ -34,7 +34,7 @@ from typing import Any
 
 import numpy as np
 
-from byovla_jax.localize.base import LOCALIZERS, check_regions
+from byovla_jax.localize.base import check_regions
 from byovla_jax.localize.vlm import Proposal, VlmClient, VlmError, clean_name
 from byovla_jax.policies.base import check_images
 from byovla_jax.types import Image, Region, RegionKind
@@ -438,9 +438,10 @@ class GroundedSegmenter:
 Segmenter = Callable[[Image, Sequence[str], Sequence[str]], list[Region]]
 
 
-@LOCALIZERS.register("vlm_grounded")
 class VlmGroundedLocalizer:
     """VLM names once per episode, grounded masks on every frame it is asked about.
+
+    Registered in ``LOCALIZERS`` as "vlm_grounded".
 
     Args:
       vlm: the VLM client (default: ``VlmClient()`` configured from the environment).

@@ -279,3 +279,30 @@ def test_default_exemplars_are_real_frames():
         frame = cv2.imdecode(np.frombuffer(ex.image, np.uint8), cv2.IMREAD_COLOR)
         assert frame.shape == (64, 64, 3) and frame.std() > 10  # a real photo, not a blank
         assert ex.task and ex.objects and ex.backgrounds and "bridge_debug" in ex.source
+
+
+def test_command_line_prints_the_lists(tmp_path):
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    answer = json.dumps({"not_relevant_objects": ["cup"], "not_relevant_backgrounds": ["wall"]})
+    image = vlm.DEFAULT_EXEMPLAR_DIR / "bridge_ep00.jpg"
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    env = {**os.environ, "PYTHONPATH": str(repo), "MY_VLM_KEY": "sk-cli-secret"}
+    with ChatServer([Reply(answer)]) as server:
+        args = ["--image", str(image), "--instruction", "put cup in sink", "--model", "m"]
+        args += ["--base_url", server.base_url, "--api_key_env", "MY_VLM_KEY"]
+        args += ["--cache_dir", str(tmp_path)]
+        run = subprocess.run(
+            [sys.executable, "-m", "byovla_jax.localize.vlm", *args],
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=60,
+        )
+    assert run.returncode == 0, run.stderr
+    assert json.loads(run.stdout) == json.loads(answer)
+    assert "sk-cli-secret" not in run.stdout + run.stderr
+    assert len(list(tmp_path.glob("*.json"))) == 1
