@@ -113,14 +113,13 @@ def match_name(
     tied = [i for k, i in best if k == top]
     if len(tied) == 1:
         return tied[0]
-    if name_scores is not None and len(name_scores) == len(names):
-        return max(tied, key=lambda i: (name_scores[i], -i))
 
     def first_position(i: int) -> int:
         name_words = set(_words(names[i]))
         return min(p for p, w in enumerate(label_words) if w in name_words)
 
-    return min(tied, key=lambda i: (first_position(i), i))
+    use_scores = name_scores is not None and len(name_scores) == len(names)
+    return min(tied, key=lambda i: (-name_scores[i] if use_scores else 0.0, first_position(i), i))
 
 
 def box_iou(a: Sequence[float], b: Sequence[float]) -> float:
@@ -297,6 +296,16 @@ class GroundedSegmenter:
                 groups[-1] = trial
         return groups
 
+    def detector_inputs(self, image: Image, phrases: Sequence[str]):
+        """The processor's tensors for one image and one text prompt, on the device."""
+        inputs = self.det_processor(
+            images=[image],
+            text=[list(phrases)],
+            return_tensors="pt",
+            input_data_format="channels_last",  # else a 3-pixel-high frame reads as CHW
+        )
+        return inputs.to(self.device)
+
     def detect(self, image: Image, names: Sequence[str]) -> list[Detection]:
         """Grounding DINO on one image with all names in one text prompt.
 
@@ -314,8 +323,7 @@ class GroundedSegmenter:
         out: list[Detection] = []
         for group in self._phrase_groups(names):
             phrases = [names[j] for j in group]
-            inputs = self.det_processor(images=[image], text=[phrases], return_tensors="pt")
-            inputs = inputs.to(self.device)
+            inputs = self.detector_inputs(image, phrases)
             with torch.no_grad():
                 outputs = self.det_model(**inputs)
             (result,) = self.det_processor.post_process_grounded_object_detection(

@@ -38,6 +38,7 @@ import os
 import pathlib
 import re
 import time
+import unicodedata
 from collections.abc import Iterable, Sequence
 from typing import Any
 
@@ -64,6 +65,7 @@ BACKGROUNDS_KEY = "not_relevant_backgrounds"
 MAX_NAME_WORDS = 4
 MAX_NAME_CHARS = 40
 MAX_NAMES_PER_LIST = 16
+MAX_ANSWER_CHARS = 20_000
 
 SYSTEM_TEXT = (
     "You are an assistant helping a robot determine what objects in the image are relevant "
@@ -121,7 +123,9 @@ def clean_name(name: str) -> str:
 
     Dots are removed because the detector uses ". " to separate phrases.
     """
-    s = re.sub(r"[\s_]+", " ", name.lower())
+    s = unicodedata.normalize("NFKD", name.lower())
+    s = "".join(c for c in s if not unicodedata.combining(c))  # "café" -> "cafe"
+    s = re.sub(r"[\s_]+", " ", s)
     s = re.sub(r"[^a-z0-9 '\-/&]", " ", s)  # keep letters, digits and word joiners
     s = re.sub(r"\s+", " ", s).strip(" '-/&")
     if not s or len(s) > MAX_NAME_CHARS or len(s.split()) > MAX_NAME_WORDS:
@@ -200,6 +204,7 @@ def parse_proposal(text: str | None) -> Proposal:
     """
     if not isinstance(text, str) or not text.strip():
         raise VlmResponseError("the answer is empty")
+    text = text[:MAX_ANSWER_CHARS]  # bounds the parsing work on a runaway answer
     fenced = re.findall(r"```[a-zA-Z]*\s*(.*?)```", text, flags=re.DOTALL)
     found: dict[str, Any] = {}
     for candidate in [*fenced, text]:

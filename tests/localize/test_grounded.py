@@ -52,8 +52,10 @@ def test_match_name(label, expected):
 def test_merged_label_uses_detector_scores():
     scores = (0.45, 0.9, 0.1, 0.0)
     assert match_name("blue cup green plate", NAMES, scores) == 1
-    # Scores only break ties between equally good string matches.
+    # Scores only break ties between equally good string matches; equal scores fall back
+    # to the word order.
     assert match_name("towel", NAMES, scores) == 2
+    assert match_name("green plate blue cup", NAMES, (0.5, 0.5, 0.0, 0.0)) == 1
 
 
 def box(x0, y0, x1, y1):
@@ -221,6 +223,16 @@ def test_tiny_detect_returns_boxes_with_name_scores(tiny_segmenter, frame):
         assert 0 <= x0 < x1 <= 53 and 0 <= y0 < y1 <= 37
         assert d.name_scores is not None and len(d.name_scores) == len(names)
         assert all(0.0 <= s <= 1.0 for s in d.name_scores)
+
+
+def test_tiny_detect_reads_images_as_channels_last(tiny_segmenter):
+    flat = np.zeros((3, 50, 3), np.uint8)  # 3 rows: ambiguous for a CHW/HWC guesser
+    pixels = tiny_segmenter.detector_inputs(flat, ["blue cup"])["pixel_values"]
+    assert pixels.shape[0] == 1 and pixels.shape[2] < pixels.shape[3]  # wide stays wide
+    dets = tiny_segmenter.detect(flat, ["blue cup"])
+    assert dets and all(d.box[3] <= 3 and d.box[2] <= 50 for d in dets)
+    regions = tiny_segmenter(flat, ["blue cup"], [])
+    assert all(r.mask.shape == (3, 50) for r in regions)
 
 
 def test_tiny_segment_one_mask_per_box(tiny_segmenter, frame):

@@ -224,6 +224,11 @@ def test_bad_inputs_are_value_errors(image):
     [
         ('{"not_relevant_objects": [], "not_relevant_backgrounds": []}', (), ()),
         (
+            '{"not_relevant_objects": ["Café table"], "not_relevant_backgrounds": []}',
+            ("cafe table",),
+            (),
+        ),
+        (
             "not_relevant_objects: ['pan', 'lid']\nnot_relevant_backgrounds: ['stove']",
             ("pan", "lid"),
             ("stove",),
