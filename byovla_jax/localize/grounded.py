@@ -184,6 +184,13 @@ def box_mask(box: Sequence[float], shape: tuple[int, int]) -> np.ndarray:
     return (xs >= box[0]) & (xs < box[2]) & (ys >= box[1]) & (ys < box[3])
 
 
+def scale_boxes(boxes: np.ndarray, image_hw: tuple[int, int], size: int) -> np.ndarray:
+    """f32[N, 4] pixel boxes of an [H, W] image -> boxes on the segmenter's [size, size] input."""
+    h, w = image_hw
+    scale = np.array([size / w, size / h, size / w, size / h], np.float32)
+    return np.asarray(boxes, np.float32).reshape(-1, 4) * scale
+
+
 # --------------------------------------------------------------------------------------
 # The models (torch, lazily)
 
@@ -405,8 +412,7 @@ class GroundedSegmenter:
         mean = torch.tensor(self.sam_mean).view(1, 3, 1, 1)
         std = torch.tensor(self.sam_std).view(1, 3, 1, 1)
         x = ((x / 255.0 - mean) / std).to(self.device, dtype)
-        scale = np.array([s / w, s / h, s / w, s / h], np.float32)
-        prompts = torch.from_numpy(boxes * scale)[None].to(self.device, dtype)  # [1, N, 4]
+        prompts = torch.from_numpy(scale_boxes(boxes, (h, w), s))[None].to(self.device, dtype)
         with torch.no_grad():
             out = self.sam_model(pixel_values=x, input_boxes=prompts, multimask_output=False)
         logits = out.pred_masks[0, :, 0].float()  # [N, h', w']

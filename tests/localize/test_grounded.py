@@ -86,6 +86,20 @@ def test_assign_zero_detections_and_kind_from_list():
     assert a.kind == "object" and a.name == "cup"  # in both lists: an object
 
 
+def test_box_scaling_matches_the_sam2_processor():
+    pytest.importorskip("torch")
+    import torch
+    from transformers.models.sam2.processing_sam2 import Sam2Processor
+
+    boxes = np.array([[1, 2, 30, 20], [0, 0, 53, 37]], np.float32)
+    # The processor's own coordinate rule (its method needs no processor state).
+    ref = Sam2Processor._normalize_coordinates(
+        None, 64, torch.from_numpy(boxes), (37, 53), is_bounding_box=True
+    )
+    np.testing.assert_allclose(grounded.scale_boxes(boxes, (37, 53), 64), ref.numpy(), rtol=1e-6)
+    np.testing.assert_allclose(grounded.scale_boxes(boxes, (37, 53), 64)[1], [0, 0, 64, 64])
+
+
 def test_box_helpers():
     assert box_iou(box(0, 0, 2, 2), box(1, 1, 3, 3)) == pytest.approx(1 / 7)
     assert box_iou(box(0, 0, 0, 0), box(0, 0, 0, 0)) == 0.0
