@@ -311,3 +311,21 @@ def test_command_line_prints_the_lists(tmp_path):
     assert json.loads(run.stdout) == json.loads(answer)
     assert "sk-cli-secret" not in run.stdout + run.stderr
     assert len(list(tmp_path.glob("*.json"))) == 1
+
+
+@pytest.mark.network
+def test_real_server_from_environment():
+    import os
+
+    if not os.environ.get(vlm.ENV_BASE_URL) and not os.environ.get(vlm.ENV_API_KEY):
+        pytest.skip(
+            f"set ${vlm.ENV_BASE_URL} (and ${vlm.ENV_MODEL}, ${vlm.ENV_API_KEY} as needed) "
+            "to query a real OpenAI-compatible vision model"
+        )
+    *shots, frame = vlm.load_exemplars()  # query a real frame that is not among the shots
+    client = vlm.VlmClient(exemplars=shots, total_timeout_s=120.0)
+    image = cv2.cvtColor(cv2.imdecode(np.frombuffer(frame.image, np.uint8), 1), cv2.COLOR_BGR2RGB)
+    image = cv2.resize(image, (256, 256), interpolation=cv2.INTER_CUBIC)
+    proposal = client.propose(image, "put carrot on plate")
+    assert proposal.objects or proposal.backgrounds
+    assert "carrot" not in proposal.objects
