@@ -324,6 +324,9 @@ class GroundedSegmenter:
         """
         torch = self._torch
         check_images(image, name="image", batched=False)
+        bad = [n for n in names if not isinstance(n, str) or not n.strip() or "." in n]
+        if bad:
+            raise ValueError(f"names must be non-empty phrases without dots, got {bad!r}")
         if not names:
             return []
         h, w = image.shape[:2]

@@ -249,6 +249,13 @@ def test_tiny_detect_reads_images_as_channels_last(tiny_segmenter):
     assert all(r.mask.shape == (3, 50) for r in regions)
 
 
+def test_detect_rejects_phrases_that_break_the_prompt(tiny_segmenter, frame):
+    with pytest.raises(ValueError, match="without dots"):
+        tiny_segmenter.detect(frame, ["cup. plate"])
+    with pytest.raises(ValueError, match="without dots"):
+        tiny_segmenter.detect(frame, ["cup", " "])
+
+
 def test_tiny_segment_one_mask_per_box(tiny_segmenter, frame):
     boxes = np.array([[1, 2, 30, 20], [10, 10, 50, 36], [0, 0, 53, 37]], np.float32)
     masks = tiny_segmenter.segment(frame, boxes)
