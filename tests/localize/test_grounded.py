@@ -311,6 +311,25 @@ def test_long_name_lists_are_split_to_fit_the_detector(tiny_segmenter, frame):
     assert all(len(d.name_scores) == len(names) for d in dets)
 
 
+def test_device_selection(tiny_checkpoints, frame):
+    import torch
+
+    assert grounded.select_device("cpu") == "cpu"
+    mps = torch.backends.mps.is_available()
+    assert grounded.select_device() == (
+        "cuda" if torch.cuda.is_available() else "mps" if mps else "cpu"
+    )
+    if not torch.cuda.is_available():
+        pytest.skip("no CUDA device for torch on this machine")
+    gdino, sam2 = tiny_checkpoints
+    seg = grounded.GroundedSegmenter(
+        str(gdino), str(sam2), box_threshold=0.0, text_threshold=0.0, local_files_only=True
+    )
+    assert seg.device == "cuda" and next(seg.sam_model.parameters()).is_cuda
+    regions = seg(frame, ["blue cup"], ["wall"])
+    assert regions and all(r.mask.shape == (37, 53) for r in regions)
+
+
 # -- the localizer's episode logic --------------------------------------------------------
 
 
