@@ -445,15 +445,18 @@ class VlmClient:
             return None
         try:
             data = json.loads(path.read_text())
-            return Proposal(tuple(data[OBJECTS_KEY]), tuple(data[BACKGROUNDS_KEY]))
+            objects, backgrounds = data[OBJECTS_KEY], data[BACKGROUNDS_KEY]
+            if not (isinstance(objects, list) and isinstance(backgrounds, list)):
+                raise TypeError("lists expected")
         except (OSError, ValueError, KeyError, TypeError):
             log.warning("ignoring unreadable cache entry %s", path)
             return None
+        objects = clean_names(objects, "objects")
+        return Proposal(objects, clean_names(backgrounds, "backgrounds", exclude=objects))
 
     def _cache_write(self, key: str, proposal: Proposal, instruction: str) -> None:
         if self.cache_dir is None:
             return
-        self.cache_dir.mkdir(parents=True, exist_ok=True)
         record = {
             **proposal.to_dict(),
             "instruction": instruction,
@@ -461,8 +464,12 @@ class VlmClient:
             "prompt_version": PROMPT_VERSION,
         }
         tmp = self.cache_dir / f".{key}.{os.getpid()}.tmp"
-        tmp.write_text(json.dumps(record, indent=1))
-        os.replace(tmp, self.cache_dir / f"{key}.json")
+        try:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
+            tmp.write_text(json.dumps(record, indent=1))
+            os.replace(tmp, self.cache_dir / f"{key}.json")  # atomic: no half-written entries
+        except OSError as e:  # a full or read-only disk must not cost the answer
+            log.warning("could not cache the answer in %s: %s", self.cache_dir, e)
 
     # -- query ---------------------------------------------------------------------------
 

@@ -195,6 +195,16 @@ def test_cache_hits_skip_the_server(image, tmp_path):
     assert reloaded == first
 
 
+def test_corrupt_cache_entry_is_asked_again(image, tmp_path):
+    with ChatServer([Reply(GOOD)]) as server:
+        client = make_client(server.base_url, cache_dir=tmp_path)
+        (tmp_path / f"{client.cache_key(image, 'pick up')}.json").write_text('{"not_relev')
+        assert client.propose(image, "pick up").objects == ("blue cup", "towel")
+        assert len(server.requests) == 1
+        assert client.propose(image, "pick up").objects == ("blue cup", "towel")
+        assert len(server.requests) == 1  # the entry was rewritten
+
+
 def test_env_configuration_and_repr_hides_key(monkeypatch):
     monkeypatch.setenv(vlm.ENV_BASE_URL, "http://127.0.0.1:9/v1")
     monkeypatch.setenv(vlm.ENV_MODEL, "env-model")
