@@ -10,6 +10,7 @@ the 256 action tokens, as a trained OpenVLA's effectively are.
 from __future__ import annotations
 
 import json
+import os
 
 import jax.numpy as jnp
 import numpy as np
@@ -335,6 +336,154 @@ def test_probe_runs_on_the_adapter(llava, key):
     )
     assert deltas.shape == (2,) and np.all(np.isfinite(deltas)) and np.all(deltas >= 0)
     assert deltas.max() > 0  # perturbing a visible region moves this image-sensitive policy
+
+
+# -- loading a local checkpoint with released-style remote code --------------------------
+
+# Remote code with the traps of openvla-7b's on transformers 5: an old-style config with
+# its own __init__, a ``_supports_sdpa`` property that reads a submodule (raises during
+# __init__), ``tie_weights`` without arguments, no GenerationMixin, a cached branch that
+# refuses batch > 1, and "AutoModelForVision2Seq" in auto_map.
+REMOTE_CONFIG = """
+from transformers import PretrainedConfig
+from transformers.models.auto import CONFIG_MAPPING
+
+
+class TinyVLAConfig(PretrainedConfig):
+    model_type = "tinyvla"
+
+    def __init__(self, text_config=None, pad_to_multiple_of=64, norm_stats=None,
+                 n_action_bins=256, **kwargs):
+        self.pad_to_multiple_of = pad_to_multiple_of
+        self.norm_stats, self.n_action_bins = norm_stats, n_action_bins
+        self.text_config = CONFIG_MAPPING["llama"](**(text_config or {}))
+        super().__init__(**kwargs)
+"""
+REMOTE_MODEL = """
+import torch
+from transformers import AutoModelForCausalLM, PreTrainedModel
+
+from .configuration_tinyvla import TinyVLAConfig
+
+
+class TinyVLAForActionPrediction(PreTrainedModel):
+    config_class = TinyVLAConfig
+
+    @property
+    def _supports_sdpa(self):
+        return self.language_model._supports_sdpa
+
+    def __init__(self, config):
+        super().__init__(config)
+        self.vision = torch.nn.Conv2d(6, 12, kernel_size=7, stride=7)
+        self.projector = torch.nn.Linear(12, config.text_config.hidden_size)
+        self.language_model = AutoModelForCausalLM.from_config(
+            config.text_config, attn_implementation=config._attn_implementation)
+        self.norm_stats = config.norm_stats
+        self.post_init()
+
+    def _init_weights(self, module):
+        pass
+
+    def get_input_embeddings(self):
+        return self.language_model.get_input_embeddings()
+
+    def tie_weights(self):
+        self.language_model.tie_weights()
+
+    def forward(self, input_ids=None, attention_mask=None, pixel_values=None,
+                past_key_values=None, use_cache=None, **kwargs):
+        if input_ids.shape[1] == 1:
+            assert input_ids.shape[0] == 1, "Generation is only supported for batch size of 1!"
+            return self.language_model(input_ids=input_ids, past_key_values=past_key_values,
+                                       use_cache=use_cache)
+        assert past_key_values is None
+        patches = self.projector(self.vision(pixel_values).flatten(2).transpose(1, 2))
+        emb = self.get_input_embeddings()(input_ids)
+        ones = attention_mask.new_ones(patches.shape[:2])
+        return self.language_model(
+            inputs_embeds=torch.cat([emb[:, :1], patches, emb[:, 1:]], dim=1),
+            attention_mask=torch.cat([attention_mask[:, :1], ones, attention_mask[:, 1:]], dim=1),
+            use_cache=use_cache)
+"""
+TOY_STATS = {"toy": {"action": {"q01": [-2.0] * 7, "q99": [2.0] * 7, "mask": [True] * 6 + [False]}}}
+
+
+@pytest.fixture(scope="module")
+def tiny_checkpoint(tmp_path_factory):
+    """A local directory shaped like openvla-7b: config + remote code + safetensors + tokenizer."""
+    from safetensors.torch import save_file
+
+    root = tmp_path_factory.mktemp("tinyvla_ckpt")
+    (root / "configuration_tinyvla.py").write_text(REMOTE_CONFIG)
+    (root / "modeling_tinyvla.py").write_text(REMOTE_MODEL)
+    reference = TinyPrismatic().eval()
+    text = reference.language_model.config
+    keys = (
+        "vocab_size",
+        "hidden_size",
+        "intermediate_size",
+        "num_hidden_layers",
+        "num_attention_heads",
+        "num_key_value_heads",
+        "max_position_embeddings",
+    )
+    config = {
+        "model_type": "tinyvla",
+        "auto_map": {
+            "AutoConfig": "configuration_tinyvla.TinyVLAConfig",
+            "AutoModelForVision2Seq": "modeling_tinyvla.TinyVLAForActionPrediction",
+        },
+        "text_config": {k: getattr(text, k) for k in keys},
+        "norm_stats": TOY_STATS,
+        "pad_to_multiple_of": 64,
+        "n_action_bins": 256,
+    }
+    (root / "config.json").write_text(json.dumps(config))
+    save_file(
+        {k: v.contiguous() for k, v in reference.state_dict().items()},
+        str(root / "model.safetensors"),
+    )
+    _tokenizer("left").save_pretrained(str(root))  # the loader must switch it to right padding
+    means, stds = [list(m) for m in ov.OPENVLA_MEANS], [list(s) for s in ov.OPENVLA_STDS]
+    (root / "preprocessor_config.json").write_text(json.dumps({"means": means, "stds": stds}))
+    return root, reference
+
+
+def test_load_local_checkpoint_with_remote_code(tiny_checkpoint, key):
+    root, reference = tiny_checkpoint
+    policy = ov.load_openvla(
+        root, device="cpu", dtype=torch.float32, unnorm_key="toy", image_size=SIZE, self_check=True
+    )
+    assert policy.action_vocab_size == 32000 and policy.n_bins == 256  # from the config
+    assert policy.tokenizer.padding_side == "right"
+    expected = ov.OpenVLAPolicy(
+        reference,
+        tokenizer=_tokenizer("right"),
+        image_size=SIZE,
+        action_stats=ov.resolve_action_stats("toy", TOY_STATS),
+    )
+    frames = _frames(3, seed=4)
+    got = np.asarray(policy.sample_actions(key, frames, "pick up the cup", 1))
+    want = np.asarray(expected.sample_actions(key, frames, "pick up the cup", 1))
+    np.testing.assert_allclose(got, want, atol=1e-6)
+    # the checkpoint's own statistics were used: [-2, 2] range, gripper left normalised
+    assert np.all(np.abs(got[..., :6]) <= 2.0) and np.all(np.abs(got[..., 6]) <= 1.0)
+    with pytest.raises(ValueError, match="known keys: bridge_orig, toy"):
+        ov.load_openvla(root, device="cpu", dtype=torch.float32, unnorm_key="bridge")
+
+
+@pytest.mark.weights
+def test_real_openvla_7b_when_present(key):
+    path = os.environ.get("BYOVLA_OPENVLA_PATH")
+    if not path or not os.path.isdir(path):
+        pytest.skip("no local openvla-7b directory (set BYOVLA_OPENVLA_PATH)")
+    policy = ov.load_openvla(path, self_check=True)
+    frames = _frames(2, seed=5, shape=(256, 256))
+    actions = np.asarray(policy.sample_actions(key, frames, "put the spoon on the towel", 1))
+    assert actions.shape == (2, 1, 1, 7) and np.all(np.isfinite(actions))
+    gap = np.abs(actions[..., 6, None] - ov.bin_centers()).min(-1)  # gripper stays a bin centre
+    assert np.all(gap < 1e-6)
 
 
 # -- bad input ---------------------------------------------------------------------------

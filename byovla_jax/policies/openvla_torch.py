@@ -689,19 +689,22 @@ def load_openvla(
             str(root), trust_remote_code=True, local_files_only=True
         )
     except Exception as e:  # timm / torchvision / renamed transformers modules
-        log.warning(
-            "OpenVLA processor did not load (%s); using the tokenizer alone and "
-            "the preprocessor_config.json normalisation",
-            e,
-        )
-        tokenizer = transformers.AutoTokenizer.from_pretrained(str(root), local_files_only=True)
+        log.warning("OpenVLA processor did not load (%s: %s)", type(e).__name__, e)
+    if processor is not None and not hasattr(processor, "image_processor"):
+        tokenizer, processor = processor, None  # AutoProcessor fell back to the tokenizer
+    if processor is None:
+        log.warning("using the tokenizer alone and the preprocessor_config.json normalisation")
+        if tokenizer is None:
+            tokenizer = transformers.AutoTokenizer.from_pretrained(str(root), local_files_only=True)
         pre = root / "preprocessor_config.json"
         if pre.is_file():
             normalization = Normalization.from_preprocessor_config(json.loads(pre.read_text()))
-    if tokenizer is None and processor is not None:
-        tokenizer = getattr(processor, "tokenizer", None)
-    if tokenizer is not None and getattr(tokenizer, "pad_token", None) is None:
-        tokenizer.pad_token = tokenizer.unk_token if tokenizer.unk_token else tokenizer.eos_token
+    else:
+        tokenizer = processor.tokenizer
+    # Prismatic inserts the image after position 0, which must be BOS: pad on the right.
+    tokenizer.padding_side = "right"
+    if getattr(tokenizer, "pad_token", None) is None:
+        tokenizer.pad_token = tokenizer.unk_token or tokenizer.eos_token
 
     text_cfg = getattr(model.config, "text_config", None)
     pad_multiple = getattr(model.config, "pad_to_multiple_of", None)
