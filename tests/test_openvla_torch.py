@@ -247,6 +247,31 @@ def test_append_suffix_token_left_and_right():
         ov.padding_side(torch.tensor([[1, 0, 1]]))
 
 
+def test_arrays_cross_the_boundary_without_copies():
+    frames = jnp.asarray(_frames(2))
+    t = ov.to_torch(frames, torch.device("cpu"))
+    assert t.data_ptr() == frames.unsafe_buffer_pointer()  # dlpack, shared memory
+    host = _frames(2)
+    assert ov.to_torch(host, torch.device("cpu")).data_ptr() == host.ctypes.data
+    actions = torch.randn(3, 7)
+    back = ov.to_jax(actions)
+    assert back.unsafe_buffer_pointer() == actions.data_ptr()
+    np.testing.assert_array_equal(np.asarray(back), actions.numpy())
+
+
+def test_device_and_dtype_choice(key):
+    policy = ov.OpenVLAPolicy(
+        TinyPrismatic(),
+        tokenizer=_tokenizer("right"),
+        image_size=SIZE,
+        device="cpu",
+        dtype=torch.bfloat16,
+    )
+    assert policy.dtype == torch.bfloat16 and policy.device.type == "cpu"
+    actions = policy.sample_actions(key, _frames(2), "move left", 1)
+    assert actions.dtype == jnp.float32 and actions.shape == (2, 1, 1, 7)
+
+
 # -- end to end on tiny models -----------------------------------------------------------
 
 

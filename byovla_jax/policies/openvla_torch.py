@@ -448,6 +448,7 @@ class OpenVLAPolicy(Policy):
       suffix_token_id: appended to each prompt that does not end with it (None: no suffix).
       action_vocab_size, n_bins: the action tokeniser (last ``n_bins`` ids of the vocab).
       max_batch: rows per forward pass (bounds memory for large probes).
+      device, dtype: move the model there first (default: leave it where it is).
     """
 
     deterministic = True
@@ -467,6 +468,8 @@ class OpenVLAPolicy(Policy):
         action_vocab_size: int = ACTION_VOCAB_SIZE,
         n_bins: int = N_BINS,
         max_batch: int = 16,
+        device: str | torch.device | None = None,
+        dtype: torch.dtype | None = None,
     ):
         if processor is None and tokenizer is None:
             raise ValueError("OpenVLAPolicy needs a processor or a tokenizer")
@@ -474,6 +477,8 @@ class OpenVLAPolicy(Policy):
             raise ValueError(f"prompt_template must contain '{{instruction}}': {prompt_template!r}")
         if max_batch < 1:
             raise ValueError(f"max_batch must be >= 1, got {max_batch}")
+        if device is not None or dtype is not None:
+            model = model.to(device=device, dtype=dtype)
         self.model = model.eval()
         self.processor = processor
         self.tokenizer = (
@@ -681,8 +686,6 @@ def load_openvla(
             "released remote code (handled here unless noted): "
             + "; ".join(KNOWN_INCOMPATIBILITIES)
         ) from e
-    model = model.to(device).eval()
-
     processor, tokenizer, normalization = None, None, None
     try:
         processor = transformers.AutoProcessor.from_pretrained(
@@ -719,6 +722,7 @@ def load_openvla(
         tokenizer=tokenizer,
         action_stats=unnorm_key,
         normalization=normalization,
+        device=device,
         **policy_kwargs,
     )
     if self_check:
