@@ -247,6 +247,22 @@ def test_append_suffix_token_left_and_right():
         ov.padding_side(torch.tensor([[1, 0, 1]]))
 
 
+def test_resize_is_whole_frame_no_centre_crop():
+    frame = np.zeros((1, 256, 320, 3), np.uint8)
+    frame[:, :, :160] = 255  # left half white
+    x = ov.resize_batch(torch.from_numpy(frame), 224)
+    assert x.shape == (1, 3, 224, 224)
+    np.testing.assert_allclose(x[0, :, :, :100].numpy(), 1.0, atol=1e-6)  # no crop: half stays half
+    np.testing.assert_allclose(x[0, :, :, 124:].numpy(), 0.0, atol=1e-6)
+    pix = ov.Normalization()(x)
+    assert pix.shape == (1, 6, 224, 224)  # DINOv2 and SigLIP statistics, channel-stacked
+    np.testing.assert_allclose(
+        pix[0, :, 0, 0].numpy(),
+        [(1 - 0.485) / 0.229, (1 - 0.456) / 0.224, (1 - 0.406) / 0.225, 1, 1, 1],
+        rtol=1e-5,
+    )
+
+
 def test_arrays_cross_the_boundary_without_copies():
     frames = jnp.asarray(_frames(2))
     t = ov.to_torch(frames, torch.device("cpu"))

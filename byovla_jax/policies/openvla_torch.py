@@ -408,12 +408,14 @@ class Normalization:
 
 
 def resize_batch(images: torch.Tensor, size: int) -> torch.Tensor:
-    """uint8[B, H, W, 3] -> f32[B, 3, size, size] in [0, 1]; bilinear with antialias, no crop."""
+    """uint8[B, H, W, 3] -> f32[B, 3, size, size] in [0, 1]: bicubic with antialias, no crop.
+
+    OpenVLA's own Bridge evaluation resizes with Lanczos (TensorFlow) and its processor
+    with bicubic (PIL); this batched torch resize differs from both by a few grey levels.
+    """
     x = images.permute(0, 3, 1, 2).float()  # [B, 3, H, W]
     if x.shape[-2:] != (size, size):
-        x = F.interpolate(
-            x, size=(size, size), mode="bilinear", antialias=True, align_corners=False
-        )
+        x = F.interpolate(x, size=(size, size), mode="bicubic", antialias=True, align_corners=False)
     return (x / 255.0).clamp_(0.0, 1.0)
 
 
@@ -648,7 +650,7 @@ def load_openvla(
 
     The processor is the checkpoint's own when it loads (it needs timm and torchvision);
     otherwise the tokenizer is loaded alone and frames are normalised with the means and
-    standard deviations of ``preprocessor_config.json`` (bilinear 224 x 224 resize).
+    standard deviations of ``preprocessor_config.json`` (see ``resize_batch``).
     """
     import transformers
     from transformers.dynamic_module_utils import get_class_from_dynamic_module
