@@ -1,0 +1,143 @@
+"""Perturbations inside a region's mask, used by the sensitivity probe (step 2 of Algorithm 1).
+
+Objects are blurred, backgrounds get additive Gaussian noise; pixels outside the mask are
+returned bit-for-bit unchanged, so a policy that does not look at a region sees exactly the
+same input. Both perturbations share one signature,
+
+    perturbation(key, image uint8[H, W, 3], mask bool[H, W], ...) -> uint8[H, W, 3]
+
+and are pure and jittable; ``jax.vmap`` them over masks and keys (``in_axes=(0, None, 0)``).
+
+Blur width is a fraction of the image width (default 25/640: the release blurs 640-pixel
+camera frames with a Gaussian of standard deviation 25 px before resizing), so the same
+setting means the same thing at 256x256 or 640x480. The kernel is truncated at
+``BLUR_TRUNCATE`` standard deviations and renormalised; image borders are extended by
+edge replication.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+from jaxtyping import Array, Bool, Float, UInt8
+
+DEFAULT_BLUR_SIGMA_FRAC = 25.0 / 640.0
+DEFAULT_NOISE_STD = 0.075
+BLUR_TRUNCATE = 3.0  # kernel radius in standard deviations
+
+
+def _check(image, mask) -> None:
+    # Shapes and dtypes are static under jit, so these checks also run while tracing.
+    shape = tuple(image.shape)
+    if len(shape) != 3 or shape[-1] != 3:
+        raise ValueError(f"image must have shape [H, W, 3], got {shape}")
+    if image.dtype != jnp.uint8:
+        raise ValueError(f"image must be uint8 RGB, got dtype {image.dtype}")
+    if tuple(mask.shape) != shape[:2]:
+        raise ValueError(
+            f"mask shape {tuple(mask.shape)} does not match image [H, W] = {shape[:2]}"
+        )
+    if mask.dtype != jnp.bool_:
+        raise ValueError(f"mask must be boolean, got dtype {mask.dtype}")
+
+
+def blur_radius(sigma_frac: float, width: int) -> int:
+    """Static kernel radius (pixels) for a blur of ``sigma_frac * width`` standard deviation."""
+    if not sigma_frac > 0:
+        raise ValueError(f"blur sigma_frac must be > 0, got {sigma_frac}")
+    # The small slack keeps e.g. 3 * (2 / 41) * 41 = 6.000000001 at radius 6.
+    return max(1, math.ceil(BLUR_TRUNCATE * sigma_frac * width - 1e-6))
+
+
+def gaussian_kernel(sigma_px: Float[Array, ""], radius: int) -> Float[Array, " L"]:
+    """Normalised 1-D Gaussian taps on offsets -radius..radius (sigma may be traced)."""
+    offsets = jnp.arange(-radius, radius + 1, dtype=jnp.float32)
+    taps = jnp.exp(-0.5 * (offsets / sigma_px) ** 2)
+    return taps / taps.sum()
+
+
+def gaussian_blur(
+    image: Float[Array, "H W C"], sigma_px: Float[Array, ""], radius: int
+) -> Float[Array, "H W C"]:
+    """Separable Gaussian blur of a float image with edge-replicated borders."""
+    kernel = gaussian_kernel(sigma_px, radius)  # [L]
+    x = jnp.pad(image, ((radius, radius), (radius, radius), (0, 0)), mode="edge")
+    x = jnp.moveaxis(x, -1, 0)[:, None]  # [C, 1, H + 2r, W + 2r]: channels as batch
+    dn = ("NCHW", "OIHW", "NCHW")
+    x = jax.lax.conv_general_dilated(
+        x, kernel.reshape(1, 1, -1, 1), (1, 1), "VALID", dimension_numbers=dn
+    )
+    x = jax.lax.conv_general_dilated(
+        x, kernel.reshape(1, 1, 1, -1), (1, 1), "VALID", dimension_numbers=dn
+    )
+    return jnp.moveaxis(x[:, 0], 0, -1)  # [H, W, C]
+
+
+def to_uint8(x: Float[Array, ...]) -> UInt8[Array, ...]:
+    """Rounds a float image on the [0, 255] scale to uint8."""
+    return jnp.clip(jnp.round(x), 0, 255).astype(jnp.uint8)
+
+
+def blur_in_mask(
+    key: jax.Array,
+    image: UInt8[Array, "H W 3"],
+    mask: Bool[Array, "H W"],
+    sigma_frac: float | Float[Array, ""] = DEFAULT_BLUR_SIGMA_FRAC,
+    *,
+    max_sigma_frac: float | None = None,
+) -> UInt8[Array, "H W 3"]:
+    """Gaussian-blurs ``image`` inside ``mask``; pixels outside the mask are unchanged.
+
+    Args:
+      key: unused (blur is deterministic); taken so every perturbation has one signature.
+      image: uint8[H, W, 3].
+      mask: bool[H, W].
+      sigma_frac: blur standard deviation as a fraction of the image width. May be a traced
+        value (the K-observations probe draws one per copy); then give ``max_sigma_frac``.
+      max_sigma_frac: the largest sigma_frac that will be passed; fixes the kernel's radius
+        (a static shape) when ``sigma_frac`` is traced.
+
+    Returns:
+      uint8[H, W, 3].
+    """
+    del key
+    _check(image, mask)
+    width = image.shape[1]
+    if max_sigma_frac is None:
+        try:
+            max_sigma_frac = float(sigma_frac)
+        except (TypeError, jax.errors.ConcretizationTypeError):
+            raise ValueError(
+                "a traced sigma_frac needs max_sigma_frac (the kernel's radius must be static)"
+            ) from None
+    radius = blur_radius(max_sigma_frac, width)
+    sigma_px = jnp.asarray(sigma_frac, jnp.float32) * width
+    blurred = to_uint8(gaussian_blur(image.astype(jnp.float32), sigma_px, radius))
+    return jnp.where(mask[..., None], blurred, image)
+
+
+def noise_in_mask(
+    key: jax.Array,
+    image: UInt8[Array, "H W 3"],
+    mask: Bool[Array, "H W"],
+    std: float = DEFAULT_NOISE_STD,
+) -> UInt8[Array, "H W 3"]:
+    """Adds N(0, std^2) noise (on the [0, 1] scale, per pixel and channel) inside ``mask``.
+
+    The result is clipped to [0, 1] and rounded back to uint8; outside the mask the image is
+    returned unchanged.
+    """
+    _check(image, mask)
+    noise = std * jax.random.normal(key, image.shape, jnp.float32)  # [H, W, 3]
+    noisy = to_uint8((image.astype(jnp.float32) / 255.0 + noise) * 255.0)
+    return jnp.where(mask[..., None], noisy, image)
+
+
+def fill_in_mask(
+    image: UInt8[Array, "H W 3"], mask: Bool[Array, "H W"], colour: UInt8[Array, 3]
+) -> UInt8[Array, "H W 3"]:
+    """Paints ``mask`` with one RGB colour (the background editor's recolouring)."""
+    _check(image, mask)
+    return jnp.where(mask[..., None], jnp.asarray(colour, jnp.uint8), image)
