@@ -1,1 +1,19 @@
-"""Step 3 of Algorithm 1: edit sensitive task-irrelevant regions."""
+"""Step 3 of Algorithm 1: edit sensitive task-irrelevant regions.
+
+Objects are removed by an ``ObjectEditor`` (``OBJECT_EDITORS``: OpenCV inpainting by
+default); backgrounds are recoloured by a bounded neutral-colour search
+(``BACKGROUND_EDITORS``).
+"""
+
+from byovla_jax.editors.base import OBJECT_EDITORS, ObjectEditor
+from byovla_jax.editors.inpaint import OpenCVInpainter
+from byovla_jax.editors.recolor import BACKGROUND_EDITORS, NeutralRecolor, RecolorConfig
+
+__all__ = [
+    "BACKGROUND_EDITORS",
+    "OBJECT_EDITORS",
+    "NeutralRecolor",
+    "ObjectEditor",
+    "OpenCVInpainter",
+    "RecolorConfig",
+]
