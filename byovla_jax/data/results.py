@@ -1,0 +1,102 @@
+"""Append-only sweep results (JSON Lines), safe to resume after a kill.
+
+One row per frame x region:
+
+    {"dataset": str, "episode": int, "step": int, "region": str, "kind": str,
+     "delta": float, "policy": str, "config_hash": str, ...extra fields}
+
+Rows are appended and flushed in batches. A sweep killed mid-write can leave a partial
+last line; ``ResultsFile`` cuts it off before appending again, and ``read_rows`` skips it,
+so a resumed sweep neither duplicates nor loses a row. ``row_key`` is the identity used
+to tell which work items are done.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+from collections.abc import Iterable, Iterator
+from typing import Any
+
+REQUIRED_FIELDS = ("dataset", "episode", "step", "region", "kind", "delta", "policy", "config_hash")
+RowKey = tuple[str, int, int, str, str]
+
+
+def row_key(row: dict[str, Any]) -> RowKey:
+    """(dataset, episode, step, region, config_hash): one row per key in a results file."""
+    return (
+        str(row["dataset"]),
+        int(row["episode"]),
+        int(row["step"]),
+        str(row["region"]),
+        str(row["config_hash"]),
+    )
+
+
+def _encode(row: dict[str, Any]) -> str:
+    missing = [f for f in REQUIRED_FIELDS if f not in row]
+    if missing:
+        raise ValueError(f"result row lacks fields {missing}: {row}")
+    d = row["delta"]
+    out = dict(row)
+    # JSON has no NaN/inf; a non-finite Delta (a policy that returned NaN) is kept as null.
+    out["delta"] = float(d) if d is not None and math.isfinite(float(d)) else None
+    return json.dumps(out, sort_keys=False, separators=(",", ":"))
+
+
+def read_rows(path: str | os.PathLike) -> Iterator[dict[str, Any]]:
+    """Yields the complete rows of a results file.
+
+    A partial last line (no trailing newline: the trace of a kill) is skipped; a malformed
+    line elsewhere raises ValueError naming the file and line.
+    """
+    path = os.fspath(path)
+    with open(path, encoding="utf-8") as f:
+        lines = f.read().split("\n")
+    # Everything after the last newline was cut mid-row: drop it.
+    for i, line in enumerate(lines[:-1]):
+        if not line.strip():
+            continue
+        try:
+            yield json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}: line {i + 1} is not valid JSON: {e}") from e
+
+
+class ResultsFile:
+    """An append-only JSONL results file that knows which rows it already holds."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = os.fspath(path)
+        os.makedirs(os.path.dirname(os.path.abspath(self.path)), exist_ok=True)
+        self._repair()
+        self.done: set[RowKey] = set()
+        if os.path.exists(self.path):
+            for row in read_rows(self.path):
+                self.done.add(row_key(row))
+
+    def _repair(self) -> None:
+        """Cuts a partial last line (left by a kill) so the next append starts clean."""
+        if not os.path.exists(self.path):
+            return
+        with open(self.path, "rb+") as f:
+            data = f.read()
+            if data and not data.endswith(b"\n"):
+                f.truncate(data.rfind(b"\n") + 1)
+
+    def append(self, rows: Iterable[dict[str, Any]]) -> int:
+        """Appends rows not already present; flushes to disk. Returns how many were written."""
+        lines = []
+        for row in rows:
+            k = row_key(row)
+            if k in self.done:
+                continue
+            lines.append(_encode(row) + "\n")
+            self.done.add(k)
+        if lines:
+            with open(self.path, "a", encoding="utf-8") as f:
+                f.write("".join(lines))
+                f.flush()
+                os.fsync(f.fileno())
+        return len(lines)

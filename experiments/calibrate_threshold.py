@@ -1,0 +1,44 @@
+r"""Chooses the sensitivity threshold tau from sweep results: third quartile and conformal.
+
+    python experiments/calibrate_threshold.py \
+        --results outputs/sweeps/bridge_debug.jsonl \
+        --labels outputs/kitchenette/innocuous.jsonl --alpha 0.1 \
+        --out outputs/sweeps/tau.json
+
+Without --labels (and without an ``innocuous`` field in the rows) only the quartile rule
+is reported. See ``byovla_jax/data/calibrate.py`` for the rules and their guarantees.
+"""
+
+from __future__ import annotations
+
+import json
+
+from absl import app, flags
+
+from byovla_jax.data.calibrate import run_calibration
+
+_RESULTS = flags.DEFINE_string("results", None, "Sweep results (JSONL).", required=True)
+_OUT = flags.DEFINE_string("out", None, "Where to write the thresholds (JSON).")
+_LABELS = flags.DEFINE_string("labels", None, "Innocuous-region labels (JSONL or JSON list).")
+_ALPHA = flags.DEFINE_float("alpha", 0.1, "Conformal level: P(innocuous region flagged) <= alpha.")
+_Q = flags.DEFINE_float("q", 0.75, "Quantile of the paper's rule (third quartile).")
+_POLICY = flags.DEFINE_string("policy", None, "Use rows of this policy only.")
+_CONFIG_HASH = flags.DEFINE_string("config_hash", None, "Use rows of this sweep config only.")
+
+
+def main(argv):
+    del argv
+    report = run_calibration(
+        _RESULTS.value,
+        _OUT.value,
+        alpha=_ALPHA.value,
+        q=_Q.value,
+        labels_path=_LABELS.value,
+        policy=_POLICY.value,
+        config_hash=_CONFIG_HASH.value,
+    )
+    print(json.dumps({k: report[k] for k in ("quartile", "conformal", "conformal_note")}, indent=2))
+
+
+if __name__ == "__main__":
+    app.run(main)
