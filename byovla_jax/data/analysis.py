@@ -184,6 +184,12 @@ def plot_delta_distributions(
     return fig
 
 
+def save_figure(fig, path: str | os.PathLike, dpi: int = 120) -> None:
+    """Writes a figure to a file and frees it."""
+    fig.savefig(path, dpi=dpi)
+    _plt().close(fig)
+
+
 def plot_matrix(mat: np.ndarray, row_labels: Sequence[str], col_labels: Sequence[str], title: str):
     """A heat map of a 2-D array with labelled axes (NaN cells left blank)."""
     plt = _plt()
@@ -211,16 +217,22 @@ def region_heatmap(
     return heat
 
 
-def plot_region_heatmap(image: np.ndarray, heat: np.ndarray, title: str = ""):
-    """The frame beside the per-region Delta map overlaid on it."""
+def plot_region_heatmap(
+    image: np.ndarray, heat: np.ndarray, title: str = "", edited: np.ndarray | None = None
+):
+    """The frame, the per-region Delta map over it and (when given) the edited frame."""
     plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(8, 4))
+    n = 2 if edited is None else 3
+    fig, axes = plt.subplots(1, n, figsize=(4 * n, 4))
     axes[0].imshow(image)
     axes[0].set_title("frame")
     axes[1].imshow(image)
     im = axes[1].imshow(np.ma.masked_invalid(heat), cmap="magma", alpha=0.6)
     axes[1].set_title(title or "Delta per region")
-    fig.colorbar(im, ax=axes[1], label="Delta")
+    fig.colorbar(im, ax=axes[1], label="Delta", fraction=0.046)
+    if edited is not None:
+        axes[2].imshow(edited)
+        axes[2].set_title("edited")
     for ax in axes:
         ax.axis("off")
     fig.tight_layout()
