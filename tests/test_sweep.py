@@ -18,6 +18,8 @@ import pytest
 from byovla_jax import probe
 from byovla_jax.data.results import read_rows, row_key
 from byovla_jax.data.sweep import (
+    FRAME_SOURCES,
+    Frame,
     default_config,
     frame_key,
     iter_frames,
@@ -28,6 +30,7 @@ from byovla_jax.data.sweep import (
 from byovla_jax.localize.grid import GridLocalizer, grid_masks
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import PureSampler
+from byovla_jax.types import Region
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -177,6 +180,57 @@ def test_interrupted_sweep_resumes_without_duplicates_or_gaps(
     # A different probe setting is a different sweep: new config hash, new rows.
     other = _config(bridge_dir, out, seed=1)
     assert run_sweep(other, policy=policy)["config_hash"] != first["config_hash"]
+
+
+def _toy_frames(config, *, shard_index=0, num_shards=1):
+    """Three 32x32 frames whose source knows their regions (like the simulator's oracle)."""
+    rng = np.random.default_rng(3)
+
+    def frames():
+        for e in range(shard_index, 3, num_shards):
+            img = rng.integers(0, 256, (32, 32, 3), dtype=np.uint8)
+            m = np.zeros((4, 32, 32), bool)
+            m[0, 2:10, 2:10] = m[1, 20:30, 20:30] = m[3, 24:, :8] = True
+            m[2, :16, :16] = True
+            regions = [
+                Region("cup", "object", m[0]),
+                Region("cup", "object", m[1]),
+                Region("wall", "background", m[2]),
+                Region("mat", "background", m[3]),
+            ]
+            if config.dataset.name == "no_regions":
+                regions = None
+            yield Frame("toy", e, 0, img, "pick up the cup", regions)
+
+    return "toy", 3, frames()
+
+
+if "toy_truth" not in FRAME_SOURCES:
+    FRAME_SOURCES.register("toy_truth")(_toy_frames)
+
+
+def test_frame_source_with_its_own_regions(policy, tmp_path):
+    config = _config("", tmp_path / "toy.jsonl", source="toy_truth", **{"localizer.name": "source"})
+    summary = run_sweep(config, policy=policy)
+    rows = list(read_rows(tmp_path / "toy.jsonl"))
+    assert summary["frames_computed"] == 3 and len(rows) == 12
+    assert [r["region"] for r in rows[:4]] == ["cup", "cup#2", "wall", "mat"]
+    _, _, frames = _toy_frames(config)
+    for f in frames:
+        want = probe.sensitivity(
+            policy,
+            frame_key(0, f.episode, 0),
+            f.image,
+            f.regions,
+            f.instruction,
+            probe_config(config),
+        )
+        got = [r["delta"] for r in rows if r["episode"] == f.episode]
+        np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-9)
+        assert got[0] > 0 and got[2] > 0 and got[1] == 0 and got[3] == 0  # box: top-left
+    config.dataset.name = "no_regions"
+    with pytest.raises(ValueError, match="needs regions from the frame source"):
+        run_sweep(config, policy=policy)
 
 
 _SHARDED_SCRIPT = """

@@ -20,6 +20,10 @@ frames are compared leaf by leaf, leaves that are the same for all (the weights)
 once and replicated, leaves that differ (the instruction tokens) are stacked per frame and
 sharded with the frames.
 
+Frame sources are chosen by name (``config.source``, registry ``FRAME_SOURCES``; "rlds" here).
+A source may attach the true regions of each frame (the simulator's oracle masks); with
+``localizer.name = "source"`` the sweep probes those instead of asking a localizer.
+
 Resuming: rows already in the results file (same dataset, episode, step, region and config
 hash) are not recomputed; a frame whose rows are all present is skipped.
 
@@ -53,6 +57,7 @@ from byovla_jax.data.results import ResultsFile, row_key
 from byovla_jax.data.rlds import RLDSDataset
 from byovla_jax.localize.base import Localizer, check_regions
 from byovla_jax.policies.base import Policy, PureSampler
+from byovla_jax.registry import Registry
 from byovla_jax.types import Region
 
 AXIS = "items"
@@ -63,6 +68,7 @@ _NOT_HASHED = ("out", "batch_frames", "num_devices", "max_frames", "distributed"
 def default_config() -> ml_collections.ConfigDict:
     """The sweep settings (override on the command line: ``--config.policy.name=octo``)."""
     c = ml_collections.ConfigDict()
+    c.source = "rlds"  # a name in FRAME_SOURCES
     c.dataset = ml_collections.ConfigDict()
     c.dataset.data_dir = ""  # TFDS version folder (or the dataset folder above it)
     c.dataset.split = "train"
@@ -80,7 +86,7 @@ def default_config() -> ml_collections.ConfigDict:
     c.policy.options = ml_collections.ConfigDict({"box": "top_left", "noise_std": 0.01})
 
     c.localizer = ml_collections.ConfigDict()
-    c.localizer.name = "grid"
+    c.localizer.name = "grid"  # or "source": the regions the frame source provides
     c.localizer.options = ml_collections.ConfigDict({"rows": 3, "cols": 3, "kind": "object"})
 
     c.probe = ml_collections.ConfigDict()
@@ -139,13 +145,18 @@ def unique_region_names(regions: Sequence[Region]) -> list[Region]:
 
 @dataclasses.dataclass
 class Frame:
-    """One frame to probe."""
+    """One frame to probe; ``regions`` is set by sources that know them (simulator truth)."""
 
     dataset: str
     episode: int
     step: int
     image: np.ndarray  # uint8[H, W, 3]
     instruction: str
+    regions: list[Region] | None = None
+
+
+# name -> (config, *, shard_index, num_shards) -> (dataset name, episodes or None, frames)
+FRAME_SOURCES: Registry = Registry("frame source")
 
 
 def select_steps(spec: str, num_steps: int) -> list[int]:
@@ -169,10 +180,11 @@ def select_steps(spec: str, num_steps: int) -> list[int]:
     return [s for s in steps if 0 <= s < num_steps]
 
 
+@FRAME_SOURCES.register("rlds")
 def iter_frames(
     config: ml_collections.ConfigDict, *, shard_index: int = 0, num_shards: int = 1
 ) -> tuple[str, int | None, Iterator[Frame]]:
-    """(dataset name, number of episodes if known, frame iterator) for the config."""
+    """(dataset name, number of episodes if known, frame iterator) from an RLDS dataset."""
     dc = config.dataset
     if not dc.data_dir:
         raise ValueError("config.dataset.data_dir is empty: point it at a TFDS RLDS folder")
@@ -427,7 +439,8 @@ def run_sweep(
         policy = build_policy(
             config.policy.name, config.policy.path, config.policy.options.to_dict()
         )
-    if localizer is None:
+    from_source = config.localizer.name == "source"
+    if localizer is None and not from_source:
         localizer = build_localizer(config.localizer.name, config.localizer.options.to_dict())
     pcfg = probe_config(config)
     chash = config_hash(config)
@@ -436,7 +449,9 @@ def run_sweep(
     prober = BatchProber(policy, pcfg, int(config.seed), mesh, batch)
     path = _out_path(config, pindex, pcount)
     results = ResultsFile(path)
-    name, total_episodes, frames = iter_frames(config, shard_index=pindex, num_shards=pcount)
+    name, total_episodes, frames = FRAME_SOURCES.get(config.source)(
+        config, shard_index=pindex, num_shards=pcount
+    )
     total = total_episodes if config.frames == "first" else None
     bar = tqdm(total=total, unit="frame", desc=f"sweep {name}", disable=not config.progress)
     stats = dict(rows_written=0, frames_computed=0, frames_skipped=0)
@@ -473,12 +488,19 @@ def run_sweep(
     for frame in frames:
         if limit and stats["frames_computed"] + len(pending) >= limit:
             break
-        if frame.episode != episode:  # localizers keep per-episode state (VLM names)
-            localizer.reset()
-            episode = frame.episode
-        regions = unique_region_names(
-            check_regions(localizer.localize(frame.image, frame.instruction), frame.image.shape)
-        )
+        if from_source:
+            if frame.regions is None:
+                raise ValueError(
+                    f"localizer 'source' needs regions from the frame source {config.source!r}, "
+                    f"which gives none (episode {frame.episode}, step {frame.step})"
+                )
+            found = frame.regions
+        else:
+            if frame.episode != episode:  # localizers keep per-episode state (VLM names)
+                localizer.reset()
+                episode = frame.episode
+            found = localizer.localize(frame.image, frame.instruction)
+        regions = unique_region_names(check_regions(found, frame.image.shape))
         keys = [
             row_key(
                 dict(
