@@ -74,34 +74,22 @@ def test_conformal_coverage_holds_empirically():
 
 
 def _rows(n_obj=8, n_bg=5, policy="analytic", cfg="abc"):
-    rows = []
-    for i in range(n_obj):
-        rows.append(
-            dict(
-                dataset="d",
-                episode=i,
-                step=0,
-                region="cup",
-                kind="object",
-                delta=0.001 * (i + 1),
-                policy=policy,
-                config_hash=cfg,
-            )
+    """n_obj "cup" objects with Delta 1, 2, ... mm and n_bg "wall" backgrounds at 1, 2, ... cm."""
+    spec = [("cup", "object", 0.001 * (i + 1), i) for i in range(n_obj)]
+    spec += [("wall", "background", 0.01 * (i + 1), i) for i in range(n_bg)]
+    return [
+        dict(
+            dataset="d",
+            episode=ep,
+            step=0,
+            region=region,
+            kind=kind,
+            delta=delta,
+            policy=policy,
+            config_hash=cfg,
         )
-    for i in range(n_bg):
-        rows.append(
-            dict(
-                dataset="d",
-                episode=i,
-                step=0,
-                region="wall",
-                kind="background",
-                delta=0.01 * (i + 1),
-                policy=policy,
-                config_hash=cfg,
-            )
-        )
-    return rows
+        for region, kind, delta, ep in spec
+    ]
 
 
 def test_calibrate_groups_by_kind_and_needs_labels():
