@@ -75,7 +75,9 @@ def test_search_stops_after_max_rounds_and_says_so(key, on_failure):
     # x follows the texture (std) of the quadrant: noise on any flat colour moves it by
     # about gain * 0.075 >> tau, so no colour can pass.
     policy = CountingPolicy(BoxStatisticPolicy("top_left", statistic="std", gain=1.0), host=False)
-    search = BACKGROUND_EDITORS.create("neutral_search", num_candidates=4, max_rounds=3, on_failure=on_failure)
+    search = BACKGROUND_EDITORS.create(
+        "neutral_search", num_candidates=4, max_rounds=3, on_failure=on_failure
+    )
     out, info = search(key, policy, img, mask, INSTR, tau=0.001, probe=PROBE)
     jax.effects_barrier()
     assert info["rounds"] == 3 and info["candidates"] == 12 and policy.batches == [8, 8, 8]

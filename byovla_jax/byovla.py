@@ -1,0 +1,398 @@
+"""Algorithm 1 (BYOVLA) as a policy that wraps another policy.
+
+Per frame:
+
+    localizer.localize(image)                 -> regions (task-irrelevant; names + masks)
+    selector(key, policy, image, regions)     -> which regions to edit   [probe frames only]
+        "probe": the visual sensitivity probe, Delta >= tau             (BYOVLA)
+        "all":   every irrelevant region                                 (BYOVLA\\Sens)
+    object_editor(image, union of selected object masks)                 (inpainting)
+    background_editor(key, policy, image, mask, tau=...)                 (neutral colour search)
+    policy.sample_actions(edited image)
+
+The probe runs on the first frame of an episode (``probe_every=None``) or every N frames.
+Between probes the decisions are cached by region name (and kind) and re-applied to each new
+frame with that frame's masks from the localizer: selected objects are inpainted again,
+selected backgrounds are painted the colour found at the probe. A region that was not
+present at the last probe is left alone until the next one. Several regions with the same
+name get unique names in order of appearance ("cup", "cup#2").
+
+Safe fallback: invalid input (not a uint8 [H, W, 3] image) raises ValueError. A failure
+inside a stage (localizer, probe, editor) or a non-finite Delta does not stop the robot:
+the affected regions stay unedited and the report says why (``fallback_on_error=False``
+re-raises instead).
+
+Keys: ``edit`` splits its key into ``k_select`` (probe) and ``k_background`` (colour
+search, one ``fold_in`` per region); ``act`` splits into ``k_edit`` and ``k_act``. With
+``fold_in_step=True`` the key is first folded with the frame index, so a caller may pass
+one episode key for every frame.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import numpy as np
+
+from byovla_jax.editors.base import OBJECT_EDITORS, ObjectEditor
+from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig, fill_colour
+from byovla_jax.localize.base import Localizer, check_regions
+from byovla_jax.policies.base import Policy, check_images, check_num_samples
+from byovla_jax.probe import ProbeConfig, run_probe
+from byovla_jax.registry import Registry
+from byovla_jax.types import ProbeReport, Region, RegionResult
+
+
+@dataclasses.dataclass(frozen=True)
+class ByovlaConfig:
+    """Settings of Algorithm 1.
+
+    Attributes:
+      tau_object, tau_background: sensitivity thresholds (metres; paper: 2 mm and 1 mm).
+      selector: name in ``SELECTORS`` ("probe" = BYOVLA, "all" = BYOVLA\\Sens, ...).
+      probe_every: None probes once per episode (first frame); N probes every N frames.
+      probe: the sensitivity probe's settings (K, weights, perturbations, buckets).
+      recolor: the background colour search's settings (used by the default editor).
+      object_editor_options: keyword arguments for an object editor chosen by name.
+      fold_in_step: fold the frame index into the key of every frame.
+      fallback_on_error: on a failure inside a stage, act on the unedited regions and say
+        why (True), or re-raise (False).
+    """
+
+    tau_object: float = 0.002
+    tau_background: float = 0.001
+    selector: str = "probe"
+    probe_every: int | None = None
+    probe: ProbeConfig = ProbeConfig()
+    recolor: RecolorConfig = RecolorConfig()
+    object_editor_options: tuple[tuple[str, Any], ...] = ()
+    fold_in_step: bool = False
+    fallback_on_error: bool = True
+
+    def __post_init__(self):
+        if not (self.tau_object >= 0 and self.tau_background >= 0):
+            raise ValueError(
+                f"thresholds must be >= 0, got {self.tau_object}, {self.tau_background}"
+            )
+        if self.probe_every is not None and (
+            isinstance(self.probe_every, bool) or self.probe_every < 1
+        ):
+            raise ValueError(f"probe_every must be None or >= 1, got {self.probe_every!r}")
+
+    def tau(self, kind: str) -> float:
+        return self.tau_object if kind == "object" else self.tau_background
+
+
+Selector = Callable[
+    [jax.Array, Policy, np.ndarray, list[Region], str, ByovlaConfig], list[RegionResult]
+]
+SELECTORS: Registry[list[RegionResult]] = Registry("selector")
+
+
+@SELECTORS.register("probe")
+def probe_selector(
+    key, policy, image, regions, instruction, config: ByovlaConfig
+) -> list[RegionResult]:
+    """BYOVLA: edit the regions whose Delta (Eq. 1, one batched probe) reaches tau."""
+    result = run_probe(policy, key, image, regions, instruction, config.probe)
+    out = []
+    for region, delta in zip(regions, result.deltas.tolist(), strict=True):
+        tau = config.tau(region.kind)
+        extra = {"batch_rows": result.batch_rows, "jitted": result.jitted}
+        if not np.isfinite(delta):
+            why = "the policy returned non-finite actions during the probe; not edited"
+            out.append(RegionResult(region.name, region.kind, None, tau, False, False, why, extra))
+            continue
+        sensitive = delta >= tau
+        why = f"Delta {delta:.3g} {'>=' if sensitive else '<'} tau {tau:g}"
+        out.append(RegionResult(region.name, region.kind, delta, tau, sensitive, False, why, extra))
+    return out
+
+
+@SELECTORS.register("all")
+def all_selector(
+    key, policy, image, regions, instruction, config: ByovlaConfig
+) -> list[RegionResult]:
+    """BYOVLA\\Sens: edit every task-irrelevant region, no probe."""
+    del key, policy, image, instruction
+    why = "selector 'all' edits every task-irrelevant region"
+    return [
+        RegionResult(r.name, r.kind, None, config.tau(r.kind), True, False, why) for r in regions
+    ]
+
+
+def unique_names(regions: Sequence[Region]) -> list[Region]:
+    """Renames repeated names in order ("cup", "cup#2", ...), so each region keeps its decision."""
+    seen: collections.Counter[tuple[str, str]] = collections.Counter()
+    out = []
+    for r in regions:
+        seen[(r.name, r.kind)] += 1
+        n = seen[(r.name, r.kind)]
+        out.append(r if n == 1 else Region(f"{r.name}#{n}", r.kind, r.mask))
+    return out
+
+
+@dataclasses.dataclass
+class _Decision:
+    result: RegionResult  # as decided at the probe
+    step: int
+    colour: list[int] | None = None  # background colour found by the search
+
+
+class Byovla(Policy):
+    """Algorithm 1 around ``policy``; see the module docstring.
+
+    Args:
+      policy: the VLA (any ``Policy``).
+      localizer: finds task-irrelevant regions per frame.
+      object_editor: an ``ObjectEditor`` or a name in ``OBJECT_EDITORS``.
+      background_editor: a callable ``(key, policy, image, mask, instruction, *, tau, probe)
+        -> (image, info)`` or a name in ``BACKGROUND_EDITORS`` (built with ``config.recolor``).
+      config: ``ByovlaConfig``.
+    """
+
+    def __init__(
+        self,
+        policy: Policy,
+        localizer: Localizer,
+        object_editor: ObjectEditor | str = "opencv_telea",
+        background_editor: Callable[..., tuple[np.ndarray, dict]] | str = "neutral_search",
+        config: ByovlaConfig = ByovlaConfig(),
+    ):
+        if not isinstance(policy, Policy):
+            raise ValueError(f"policy must be a Policy, got {type(policy).__name__}")
+        self.policy, self.localizer, self.config = policy, localizer, config
+        if isinstance(object_editor, str):
+            object_editor = OBJECT_EDITORS.create(
+                object_editor, **dict(config.object_editor_options)
+            )
+        if isinstance(background_editor, str):
+            background_editor = BACKGROUND_EDITORS.create(
+                background_editor, **dataclasses.asdict(config.recolor)
+            )
+        self.object_editor, self.background_editor = object_editor, background_editor
+        self.selector: Selector = SELECTORS.get(config.selector)
+        self.deterministic = policy.deterministic
+        self.last_reports: list[ProbeReport] = []
+        self.reset()
+
+    # ------------------------------------------------------------------ episode state
+
+    def reset(self) -> None:
+        self._step = 0
+        self._decisions: dict[tuple[str, str], _Decision] = {}
+        self._probed_at: int | None = None
+        self.localizer.reset()
+        self.policy.reset()
+
+    @property
+    def step(self) -> int:
+        return self._step
+
+    def _probe_due(self) -> bool:
+        if self._probed_at is None:
+            return True
+        every = self.config.probe_every
+        return every is not None and self._step - self._probed_at >= every
+
+    # ------------------------------------------------------------------ public API
+
+    def edit(self, key: jax.Array, image, instruction: str) -> tuple[np.ndarray, ProbeReport]:
+        """rho(o_t): the edited frame and the report of this frame (advances the frame index)."""
+        image = np.asarray(check_images(image, name="image", batched=False))
+        edited, report = self._edit(key, image, instruction, allow_probe=True)
+        self._step += 1
+        return edited, report
+
+    def act(
+        self, key: jax.Array, image, instruction: str, num_samples: int = 1
+    ) -> tuple[np.ndarray, np.ndarray, ProbeReport]:
+        """Edits the frame, then samples f32[K, T, A] actions from the policy on the edit."""
+        num_samples = check_num_samples(num_samples)
+        k_edit, k_act = jax.random.split(key)
+        edited, report = self.edit(k_edit, image, instruction)
+        actions = np.asarray(
+            self.policy.sample_actions(k_act, edited[None], instruction, num_samples)
+        )[0]
+        if not np.all(np.isfinite(actions)):
+            report.notes.append("the policy returned non-finite actions on the edited image")
+        return actions, edited, report
+
+    def sample_actions(self, key, images, instruction, num_samples):
+        """Policy contract: the B rows are frames of the current step of one episode.
+
+        A due probe runs on row 0; every row is edited with the resulting decisions (its own
+        masks from the localizer); then ONE policy call on the B edited frames. Reports are
+        in ``last_reports``.
+        """
+        images = np.asarray(check_images(images))
+        num_samples = check_num_samples(num_samples)
+        k_edit, k_act = jax.random.split(key)
+        edited, reports = [], []
+        for b, frame in enumerate(images):
+            out, report = self._edit(
+                jax.random.fold_in(k_edit, b), frame, instruction, allow_probe=b == 0
+            )
+            edited.append(out)
+            reports.append(report)
+        self._step += 1
+        self.last_reports = reports
+        return self.policy.sample_actions(k_act, np.stack(edited), instruction, num_samples)
+
+    # ------------------------------------------------------------------ one frame
+
+    def _fail(self, report: ProbeReport, stage: str, err: Exception) -> None:
+        if not self.config.fallback_on_error:
+            raise err
+        report.notes.append(
+            f"{stage} failed ({type(err).__name__}: {err}); acting on the unedited regions"
+        )
+
+    def _edit(
+        self, key, image: np.ndarray, instruction: str, allow_probe: bool
+    ) -> tuple[np.ndarray, ProbeReport]:
+        cfg = self.config
+        if cfg.fold_in_step:
+            key = jax.random.fold_in(key, self._step)
+        k_select, k_background = jax.random.split(key)
+        report = ProbeReport(step=self._step, probed=False)
+        try:
+            regions = unique_names(
+                check_regions(self.localizer.localize(image, instruction), image.shape)
+            )
+        except Exception as err:  # noqa: BLE001 - documented robot fallback
+            self._fail(report, "localizer", err)
+            return image.copy(), report
+        if not regions:
+            report.notes.append("no task-irrelevant regions found; nothing to edit")
+        present = [r for r in regions if r.area > 0]
+        results: dict[str, RegionResult] = {}
+        for r in regions:
+            if r.area == 0:
+                results[r.name] = RegionResult(
+                    r.name,
+                    r.kind,
+                    None,
+                    cfg.tau(r.kind),
+                    False,
+                    False,
+                    "mask is empty in this frame; nothing to perturb or edit",
+                )
+        probing = allow_probe and self._probe_due() and bool(present)
+        if probing:
+            report.probed = True
+            try:
+                chosen = self.selector(k_select, self.policy, image, present, instruction, cfg)
+                if len(chosen) != len(present):
+                    raise ValueError(
+                        f"selector returned {len(chosen)} results for {len(present)} regions"
+                    )
+            except Exception as err:  # noqa: BLE001 - documented robot fallback
+                self._fail(report, f"selector {cfg.selector!r}", err)
+                chosen = [
+                    RegionResult(
+                        r.name,
+                        r.kind,
+                        None,
+                        cfg.tau(r.kind),
+                        False,
+                        False,
+                        "not edited: the selector failed (see notes)",
+                    )
+                    for r in present
+                ]
+            else:
+                self._decisions = {
+                    (r.name, r.kind): _Decision(c, self._step)
+                    for r, c in zip(present, chosen, strict=True)
+                }
+                self._probed_at = self._step
+            for r, c in zip(present, chosen, strict=True):
+                results[r.name] = dataclasses.replace(
+                    c, name=r.name, kind=r.kind, extra=dict(c.extra)
+                )
+        else:
+            for r in present:
+                d = self._decisions.get((r.name, r.kind))
+                if d is None:
+                    last = (
+                        "no probe yet"
+                        if self._probed_at is None
+                        else f"the last probe, step {self._probed_at}"
+                    )
+                    results[r.name] = RegionResult(
+                        r.name,
+                        r.kind,
+                        None,
+                        cfg.tau(r.kind),
+                        False,
+                        False,
+                        f"not present at {last}; not edited until the next probe",
+                    )
+                else:
+                    results[r.name] = dataclasses.replace(
+                        d.result,
+                        edited=False,
+                        why=f"{d.result.why} (decided at step {d.step})",
+                        extra={**d.result.extra, "decided_at": d.step},
+                    )
+        edited = self._apply(k_background, image, present, results, probing, report, instruction)
+        report.regions = [results[r.name] for r in regions]
+        return edited, report
+
+    def _apply(self, key, image, present, results, probing, report, instruction) -> np.ndarray:
+        """Inpaints the selected objects (one call, union mask), then recolours backgrounds."""
+        edited = image
+        objects = [r for r in present if r.kind == "object" and results[r.name].sensitive]
+        if objects:
+            union = np.logical_or.reduce([r.mask for r in objects])
+            try:
+                edited = np.asarray(
+                    check_images(self.object_editor(edited, union), name="edited", batched=False)
+                )
+            except Exception as err:  # noqa: BLE001 - documented robot fallback
+                self._fail(report, "object editor", err)
+                for r in objects:
+                    results[r.name].why += "; not edited: the object editor failed (see notes)"
+            else:
+                for r in objects:
+                    results[r.name].edited = True
+        for i, r in enumerate(
+            x for x in present if x.kind == "background" and results[x.name].sensitive
+        ):
+            res, decision = results[r.name], self._decisions.get((r.name, r.kind))
+            if not probing and decision is not None and decision.colour is not None:
+                edited = fill_colour(edited, r.mask, decision.colour)
+                res.edited = True
+                res.why += f"; painted the colour {decision.colour} found at step {decision.step}"
+                continue
+            if not probing:  # the search found no colour at the probe: leave it
+                res.why += "; no colour was found at the probe, not edited"
+                continue
+            try:
+                out, info = self.background_editor(
+                    jax.random.fold_in(key, i),
+                    self.policy,
+                    edited,
+                    r.mask,
+                    instruction,
+                    tau=self.config.tau(r.kind),
+                    probe=self.config.probe,
+                )
+            except Exception as err:  # noqa: BLE001 - documented robot fallback
+                self._fail(report, "background editor", err)
+                res.why += "; not edited: the background editor failed (see notes)"
+                continue
+            edited = np.asarray(check_images(out, name="recoloured", batched=False))
+            res.edited = bool(info.get("edited", True))
+            res.why += f"; {info.get('why', 'recoloured')}"
+            res.extra["recolor"] = info
+            if info.get("outcome") not in ("passed", None):
+                report.notes.append(f"background {r.name!r}: {info['why']}")
+            if decision is not None:
+                decision.colour = info.get("colour") if res.edited else None
+        return edited

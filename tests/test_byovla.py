@@ -1,0 +1,204 @@
+import dataclasses
+
+import jax
+import numpy as np
+import pytest
+from scene_utils import CountingPolicy, scene_regions, textured_image
+
+from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+from byovla_jax.editors.inpaint import dilate
+from byovla_jax.editors.recolor import RecolorConfig
+from byovla_jax.localize import FixedLocalizer
+from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.probe import ProbeConfig
+from byovla_jax.types import Region
+
+INSTR = "put the carrot on the plate"
+# x follows the mean colour of the top-left quadrant. The two regions touching it are
+# sensitive: the textured cup under blur, and the dark tiles under noise (clipping at 0 lifts
+# their mean), while noise on a flat neutral colour mostly cancels in the mean, so the colour
+# search passes quickly. (Checked over 20 keys: tiles Delta >= 1.6 tau; ~23% of colours pass.)
+POLICY = BoxStatisticPolicy("top_left", gain=3.0, noise_std=0.01)
+CONFIG = ByovlaConfig(
+    probe=ProbeConfig(num_samples=2),
+    recolor=RecolorConfig(num_candidates=8, max_rounds=3),
+    object_editor_options=(("dilation", 2),),
+)
+TOUCHING = {"cup", "tiles"}
+
+
+def make(policy=POLICY, regions=None, **overrides):
+    cfg = dataclasses.replace(CONFIG, **overrides)
+    return Byovla(
+        policy, FixedLocalizer(scene_regions() if regions is None else regions), config=cfg
+    )
+
+
+def scene_image(seed=0):
+    img = textured_image(seed)
+    tiles = scene_regions()[2].mask
+    img[tiles] //= 8  # dark tiles
+    return img
+
+
+def by_name(report):
+    return {r.name: r for r in report.regions}
+
+
+def test_only_sensitive_irrelevant_regions_are_edited(key):
+    img = scene_image()
+    edited, report = make().edit(key, img, INSTR)
+    res = by_name(report)
+    assert report.probed and report.step == 0
+    for r in report.regions:
+        assert r.sensitive == (r.delta >= r.tau) and r.edited == r.sensitive, r
+    assert set(report.edited_names) == TOUCHING
+    for name in ("towel", "wall", "spoon"):
+        assert res[name].delta == 0.0
+    # Pixels change only inside the edited regions (objects: their dilated mask).
+    masks = {r.name: r.mask for r in scene_regions()}
+    touched = dilate(masks["cup"], 2) | masks["tiles"]
+    np.testing.assert_array_equal(edited[~touched], img[~touched])
+    assert res["tiles"].extra["recolor"]["outcome"] == "passed"
+    colour = res["tiles"].extra["recolor"]["colour"]
+    np.testing.assert_array_equal(
+        edited[masks["tiles"]], np.broadcast_to(colour, (masks["tiles"].sum(), 3))
+    )
+    assert '"edited": true' in report.to_json()
+
+
+def test_all_selector_edits_every_region(key):
+    img = scene_image()
+    edited, report = make(selector="all").edit(key, img, INSTR)
+    assert set(report.edited_names) == {r.name for r in scene_regions()}
+    assert all(r.delta is None for r in report.regions)
+    for r in scene_regions():
+        assert (edited[r.mask] != img[r.mask]).any(), r.name
+
+
+class ShiftingLocalizer:
+    """The scene's regions, moved right by one pixel per frame (a camera that pans)."""
+
+    def __init__(self):
+        self.frame = 0
+
+    def localize(self, image, instruction):
+        regions = [
+            Region(r.name, r.kind, np.roll(r.mask, self.frame, axis=1)) for r in scene_regions()
+        ]
+        self.frame += 1
+        return regions
+
+    def reset(self):
+        self.frame = 0
+
+
+def test_decisions_are_cached_and_reapplied_with_each_frames_masks(key):
+    counting = CountingPolicy(POLICY, host=True)
+    byovla = Byovla(counting, ShiftingLocalizer(), config=CONFIG)
+    img = scene_image()
+    _, first = byovla.edit(jax.random.fold_in(key, 0), img, INSTR)
+    calls_after_probe = len(counting.batches)
+    edited, second = byovla.edit(jax.random.fold_in(key, 1), img, INSTR)
+    assert first.probed and not second.probed and second.step == 1
+    assert len(counting.batches) == calls_after_probe  # no policy call without a probe
+    assert set(second.edited_names) == TOUCHING
+    tiles_now = np.roll(scene_regions()[2].mask, 1, axis=1)
+    colour = by_name(first)["tiles"].extra["recolor"]["colour"]
+    np.testing.assert_array_equal(edited[tiles_now], np.broadcast_to(colour, (tiles_now.sum(), 3)))
+    assert "decided at step 0" in by_name(second)["cup"].why
+
+
+def test_probe_every_n_frames_and_reset(key):
+    byovla = make(probe_every=2)
+    img = scene_image()
+    probed = [byovla.edit(jax.random.fold_in(key, i), img, INSTR)[1].probed for i in range(5)]
+    assert probed == [True, False, True, False, True]
+    once = make()
+    assert [once.edit(key, img, INSTR)[1].probed for _ in range(3)] == [True, False, False]
+    once.reset()
+    assert once.step == 0 and once.edit(key, img, INSTR)[1].probed
+
+
+def test_background_search_failure_is_reported_and_left_unedited(key):
+    # x follows the texture of the quadrant: noise on any flat colour moves it far above tau.
+    policy = BoxStatisticPolicy("top_left", statistic="std", gain=1.0)
+    recolor = RecolorConfig(num_candidates=3, max_rounds=2, on_failure="leave")
+    img = scene_image()
+    edited, report = make(policy, recolor=recolor).edit(key, img, INSTR)
+    tiles = by_name(report)["tiles"]
+    assert tiles.sensitive and not tiles.edited
+    assert (
+        tiles.extra["recolor"]["outcome"] == "left_unedited"
+        and tiles.extra["recolor"]["rounds"] == 2
+    )
+    assert any("no colour of 6 tried in 2 rounds" in n for n in report.notes)
+    mask = scene_regions()[2].mask
+    np.testing.assert_array_equal(edited[mask], img[mask])
+
+
+def test_act_returns_actions_on_the_edited_frame(key):
+    byovla = make()
+    actions, edited, report = byovla.act(key, scene_image(), INSTR, num_samples=3)
+    assert actions.shape == (3, 4, 7) and np.isfinite(actions).all()
+    assert edited.shape == (29, 35, 3) and report.edited_names
+
+
+def test_sample_actions_is_a_policy_over_a_batch_of_frames(key):
+    byovla = make()
+    frames = np.stack([scene_image(0), scene_image(1), scene_image(2)])
+    out = np.asarray(byovla.sample_actions(key, frames, INSTR, 2))
+    assert out.shape == (3, 2, 4, 7)
+    assert [r.probed for r in byovla.last_reports] == [True, False, False]
+    assert all(set(r.edited_names) == TOUCHING for r in byovla.last_reports)
+
+
+def test_bad_input_errors_and_no_edit_reports(key):
+    img = scene_image()
+    byovla = make()
+    with pytest.raises(ValueError, match="uint8"):
+        byovla.edit(key, img.astype(np.float32), INSTR)
+    with pytest.raises(ValueError, match="channels"):
+        byovla.edit(key, np.zeros((29, 35, 4), np.uint8), INSTR)
+    with pytest.raises(ValueError, match="shape"):
+        byovla.edit(key, img[..., 0], INSTR)
+    with pytest.raises(KeyError, match="did you mean 'probe'"):
+        make(selector="prob")
+
+    # Masks of another size: the localizer's error becomes a no-edit report.
+    edited, report = make().edit(key, img[:20], INSTR)
+    assert not report.regions and "does not match" in report.notes[0]
+    np.testing.assert_array_equal(edited, img[:20])
+    with pytest.raises(ValueError, match="does not match"):
+        make(fallback_on_error=False).edit(key, img[:20], INSTR)
+
+    edited, report = make(regions=[]).edit(key, img, INSTR)
+    assert "no task-irrelevant regions" in report.notes[0] and not report.probed
+    np.testing.assert_array_equal(edited, img)
+
+    regions = [Region("ghost", "object", np.zeros((29, 35), bool))] + scene_regions()[:1]
+    _, report = make(regions=regions).edit(key, img, INSTR)
+    assert "mask is empty" in by_name(report)["ghost"].why and report.edited_names == ["cup"]
+
+
+def test_nan_actions_lead_to_no_edit_with_the_reason(key):
+    byovla = make(BoxStatisticPolicy("top_left", gain=float("nan")))
+    img = scene_image()
+    actions, edited, report = byovla.act(key, img, INSTR, num_samples=2)
+    np.testing.assert_array_equal(edited, img)
+    assert not report.edited_names
+    assert all("non-finite" in r.why for r in report.regions)
+    assert any("non-finite actions on the edited image" in n for n in report.notes)
+    assert np.isnan(actions[..., 0]).all()  # gain NaN poisons x only
+
+
+def test_repeated_names_get_their_own_decisions(key):
+    cup = scene_regions()[0]
+    far_cup = Region("cup", "object", scene_regions()[1].mask)  # a second cup, bottom right
+    _, report = make(regions=[cup, far_cup]).edit(key, scene_image(), INSTR)
+    res = by_name(report)
+    assert set(res) == {"cup", "cup#2"} and res["cup"].edited and not res["cup#2"].edited
+
+
+def test_selectors_registry_has_probe_and_all():
+    assert {"probe", "all"} <= set(SELECTORS.names())
