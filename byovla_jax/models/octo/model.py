@@ -1,0 +1,690 @@
+"""``OctoModel``: a loaded (or freshly built) Octo with pure, jitted entry points.
+
+    model = load_octo("/path/to/octo-base-1.5")          # or "hf://rail-berkeley/octo-base-1.5"
+    groups = model.run_transformer(observations, tasks, timestep_pad_mask)
+    groups["readout_action"].tokens                       # [B, W, 1, d]
+    actions = model.sample_actions(observations, tasks, rng=key, sample_shape=(5,),
+                                   unnormalization_statistics=model.dataset_statistics[
+                                       "bridge_dataset"]["action"])   # [5, B, 4, 7]
+
+Noise for sampling is explicit (``noise=(noise_init, noise_steps)``, Octo's layout
+[*S, B, W, H*A] and [steps, *S, B, W, H*A]) or drawn from ``rng`` exactly as Octo does
+(``octo_noise``; bit-identical to the reference inside ``jax.threefry_partitionable(False)``,
+because JAX >= 0.5 changed the default bits a key produces). ``shared_noise`` draws common
+random numbers: one draw per sample, shared by every batch row.
+
+Attention weights (GradCAM): ``attention_weights(...)`` returns f32[B, H, N, N] per chosen
+layer (``encoderblock_<k>``); ``attention_perturbations(...)`` gives a zero tree to pass as
+the ``perturbations`` collection of ``module.apply`` so that ``jax.grad`` with respect to it
+is d(target)/d(attention weights). ``token_layout`` gives each group's index ranges in N.
+
+Training: ``diffusion_loss(params, key, observations, tasks, actions, ...)`` is Octo's
+eps-prediction loss (actions already normalised); ``OctoModel.from_config`` builds a model
+and ``save_octo``/``model.save`` write a directory that ``load_octo`` reads.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import functools
+import json
+import pathlib
+import shutil
+from typing import Any
+
+import flax.serialization
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from byovla_jax.models.octo import checkpoint as ckpt
+from byovla_jax.models.octo.configs import (
+    RELEASED_IMAGE_SIZES,
+    T5_BASE,
+    OctoConfig,
+    get_config,
+)
+from byovla_jax.models.octo.octo_module import OctoModule
+from byovla_jax.models.octo.text import TextProcessor, make_text_processor
+from byovla_jax.models.octo.tokenizers import TokenGroup
+
+NORMALIZATION_TYPES = ("normal", "bounds")
+
+
+# --------------------------------------------------------------------------------------
+# Noise
+
+
+def octo_noise(rng: jax.Array, shape: tuple[int, ...], steps: int) -> tuple[jax.Array, jax.Array]:
+    """Octo's draws from one key: ``rng, k = split(rng)`` before the initial draw and before
+    each of the ``steps`` updates. Returns (noise_init ``shape``, noise_steps [steps, *shape])."""
+    rng, key = jax.random.split(rng)
+    init = jax.random.normal(key, shape)
+
+    def body(r, _):
+        r, k = jax.random.split(r)
+        return r, jax.random.normal(k, shape)
+
+    _, zs = jax.lax.scan(body, rng, None, length=steps)
+    return init, zs
+
+
+def shared_noise(
+    key: jax.Array, num_samples: int, batch: int, window: int, flat: int, steps: int
+) -> tuple[jax.Array, jax.Array]:
+    """Common random numbers: sample k's noise (from ``fold_in(key, k)``) is the same for every
+    batch row and does not depend on ``num_samples`` or ``batch``.
+
+    Returns (noise_init [K, B, W, flat], noise_steps [steps, K, B, W, flat]).
+    """
+
+    def one(k):
+        z = jax.random.normal(jax.random.fold_in(key, k), (steps + 1, window, flat))
+        return z
+
+    z = jax.vmap(one)(jnp.arange(num_samples))  # [K, steps+1, W, flat]
+    z = jnp.broadcast_to(z[:, :, None], (num_samples, steps + 1, batch, window, flat))
+    return z[:, 0], jnp.moveaxis(z[:, 1:], 1, 0)
+
+
+# --------------------------------------------------------------------------------------
+# Statistics
+
+
+def action_statistics(dataset_statistics: dict, dataset: str) -> dict:
+    """``dataset_statistics[dataset]["action"]``; unknown name -> error listing the known ones."""
+    if dataset not in dataset_statistics:
+        raise KeyError(
+            f"unknown dataset {dataset!r} for un-normalisation; this checkpoint has "
+            f"statistics for {sorted(dataset_statistics)}"
+        )
+    stats = dataset_statistics[dataset]
+    if "action" not in stats:
+        raise KeyError(
+            f"dataset_statistics[{dataset!r}] has no 'action' entry (keys: {sorted(stats)})"
+        )
+    return stats["action"]
+
+
+def unnormalize(actions: jax.Array, stats: dict, normalization_type: str = "normal") -> jax.Array:
+    """Octo's un-normalisation on the masked dims; cut to ``len(mask)`` (spec §4.4)."""
+    need = ("mean", "std") if normalization_type == "normal" else ("p01", "p99")
+    if normalization_type not in NORMALIZATION_TYPES:
+        raise ValueError(
+            f"normalization_type must be one of {NORMALIZATION_TYPES}, got {normalization_type!r}"
+        )
+    missing = [k for k in need if k not in stats]
+    if missing:
+        raise KeyError(f"action statistics lack {missing} (have {sorted(stats)})")
+    ref = np.asarray(stats[need[0]])
+    mask = jnp.asarray(stats.get("mask", np.ones(ref.shape, bool))).astype(bool)
+    actions = actions[..., : mask.shape[0]]
+    if normalization_type == "normal":
+        out = actions * jnp.asarray(stats["std"], jnp.float32) + jnp.asarray(
+            stats["mean"], jnp.float32
+        )
+    else:
+        lo, hi = jnp.asarray(stats["p01"], jnp.float32), jnp.asarray(stats["p99"], jnp.float32)
+        out = (actions + 1) * (hi - lo) / 2 + lo
+    return jnp.where(mask, out, actions)
+
+
+# --------------------------------------------------------------------------------------
+# Input checks
+
+
+def check_inputs(
+    observations: dict, tasks: dict, timestep_pad_mask, example_batch: dict, max_horizon: int
+) -> None:
+    """Raises ValueError for inputs that do not fit the model (shapes from the example batch)."""
+    if not isinstance(observations, dict) or not isinstance(tasks, dict):
+        raise ValueError("observations and tasks must be dicts with Octo's keys")
+    ex_obs, ex_task = example_batch["observation"], example_batch["task"]
+    tpm = np.shape(timestep_pad_mask)
+    if len(tpm) != 2:
+        raise ValueError(f"timestep_pad_mask must be [B, W], got shape {tpm}")
+    if tpm[1] > max_horizon:
+        raise ValueError(f"window {tpm[1]} exceeds max_horizon {max_horizon}")
+    if not any(k.startswith("image_") for k in observations):
+        raise ValueError(f"observations hold no image (keys: {sorted(observations)})")
+    for k, v in observations.items():
+        if not k.startswith("image_"):
+            continue
+        if k not in ex_obs:
+            raise ValueError(
+                f"observation key {k!r} is unknown to this model (has {sorted(ex_obs)})"
+            )
+        want = tuple(ex_obs[k].shape[2:])
+        if tuple(np.shape(v)[:2]) != tpm or tuple(np.shape(v)[2:]) != want:
+            raise ValueError(
+                f"observations[{k!r}] must have shape [B, W, *{want}] with [B, W] = {tpm}, "
+                f"got {tuple(np.shape(v))}"
+            )
+        if np.dtype(v.dtype) != np.uint8:
+            raise ValueError(
+                f"observations[{k!r}] must be uint8 RGB, got dtype {np.dtype(v.dtype)}"
+            )
+    for k, v in tasks.items():
+        if k in ("pad_mask_dict", "language_instruction") or k not in ex_task:
+            continue
+        want = tuple(ex_task[k].shape[1:])
+        if tuple(np.shape(v)[1:]) != want:
+            raise ValueError(f"tasks[{k!r}] must have shape [B, *{want}], got {tuple(np.shape(v))}")
+    lang = tasks.get("language_instruction")
+    if isinstance(lang, dict):
+        ex = ex_task.get("language_instruction", {})
+        for kk in ("input_ids", "attention_mask"):
+            if kk not in lang:
+                raise ValueError(f"tasks['language_instruction'] lacks {kk!r}")
+            if "input_ids" in ex and np.shape(lang[kk])[1:] != tuple(ex["input_ids"].shape[1:]):
+                raise ValueError(
+                    f"tasks['language_instruction'][{kk!r}] must be [B, "
+                    f"{ex['input_ids'].shape[1]}], got {np.shape(lang[kk])}"
+                )
+
+
+# --------------------------------------------------------------------------------------
+# Model
+
+
+def _init_args(example_batch):
+    obs = example_batch["observation"]
+    return obs, example_batch["task"], obs["timestep_pad_mask"]
+
+
+def make_example_batch(
+    config: OctoConfig,
+    image_sizes: dict[str, int] | None = None,
+    window: int = 2,
+    text_length: int = 16,
+) -> dict:
+    """A zero example batch (batch size 1) for a config: image keys from its tokenizers."""
+    sizes = dict(RELEASED_IMAGE_SIZES)
+    sizes.update(image_sizes or {})
+    obs, task = {"pad_mask_dict": {}}, {"pad_mask_dict": {}}
+    for t in config.observation_tokenizers:
+        for k in t.obs_stack_keys:
+            s = sizes.get(k, 256)
+            obs[k] = np.zeros((1, window, s, s, 3), np.uint8)
+            obs["pad_mask_dict"][k] = np.ones((1, window), bool)
+            task[k] = np.zeros((1, s, s, 3), np.uint8)
+            task["pad_mask_dict"][k] = np.ones((1,), bool)
+    obs["timestep_pad_mask"] = np.ones((1, window), bool)
+    if config.task_tokenizers:
+        task["language_instruction"] = {
+            "input_ids": np.zeros((1, text_length), np.int32),
+            "attention_mask": np.ones((1, text_length), np.int32),
+        }
+        task["pad_mask_dict"]["language_instruction"] = np.ones((1,), bool)
+    a = config.head
+    return {
+        "observation": obs,
+        "task": task,
+        "action": np.zeros((1, window, a.action_horizon, a.action_dim), np.float32),
+        "action_pad_mask": np.ones((1, window, a.action_horizon, a.action_dim), bool),
+    }
+
+
+def abstract_params(name: str | OctoConfig, example_batch: dict | None = None) -> dict:
+    """The abstract parameter tree (``jax.eval_shape`` of init, no memory) of a named config
+    ("octo-small-1.5", "octo-base-1.5", "octo-base", ...) on the released input shapes."""
+    config = get_config(name) if isinstance(name, str) else name
+    eb = example_batch or make_example_batch(config)
+    module = OctoModule(config)
+    return jax.eval_shape(
+        functools.partial(module.init, train=False), jax.random.PRNGKey(0), *_init_args(eb)
+    )["params"]
+
+
+def _np_tree(tree):
+    return jax.tree.map(np.asarray, tree)
+
+
+class OctoModel:
+    """An Octo module with its params, config, example batch and dataset statistics."""
+
+    def __init__(
+        self,
+        module: OctoModule,
+        params: dict,
+        config: dict,
+        example_batch: dict,
+        dataset_statistics: dict | None = None,
+        text_processor: TextProcessor | None = None,
+        directory: pathlib.Path | None = None,
+    ):
+        self.module = module
+        self.params = params
+        self.config = config
+        self.example_batch = example_batch
+        self.dataset_statistics = dataset_statistics or {}
+        self.text_processor = text_processor
+        self.directory = directory
+        m = module
+        self._run = jax.jit(
+            lambda p, o, t, pad: m.apply(
+                {"params": p}, o, t, pad, method=OctoModule.run_transformer
+            )
+        )
+        self._sample = jax.jit(
+            lambda p, o, t, pad, n0, ns, ed: m.apply(
+                {"params": p}, o, t, pad, n0, ns, ed, method=OctoModule.sample
+            ),
+            static_argnums=6,
+        )
+
+    # ---- construction --------------------------------------------------------------
+    @property
+    def octo_config(self) -> OctoConfig:
+        return self.module.config
+
+    @classmethod
+    def from_config(
+        cls,
+        config: dict | OctoConfig | str,
+        example_batch: dict | None,
+        key: jax.Array,
+        dataset_statistics: dict | None = None,
+        text_processor: TextProcessor | None = None,
+    ) -> OctoModel:
+        """Builds a freshly initialised model.
+
+        Args:
+          config: a full ``config.json`` dict (with "model"), a ``config["model"]`` dict, an
+            ``OctoConfig`` or a named config.
+          example_batch: fixes the input shapes (image sizes, window, text length); None
+            builds the released shapes (256/128 images, W=2, 16 tokens).
+          key: init key.
+        """
+        if isinstance(config, str):
+            config = get_config(config)
+        if isinstance(config, OctoConfig):
+            oc, full = config, {"model": config.to_model_dict(), "text_processor": None}
+        else:
+            full = copy.deepcopy(config) if "model" in config else {"model": copy.deepcopy(config)}
+            full.setdefault("text_processor", None)
+            oc = OctoConfig.from_model_dict(full["model"])
+        eb = example_batch if example_batch is not None else make_example_batch(oc)
+        module = OctoModule(oc)
+        variables = jax.jit(functools.partial(module.init, train=False))(key, *_init_args(eb))
+        return cls(
+            module, _np_tree(variables["params"]), full, eb, dataset_statistics, text_processor
+        )
+
+    # ---- tasks ---------------------------------------------------------------------
+    def create_tasks(
+        self,
+        texts: list[str] | None = None,
+        goals: dict | None = None,
+        language: dict | None = None,
+    ) -> dict:
+        """Octo's ``create_tasks``: language and/or goal-image tasks for a batch.
+
+        ``language`` may give pre-tokenized ``{input_ids, attention_mask}`` instead of texts.
+        """
+        ex = self.example_batch["task"]
+        if texts is None and goals is None and language is None:
+            raise ValueError("create_tasks needs texts, language or goals")
+        if goals is not None:
+            tasks = {k: np.asarray(v) for k, v in goals.items()}
+            pad = {k: np.ones(np.shape(v)[:1], bool) for k, v in goals.items()}
+            b = next(iter(pad.values())).shape[0]
+        else:
+            b = len(texts) if texts is not None else np.shape(language["input_ids"])[0]
+            tasks = {
+                k: np.zeros((b, *v.shape[1:]), v.dtype)
+                for k, v in ex.items()
+                if k not in ("pad_mask_dict", "language_instruction")
+            }
+            pad = {k: np.zeros((b,), bool) for k in tasks}
+        if "language_instruction" in ex:
+            if language is None:
+                if texts is None:
+                    texts = [""] * b
+                if self.text_processor is None:
+                    raise ValueError(
+                        "this model has no text processor: pass language=... (token "
+                        "ids) or build one with make_text_processor"
+                    )
+                language = self.text_processor(texts)
+            tasks["language_instruction"] = {k: np.asarray(v) for k, v in language.items()}
+            pad["language_instruction"] = np.full((b,), texts is not None or goals is None)
+            if goals is not None and texts is None:
+                pad["language_instruction"] = np.zeros((b,), bool)
+        tasks["pad_mask_dict"] = pad
+        return tasks
+
+    # ---- transformer ---------------------------------------------------------------
+    def _pad(self, observations, timestep_pad_mask):
+        if timestep_pad_mask is None:
+            if "timestep_pad_mask" not in observations:
+                raise ValueError("pass timestep_pad_mask or put it in observations")
+            timestep_pad_mask = observations["timestep_pad_mask"]
+        return jnp.asarray(timestep_pad_mask).astype(bool)
+
+    def run_transformer(
+        self,
+        observations: dict,
+        tasks: dict,
+        timestep_pad_mask=None,
+        train: bool = False,
+        params: dict | None = None,
+    ) -> dict[str, TokenGroup]:
+        """Token groups by name (``task_language``, ``obs_primary``, ..., ``readout_action``,
+        plus ``task`` and ``obs``), each with ``.tokens`` [B, (W,) n, d] and ``.mask``."""
+        if train:
+            raise ValueError("run_transformer is inference only; use diffusion_loss for training")
+        pad = self._pad(observations, timestep_pad_mask)
+        check_inputs(observations, tasks, pad, self.example_batch, self.octo_config.max_horizon)
+        return self._run(self.params if params is None else params, observations, tasks, pad)
+
+    # ---- sampling ------------------------------------------------------------------
+    def noise_shape(self, batch: int, window: int, sample_shape=()) -> tuple[int, ...]:
+        h = self.octo_config.head
+        return (*sample_shape, batch, window, h.action_dim * h.action_horizon)
+
+    def sample_actions(
+        self,
+        observations: dict,
+        tasks: dict,
+        unnormalization_statistics=None,
+        normalization_type: str = "normal",
+        timestep_pad_mask=None,
+        sample_shape: tuple[int, ...] = (),
+        rng: jax.Array | None = None,
+        noise: tuple[jax.Array, jax.Array] | None = None,
+        params: dict | None = None,
+    ) -> jax.Array:
+        """Actions [*sample_shape, B, H, A] (Octo's ``sample_actions``).
+
+        Exactly one of ``rng`` (Octo's key plumbing, see ``octo_noise``) or ``noise``
+        (``(noise_init [*S, B, W, H*A], noise_steps [steps, *S, B, W, H*A])``) is used;
+        when both are None, ``PRNGKey(0)``.
+        """
+        pad = self._pad(observations, timestep_pad_mask)
+        check_inputs(observations, tasks, pad, self.example_batch, self.octo_config.max_horizon)
+        b, w = pad.shape
+        shape = self.noise_shape(b, w, tuple(sample_shape))
+        if noise is None:
+            noise = octo_noise(
+                jax.random.PRNGKey(0) if rng is None else rng,
+                shape,
+                self.octo_config.head.diffusion_steps,
+            )
+        n0, ns = noise
+        if tuple(n0.shape) != shape:
+            raise ValueError(f"noise_init must have shape {shape}, got {tuple(n0.shape)}")
+        ed = None
+        if unnormalization_statistics is not None:
+            ref = unnormalization_statistics.get("mean", unnormalization_statistics.get("p01"))
+            ed = len(np.asarray(ref)) if ref is not None else None
+        a = self._sample(
+            self.params if params is None else params,
+            observations,
+            tasks,
+            pad,
+            jnp.asarray(n0),
+            jnp.asarray(ns),
+            ed,
+        )
+        if unnormalization_statistics is not None:
+            a = unnormalize(a, unnormalization_statistics, normalization_type)
+        return a
+
+    # ---- training ------------------------------------------------------------------
+    def diffusion_loss(
+        self,
+        params: dict,
+        key: jax.Array,
+        observations: dict,
+        tasks: dict,
+        actions: jax.Array,
+        action_pad_mask=None,
+        timestep_pad_mask=None,
+        train: bool = True,
+    ):
+        """Octo's diffusion training loss (pure in ``params``; jit/grad it).
+
+        Args:
+          params: the parameter tree.
+          key: split into diffusion-time, noise and dropout keys.
+          actions: NORMALISED actions [B, W, H, A] (normalise with the dataset statistics).
+          action_pad_mask: bool[B, W, H, A] (default all True).
+          timestep_pad_mask: bool[B, W] (default ``observations["timestep_pad_mask"]``).
+        Returns:
+          (loss, metrics): masked mean squared error between predicted and true noise,
+          times ``action_dim`` (as Octo), with ``n_diffusion_samples`` draws per example.
+        """
+        h = self.octo_config.head
+        pad = self._pad(observations, timestep_pad_mask)
+        b, w = pad.shape
+        if tuple(actions.shape) != (b, w, h.action_horizon, h.action_dim):
+            raise ValueError(
+                f"actions must be [B, W, H, A] = {(b, w, h.action_horizon, h.action_dim)}, "
+                f"got {tuple(actions.shape)}"
+            )
+        if action_pad_mask is None:
+            action_pad_mask = jnp.ones(actions.shape, bool)
+        k_time, k_noise, k_drop = jax.random.split(key, 3)
+        s = h.n_diffusion_samples
+        time = jax.random.randint(k_time, (s, b, w, 1), 0, h.diffusion_steps)
+        noise = jax.random.normal(k_noise, (s, b, w, h.action_horizon * h.action_dim))
+        return self.module.apply(
+            {"params": params},
+            observations,
+            tasks,
+            pad,
+            actions,
+            action_pad_mask,
+            time,
+            noise,
+            train,
+            method=OctoModule.loss,
+            rngs={"dropout": k_drop},
+        )
+
+    # ---- attention (GradCAM) -------------------------------------------------------
+    def attention_weights(
+        self,
+        observations: dict,
+        tasks: dict,
+        timestep_pad_mask=None,
+        layers: tuple[str, ...] | str | None = None,
+        params: dict | None = None,
+        perturbations: dict | None = None,
+    ):
+        """Attention weights {``encoderblock_<k>``: f32[B, H, N, N]} ([batch, head, query, key]).
+
+        ``layers`` selects blocks (default: all). Under jit unselected layers cost nothing
+        beyond the forward pass. Pure in ``params`` and ``perturbations`` (grad-able).
+        """
+        pad = self._pad(observations, timestep_pad_mask)
+        check_inputs(observations, tasks, pad, self.example_batch, self.octo_config.max_horizon)
+        if isinstance(layers, str):
+            layers = (layers,)
+        known = [f"encoderblock_{k}" for k in range(self.octo_config.num_layers)]
+        for lname in layers or ():
+            if lname not in known:
+                raise ValueError(f"unknown layer {lname!r}; layers are {known}")
+        variables = {"params": self.params if params is None else params}
+        if perturbations is not None:  # flax needs every layer's entry once the collection exists
+            variables["perturbations"] = _merge(
+                self._zero_perturbations(observations, tasks, pad), perturbations
+            )
+        return self._attention(variables, observations, tasks, pad, tuple(layers or known))
+
+    @functools.partial(jax.jit, static_argnums=(0, 5))
+    def _attention(self, variables, observations, tasks, pad, layers):
+        out, state = self.module.apply(
+            variables,
+            observations,
+            tasks,
+            pad,
+            method=OctoModule.run_transformer,
+            mutable=["intermediates"],
+        )
+        blocks = state["intermediates"]["octo_transformer"]["BlockTransformer_0"]["Transformer_0"]
+        return {
+            k: blocks[k]["MultiHeadDotProductAttention_0"]["attention_weights"][0] for k in layers
+        }, out
+
+    def _zero_perturbations(self, observations, tasks, pad) -> dict:
+        shapes = jax.eval_shape(
+            lambda: self.module.init(jax.random.PRNGKey(0), observations, tasks, pad)
+        )["perturbations"]
+        return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+
+    def attention_perturbations(
+        self,
+        observations: dict,
+        tasks: dict,
+        timestep_pad_mask=None,
+        layers: tuple[str, ...] | str | None = None,
+    ) -> dict:
+        """Zero ``perturbations`` tree (additive on the attention weights) for chosen layers.
+
+        Use: ``jax.grad(lambda z: target(model.attention_weights(obs, tasks, pad,
+        perturbations=z)[1]))(model.attention_perturbations(obs, tasks, pad, "encoderblock_5"))``
+        gives d(target)/d(weights) of that layer (f32[B, H, N, N] under
+        ``[...]["encoderblock_5"]["MultiHeadDotProductAttention_0"]["attention_weights"]``).
+        A direct ``module.apply`` needs the full tree (all layers): ``layers=None``.
+        """
+        pad = self._pad(observations, timestep_pad_mask)
+        if isinstance(layers, str):
+            layers = (layers,)
+        zeros = self._zero_perturbations(observations, tasks, pad)
+        blocks = zeros["octo_transformer"]["BlockTransformer_0"]["Transformer_0"]
+        if layers is not None:
+            blocks = {k: v for k, v in blocks.items() if k in layers}
+        return {"octo_transformer": {"BlockTransformer_0": {"Transformer_0": blocks}}}
+
+    def token_layout(
+        self, observations: dict, tasks: dict, timestep_pad_mask=None
+    ) -> dict[str, list[tuple[int, int]]]:
+        """Index ranges of each group in the transformer sequence: {group: [(start, end), ...]}
+        (one range for prefix groups, one per timestep for timestep groups)."""
+        pad = self._pad(observations, timestep_pad_mask)
+        out = jax.eval_shape(self._run, self.params, observations, tasks, pad)
+        w = pad.shape[1]
+        layout, o = {}, 0
+        prefix = [
+            f"task_{t.name}" for t in self.octo_config.task_tokenizers if f"task_{t.name}" in out
+        ]
+        for name in prefix:
+            n = out[name].tokens.shape[1]
+            layout[name] = [(o, o + n)]
+            o += n
+        step_names = [
+            f"obs_{t.name}"
+            for t in self.octo_config.observation_tokenizers
+            if f"obs_{t.name}" in out
+        ]
+        if self.octo_config.repeat_task_tokens:
+            step_names += [f"obs_{p}" for p in prefix]
+        step_names += [f"readout_{r}" for r, _ in self.octo_config.readouts]
+        sizes = [out[n].tokens.shape[2] for n in step_names]
+        per = sum(sizes)
+        for t in range(w):
+            base = o + t * per
+            for n, s in zip(step_names, sizes, strict=True):
+                layout.setdefault(n, []).append((base, base + s))
+                base += s
+        return layout
+
+    # ---- saving --------------------------------------------------------------------
+    def save(
+        self, directory, step: int = 0, tokenizer: Any = None, params: dict | None = None
+    ) -> pathlib.Path:
+        return save_octo(self, directory, step=step, tokenizer=tokenizer, params=params)
+
+
+def _merge(base: dict, update: dict) -> dict:
+    out = dict(base)
+    for k, v in update.items():
+        out[k] = _merge(base[k], v) if isinstance(v, dict) and k in base else v
+    return out
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (np.ndarray, jax.Array, np.generic)):
+        return np.asarray(x).tolist()
+    return x
+
+
+def save_octo(
+    model: OctoModel, directory, step: int = 0, tokenizer: Any = None, params: dict | None = None
+) -> pathlib.Path:
+    """Writes a checkpoint directory that ``load_octo`` (and the original layout) reads.
+
+    Writes config.json, dataset_statistics.json, example_batch.msgpack, ``<step>/default``
+    (orbax), the T5 config as ``t5_config/config.json`` when the encoder is not t5-base, and
+    ``tokenizer/`` when ``tokenizer`` has ``save_pretrained`` (an HF tokenizer).
+    """
+    d = pathlib.Path(directory)
+    step_dir = d / str(step) / "default"
+    if step_dir.exists():
+        raise FileExistsError(f"{step_dir} already exists")
+    d.mkdir(parents=True, exist_ok=True)
+    config = copy.deepcopy(model.config)
+    oc = model.octo_config
+    tasks = []
+    for t in oc.task_tokenizers:
+        if t.t5 != T5_BASE:
+            sub = f"t5_config_{t.name}" if len(oc.task_tokenizers) > 1 else "t5_config"
+            (d / sub).mkdir(exist_ok=True)
+            (d / sub / "config.json").write_text(json.dumps(t.t5.to_hf_dict(), indent=2))
+            t = dataclasses.replace(t, encoder=sub)
+        else:
+            t = dataclasses.replace(t, encoder="t5-base")
+        tasks.append(t)
+    config["model"] = dataclasses.replace(oc, task_tokenizers=tuple(tasks)).to_model_dict()
+    (d / "config.json").write_text(json.dumps(config))
+    (d / "dataset_statistics.json").write_text(json.dumps(_jsonable(model.dataset_statistics)))
+    (d / "example_batch.msgpack").write_bytes(
+        flax.serialization.msgpack_serialize(_np_tree(model.example_batch))
+    )
+    if tokenizer is not None:
+        if not hasattr(tokenizer, "save_pretrained"):
+            raise ValueError("tokenizer must have save_pretrained (an HF tokenizer) to be saved")
+        tdir = d / "tokenizer"
+        if tdir.exists():
+            shutil.rmtree(tdir)
+        tokenizer.save_pretrained(str(tdir))
+    ckpt.write_params(step_dir, model.params if params is None else params)
+    return d
+
+
+def load_octo(path, step: int | None = None, *, tokenizer: Any = None) -> OctoModel:
+    """Loads an Octo checkpoint directory (or ``hf://owner/name``).
+
+    Restores the params against ``jax.eval_shape`` of init on the stored example batch and
+    raises listing missing/extra/mis-shaped keys. The text processor is built when one is
+    available (see ``text.make_text_processor``); otherwise ``model.text_processor`` is None.
+    """
+    if step is not None and str(path).startswith("hf://"):
+        raise ValueError("a step cannot be given with an hf:// path")
+    d = ckpt.resolve_path(path)
+    config = ckpt.read_config(d / "config.json")
+    example_batch = ckpt.read_example_batch(d / "example_batch.msgpack")
+    stats = ckpt.read_statistics(d / "dataset_statistics.json")
+    oc = OctoConfig.from_model_dict(config["model"], base_dir=d)
+    module = OctoModule(oc)
+    abstract = jax.eval_shape(
+        functools.partial(module.init, train=False),
+        jax.random.PRNGKey(0),
+        *_init_args(example_batch),
+    )["params"]
+    default_dir = ckpt.find_step(d, step)
+    params = ckpt.check_params(ckpt.read_params(default_dir), abstract, where=str(default_dir))
+    lang = example_batch["task"].get("language_instruction")
+    length = lang["input_ids"].shape[-1] if isinstance(lang, dict) else 16
+    try:
+        tp = make_text_processor(tokenizer, checkpoint_dir=d, config=config, length=length)
+    except FileNotFoundError:
+        if tokenizer is not None:
+            raise
+        tp = None
+    return OctoModel(module, params, config, example_batch, stats, tp, directory=d)

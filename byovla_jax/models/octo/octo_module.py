@@ -1,0 +1,192 @@
+"""OctoTransformer and OctoModule: token groups, the block transformer and the action head.
+
+Data flow (spec §2.2). Inputs use Octo's dict keys: ``observations`` leaves [B, W, ...]
+(``image_primary``, ``image_wrist``, ``pad_mask_dict``, ...), ``tasks`` leaves [B, ...]
+(``language_instruction`` {``input_ids``, ``attention_mask``}, goal images,
+``pad_mask_dict``), ``timestep_pad_mask`` bool[B, W].
+
+1. Task (prefix) groups, one per task tokenizer: T5 tokens -> ``task_<name>_projection``
+   + ``task_<name>_pos_embedding`` [1, L, d] -> group ``task_<name>`` (timestep -1).
+2. Observation groups, in config order: stem tokens -> ``obs_<name>_projection`` +
+   ``obs_<name>_pos_embedding[:, :W]`` [1, max_horizon, n, d]; mask = timestep pad AND
+   image pad. Tokenizers whose keys are absent are skipped.
+3. v1.5 (``repeat_task_tokens``): the prefix tokens tiled over W as ``obs_task_<name>``
+   (mask = prefix mask only), which take the observation attention rules.
+4. Readouts: zeros + ``readout_<name>_pos_embedding[:, :W]``, always valid.
+5. BlockTransformer: prefix, then per timestep [obs groups..., repeated task, readout];
+   block-causal rules; output split back into groups, plus ``task`` (prefix groups
+   concatenated) and ``obs`` (all ``obs_*`` timestep groups concatenated on tokens).
+
+The top-level parameter tree has exactly ``octo_transformer`` and ``heads_action``.
+"""
+
+from __future__ import annotations
+
+import flax.linen as nn
+import jax.numpy as jnp
+
+from byovla_jax.models.octo.action_heads import DiffusionActionHead
+from byovla_jax.models.octo.configs import OctoConfig
+from byovla_jax.models.octo.tokenizers import ImageTokenizer, LanguageTokenizer, TokenGroup
+from byovla_jax.models.octo.transformer import (
+    OBS_RULES,
+    TASK_RULES,
+    BlockTransformer,
+    GroupSpec,
+    readout_rules,
+)
+
+_POS_INIT = nn.initializers.normal(stddev=0.02)
+
+
+class OctoTransformer(nn.Module):
+    config: OctoConfig
+
+    @nn.compact
+    def __call__(self, observations, tasks, timestep_pad_mask, train: bool = False):
+        c = self.config
+        d = c.token_embedding_size
+        b, w = timestep_pad_mask.shape
+        if w > c.max_horizon:
+            raise ValueError(f"window {w} exceeds max_horizon {c.max_horizon}")
+        timestep_pad_mask = timestep_pad_mask.astype(bool)
+
+        prefix = []
+        for tc in c.task_tokenizers:
+            g = LanguageTokenizer(tc, name=f"task_tokenizers_{tc.name}")(observations, tasks)
+            if g is None:
+                continue
+            name = f"task_{tc.name}"
+            tok = nn.Dense(d, name=f"{name}_projection")(g.tokens)  # [B, L, d]
+            pos = self.param(f"{name}_pos_embedding", _POS_INIT, (1, *tok.shape[-2:]))
+            tok = tok + pos
+            prefix.append((GroupSpec(name, tok.shape[1], TASK_RULES), TokenGroup(tok, g.mask)))
+
+        timestep = []
+        for oc in c.observation_tokenizers:
+            g = ImageTokenizer(oc, name=f"observation_tokenizers_{oc.name}")(observations, tasks)
+            if g is None:
+                continue
+            name = f"obs_{oc.name}"
+            tok = nn.Dense(d, name=f"{name}_projection")(g.tokens)  # [B, W, n, d]
+            pos = self.param(
+                f"{name}_pos_embedding", _POS_INIT, (1, c.max_horizon, *tok.shape[-2:])
+            )
+            tok = tok + pos[:, :w]
+            mask = jnp.logical_and(timestep_pad_mask[:, :, None], g.mask)
+            timestep.append((GroupSpec(name, tok.shape[2], OBS_RULES), TokenGroup(tok, mask)))
+
+        if c.repeat_task_tokens:
+            for spec, g in list(prefix):
+                tok = jnp.broadcast_to(g.tokens[:, None], (b, w, *g.tokens.shape[1:]))
+                mask = jnp.broadcast_to(g.mask[:, None], (b, w, g.mask.shape[1]))
+                timestep.append(
+                    (GroupSpec(f"obs_{spec.name}", spec.n_tokens, OBS_RULES), TokenGroup(tok, mask))
+                )
+
+        for rname, n in c.readouts:
+            name = f"readout_{rname}"
+            pos = self.param(f"{name}_pos_embedding", _POS_INIT, (1, c.max_horizon, n, d))
+            tok = jnp.zeros((b, w, n, d), jnp.float32) + pos[:, :w]
+            timestep.append(
+                (
+                    GroupSpec(name, n, readout_rules(name)),
+                    TokenGroup(tok, jnp.ones((b, w, n), bool)),
+                )
+            )
+
+        out_pre, out_step = BlockTransformer(
+            c.num_layers,
+            c.mlp_dim,
+            c.num_attention_heads,
+            c.dropout_rate,
+            c.attention_dropout_rate,
+            c.use_correct_attention,
+        )(prefix, timestep, train=train)
+
+        outputs = {}
+        for (spec, g), y in zip(prefix, out_pre, strict=True):
+            outputs[spec.name] = TokenGroup(y, g.mask)
+        for (spec, g), y in zip(timestep, out_step, strict=True):
+            outputs[spec.name] = TokenGroup(y, g.mask)
+        if prefix:
+            outputs["task"] = TokenGroup(
+                jnp.concatenate([outputs[s.name].tokens for s, _ in prefix], axis=1),
+                jnp.concatenate([outputs[s.name].mask for s, _ in prefix], axis=1),
+            )
+        obs_names = [s.name for s, _ in timestep if s.name.startswith("obs_")]
+        if obs_names:
+            outputs["obs"] = TokenGroup(
+                jnp.concatenate([outputs[n].tokens for n in obs_names], axis=2),
+                jnp.concatenate([outputs[n].mask for n in obs_names], axis=2),
+            )
+        return outputs
+
+
+class OctoModule(nn.Module):
+    """The full model: ``octo_transformer`` + ``heads_action``; methods for each use."""
+
+    config: OctoConfig
+
+    def setup(self):
+        self.octo_transformer = OctoTransformer(self.config)
+        self.heads_action = DiffusionActionHead(self.config.head)
+
+    def __call__(self, observations, tasks, timestep_pad_mask, train: bool = False):
+        """Transformer outputs; also runs the head once so ``init`` creates its params."""
+        out = self.octo_transformer(observations, tasks, timestep_pad_mask, train=train)
+        self.heads_action(out[self.config.head.readout_key].tokens, train=train)
+        return out
+
+    def run_transformer(self, observations, tasks, timestep_pad_mask, train: bool = False):
+        return self.octo_transformer(observations, tasks, timestep_pad_mask, train=train)
+
+    def predict_noise(self, readout_tokens, time, noisy_actions, train: bool = False):
+        """The score network: eps [.., B, W, H*A] for readout tokens [B, W, n, d]."""
+        return self.heads_action(
+            readout_tokens, time=time, noisy_actions=noisy_actions, train=train
+        )
+
+    def sample_from_readout(
+        self, readout_tokens, noise_init, noise_steps, embodiment_action_dim=None
+    ):
+        return self.heads_action.sample(
+            readout_tokens, noise_init, noise_steps, embodiment_action_dim
+        )
+
+    def sample(
+        self,
+        observations,
+        tasks,
+        timestep_pad_mask,
+        noise_init,
+        noise_steps,
+        embodiment_action_dim=None,
+    ):
+        """Normalised actions [*S, B, H, A]: one transformer pass, then the DDPM loop."""
+        out = self.octo_transformer(observations, tasks, timestep_pad_mask, train=False)
+        return self.heads_action.sample(
+            out[self.config.head.readout_key].tokens, noise_init, noise_steps, embodiment_action_dim
+        )
+
+    def loss(
+        self,
+        observations,
+        tasks,
+        timestep_pad_mask,
+        actions,
+        action_pad_mask,
+        time,
+        noise,
+        train: bool = True,
+    ):
+        out = self.octo_transformer(observations, tasks, timestep_pad_mask, train=train)
+        return self.heads_action.loss(
+            out[self.config.head.readout_key].tokens,
+            actions,
+            timestep_pad_mask,
+            action_pad_mask,
+            time,
+            noise,
+            train=train,
+        )

@@ -1,0 +1,244 @@
+"""Octo's transformer: ViT-style pre-LN encoder blocks and the block-wise attention mask.
+
+``MultiHeadDotProductAttention`` keeps the parameter names of flax's module of that name
+(``query``/``key``/``value``/``out`` DenseGeneral) but computes the attention weights
+explicitly so that they can be inspected (GradCAM, attention maps):
+
+* **sown** as ``intermediates/.../MultiHeadDotProductAttention_0/attention_weights`` (a
+  1-tuple holding f32[B, H, N, N], [batch, head, query, key]) when ``apply`` is called with
+  ``mutable=["intermediates"]``;
+* **perturbable** through flax's ``perturb`` under the ``perturbations`` collection
+  (name ``attention_weights``): pass ``{"perturbations": {...: zeros}}`` to ``apply`` and
+  ``jax.grad`` with respect to it gives d(target)/d(weights).
+Neither changes any output when unused.
+
+The attention mask (spec §2.6) is built in numpy at trace time from the token groups'
+names, sizes and rules, including the v1.0 off-by-one group assignment
+(``use_correct_attention=False``), then ANDed with the per-key padding mask.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import fnmatch
+from collections.abc import Sequence
+
+import flax.linen as nn
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# Attention rules between groups.
+CAUSAL, CURRENT, STRICT_PAST, ALL, NEVER = "causal", "current", "strict_past", "all", "never"
+
+
+@dataclasses.dataclass(frozen=True)
+class GroupSpec:
+    """Name, token count and attention rules ({fnmatch pattern: rule}) of one token group."""
+
+    name: str
+    n_tokens: int
+    rules: tuple[tuple[str, str], ...]
+
+
+TASK_RULES = (("task_*", CAUSAL),)
+OBS_RULES = (("task_*", CAUSAL), ("obs_*", CAUSAL))
+
+
+def readout_rules(name: str) -> tuple[tuple[str, str], ...]:
+    return (("task_*", CAUSAL), ("obs_*", CAUSAL), (name, CAUSAL))
+
+
+def _allow(rule: str, t_query: np.ndarray, t_key: np.ndarray) -> np.ndarray:
+    if rule == CAUSAL:
+        return t_key <= t_query
+    if rule == CURRENT:
+        return t_key == t_query
+    if rule == STRICT_PAST:
+        return t_key < t_query
+    if rule == ALL:
+        return np.ones(np.broadcast_shapes(t_query.shape, t_key.shape), bool)
+    if rule == NEVER:
+        return np.zeros(np.broadcast_shapes(t_query.shape, t_key.shape), bool)
+    raise ValueError(f"unknown attention rule {rule!r}")
+
+
+def _first_rule(rules, other_name: str) -> str:
+    for pattern, rule in rules:
+        if fnmatch.fnmatch(other_name, pattern):
+            return rule
+    return NEVER
+
+
+def rule_mask(
+    prefix: Sequence[GroupSpec],
+    timestep: Sequence[GroupSpec],
+    window: int,
+    use_correct_attention: bool,
+) -> np.ndarray:
+    """The group-rule attention mask bool[N, N] (query, key), N = prefix + window * per-step.
+
+    Prefix tokens have timestep -1. A token at local index i is assigned to group
+    ``searchsorted(cumsum(sizes), i, side)`` with side "right" (correct) or "left" (v1.0:
+    the first token of each group after the first is given to the previous group).
+    """
+    side = "right" if use_correct_attention else "left"
+    group_of, time_of = [], []  # per token: index into `specs`, timestep
+    specs = list(prefix) + list(timestep)
+    for groups, offset, steps in ((prefix, 0, [-1]), (timestep, len(prefix), range(window))):
+        if not groups:
+            continue
+        sizes = np.cumsum([g.n_tokens for g in groups])
+        local = np.searchsorted(sizes, np.arange(sizes[-1]), side=side) + offset
+        for t in steps:
+            group_of.append(local)
+            time_of.append(np.full(local.shape, t))
+    group_of, time_of = np.concatenate(group_of), np.concatenate(time_of)
+    out = np.zeros((group_of.size, group_of.size), bool)
+    for gq in np.unique(group_of):
+        rows = np.nonzero(group_of == gq)[0]
+        for gk in np.unique(group_of):
+            cols = np.nonzero(group_of == gk)[0]
+            rule = _first_rule(specs[gq].rules, specs[gk].name)
+            out[np.ix_(rows, cols)] = _allow(rule, time_of[rows][:, None], time_of[cols][None, :])
+    return out
+
+
+class MultiHeadDotProductAttention(nn.Module):
+    """Self-attention with flax's parameter names and inspectable weights (see module doc)."""
+
+    num_heads: int
+    dropout_rate: float = 0.0
+
+    @nn.compact
+    def __call__(self, x, mask=None, deterministic: bool = True):
+        # x: [B, N, D]; mask: bool[B, 1, N, N] (True = may attend)
+        d = x.shape[-1]
+        if d % self.num_heads:
+            raise ValueError(f"embedding size {d} is not divisible by {self.num_heads} heads")
+        hd = d // self.num_heads
+        init = nn.initializers.xavier_uniform()
+
+        def proj(name):
+            return nn.DenseGeneral((self.num_heads, hd), axis=-1, kernel_init=init, name=name)
+
+        q, k, v = proj("query")(x), proj("key")(x), proj("value")(x)  # [B, N, H, hd]
+        q = q / jnp.sqrt(hd).astype(q.dtype)
+        logits = jnp.einsum("...qhd,...khd->...hqk", q, k)  # [B, H, N, N]
+        if mask is not None:
+            logits = jnp.where(mask, logits, jnp.finfo(logits.dtype).min)
+        w = jax.nn.softmax(logits, axis=-1)
+        self.sow("intermediates", "attention_weights", w)
+        w = self.perturb("attention_weights", w)
+        if not deterministic and self.dropout_rate > 0:
+            keep = jax.random.bernoulli(self.make_rng("dropout"), 1.0 - self.dropout_rate, w.shape)
+            w = jnp.where(keep, w / (1.0 - self.dropout_rate), 0.0)
+        y = jnp.einsum("...hqk,...khd->...qhd", w, v)
+        return nn.DenseGeneral(d, axis=(-2, -1), kernel_init=init, name="out")(y)
+
+
+class MlpBlock(nn.Module):
+    mlp_dim: int
+    dropout_rate: float = 0.0
+
+    @nn.compact
+    def __call__(self, x, deterministic: bool = True):
+        d = x.shape[-1]
+        init = nn.initializers.xavier_uniform()
+        x = nn.Dense(self.mlp_dim, kernel_init=init, bias_init=nn.initializers.normal(1e-6))(x)
+        x = nn.gelu(x)  # tanh approximation (flax default), as the reference
+        x = nn.Dropout(self.dropout_rate)(x, deterministic=deterministic)
+        x = nn.Dense(d, kernel_init=init, bias_init=nn.initializers.normal(1e-6))(x)
+        return nn.Dropout(self.dropout_rate)(x, deterministic=deterministic)
+
+
+class Encoder1DBlock(nn.Module):
+    mlp_dim: int
+    num_heads: int
+    dropout_rate: float = 0.0
+    attention_dropout_rate: float = 0.0
+
+    @nn.compact
+    def __call__(self, x, mask, deterministic: bool = True):
+        y = nn.LayerNorm()(x)
+        y = MultiHeadDotProductAttention(self.num_heads, self.attention_dropout_rate)(
+            y, mask, deterministic
+        )
+        y = nn.Dropout(self.dropout_rate)(y, deterministic=deterministic)
+        x = x + y
+        z = nn.LayerNorm()(x)
+        z = MlpBlock(self.mlp_dim, self.dropout_rate)(z, deterministic)
+        return x + z
+
+
+class Transformer(nn.Module):
+    """``encoderblock_{k}`` for k < num_layers, then ``encoder_norm``."""
+
+    num_layers: int
+    mlp_dim: int
+    num_attention_heads: int
+    dropout_rate: float = 0.0
+    attention_dropout_rate: float = 0.0
+
+    @nn.compact
+    def __call__(self, x, mask, train: bool = False):
+        for k in range(self.num_layers):
+            x = Encoder1DBlock(
+                self.mlp_dim,
+                self.num_attention_heads,
+                self.dropout_rate,
+                self.attention_dropout_rate,
+                name=f"encoderblock_{k}",
+            )(x, mask, deterministic=not train)
+        return nn.LayerNorm(name="encoder_norm")(x)
+
+
+class BlockTransformer(nn.Module):
+    """Assembles prefix + per-timestep groups, masks, runs the Transformer, splits back.
+
+    ``prefix``: list of (GroupSpec, TokenGroup [B, n, d]); ``timestep``: list of
+    (GroupSpec, TokenGroup [B, W, n, d]). Returns the same structure with output tokens.
+    """
+
+    num_layers: int
+    mlp_dim: int
+    num_attention_heads: int
+    dropout_rate: float = 0.0
+    attention_dropout_rate: float = 0.0
+    use_correct_attention: bool = True
+
+    @nn.compact
+    def __call__(self, prefix, timestep, train: bool = False):
+        pspecs = [s for s, _ in prefix]
+        tspecs = [s for s, _ in timestep]
+        b, w = timestep[0][1].tokens.shape[:2]
+        d = timestep[0][1].tokens.shape[-1]
+        n_step = sum(s.n_tokens for s in tspecs)
+        n_pre = sum(s.n_tokens for s in pspecs)
+        pre_tok = [g.tokens for _, g in prefix]
+        step_tok = jnp.concatenate([g.tokens for _, g in timestep], axis=2)  # [B, W, n_step, d]
+        parts = pre_tok + [step_tok.reshape(b, w * n_step, d)]
+        x = jnp.concatenate(parts, axis=1)  # [B, N, d]
+        pre_mask = [g.mask.astype(bool) for _, g in prefix]
+        step_mask = jnp.concatenate([g.mask.astype(bool) for _, g in timestep], axis=2)
+        pad = jnp.concatenate(pre_mask + [step_mask.reshape(b, w * n_step)], axis=1)  # [B, N]
+        rules = jnp.asarray(rule_mask(pspecs, tspecs, w, self.use_correct_attention))
+        mask = jnp.logical_and(rules[None, None], pad[:, None, None, :])  # [B, 1, N, N]
+        self.sow("intermediates", "attention_mask", mask)
+        y = Transformer(
+            self.num_layers,
+            self.mlp_dim,
+            self.num_attention_heads,
+            self.dropout_rate,
+            self.attention_dropout_rate,
+        )(x, mask, train=train)
+        out_pre, o = [], 0
+        for s, _ in prefix:
+            out_pre.append(y[:, o : o + s.n_tokens])
+            o += s.n_tokens
+        ys = y[:, n_pre:].reshape(b, w, n_step, d)
+        out_step, o = [], 0
+        for s, _ in timestep:
+            out_step.append(ys[:, :, o : o + s.n_tokens])
+            o += s.n_tokens
+        return out_pre, out_step

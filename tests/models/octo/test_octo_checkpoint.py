@@ -1,0 +1,267 @@
+"""The released parameter trees and the fixture's tiny checkpoint (golden outputs of the
+reference implementation)."""
+
+from __future__ import annotations
+
+import json
+
+import jax
+import numpy as np
+import pytest
+
+from byovla_jax.models.octo import (
+    OctoConfig,
+    abstract_params,
+    get_config,
+    load_octo,
+)
+from byovla_jax.models.octo.action_heads import schedule
+from byovla_jax.models.octo.checkpoint import flatten
+from byovla_jax.models.octo.t5 import T5Encoder
+from byovla_jax.models.octo.vit_encoders import SmallStem16
+
+TOL = dict(rtol=1e-5, atol=1e-5)
+
+
+def _tree(abstract):
+    return {k: (list(v.shape), str(v.dtype)) for k, v in flatten(abstract).items()}
+
+
+def _fixture_tree(path):
+    return {k: (v["shape"], v["dtype"]) for k, v in json.loads(path.read_text())["params"].items()}
+
+
+@pytest.mark.parametrize(
+    "name,fixture",
+    [
+        ("octo-small-1.5", "param_tree_octo_small_1.5.json"),
+        ("octo-base-1.5", "param_tree_octo_base_1.5.json"),
+        ("octo-base", "param_tree_octo_base_1.5.json"),  # v1.0 has the same tree
+    ],
+)
+def test_released_trees_match_reference(octo_fixture_dir, name, fixture):
+    got = _tree(abstract_params(name))
+    want = _fixture_tree(octo_fixture_dir / fixture)
+    assert sorted(set(got) ^ set(want)) == []
+    assert {k: v for k, v in got.items() if want[k] != v} == {}
+    assert len(got) == 366
+
+
+@pytest.mark.parametrize(
+    "name,fixture",
+    [
+        ("octo-small-1.5", "config_octo_small_1.5.json"),
+        ("octo-base-1.5", "config_octo_base_1.5.json"),
+    ],
+)
+def test_named_configs_equal_reference_configs(octo_fixture_dir, name, fixture):
+    model = json.loads((octo_fixture_dir / fixture).read_text())["model"]
+    assert OctoConfig.from_model_dict(model) == get_config(name)
+
+
+def test_v1_config_quirks():
+    v1, v15 = get_config("octo-base"), get_config("octo-base-1.5")
+    assert not v1.repeat_task_tokens and not v1.use_correct_attention
+    assert v15.repeat_task_tokens and v15.use_correct_attention
+    # v1.0 config.json spelling: pred_horizon instead of action_horizon, flags absent
+    d = v15.to_model_dict()
+    kw = d["heads"]["action"]["kwargs"]
+    kw["pred_horizon"] = kw.pop("action_horizon")
+    del d["repeat_task_tokens"], d["use_correct_attention"]
+    parsed = OctoConfig.from_model_dict(d)
+    assert parsed.head.action_horizon == 4 and not parsed.use_correct_attention
+
+
+def test_unknown_config_name_suggests():
+    with pytest.raises(KeyError, match="octo-small-1.5"):
+        get_config("octo-smal-1.5")
+
+
+# ---------------------------------------------------------------------------------------
+# Tiny checkpoint vs golden arrays
+
+
+@pytest.fixture(scope="module")
+def golden(octo_fixture_dir):
+    return dict(np.load(octo_fixture_dir / "tiny_golden.npz"))
+
+
+def _nest(flat, prefix):
+    out = {}
+    for k, v in flat.items():
+        if k.startswith(prefix):
+            *parents, leaf = k[len(prefix) :].split("/")
+            d = out
+            for p in parents:
+                d = d.setdefault(p, {})
+            d[leaf] = v
+    return out
+
+
+@pytest.fixture(scope="module")
+def tiny(octo_fixture_dir, golden):
+    with jax.default_matmul_precision("highest"):
+        model = load_octo(octo_fixture_dir / "tiny_checkpoint")
+    obs = _nest(golden, "inputs/observation/")
+    tasks = _nest(golden, "inputs/task/")
+    return model, obs, tasks
+
+
+def test_tiny_tree_and_loaded_values(tiny, octo_fixture_dir):
+    model, _, _ = tiny
+    assert _tree(model.params) == _fixture_tree(octo_fixture_dir / "param_tree_tiny.json")
+    assert model.text_processor is None  # the fixture has text_processor null, no tokenizer
+    assert set(model.dataset_statistics) == {"bridge_dataset"}
+
+
+def test_tiny_transformer_matches_golden(tiny, golden):
+    model, obs, tasks = tiny
+    with jax.default_matmul_precision("highest"):
+        out = model.run_transformer(obs, tasks, obs["timestep_pad_mask"])
+    for g in (
+        "task_language",
+        "task",
+        "obs_primary",
+        "obs_wrist",
+        "obs_task_language",
+        "readout_action",
+        "obs",
+    ):
+        np.testing.assert_allclose(
+            out[g].tokens, golden[f"transformer/{g}/tokens"], **TOL, err_msg=g
+        )
+        np.testing.assert_array_equal(
+            np.asarray(out[g].mask).astype(bool),
+            golden[f"transformer/{g}/mask"].astype(bool),
+            err_msg=g,
+        )
+
+
+def test_tiny_parts_match_golden(tiny, golden):
+    """T5 tokens, the wrist stem and the diffusion schedule, each on its own."""
+    model, obs, tasks = tiny
+    p = model.params["octo_transformer"]
+    t5cfg = model.octo_config.task_tokenizers[0].t5
+    lang = tasks["language_instruction"]
+    with jax.default_matmul_precision("highest"):
+        t5 = T5Encoder(t5cfg).apply(
+            {"params": p["task_tokenizers_language"]["hf_model"]},
+            lang["input_ids"],
+            lang["attention_mask"],
+        )
+        np.testing.assert_allclose(
+            t5, golden["intermediates/task_tokenizers_language/tokens"], **TOL
+        )
+        x = np.concatenate([obs["image_wrist"], np.repeat(tasks["image_wrist"][:, None], 2, 1)], -1)
+        _, state = SmallStem16().apply(
+            {"params": p["observation_tokenizers_wrist"]["SmallStem16_0"]},
+            x.reshape(4, 128, 128, 6),
+            capture_intermediates=True,
+            mutable=["intermediates"],
+        )
+    # Rows 0-1 (example 0); rows 2-3 are the blank wrist camera (masked, ill-conditioned
+    # GroupNorm of a constant image). Tolerance relative to each layer's scale (up to ~100).
+    prefix = "intermediates/observation_tokenizers_wrist/SmallStem16_0/"
+    for k in [f"{n}_{i}" for i in range(4) for n in ("StdConv", "GroupNorm")] + ["embedding"]:
+        want = golden[prefix + k]
+        got = np.asarray(state["intermediates"][k]["__call__"][0])[:2]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-5 * np.abs(want).max(), err_msg=k)
+    np.testing.assert_allclose(
+        state["intermediates"]["__call__"][0][:2], golden[prefix + "__call__"][:2], **TOL
+    )
+    betas, alphas, alpha_hats = schedule(20)
+    np.testing.assert_allclose(betas, golden["diffusion/betas"], rtol=1e-5)
+    np.testing.assert_allclose(alpha_hats, golden["diffusion/alpha_hats"], rtol=1e-5, atol=1e-9)
+
+
+def test_tiny_head_eps_matches_golden(tiny, golden):
+    model, _, _ = tiny
+    readout = golden["transformer/readout_action/tokens"]
+    x = golden["head/noisy_actions"]
+    for t in (19, 10, 0):
+        time = np.full((2, 2, 1), t, np.int32)
+        eps = model.module.apply(
+            {"params": model.params}, readout, time, x, method=type(model.module).predict_noise
+        )
+        np.testing.assert_allclose(eps, golden[f"head/eps_pred_t{t}"], **TOL, err_msg=f"t={t}")
+
+
+def test_tiny_sampling_matches_golden(tiny, golden):
+    model, obs, tasks = tiny
+    stats = model.dataset_statistics["bridge_dataset"]["action"]
+    want = golden["sample_actions/normalized"]
+    noise = (golden["sample_actions/noise_init"], golden["sample_actions/noise_steps"])
+    with jax.default_matmul_precision("highest"):
+        a_noise = model.sample_actions(obs, tasks, noise=noise, sample_shape=(5,))
+        # JAX >= 0.5 defaults to partitionable threefry; the reference bits need it off.
+        with jax.threefry_partitionable(False):
+            a_key = model.sample_actions(obs, tasks, rng=jax.random.PRNGKey(0), sample_shape=(5,))
+            a_un = model.sample_actions(
+                obs,
+                tasks,
+                rng=jax.random.PRNGKey(0),
+                sample_shape=(5,),
+                unnormalization_statistics=stats,
+            )
+    assert a_noise.shape == (5, 2, 4, 7)
+    np.testing.assert_allclose(a_noise, want, atol=1e-4, rtol=0)
+    np.testing.assert_allclose(a_key, want, atol=1e-4, rtol=0)
+    np.testing.assert_allclose(
+        a_un, golden["sample_actions/unnormalized_bridge"], atol=1e-4, rtol=0
+    )
+    np.testing.assert_array_equal(a_un[..., 6], a_key[..., 6])  # gripper stays normalised
+
+
+def test_tiny_attention_matches_golden_and_hook_is_inert(tiny, golden):
+    model, obs, tasks = tiny
+    pad = obs["timestep_pad_mask"]
+    with jax.default_matmul_precision("highest"):
+        weights, out = model.attention_weights(obs, tasks, pad)
+        plain = model.run_transformer(obs, tasks, pad)
+        _, state = model.module.apply(
+            {"params": model.params},
+            obs,
+            tasks,
+            pad,
+            method=type(model.module).run_transformer,
+            mutable=["intermediates"],
+        )
+    mask = state["intermediates"]["octo_transformer"]["BlockTransformer_0"]["attention_mask"][0]
+    np.testing.assert_array_equal(mask, golden["intermediates/attention_mask"])
+    for k in ("encoderblock_0", "encoderblock_1"):
+        np.testing.assert_allclose(
+            weights[k], golden[f"intermediates/{k}/attention_weights"], **TOL
+        )
+    np.testing.assert_array_equal(out["readout_action"].tokens, plain["readout_action"].tokens)
+    with pytest.raises(ValueError, match="unknown layer"):
+        model.attention_weights(obs, tasks, pad, layers="encoderblock_9")
+
+
+def test_attention_gradient_hook_matches_finite_differences(tiny):
+    model, obs, tasks = tiny
+    pad = obs["timestep_pad_mask"]
+    layer = "encoderblock_1"
+    r = np.random.RandomState(0).standard_normal((2, 2, 1, 64)).astype(np.float32)
+
+    def target(z):
+        _, out = model.attention_weights(obs, tasks, pad, layers=layer, perturbations=z)
+        return (out["readout_action"].tokens * r).sum()
+
+    with jax.default_matmul_precision("highest"):
+        z0 = model.attention_perturbations(obs, tasks, pad, layers=layer)
+        leaf = z0["octo_transformer"]["BlockTransformer_0"]["Transformer_0"][layer]
+        assert leaf["MultiHeadDotProductAttention_0"]["attention_weights"].shape == (2, 2, 690, 690)
+        g = jax.grad(target)(z0)
+        gw = g["octo_transformer"]["BlockTransformer_0"]["Transformer_0"][layer][
+            "MultiHeadDotProductAttention_0"
+        ]["attention_weights"]
+        assert float(np.abs(gw).max()) > 0
+        # In the last block only the readout rows (352, 689) reach the readout outputs.
+        rows = np.abs(np.asarray(gw)).max(axis=(0, 1, 3))
+        assert set(np.nonzero(rows)[0]) == {352, 689}
+        delta = jax.tree.map(lambda x: x / np.linalg.norm(gw), g)
+        eps = 1e-2
+        plus = target(jax.tree.map(lambda a, d: a + eps * d, z0, delta))
+        minus = target(jax.tree.map(lambda a, d: a - eps * d, z0, delta))
+    fd = (plus - minus) / (2 * eps)
+    np.testing.assert_allclose(fd, np.linalg.norm(gw), rtol=2e-2)
