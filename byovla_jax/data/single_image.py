@@ -1,0 +1,137 @@
+"""BYOVLA on one image file: the edited image, the per-region report and a Delta heat map.
+
+    image file + instruction
+      -> localizer (recorded, so the masks of the report's regions are known)
+      -> Byovla.edit: probe (Delta per region), edit the sensitive irrelevant regions
+      -> <out>/edited.png, <out>/report.json, <out>/heatmap.png
+
+The heat map paints every probed region with its Delta (the largest where regions
+overlap) over the frame; regions that were not probed stay blank.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import Any
+
+import cv2
+import jax
+import ml_collections
+import numpy as np
+
+from byovla_jax.byovla import Byovla, ByovlaConfig, unique_names
+from byovla_jax.data.analysis import plot_region_heatmap, region_heatmap, save_figure
+from byovla_jax.data.components import build_localizer, build_policy
+from byovla_jax.localize.base import Localizer
+from byovla_jax.policies.base import Policy
+from byovla_jax.probe import ProbeConfig
+from byovla_jax.types import Region
+
+
+def default_config() -> ml_collections.ConfigDict:
+    """Settings of ``run_on_image`` (override with ``--config.byovla.tau_object=0.004`` etc.)."""
+    c = ml_collections.ConfigDict()
+    c.policy = ml_collections.ConfigDict()
+    c.policy.name = "analytic"
+    c.policy.path = ""
+    c.policy.options = ml_collections.ConfigDict({"box": "top_left", "noise_std": 0.01})
+    c.localizer = ml_collections.ConfigDict()
+    c.localizer.name = "grid"
+    c.localizer.options = ml_collections.ConfigDict({"rows": 3, "cols": 3, "kind": "object"})
+    c.byovla = ml_collections.ConfigDict()
+    c.byovla.tau_object = ByovlaConfig().tau_object
+    c.byovla.tau_background = ByovlaConfig().tau_background
+    c.byovla.selector = "probe"
+    c.byovla.object_editor = "opencv_telea"
+    c.byovla.background_editor = "neutral_search"
+    c.byovla.num_samples = ProbeConfig().num_samples
+    c.image_size = 0  # resize to image_size x image_size first (0: as read)
+    c.seed = 0
+    return c
+
+
+class RecordingLocalizer:
+    """Passes calls through to a localizer and keeps the regions of the last frame."""
+
+    def __init__(self, inner: Localizer):
+        self.inner = inner
+        self.last: list[Region] = []
+
+    def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
+        self.last = list(self.inner.localize(image, instruction))
+        return self.last
+
+    def reset(self) -> None:
+        self.inner.reset()
+
+
+def read_rgb(path: str, image_size: int = 0) -> np.ndarray:
+    """uint8[H, W, 3] RGB from an image file; ValueError when it cannot be read."""
+    if not os.path.isfile(path):
+        raise ValueError(f"image file not found: {path}")
+    bgr = cv2.imread(path, cv2.IMREAD_COLOR)
+    if bgr is None:
+        raise ValueError(f"cannot decode image file {path} (not an image OpenCV can read)")
+    rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+    if image_size:
+        rgb = cv2.resize(rgb, (image_size, image_size), interpolation=cv2.INTER_LINEAR)
+    return np.ascontiguousarray(rgb)
+
+
+def run_on_image(
+    config: ml_collections.ConfigDict,
+    image_path: str,
+    instruction: str,
+    out_dir: str,
+    *,
+    policy: Policy | None = None,
+    localizer: Localizer | None = None,
+) -> dict[str, Any]:
+    """Runs one BYOVLA edit and writes its three outputs.
+
+    Returns:
+      {"edited": path, "report": path, "heatmap": path, "report_dict": ProbeReport dict}
+    """
+    if not instruction.strip():
+        raise ValueError("instruction is empty")
+    image = read_rgb(image_path, int(config.image_size))
+    if policy is None:
+        policy = build_policy(
+            config.policy.name, config.policy.path, config.policy.options.to_dict()
+        )
+    if localizer is None:
+        localizer = build_localizer(config.localizer.name, config.localizer.options.to_dict())
+    recorder = RecordingLocalizer(localizer)
+    b = config.byovla
+    byovla = Byovla(
+        policy,
+        recorder,
+        object_editor=b.object_editor,
+        background_editor=b.background_editor,
+        config=ByovlaConfig(
+            tau_object=float(b.tau_object),
+            tau_background=float(b.tau_background),
+            selector=b.selector,
+            probe=ProbeConfig(num_samples=int(b.num_samples)),
+        ),
+    )
+    edited, report = byovla.edit(jax.random.key(int(config.seed)), image, instruction)
+
+    masks = {(r.name, r.kind): r for r in unique_names(recorder.last)}
+    shown = [
+        (masks[(r.name, r.kind)], r.delta) for r in report.regions if (r.name, r.kind) in masks
+    ]
+    heat = region_heatmap(image.shape[:2], [m for m, _ in shown], [d for _, d in shown])
+
+    os.makedirs(out_dir, exist_ok=True)
+    paths = {
+        k: os.path.join(out_dir, f"{k}.{ext}")
+        for k, ext in (("edited", "png"), ("report", "json"), ("heatmap", "png"))
+    }
+    cv2.imwrite(paths["edited"], cv2.cvtColor(edited, cv2.COLOR_RGB2BGR))
+    with open(paths["report"], "w", encoding="utf-8") as f:
+        f.write(report.to_json(indent=2))
+    edited_names = ", ".join(report.edited_names) or "none"
+    fig = plot_region_heatmap(image, heat, f"Delta (edited: {edited_names})", edited)
+    save_figure(fig, paths["heatmap"])
+    return {**paths, "report_dict": report.to_dict()}
