@@ -275,3 +275,18 @@ def test_sharded_and_unsharded_sweeps_give_the_same_rows(bridge_dir, tmp_path):
     assert len(rows_one) == 11 * 4 and rows_one.keys() == rows_four.keys()
     for k in rows_one:
         assert rows_four[k]["delta"] == pytest.approx(rows_one[k]["delta"], rel=1e-6, abs=1e-12)
+
+
+def test_components_by_name():
+    from byovla_jax.data.components import build_localizer, build_policy
+
+    assert isinstance(build_localizer("grid", {"rows": 2, "cols": 5}), GridLocalizer)
+    assert isinstance(
+        build_policy("analytic", "", {"box": [0.0, 0.5, 0.0, 1.0]}), BoxStatisticPolicy
+    )
+    with pytest.raises(KeyError, match="did you mean 'analytic'"):
+        build_policy("analytik")
+    with pytest.raises(ValueError, match="checkpoint path"):
+        build_policy("octo")
+    with pytest.raises(KeyError, match="unknown localizer"):
+        build_localizer("no_such_localizer")
