@@ -16,17 +16,9 @@ import numpy as np
 import pytest
 
 from byovla_jax import probe
+from byovla_jax.data.frames import FRAME_SOURCES, Frame, iter_frames, select_steps
 from byovla_jax.data.results import read_rows, row_key
-from byovla_jax.data.sweep import (
-    FRAME_SOURCES,
-    Frame,
-    default_config,
-    frame_key,
-    iter_frames,
-    probe_config,
-    run_sweep,
-    select_steps,
-)
+from byovla_jax.data.sweep import default_config, frame_key, probe_config, run_sweep
 from byovla_jax.localize.grid import GridLocalizer, grid_masks
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import PureSampler
@@ -290,3 +282,28 @@ def test_components_by_name():
         build_policy("octo")
     with pytest.raises(KeyError, match="unknown localizer"):
         build_localizer("no_such_localizer")
+
+
+def test_kitchenette_source_gives_oracle_regions():
+    from byovla_jax.data.frames import kitchenette_frames
+
+    config = default_config()
+    config.kitchenette.num_episodes = 3
+    config.kitchenette.size = 48
+    name, n, frames = kitchenette_frames(config)
+    frames = list(frames)
+    assert name == "kitchenette-objects" and n == 3 and [f.episode for f in frames] == [0, 1, 2]
+    for f in frames:
+        assert f.image.shape == (48, 48, 3) and f.image.dtype == np.uint8
+        kinds = {r.kind for r in f.regions}
+        names = {r.name for r in f.regions}
+        assert kinds == {"object", "background"} and len(names) == len(f.regions)
+        # The task's own object and goal are never listed as irrelevant.
+        assert not names & {"carrot", "yellow plate", "eggplant", "pot"}, names
+        assert all(r.mask.shape == (48, 48) and r.area > 0 for r in f.regions)
+    assert frames[0].instruction != frames[1].instruction  # tasks alternate
+    # Host 1 of 2 gets episode 1, rendered identically.
+    _, n1, share = kitchenette_frames(config, shard_index=1, num_shards=2)
+    (f1,) = list(share)
+    assert n1 == 1 and f1.episode == 1
+    np.testing.assert_array_equal(f1.image, frames[1].image)

@@ -20,7 +20,7 @@ frames are compared leaf by leaf, leaves that are the same for all (the weights)
 once and replicated, leaves that differ (the instruction tokens) are stacked per frame and
 sharded with the frames.
 
-Frame sources are chosen by name (``config.source``, registry ``FRAME_SOURCES``; "rlds" here).
+Frame sources are chosen by name (``config.source``; see ``frames.py``: "rlds", "kitchenette").
 A source may attach the true regions of each frame (the simulator's oracle masks); with
 ``localizer.name = "source"`` the sweep probes those instead of asking a localizer.
 
@@ -40,10 +40,9 @@ import hashlib
 import json
 import os
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from typing import Any
 
-import cv2
 import jax
 import jax.numpy as jnp
 import ml_collections
@@ -53,11 +52,10 @@ from tqdm.auto import tqdm
 
 from byovla_jax import probe
 from byovla_jax.data.components import build_localizer, build_policy
+from byovla_jax.data.frames import FRAME_SOURCES, Frame
 from byovla_jax.data.results import ResultsFile, row_key
-from byovla_jax.data.rlds import RLDSDataset
 from byovla_jax.localize.base import Localizer, check_regions
 from byovla_jax.policies.base import Policy, PureSampler
-from byovla_jax.registry import Registry
 from byovla_jax.types import Region
 
 AXIS = "items"
@@ -68,7 +66,7 @@ _NOT_HASHED = ("out", "batch_frames", "num_devices", "max_frames", "distributed"
 def default_config() -> ml_collections.ConfigDict:
     """The sweep settings (override on the command line: ``--config.policy.name=octo``)."""
     c = ml_collections.ConfigDict()
-    c.source = "rlds"  # a name in FRAME_SOURCES
+    c.source = "rlds"  # a name in FRAME_SOURCES ("rlds", "kitchenette")
     c.dataset = ml_collections.ConfigDict()
     c.dataset.data_dir = ""  # TFDS version folder (or the dataset folder above it)
     c.dataset.split = "train"
@@ -79,6 +77,11 @@ def default_config() -> ml_collections.ConfigDict:
     c.dataset.stop = -1  # -1: to the end
     c.frames = "first"  # "first" | "all" | "every:N" | "0,5,9" (steps)
     c.image_size = 0  # resize frames to image_size x image_size first (0: native)
+    c.kitchenette = ml_collections.ConfigDict()  # source "kitchenette"
+    c.kitchenette.num_episodes = 50
+    c.kitchenette.condition = "objects"  # "nominal" | "objects" | "background"
+    c.kitchenette.size = 64
+    c.kitchenette.seed = 0
 
     c.policy = ml_collections.ConfigDict()
     c.policy.name = "analytic"
@@ -141,77 +144,6 @@ def unique_region_names(regions: Sequence[Region]) -> list[Region]:
         seen[r.name] = seen.get(r.name, 0) + 1
         out.append(r if seen[r.name] == 1 else Region(f"{r.name}#{seen[r.name]}", r.kind, r.mask))
     return out
-
-
-@dataclasses.dataclass
-class Frame:
-    """One frame to probe; ``regions`` is set by sources that know them (simulator truth)."""
-
-    dataset: str
-    episode: int
-    step: int
-    image: np.ndarray  # uint8[H, W, 3]
-    instruction: str
-    regions: list[Region] | None = None
-
-
-# name -> (config, *, shard_index, num_shards) -> (dataset name, episodes or None, frames)
-FRAME_SOURCES: Registry = Registry("frame source")
-
-
-def select_steps(spec: str, num_steps: int) -> list[int]:
-    """Steps of an episode picked by ``spec``: "first", "all", "every:N" or "0,5,9"."""
-    spec = spec.strip()
-    if spec == "first":
-        return [0] if num_steps else []
-    if spec == "all":
-        return list(range(num_steps))
-    if spec.startswith("every:"):
-        n = int(spec.split(":", 1)[1])
-        if n < 1:
-            raise ValueError(f"frames 'every:N' needs N >= 1, got {spec!r}")
-        return list(range(0, num_steps, n))
-    try:
-        steps = [int(s) for s in spec.split(",") if s.strip()]
-    except ValueError:
-        raise ValueError(
-            f"frames must be 'first', 'all', 'every:N' or a list of steps like '0,5'; got {spec!r}"
-        ) from None
-    return [s for s in steps if 0 <= s < num_steps]
-
-
-@FRAME_SOURCES.register("rlds")
-def iter_frames(
-    config: ml_collections.ConfigDict, *, shard_index: int = 0, num_shards: int = 1
-) -> tuple[str, int | None, Iterator[Frame]]:
-    """(dataset name, number of episodes if known, frame iterator) from an RLDS dataset."""
-    dc = config.dataset
-    if not dc.data_dir:
-        raise ValueError("config.dataset.data_dir is empty: point it at a TFDS RLDS folder")
-    ds = RLDSDataset(dc.data_dir, dc.split, keys=[dc.image_key, dc.instruction_key])
-    name = dc.name or ds.name
-    stop = None if dc.stop < 0 else int(dc.stop)
-    total = ds.num_episodes
-    if total is not None:
-        total = max(0, min(total, stop if stop is not None else total) - int(dc.start))
-        total = len(range(shard_index, total, num_shards))
-    image_key = dc.image_key.removeprefix("steps/")
-    text_key = dc.instruction_key.removeprefix("steps/")
-
-    def frames() -> Iterator[Frame]:
-        for ep in ds.episodes(
-            start=int(dc.start), stop=stop, shard_index=shard_index, num_shards=num_shards
-        ):
-            images = ep.steps[image_key]
-            texts = ep.steps[text_key]
-            for s in select_steps(config.frames, len(images)):
-                img = images[s]
-                if config.image_size:
-                    size = int(config.image_size)
-                    img = cv2.resize(img, (size, size), interpolation=cv2.INTER_LINEAR)
-                yield Frame(name, ep.index, s, np.ascontiguousarray(img), str(texts[s]))
-
-    return name, total, frames()
 
 
 def frame_key(seed: int, episode: int, step: int) -> jax.Array:
