@@ -307,3 +307,20 @@ def test_kitchenette_source_gives_oracle_regions():
     (f1,) = list(share)
     assert n1 == 1 and f1.episode == 1
     np.testing.assert_array_equal(f1.image, frames[1].image)
+
+
+def test_split_params_shares_common_leaves_and_stacks_the_rest():
+    from byovla_jax.data.sweep import _split_params
+
+    weights = np.ones((3, 5), np.float32)
+    params = [
+        {"w": weights, "tokens": np.array([i, i + 1]), "scale": np.float32(2.0)} for i in range(3)
+    ]
+    treedef, shared, stacked, is_stacked = _split_params(params)
+    assert is_stacked == (False, True, False)  # leaves in key order: scale, tokens, w
+    assert shared[1] is weights and len(stacked) == 1
+    np.testing.assert_array_equal(stacked[0], [[0, 1], [1, 2], [2, 3]])
+    _, shared, stacked, is_stacked = _split_params(params, frozenset({0}))
+    assert is_stacked == (True, True, False) and stacked[0].shape == (3,)
+    with pytest.raises(ValueError, match="structure"):
+        _split_params([{"a": 1}, {"b": 1}])

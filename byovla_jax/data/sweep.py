@@ -169,9 +169,13 @@ def local_mesh(num_devices: int = 0) -> Mesh:
 
 
 def _split_params(
-    params_list: Sequence[Any],
+    params_list: Sequence[Any], always_stack: frozenset[int] = frozenset()
 ) -> tuple[Any, tuple[Any, ...], tuple[Any, ...], tuple[bool, ...]]:
-    """(treedef, shared leaves, stacked leaves, per-leaf "is stacked") of per-frame params."""
+    """(treedef, shared leaves, stacked leaves, per-leaf "is stacked") of per-frame params.
+
+    A leaf is shared when it is the same object for every frame, or a small array equal
+    for every frame; otherwise (and for leaf indices in ``always_stack``) it is stacked.
+    """
     flat = [jax.tree_util.tree_flatten(p) for p in params_list]
     treedef = flat[0][1]
     for _, td in flat[1:]:
@@ -180,9 +184,14 @@ def _split_params(
     shared, stacked, is_stacked = [], [], []
     for i, leaf0 in enumerate(flat[0][0]):
         leaves = [f[0][i] for f in flat]
-        same = all(x is leaf0 for x in leaves) or all(
-            np.shape(x) == np.shape(leaf0) and np.size(x) <= 1 << 16 and np.array_equal(x, leaf0)
-            for x in leaves
+        same = i not in always_stack and (
+            all(x is leaf0 for x in leaves)
+            or all(
+                np.shape(x) == np.shape(leaf0)
+                and np.size(x) <= 1 << 16
+                and np.array_equal(x, leaf0)
+                for x in leaves
+            )
         )
         if same:
             shared.append(leaf0)
@@ -238,6 +247,8 @@ class BatchProber:
         self.items = NamedSharding(mesh, PartitionSpec(AXIS))
         self.replicated = NamedSharding(mesh, PartitionSpec())
         self._samplers: dict[str, PureSampler | None] = {}
+        # Leaves once found to differ between frames stay stacked: one compiled step.
+        self._always_stack: frozenset[int] = frozenset()
 
     def _sampler(self, instruction: str) -> PureSampler | None:
         if instruction not in self._samplers:
@@ -302,7 +313,10 @@ class BatchProber:
             jnp.asarray([work[i].frame.episode for i in order]),
             jnp.asarray([work[i].frame.step for i in order]),
         )
-        treedef, shared, stacked, is_stacked = _split_params([samplers[i].params for i in order])
+        treedef, shared, stacked, is_stacked = _split_params(
+            [samplers[i].params for i in order], self._always_stack
+        )
+        self._always_stack |= {i for i, st in enumerate(is_stacked) if st}
         put = functools.partial(jax.device_put, device=self.items)
         deltas = _sweep_step(
             samplers[0].fn,
