@@ -69,18 +69,23 @@ class T5Config:
 
 
 T5_BASE = T5Config()
+#: Small T5 sizes for tests and toy models (resolvable by name like "t5-base").
+TINY_T5 = T5Config(vocab_size=100, d_model=32, d_kv=16, d_ff=64, num_layers=2, num_heads=2)
+#: T5 configs known by name (no config.json needed).
+T5_CONFIGS = {"t5-base": T5_BASE, "google-t5/t5-base": T5_BASE, "octo-tiny-t5": TINY_T5}
 
 
 def resolve_t5_config(name: str, base_dir: str | pathlib.Path | None = None) -> T5Config:
     """Resolves Octo's ``LanguageTokenizer.encoder`` name to a ``T5Config``.
 
-    ``"t5-base"`` is built from its known values (no hub access needed). Otherwise ``name``
+    ``"t5-base"`` (and the other names in ``T5_CONFIGS``) is built from its known values (no
+    hub access needed). Otherwise ``name``
     is a directory with an HF ``config.json`` (or that file itself); a relative name is
     looked up relative to ``base_dir`` (the checkpoint directory) first, then its parent
     (the fixture layout), then the working directory.
     """
-    if name in ("t5-base", "google-t5/t5-base"):
-        return T5_BASE
+    if name in T5_CONFIGS:
+        return T5_CONFIGS[name]
     cand = pathlib.Path(name)
     tries = [cand] if cand.is_absolute() else []
     if not cand.is_absolute():
@@ -324,8 +329,6 @@ def _released(size: str, v15: bool) -> OctoConfig:
     )
 
 
-TINY_T5 = T5Config(vocab_size=100, d_model=32, d_kv=16, d_ff=64, num_layers=2, num_heads=2)
-
 CONFIGS: dict[str, OctoConfig] = {
     "octo-small-1.5": _released("vit_s", True),
     "octo-base-1.5": _released("vit_b", True),
@@ -334,7 +337,7 @@ CONFIGS: dict[str, OctoConfig] = {
     # Test sizes: odd sizes so shape bugs surface.
     "octo-tiny": OctoConfig(
         observation_tokenizers=(_PRIMARY, _WRIST),
-        task_tokenizers=(LanguageTokenizerConfig("language", "tiny", TINY_T5),),
+        task_tokenizers=(LanguageTokenizerConfig("language", "octo-tiny-t5", TINY_T5),),
         readouts=(("action", 1),),
         token_embedding_size=24,
         num_layers=2,
@@ -346,7 +349,7 @@ CONFIGS: dict[str, OctoConfig] = {
     ),
     "octo-tiny-v1": OctoConfig(
         observation_tokenizers=(_PRIMARY, _WRIST),
-        task_tokenizers=(LanguageTokenizerConfig("language", "tiny", TINY_T5),),
+        task_tokenizers=(LanguageTokenizerConfig("language", "octo-tiny-t5", TINY_T5),),
         readouts=(("action", 1),),
         token_embedding_size=24,
         num_layers=2,

@@ -95,13 +95,13 @@ def shared_noise(
 def action_statistics(dataset_statistics: dict, dataset: str) -> dict:
     """``dataset_statistics[dataset]["action"]``; unknown name -> error listing the known ones."""
     if dataset not in dataset_statistics:
-        raise KeyError(
+        raise ValueError(
             f"unknown dataset {dataset!r} for un-normalisation; this checkpoint has "
             f"statistics for {sorted(dataset_statistics)}"
         )
     stats = dataset_statistics[dataset]
     if "action" not in stats:
-        raise KeyError(
+        raise ValueError(
             f"dataset_statistics[{dataset!r}] has no 'action' entry (keys: {sorted(stats)})"
         )
     return stats["action"]
@@ -116,9 +116,10 @@ def unnormalize(actions: jax.Array, stats: dict, normalization_type: str = "norm
         )
     missing = [k for k in need if k not in stats]
     if missing:
-        raise KeyError(f"action statistics lack {missing} (have {sorted(stats)})")
-    ref = np.asarray(stats[need[0]])
-    mask = jnp.asarray(stats.get("mask", np.ones(ref.shape, bool))).astype(bool)
+        raise ValueError(f"action statistics lack {missing} (have {sorted(stats)})")
+    ref = stats[need[0]]
+    mask = stats["mask"] if "mask" in stats else jnp.ones(jnp.shape(ref), bool)
+    mask = jnp.asarray(mask).astype(bool)
     actions = actions[..., : mask.shape[0]]
     if normalization_type == "normal":
         out = actions * jnp.asarray(stats["std"], jnp.float32) + jnp.asarray(
@@ -307,7 +308,11 @@ class OctoModel:
             oc = OctoConfig.from_model_dict(full["model"])
         eb = example_batch if example_batch is not None else make_example_batch(oc)
         module = OctoModule(oc)
-        variables = jax.jit(functools.partial(module.init, train=False))(key, *_init_args(eb))
+        # The ~130 initialisers compile several times faster from an RBG key (XLA's
+        # RngBitGenerator) than from threefry; the RBG key is derived from `key`.
+        bits = jax.random.bits(key, (4,), jnp.uint32)
+        init_key = jax.random.wrap_key_data(bits, impl="unsafe_rbg")
+        variables = jax.jit(functools.partial(module.init, train=False))(init_key, *_init_args(eb))
         return cls(
             module, _np_tree(variables["params"]), full, eb, dataset_statistics, text_processor
         )

@@ -1,0 +1,340 @@
+"""``OctoPolicy``: Octo behind the project's policy contract (a ``JaxPolicy``).
+
+One jitted call samples K action chunks for B images::
+
+    images uint8[B, H, W, 3] --(warm filter, optional)--> resize to the model's own size
+    (256x256 for the released models, from the example batch) --> observation window
+    [history..., current] with the timestep pad mask --> transformer ONCE per image -->
+    diffusion head K times from the readout (noise of sample k shared by all B rows:
+    common random numbers) --> un-normalise with the chosen dataset's action statistics
+    (gripper mask respected) --> f32[B, K, action_horizon, action_dim].
+
+Window 2 (or more): the policy keeps the previous frames; call ``observe(image)`` after
+acting on a frame to push it into the history, and ``reset()`` at the start of an episode.
+Missing history frames repeat the current frame and are marked padded (Octo's
+``HistoryWrapper``). The history is part of the sampler's params, so the probe's perturbed
+copies all share the same (unperturbed) past.
+
+Language: ``tokenizer`` may be a callable ``str -> (input_ids, attention_mask)``, an HF
+tokenizer object or folder; otherwise ``<checkpoint>/tokenizer/`` or the config's
+``t5-base`` from the local Hugging Face cache (see ``models.octo.text``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from byovla_jax.models.octo import OctoModel, load_octo, shared_noise, unnormalize
+from byovla_jax.models.octo.model import NORMALIZATION_TYPES, action_statistics
+from byovla_jax.models.octo.octo_module import OctoModule
+from byovla_jax.models.octo.text import make_text_processor
+from byovla_jax.policies.base import JaxPolicy, PureSampler, check_images, check_num_samples
+
+# The paper's warm filter: per-channel tone curves through these points (green unchanged).
+WARM_CURVE_X = (0, 64, 128, 255)
+WARM_CURVE_RED = (0, 95, 175, 255)
+WARM_CURVE_BLUE = (0, 55, 105, 255)
+
+
+def warm_filter_lut() -> np.ndarray:
+    """uint8[3, 256] lookup table (R, G, B). Four points fix one cubic (the interpolating
+    cubic spline with not-a-knot ends), evaluated on 0..255, rounded and clipped."""
+    x = np.arange(256, dtype=np.float64)
+    lut = [
+        np.polyval(np.polyfit(WARM_CURVE_X, ys, 3), x) for ys in (WARM_CURVE_RED, WARM_CURVE_BLUE)
+    ]
+    red, blue = (np.clip(np.round(v), 0, 255).astype(np.uint8) for v in lut)
+    return np.stack([red, x.astype(np.uint8), blue])
+
+
+def apply_lut(images: jax.Array, lut: jax.Array) -> jax.Array:
+    """uint8[..., 3] through a per-channel uint8[3, 256] table."""
+    idx = images.astype(jnp.int32)
+    return jnp.stack([lut[c][idx[..., c]] for c in range(3)], axis=-1)
+
+
+def resize_images(images: jax.Array, size: tuple[int, int], method: str = "lanczos3") -> jax.Array:
+    """uint8[B, H, W, 3] -> uint8[B, *size, 3] (antialiased, rounded, clipped), as Octo's
+    ``resize_image`` (lanczos3). Identity when already that size."""
+    if tuple(images.shape[1:3]) == tuple(size):
+        return images
+    x = jax.image.resize(
+        images.astype(jnp.float32),
+        (images.shape[0], *size, images.shape[-1]),
+        method=method,
+        antialias=True,
+    )
+    return jnp.clip(jnp.round(x), 0, 255).astype(jnp.uint8)
+
+
+def preprocess_images(
+    images: jax.Array,
+    size: tuple[int, int],
+    lut: np.ndarray | None = None,
+    method: str = "lanczos3",
+) -> jax.Array:
+    """Optional warm filter (``lut``), then resize to ``size``: uint8 in, uint8 out."""
+    if lut is not None:
+        images = apply_lut(images, jnp.asarray(lut))
+    return resize_images(images, size, method)
+
+
+class OctoPolicy(JaxPolicy):
+    """Octo as a policy. See the module docstring for the data flow.
+
+    Args:
+      model: an ``OctoModel`` or a checkpoint path (local or ``hf://``).
+      tokenizer: callable, HF tokenizer (object or folder) or None (checkpoint/config).
+      dataset: name in ``model.dataset_statistics`` used to un-normalise actions.
+      window: observation history length (1 = the paper's setting; <= max_horizon).
+      use_wrist: feed a blank, padded wrist camera (the models were trained with missing
+        wrist images); False drops the wrist tokens altogether (the paper's setting).
+      warm_filter: apply the paper's warm tone curve before resizing.
+      normalization_type: "normal" (mean/std) or "bounds" (p01/p99).
+      resize_method: ``jax.image.resize`` method.
+    """
+
+    deterministic = False
+
+    def __init__(
+        self,
+        model: OctoModel | str | os.PathLike,
+        *,
+        tokenizer: Any = None,
+        dataset: str = "bridge_dataset",
+        window: int = 1,
+        use_wrist: bool = False,
+        warm_filter: bool = False,
+        normalization_type: str = "normal",
+        resize_method: str = "lanczos3",
+    ):
+        if not isinstance(model, OctoModel):
+            model = load_octo(model, tokenizer=tokenizer)
+        self.model = model
+        oc = model.octo_config
+        if (
+            isinstance(window, bool)
+            or not isinstance(window, int)
+            or not 1 <= window <= oc.max_horizon
+        ):
+            raise ValueError(f"window must be an int in [1, {oc.max_horizon}], got {window!r}")
+        if normalization_type not in NORMALIZATION_TYPES:
+            raise ValueError(
+                f"normalization_type must be one of {NORMALIZATION_TYPES}, "
+                f"got {normalization_type!r}"
+            )
+        self.window = window
+        self.dataset = dataset
+        self.normalization_type = normalization_type
+        self.warm_filter = warm_filter
+        self.resize_method = resize_method
+        self.stats = _check_stats(
+            action_statistics(model.dataset_statistics, dataset), normalization_type, dataset
+        )
+        ex_obs, ex_task = model.example_batch["observation"], model.example_batch["task"]
+        if "image_primary" not in ex_obs:
+            raise ValueError(
+                f"the model's example batch has no image_primary (keys {sorted(ex_obs)})"
+            )
+        self.image_size = tuple(int(s) for s in ex_obs["image_primary"].shape[2:4])
+        self.use_wrist = bool(use_wrist)
+        if self.use_wrist and "image_wrist" not in ex_obs:
+            raise ValueError("use_wrist=True but the model has no image_wrist input")
+        self.wrist_size = (
+            tuple(int(s) for s in ex_obs["image_wrist"].shape[2:4]) if self.use_wrist else None
+        )
+        lang = ex_task.get("language_instruction")
+        self.text_length = int(lang["input_ids"].shape[-1]) if isinstance(lang, dict) else None
+        if tokenizer is not None or model.text_processor is None:
+            self.text_processor = (
+                make_text_processor(
+                    tokenizer,
+                    checkpoint_dir=model.directory,
+                    config=model.config,
+                    length=self.text_length,
+                )
+                if self.text_length
+                else None
+            )
+        else:
+            self.text_processor = model.text_processor
+        # Zero goal entries (Octo's create_tasks with texts only): fixed shapes and dtypes.
+        self._task_template = {
+            k: (tuple(v.shape[1:]), np.dtype(v.dtype))
+            for k, v in ex_task.items()
+            if k not in ("pad_mask_dict", "language_instruction")
+        }
+        self._lut = warm_filter_lut() if warm_filter else None
+        self._fns: dict[int, Any] = {}
+        self._tokens: dict[str, dict[str, np.ndarray]] = {}
+        self.reset()
+
+    # ---- episode state -------------------------------------------------------------
+    def reset(self) -> None:
+        self._history: list[np.ndarray] = []  # preprocessed frames, oldest first
+
+    def observe(self, image: Any) -> None:
+        """Pushes the frame just acted on into the history (used when ``window > 1``)."""
+        check_images(image, name="image", batched=False)
+        if self.window == 1:
+            return
+        frame = np.asarray(self.preprocess(jnp.asarray(image)[None]))[0]
+        self._history = (self._history + [frame])[-(self.window - 1) :]
+
+    # ---- pieces --------------------------------------------------------------------
+    def preprocess(self, images: jax.Array) -> jax.Array:
+        """uint8[B, H, W, 3] -> the model's primary input size (warm filter, then resize)."""
+        return preprocess_images(images, self.image_size, self._lut, self.resize_method)
+
+    def tokenize(self, instruction: str) -> dict[str, np.ndarray]:
+        if not isinstance(instruction, str):
+            raise ValueError(f"instruction must be a str, got {type(instruction).__name__}")
+        if self.text_length is None:
+            return {}
+        if instruction not in self._tokens:
+            if self.text_processor is None:
+                raise FileNotFoundError(
+                    "no language tokenizer: pass tokenizer=... (see "
+                    "byovla_jax.models.octo.text.make_text_processor)"
+                )
+            out = self.text_processor([instruction])
+            self._tokens[instruction] = {
+                k: np.asarray(out[k], np.int32) for k in ("input_ids", "attention_mask")
+            }
+        return self._tokens[instruction]
+
+    def _history_params(self):
+        h = self.window - 1
+        frames = np.zeros((h, *self.image_size, 3), np.uint8)
+        valid = np.zeros((h,), bool)
+        for i, f in enumerate(self._history[::-1][:h]):  # newest goes last in the window
+            frames[h - 1 - i], valid[h - 1 - i] = f, True
+        return frames, valid
+
+    # ---- contract ------------------------------------------------------------------
+    def pure_sampler(self, instruction: str, num_samples: int) -> PureSampler:
+        k = check_num_samples(num_samples)
+        frames, valid = self._history_params()
+        params = {
+            "weights": self.model.params,
+            "language": self.tokenize(instruction),
+            "stats": {
+                n: np.asarray(v, np.float32 if n != "mask" else bool) for n, v in self.stats.items()
+            },
+            "history": frames,
+            "history_valid": valid,
+        }
+        if k not in self._fns:
+            self._fns[k] = self._make_fn(k)
+        return PureSampler(self._fns[k], params, k)
+
+    def _make_fn(self, num_samples: int):
+        # Policies with equal settings share one function object, so jit caches hit across
+        # policy instances (e.g. one per episode).
+        spec = _SamplerSpec(
+            module=self.model.module,
+            num_samples=num_samples,
+            window=self.window,
+            image_size=self.image_size,
+            wrist_size=self.wrist_size,
+            lut=None if self._lut is None else self._lut.tobytes(),
+            resize_method=self.resize_method,
+            normalization_type=self.normalization_type,
+            embodiment_dim=int(np.asarray(self.stats["mask"]).shape[0]),
+            task_template=tuple(sorted((k, s, d.str) for k, (s, d) in self._task_template.items())),
+        )
+        if spec not in _FN_CACHE:
+            _FN_CACHE[spec] = _build_sampler(spec)
+        return _FN_CACHE[spec]
+
+
+@dataclasses.dataclass(frozen=True)
+class _SamplerSpec:
+    module: OctoModule
+    num_samples: int
+    window: int
+    image_size: tuple[int, int]
+    wrist_size: tuple[int, int] | None
+    lut: bytes | None
+    resize_method: str
+    normalization_type: str
+    embodiment_dim: int
+    task_template: tuple
+
+
+_FN_CACHE: dict[_SamplerSpec, Any] = {}
+
+
+def _build_sampler(spec: _SamplerSpec):
+    h = spec.module.config.head
+    flat = h.action_dim * h.action_horizon
+    w, k_samples = spec.window, spec.num_samples
+    lut = None if spec.lut is None else np.frombuffer(spec.lut, np.uint8).reshape(3, 256)
+
+    def fn(params, key, images):
+        # images: uint8[B, H, W, 3]
+        if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != jnp.uint8:
+            raise ValueError(f"images must be uint8[B, H, W, 3], got {images.dtype}{images.shape}")
+        b = images.shape[0]
+        x = preprocess_images(images, spec.image_size, lut, spec.resize_method)  # [B, S, S, 3]
+        valid = params["history_valid"]  # [W-1]
+        hist = jnp.where(
+            valid[None, :, None, None, None], params["history"][None], x[:, None]
+        )  # [B, W-1, S, S, 3]
+        obs_img = jnp.concatenate([hist, x[:, None]], axis=1)  # [B, W, S, S, 3]
+        pad = jnp.concatenate([jnp.broadcast_to(valid, (b, w - 1)), jnp.ones((b, 1), bool)], 1)
+        observations = {
+            "image_primary": obs_img,
+            "timestep_pad_mask": pad,
+            "pad_mask_dict": {"image_primary": jnp.ones((b, w), bool)},
+        }
+        if spec.wrist_size is not None:
+            observations["image_wrist"] = jnp.zeros((b, w, *spec.wrist_size, 3), jnp.uint8)
+            observations["pad_mask_dict"]["image_wrist"] = jnp.zeros((b, w), bool)
+        tasks = {k: jnp.zeros((b, *s), np.dtype(d)) for k, s, d in spec.task_template}
+        tasks["pad_mask_dict"] = {k: jnp.zeros((b,), bool) for k, _, _ in spec.task_template}
+        if params["language"]:
+            tasks["language_instruction"] = {
+                k: jnp.broadcast_to(v, (b, v.shape[-1])) for k, v in params["language"].items()
+            }
+            tasks["pad_mask_dict"]["language_instruction"] = jnp.ones((b,), bool)
+        n0, ns = shared_noise(key, k_samples, b, w, flat, h.diffusion_steps)
+        a = spec.module.apply(
+            {"params": params["weights"]},
+            observations,
+            tasks,
+            pad,
+            n0,
+            ns,
+            spec.embodiment_dim,
+            method=OctoModule.sample,
+        )  # [K, B, H, A]
+        a = unnormalize(a, params["stats"], spec.normalization_type)
+        return jnp.swapaxes(a, 0, 1).astype(jnp.float32)  # [B, K, H, A]
+
+    return fn
+
+
+def _check_stats(stats: dict, normalization_type: str, dataset: str) -> dict:
+    need = ("mean", "std") if normalization_type == "normal" else ("p01", "p99")
+    missing = [k for k in need if k not in stats]
+    if missing:
+        raise ValueError(
+            f"action statistics of {dataset!r} lack {missing} needed for "
+            f"{normalization_type!r} un-normalisation (have {sorted(stats)})"
+        )
+    n = np.asarray(stats[need[0]]).shape
+    out = {k: np.asarray(stats[k]) for k in need}
+    out["mask"] = np.asarray(stats.get("mask", np.ones(n, bool))).astype(bool)
+    for k, v in out.items():
+        if v.shape != n:
+            raise ValueError(
+                f"action statistics of {dataset!r}: {k} has shape {v.shape}, expected {n}"
+            )
+    return out

@@ -1,0 +1,161 @@
+"""OctoPolicy: the policy contract, efficient sampling, history, un-normalisation, errors."""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from byovla_jax.models.octo import shared_noise, unnormalize
+from byovla_jax.policies.octo import OctoPolicy, resize_images, warm_filter_lut
+
+INSTR = "put the carrot on the plate"
+
+
+@pytest.fixture(scope="module")
+def images():
+    return np.random.RandomState(1).randint(0, 256, (3, 60, 70, 3)).astype(np.uint8)
+
+
+def test_sampler_is_cached_and_carries_state(tiny_model, word_tokenizer):
+    pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer)
+    s1, s2 = pol.pure_sampler(INSTR, 5), pol.pure_sampler("open the drawer", 5)
+    assert s1.fn is s2.fn and s1.num_samples == 5
+    assert pol.pure_sampler(INSTR, 3).fn is not s1.fn
+    assert not np.array_equal(
+        s1.params["language"]["input_ids"], s2.params["language"]["input_ids"]
+    )
+    assert s1.params["weights"] is tiny_model.params
+    assert pol.image_size == (48, 48)  # the model's own size, from its example batch
+
+
+def test_efficient_sampler_equals_naive_loop(tiny_model, word_tokenizer, images):
+    """Transformer once + K head samples == K full per-sample passes (window 2, history)."""
+    pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer, window=2)
+    prev = np.random.RandomState(2).randint(0, 256, (60, 70, 3)).astype(np.uint8)
+    pol.observe(prev)
+    key, k = jax.random.key(11), 2
+    with jax.default_matmul_precision("highest"):
+        got = pol.sample_actions(key, images, INSTR, k)  # [B, K, 4, 7]
+        cur = resize_images(jnp.asarray(images), (48, 48))
+        past = resize_images(jnp.asarray(prev)[None], (48, 48))
+        b = images.shape[0]
+        obs = {
+            "image_primary": jnp.concatenate([jnp.repeat(past[:, None], b, 0), cur[:, None]], 1),
+            "pad_mask_dict": {"image_primary": np.ones((b, 2), bool)},
+        }
+        pad = np.ones((b, 2), bool)
+        ids, mask = word_tokenizer(INSTR)
+        lang = {
+            "input_ids": np.zeros((b, 16), np.int32),
+            "attention_mask": np.zeros((b, 16), np.int32),
+        }
+        lang["input_ids"][:, : len(ids)], lang["attention_mask"][:, : len(ids)] = ids, mask
+        tasks = tiny_model.create_tasks(language=lang)
+        n0, ns = shared_noise(key, k, b, 2, 28, 20)
+        stats = tiny_model.dataset_statistics["bridge_dataset"]["action"]
+        for i in range(k):
+            want = tiny_model.sample_actions(
+                obs,
+                tasks,
+                timestep_pad_mask=pad,
+                noise=(n0[i], ns[:, i]),
+                unnormalization_statistics=stats,
+            )
+            np.testing.assert_allclose(got[:, i], want, rtol=1e-5, atol=1e-5, err_msg=f"sample {i}")
+
+
+def test_common_random_numbers(tiny_model, word_tokenizer, images):
+    pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer)
+    key = jax.random.key(5)
+    same = np.repeat(images[:1], 3, 0)
+    a = np.asarray(pol.sample_actions(key, same, INSTR, 3))
+    np.testing.assert_array_equal(a[0], a[1])
+    np.testing.assert_array_equal(a[0], a[2])
+    assert np.abs(a[0, 0] - a[0, 1]).max() > 0  # samples differ from each other
+    # Row order does not change any row's noise; sample k does not depend on K.
+    b = np.asarray(pol.sample_actions(key, images[::-1], INSTR, 3))
+    c = np.asarray(pol.sample_actions(key, images, INSTR, 3))
+    np.testing.assert_allclose(b[::-1], c, rtol=1e-6, atol=1e-6)
+    d = np.asarray(pol.sample_actions(key, images, INSTR, 2))
+    np.testing.assert_allclose(d, c[:, :2], rtol=1e-6, atol=1e-6)
+
+
+def test_history_window_padding_and_reset(tiny_model, word_tokenizer, images):
+    pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer, window=2)
+    key = jax.random.key(0)
+    first = np.asarray(pol.sample_actions(key, images, INSTR, 2))
+    pol.observe(images[0])
+    second = np.asarray(pol.sample_actions(key, images, INSTR, 2))
+    assert np.abs(first - second).max() > 0
+    pol.reset()
+    np.testing.assert_array_equal(np.asarray(pol.sample_actions(key, images, INSTR, 2)), first)
+    # Empty history == the current frame repeated and marked padded (HistoryWrapper).
+    s = pol.pure_sampler(INSTR, 2)
+    assert not s.params["history_valid"].any()
+
+
+def test_unnormalisation_respects_gripper_mask(tiny_model, word_tokenizer, images):
+    key = jax.random.key(9)
+    bridge = np.asarray(
+        OctoPolicy(tiny_model, tokenizer=word_tokenizer).sample_actions(key, images, INSTR, 2)
+    )
+    raw = np.asarray(
+        OctoPolicy(tiny_model, tokenizer=word_tokenizer, dataset="other").sample_actions(
+            key, images, INSTR, 2
+        )
+    )  # mean 0, std 1: identity
+    st = tiny_model.dataset_statistics["bridge_dataset"]["action"]
+    np.testing.assert_allclose(
+        bridge[..., :6], raw[..., :6] * st["std"][:6] + st["mean"][:6], rtol=1e-5, atol=1e-6
+    )
+    np.testing.assert_array_equal(bridge[..., 6], raw[..., 6])
+    # Hand case for both normalisation types.
+    a = jnp.array([[1.0, -1.0, 0.0]])
+    stats = {
+        "mean": np.array([1.0, 2.0, 3.0]),
+        "std": np.array([2.0, 3.0, 4.0]),
+        "p01": np.array([-2.0, 0.0, 0.0]),
+        "p99": np.array([2.0, 4.0, 1.0]),
+        "mask": np.array([True, True, False]),
+    }
+    np.testing.assert_allclose(unnormalize(a, stats), [[3.0, -1.0, 0.0]])
+    np.testing.assert_allclose(unnormalize(a, stats, "bounds"), [[2.0, 0.0, 0.0]])
+
+
+def test_warm_filter_curve_points():
+    lut = warm_filter_lut()
+    assert lut.dtype == np.uint8 and lut.shape == (3, 256)
+    np.testing.assert_array_equal(lut[0, [0, 64, 128, 255]], [0, 95, 175, 255])
+    np.testing.assert_array_equal(lut[2, [0, 64, 128, 255]], [0, 55, 105, 255])
+    np.testing.assert_array_equal(lut[1], np.arange(256))
+    assert (np.diff(lut[0].astype(int)) >= 0).all() and (np.diff(lut[2].astype(int)) >= 0).all()
+
+
+def test_warm_filter_and_wrist_options_run(tiny_model, word_tokenizer, images):
+    pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer, warm_filter=True, use_wrist=True)
+    a = pol.sample_actions(jax.random.key(0), images, INSTR, 2)
+    assert a.shape == (3, 2, 4, 7) and a.dtype == jnp.float32 and np.isfinite(a).all()
+
+
+def test_bad_inputs_give_clear_errors(tiny_model, word_tokenizer, images):
+    with pytest.raises(ValueError, match="bridge_dataset"):
+        OctoPolicy(tiny_model, tokenizer=word_tokenizer, dataset="kuka")
+    stats = {"bridge_dataset": {"action": {"mean": [0.0] * 7}}}
+    broken = type(tiny_model)(
+        tiny_model.module, tiny_model.params, tiny_model.config, tiny_model.example_batch, stats
+    )
+    with pytest.raises(ValueError, match="std"):
+        OctoPolicy(broken, tokenizer=word_tokenizer)
+    with pytest.raises(FileNotFoundError, match="tokenizer/"):
+        OctoPolicy(tiny_model)  # no tokenizer given, none in a checkpoint or the config
+    with pytest.raises(ValueError, match="window"):
+        OctoPolicy(tiny_model, tokenizer=word_tokenizer, window=0)
+    pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer)
+    with pytest.raises(ValueError, match="uint8"):
+        pol.sample_actions(jax.random.key(0), images.astype(np.float32), INSTR, 2)
+    with pytest.raises(ValueError, match="shape"):
+        pol.sample_actions(jax.random.key(0), images[0], INSTR, 2)
+    with pytest.raises(ValueError, match="num_samples"):
+        pol.sample_actions(jax.random.key(0), images, INSTR, 0)
