@@ -238,6 +238,27 @@ def abstract_params(name: str | OctoConfig, example_batch: dict | None = None) -
     )["params"]
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _run_transformer(module: OctoModule, params, observations, tasks, pad):
+    return module.apply(
+        {"params": params}, observations, tasks, pad, method=OctoModule.run_transformer
+    )
+
+
+@functools.partial(jax.jit, static_argnums=(0, 5))
+def _sample_head(
+    module: OctoModule, params, readout_tokens, noise_init, noise_steps, embodiment_action_dim
+):
+    return module.apply(
+        {"params": params},
+        readout_tokens,
+        noise_init,
+        noise_steps,
+        embodiment_action_dim,
+        method=OctoModule.sample_from_readout,
+    )
+
+
 def _np_tree(tree):
     return jax.tree.map(np.asarray, tree)
 
@@ -262,18 +283,9 @@ class OctoModel:
         self.dataset_statistics = dataset_statistics or {}
         self.text_processor = text_processor
         self.directory = directory
-        m = module
-        self._run = jax.jit(
-            lambda p, o, t, pad: m.apply(
-                {"params": p}, o, t, pad, method=OctoModule.run_transformer
-            )
-        )
-        self._sample = jax.jit(
-            lambda p, o, t, pad, n0, ns, ed: m.apply(
-                {"params": p}, o, t, pad, n0, ns, ed, method=OctoModule.sample
-            ),
-            static_argnums=6,
-        )
+        # Jitted entry points shared by every model with an equal module (config).
+        self._run = functools.partial(_run_transformer, module)
+        self._sample_head = functools.partial(_sample_head, module)
 
     # ---- construction --------------------------------------------------------------
     @property
@@ -424,15 +436,9 @@ class OctoModel:
         if unnormalization_statistics is not None:
             ref = unnormalization_statistics.get("mean", unnormalization_statistics.get("p01"))
             ed = len(np.asarray(ref)) if ref is not None else None
-        a = self._sample(
-            self.params if params is None else params,
-            observations,
-            tasks,
-            pad,
-            jnp.asarray(n0),
-            jnp.asarray(ns),
-            ed,
-        )
+        p = self.params if params is None else params
+        readout = self._run(p, observations, tasks, pad)[self.octo_config.head.readout_key]
+        a = self._sample_head(p, readout.tokens, jnp.asarray(n0), jnp.asarray(ns), ed)
         if unnormalization_statistics is not None:
             a = unnormalize(a, unnormalization_statistics, normalization_type)
         return a

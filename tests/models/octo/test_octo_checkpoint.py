@@ -14,10 +14,18 @@ from byovla_jax.models.octo import (
     abstract_params,
     get_config,
     load_octo,
+    octo_noise,
 )
 from byovla_jax.models.octo.action_heads import schedule
 from byovla_jax.models.octo.checkpoint import flatten
 from byovla_jax.models.octo.t5 import T5Encoder
+from byovla_jax.models.octo.transformer import (
+    OBS_RULES,
+    TASK_RULES,
+    GroupSpec,
+    readout_rules,
+    rule_mask,
+)
 from byovla_jax.models.octo.vit_encoders import SmallStem16
 
 TOL = dict(rtol=1e-5, atol=1e-5)
@@ -144,7 +152,7 @@ def test_tiny_parts_match_golden(tiny, golden):
     t5cfg = model.octo_config.task_tokenizers[0].t5
     lang = tasks["language_instruction"]
     with jax.default_matmul_precision("highest"):
-        t5 = T5Encoder(t5cfg).apply(
+        t5 = jax.jit(T5Encoder(t5cfg).apply)(
             {"params": p["task_tokenizers_language"]["hf_model"]},
             lang["input_ids"],
             lang["attention_mask"],
@@ -153,11 +161,14 @@ def test_tiny_parts_match_golden(tiny, golden):
             t5, golden["intermediates/task_tokenizers_language/tokens"], **TOL
         )
         x = np.concatenate([obs["image_wrist"], np.repeat(tasks["image_wrist"][:, None], 2, 1)], -1)
-        _, state = SmallStem16().apply(
+        stem = jax.jit(
+            lambda v, x: SmallStem16().apply(
+                v, x, capture_intermediates=True, mutable=["intermediates"]
+            )
+        )
+        _, state = stem(
             {"params": p["observation_tokenizers_wrist"]["SmallStem16_0"]},
             x.reshape(4, 128, 128, 6),
-            capture_intermediates=True,
-            mutable=["intermediates"],
         )
     # Rows 0-1 (example 0); rows 2-3 are the blank wrist camera (masked, ill-conditioned
     # GroupNorm of a constant image). Tolerance relative to each layer's scale (up to ~100).
@@ -178,11 +189,13 @@ def test_tiny_head_eps_matches_golden(tiny, golden):
     model, _, _ = tiny
     readout = golden["transformer/readout_action/tokens"]
     x = golden["head/noisy_actions"]
-    for t in (19, 10, 0):
-        time = np.full((2, 2, 1), t, np.int32)
-        eps = model.module.apply(
-            {"params": model.params}, readout, time, x, method=type(model.module).predict_noise
+    eps_fn = jax.jit(
+        lambda p, time: model.module.apply(
+            {"params": p}, readout, time, x, method=type(model.module).predict_noise
         )
+    )
+    for t in (19, 10, 0):
+        eps = eps_fn(model.params, np.full((2, 2, 1), t, np.int32))
         np.testing.assert_allclose(eps, golden[f"head/eps_pred_t{t}"], **TOL, err_msg=f"t={t}")
 
 
@@ -190,26 +203,32 @@ def test_tiny_sampling_matches_golden(tiny, golden):
     model, obs, tasks = tiny
     stats = model.dataset_statistics["bridge_dataset"]["action"]
     want = golden["sample_actions/normalized"]
-    noise = (golden["sample_actions/noise_init"], golden["sample_actions/noise_steps"])
+    # JAX >= 0.5 defaults to partitionable threefry; the reference's bits need it off.
+    with jax.threefry_partitionable(False):
+        noise = octo_noise(jax.random.PRNGKey(0), (5, 2, 2, 28), 20)
+    # Same random bits; the normal transform may differ by one ulp from jax 0.4.20's.
+    np.testing.assert_allclose(noise[0], golden["sample_actions/noise_init"], rtol=0, atol=1e-6)
+    np.testing.assert_allclose(noise[1], golden["sample_actions/noise_steps"], rtol=0, atol=1e-6)
     with jax.default_matmul_precision("highest"):
-        a_noise = model.sample_actions(obs, tasks, noise=noise, sample_shape=(5,))
-        # JAX >= 0.5 defaults to partitionable threefry; the reference bits need it off.
-        with jax.threefry_partitionable(False):
-            a_key = model.sample_actions(obs, tasks, rng=jax.random.PRNGKey(0), sample_shape=(5,))
-            a_un = model.sample_actions(
-                obs,
-                tasks,
-                rng=jax.random.PRNGKey(0),
-                sample_shape=(5,),
-                unnormalization_statistics=stats,
-            )
-    assert a_noise.shape == (5, 2, 4, 7)
-    np.testing.assert_allclose(a_noise, want, atol=1e-4, rtol=0)
-    np.testing.assert_allclose(a_key, want, atol=1e-4, rtol=0)
+        a = model.sample_actions(obs, tasks, noise=noise, sample_shape=(5,))
+        a_un = model.sample_actions(
+            obs, tasks, noise=noise, sample_shape=(5,), unnormalization_statistics=stats
+        )
+        # rng= draws exactly octo_noise(rng) (today's default bits).
+        a_rng = model.sample_actions(obs, tasks, rng=jax.random.PRNGKey(3), sample_shape=(5,))
+        a_ref = model.sample_actions(
+            obs,
+            tasks,
+            noise=octo_noise(jax.random.PRNGKey(3), (5, 2, 2, 28), 20),
+            sample_shape=(5,),
+        )
+    assert a.shape == (5, 2, 4, 7)
+    np.testing.assert_allclose(a, want, atol=1e-4, rtol=0)
     np.testing.assert_allclose(
         a_un, golden["sample_actions/unnormalized_bridge"], atol=1e-4, rtol=0
     )
-    np.testing.assert_array_equal(a_un[..., 6], a_key[..., 6])  # gripper stays normalised
+    np.testing.assert_array_equal(a_un[..., 6], a[..., 6])  # gripper stays normalised
+    np.testing.assert_array_equal(a_rng, a_ref)
 
 
 def test_tiny_attention_matches_golden_and_hook_is_inert(tiny, golden):
@@ -218,16 +237,32 @@ def test_tiny_attention_matches_golden_and_hook_is_inert(tiny, golden):
     with jax.default_matmul_precision("highest"):
         weights, out = model.attention_weights(obs, tasks, pad)
         plain = model.run_transformer(obs, tasks, pad)
-        _, state = model.module.apply(
-            {"params": model.params},
-            obs,
-            tasks,
-            pad,
-            method=type(model.module).run_transformer,
-            mutable=["intermediates"],
-        )
-    mask = state["intermediates"]["octo_transformer"]["BlockTransformer_0"]["attention_mask"][0]
+    # The block-rule mask on the real layout, ANDed with the key padding, is the reference's.
+    groups = [
+        ("obs_primary", 256, OBS_RULES),
+        ("obs_wrist", 64, OBS_RULES),
+        ("obs_task_language", 16, OBS_RULES),
+        ("readout_action", 1, readout_rules("readout_action")),
+    ]
+    rules = rule_mask(
+        [GroupSpec("task_language", 16, TASK_RULES)],
+        [GroupSpec(*g) for g in groups],
+        2,
+        use_correct_attention=True,
+    )
+    key_pad = np.concatenate(
+        [
+            golden["transformer/task_language/mask"],
+            np.concatenate(
+                [golden[f"transformer/{g[0]}/mask"].astype(bool) for g in groups], axis=2
+            ).reshape(2, -1),
+        ],
+        axis=1,
+    )
+    mask = rules[None, None] & key_pad[:, None, None, :]
     np.testing.assert_array_equal(mask, golden["intermediates/attention_mask"])
+    # Masked keys get exactly zero weight.
+    assert float(np.abs(np.where(mask, 0, weights["encoderblock_0"])).max()) == 0.0
     for k in ("encoderblock_0", "encoderblock_1"):
         np.testing.assert_allclose(
             weights[k], golden[f"intermediates/{k}/attention_weights"], **TOL
@@ -265,3 +300,27 @@ def test_attention_gradient_hook_matches_finite_differences(tiny):
         minus = target(jax.tree.map(lambda a, d: a - eps * d, z0, delta))
     fd = (plus - minus) / (2 * eps)
     np.testing.assert_allclose(fd, np.linalg.norm(gw), rtol=2e-2)
+
+
+def test_v1_attention_off_by_one_hand_case():
+    """One prefix token, per step [obs 2, wrist 1, readout 1], W = 2 (N = 9)."""
+    pre = [GroupSpec("task_language", 1, TASK_RULES)]
+    step = [
+        GroupSpec("obs_primary", 2, OBS_RULES),
+        GroupSpec("obs_wrist", 1, OBS_RULES),
+        GroupSpec("readout_action", 1, readout_rules("readout_action")),
+    ]
+    good = rule_mask(pre, step, 2, use_correct_attention=True)
+    v1 = rule_mask(pre, step, 2, use_correct_attention=False)
+    ro0, ro1, obs1 = 4, 8, 5  # readouts at t=0, t=1; first obs token of t=1
+    assert good[:, 0].all()  # everyone sees the task prefix
+    assert not good[obs1, ro0] and good[ro1, ro0]  # obs never sees readouts (v1.5)
+    assert not good[0, 1:].any()  # the prefix sees only itself
+    # v1.0: the readout counts as a wrist (obs) token: obs tokens at t' >= t see it ...
+    assert v1[obs1, ro0] and v1[1, ro0] and not v1[1, ro1]
+    # ... and as a query it follows the observation rules (it still sees t <= its own).
+    np.testing.assert_array_equal(v1[ro1], good[ro1])
+    # Everything not involving a readout key is unchanged.
+    keep = np.ones(9, bool)
+    keep[[ro0, ro1]] = False
+    np.testing.assert_array_equal(v1[:, keep], good[:, keep])
