@@ -234,10 +234,8 @@ class OctoPolicy(JaxPolicy):
             self._fns[k] = self._make_fn(k)
         return PureSampler(self._fns[k], params, k)
 
-    def _make_fn(self, num_samples: int):
-        # Policies with equal settings share one function object, so jit caches hit across
-        # policy instances (e.g. one per episode).
-        spec = _SamplerSpec(
+    def _spec(self, num_samples: int) -> _SamplerSpec:
+        return _SamplerSpec(
             module=self.model.module,
             num_samples=num_samples,
             window=self.window,
@@ -249,9 +247,27 @@ class OctoPolicy(JaxPolicy):
             embodiment_dim=int(np.asarray(self.stats["mask"]).shape[0]),
             task_template=tuple(sorted((k, s, d.str) for k, (s, d) in self._task_template.items())),
         )
+
+    def _make_fn(self, num_samples: int):
+        # Policies with equal settings share one function object, so jit caches hit across
+        # policy instances (e.g. one per episode).
+        spec = self._spec(num_samples)
         if spec not in _FN_CACHE:
             _FN_CACHE[spec] = _build_sampler(spec)
         return _FN_CACHE[spec]
+
+    def model_inputs(self, images: Any, instruction: str):
+        """The exact model inputs the sampler builds: ``(observations, tasks,
+        timestep_pad_mask)`` for uint8[B, H, W, 3] frames (current history included).
+
+        For attention maps / GradCAM on what the policy sees::
+
+            obs, tasks, pad = policy.model_inputs(images, instruction)
+            weights, groups = policy.model.attention_weights(obs, tasks, pad, "encoderblock_5")
+        """
+        check_images(images)
+        params = self.pure_sampler(instruction, 1).params
+        return _model_inputs(self._spec(1), params, jnp.asarray(images))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -271,40 +287,45 @@ class _SamplerSpec:
 _FN_CACHE: dict[_SamplerSpec, Any] = {}
 
 
+def _model_inputs(spec: _SamplerSpec, params, images):
+    """uint8[B, H, W, 3] frames -> (observations, tasks, timestep_pad_mask) in Octo's layout."""
+    if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != jnp.uint8:
+        raise ValueError(f"images must be uint8[B, H, W, 3], got {images.dtype}{images.shape}")
+    b, w = images.shape[0], spec.window
+    lut = None if spec.lut is None else np.frombuffer(spec.lut, np.uint8).reshape(3, 256)
+    x = preprocess_images(images, spec.image_size, lut, spec.resize_method)  # [B, S, S, 3]
+    valid = params["history_valid"]  # [W-1]
+    # Missing history frames repeat the current frame (and are marked padded).
+    hist = jnp.where(valid[None, :, None, None, None], params["history"][None], x[:, None])
+    obs_img = jnp.concatenate([hist, x[:, None]], axis=1)  # [B, W, S, S, 3]
+    pad = jnp.concatenate([jnp.broadcast_to(valid, (b, w - 1)), jnp.ones((b, 1), bool)], 1)
+    observations = {
+        "image_primary": obs_img,
+        "timestep_pad_mask": pad,
+        "pad_mask_dict": {"image_primary": jnp.ones((b, w), bool)},
+    }
+    if spec.wrist_size is not None:
+        observations["image_wrist"] = jnp.zeros((b, w, *spec.wrist_size, 3), jnp.uint8)
+        observations["pad_mask_dict"]["image_wrist"] = jnp.zeros((b, w), bool)
+    tasks = {k: jnp.zeros((b, *s), np.dtype(d)) for k, s, d in spec.task_template}
+    tasks["pad_mask_dict"] = {k: jnp.zeros((b,), bool) for k, _, _ in spec.task_template}
+    if params["language"]:
+        tasks["language_instruction"] = {
+            k: jnp.broadcast_to(v, (b, v.shape[-1])) for k, v in params["language"].items()
+        }
+        tasks["pad_mask_dict"]["language_instruction"] = jnp.ones((b,), bool)
+    return observations, tasks, pad
+
+
 def _build_sampler(spec: _SamplerSpec):
     h = spec.module.config.head
     flat = h.action_dim * h.action_horizon
-    w, k_samples = spec.window, spec.num_samples
-    lut = None if spec.lut is None else np.frombuffer(spec.lut, np.uint8).reshape(3, 256)
 
     def fn(params, key, images):
-        # images: uint8[B, H, W, 3]
-        if images.ndim != 4 or images.shape[-1] != 3 or images.dtype != jnp.uint8:
-            raise ValueError(f"images must be uint8[B, H, W, 3], got {images.dtype}{images.shape}")
+        # images: uint8[B, H, W, 3] -> actions f32[B, K, H, A]
+        observations, tasks, pad = _model_inputs(spec, params, images)
         b = images.shape[0]
-        x = preprocess_images(images, spec.image_size, lut, spec.resize_method)  # [B, S, S, 3]
-        valid = params["history_valid"]  # [W-1]
-        hist = jnp.where(
-            valid[None, :, None, None, None], params["history"][None], x[:, None]
-        )  # [B, W-1, S, S, 3]
-        obs_img = jnp.concatenate([hist, x[:, None]], axis=1)  # [B, W, S, S, 3]
-        pad = jnp.concatenate([jnp.broadcast_to(valid, (b, w - 1)), jnp.ones((b, 1), bool)], 1)
-        observations = {
-            "image_primary": obs_img,
-            "timestep_pad_mask": pad,
-            "pad_mask_dict": {"image_primary": jnp.ones((b, w), bool)},
-        }
-        if spec.wrist_size is not None:
-            observations["image_wrist"] = jnp.zeros((b, w, *spec.wrist_size, 3), jnp.uint8)
-            observations["pad_mask_dict"]["image_wrist"] = jnp.zeros((b, w), bool)
-        tasks = {k: jnp.zeros((b, *s), np.dtype(d)) for k, s, d in spec.task_template}
-        tasks["pad_mask_dict"] = {k: jnp.zeros((b,), bool) for k, _, _ in spec.task_template}
-        if params["language"]:
-            tasks["language_instruction"] = {
-                k: jnp.broadcast_to(v, (b, v.shape[-1])) for k, v in params["language"].items()
-            }
-            tasks["pad_mask_dict"]["language_instruction"] = jnp.ones((b,), bool)
-        n0, ns = shared_noise(key, k_samples, b, w, flat, h.diffusion_steps)
+        n0, ns = shared_noise(key, spec.num_samples, b, spec.window, flat, h.diffusion_steps)
         a = spec.module.apply(
             {"params": params["weights"]},
             observations,
@@ -314,9 +335,9 @@ def _build_sampler(spec: _SamplerSpec):
             ns,
             spec.embodiment_dim,
             method=OctoModule.sample,
-        )  # [K, B, H, A]
+        )  # [K, B, H, A]: transformer once per image, K head samples
         a = unnormalize(a, params["stats"], spec.normalization_type)
-        return jnp.swapaxes(a, 0, 1).astype(jnp.float32)  # [B, K, H, A]
+        return jnp.swapaxes(a, 0, 1).astype(jnp.float32)
 
     return fn
 

@@ -324,3 +324,22 @@ def test_v1_attention_off_by_one_hand_case():
     keep = np.ones(9, bool)
     keep[[ro0, ro1]] = False
     np.testing.assert_array_equal(v1[:, keep], good[:, keep])
+
+
+def test_token_layout_and_input_errors(tiny):
+    model, obs, tasks = tiny
+    pad = obs["timestep_pad_mask"]
+    layout = model.token_layout(obs, tasks, pad)
+    assert layout["task_language"] == [(0, 16)]
+    assert layout["obs_primary"] == [(16, 272), (353, 609)]
+    assert layout["obs_wrist"] == [(272, 336), (609, 673)]
+    assert layout["obs_task_language"] == [(336, 352), (673, 689)]
+    assert layout["readout_action"] == [(352, 353), (689, 690)]
+    bad = dict(obs, image_primary=obs["image_primary"][:, :, :128, :128])
+    with pytest.raises(ValueError, match=r"image_primary.*256, 256, 3"):
+        model.run_transformer(bad, tasks, pad)
+    bad = dict(obs, image_primary=obs["image_primary"].astype(np.float32))
+    with pytest.raises(ValueError, match="uint8"):
+        model.run_transformer(bad, tasks, pad)
+    with pytest.raises(ValueError, match="max_horizon"):
+        model.run_transformer(obs, tasks, np.ones((2, 11), bool))

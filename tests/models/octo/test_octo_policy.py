@@ -92,8 +92,12 @@ def test_history_window_padding_and_reset(tiny_model, word_tokenizer, images):
     pol.reset()
     np.testing.assert_array_equal(np.asarray(pol.sample_actions(key, images, INSTR, 2)), first)
     # Empty history == the current frame repeated and marked padded (HistoryWrapper).
-    s = pol.pure_sampler(INSTR, 2)
-    assert not s.params["history_valid"].any()
+    obs, tasks, pad = pol.model_inputs(images, INSTR)
+    assert obs["image_primary"].shape == (3, 2, 48, 48, 3)
+    np.testing.assert_array_equal(obs["image_primary"][:, 0], obs["image_primary"][:, 1])
+    np.testing.assert_array_equal(pad, [[False, True]] * 3)
+    assert tasks["pad_mask_dict"]["language_instruction"].all()
+    assert not tasks["pad_mask_dict"]["image_primary"].any()
 
 
 def test_unnormalisation_respects_gripper_mask(tiny_model, word_tokenizer, images):
