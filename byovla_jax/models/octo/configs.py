@@ -179,19 +179,16 @@ class OctoConfig:
                     f"observation tokenizer {name!r}: unsupported encoder {enc_name!r}"
                 )
             ekw = enc.get("kwargs", {}) if isinstance(enc, dict) else {}
-            for bad in ("use_film",):
-                if ekw.get(bad):
-                    raise ValueError(f"SmallStem16 option {bad}=True is not supported")
-            for bad, default in (
-                ("use_token_learner", False),
-                ("conditioning_type", "none"),
-                ("task_film_keys", ()),
-            ):
-                if kw.get(bad, default) not in (
-                    default,
-                    list(default) if isinstance(default, tuple) else default,
-                ):
-                    raise ValueError(f"ImageTokenizer option {bad}={kw[bad]!r} is not supported")
+            if ekw.get("use_film"):
+                raise ValueError("SmallStem16 option use_film=True is not supported")
+            unsupported = {
+                "use_token_learner": bool(kw.get("use_token_learner", False)),
+                "conditioning_type": kw.get("conditioning_type", "none") != "none",
+                "task_film_keys": bool(kw.get("task_film_keys", ())),
+            }
+            for opt, used in unsupported.items():
+                if used:
+                    raise ValueError(f"ImageTokenizer option {opt}={kw[opt]!r} is not supported")
             obs.append(
                 ImageTokenizerConfig(
                     name=name,

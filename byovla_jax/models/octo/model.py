@@ -29,6 +29,7 @@ import copy
 import dataclasses
 import functools
 import json
+import logging
 import pathlib
 import shutil
 from typing import Any
@@ -356,6 +357,8 @@ class OctoModel:
             }
             pad = {k: np.zeros((b,), bool) for k in tasks}
         if "language_instruction" in ex:
+            # Goal-only tasks carry an empty instruction flagged as padding.
+            lang_valid = texts is not None or language is not None
             if language is None:
                 if texts is None:
                     texts = [""] * b
@@ -366,9 +369,7 @@ class OctoModel:
                     )
                 language = self.text_processor(texts)
             tasks["language_instruction"] = {k: np.asarray(v) for k, v in language.items()}
-            pad["language_instruction"] = np.full((b,), texts is not None or goals is None)
-            if goals is not None and texts is None:
-                pad["language_instruction"] = np.zeros((b,), bool)
+            pad["language_instruction"] = np.full((b,), lang_valid)
         tasks["pad_mask_dict"] = pad
         return tasks
 
@@ -694,8 +695,10 @@ def load_octo(path, step: int | None = None, *, tokenizer: Any = None) -> OctoMo
     length = lang["input_ids"].shape[-1] if isinstance(lang, dict) else 16
     try:
         tp = make_text_processor(tokenizer, checkpoint_dir=d, config=config, length=length)
-    except FileNotFoundError:
+    except FileNotFoundError as e:
         if tokenizer is not None:
             raise
+        if (config.get("text_processor") or {}) or (d / "tokenizer").exists():
+            logging.warning("Octo checkpoint %s: no text processor (%s)", d, e)
         tp = None
     return OctoModel(module, params, config, example_batch, stats, tp, directory=d)

@@ -187,3 +187,27 @@ def test_diffusion_loss_trains_and_keeps_t5_frozen(tiny_model, tiny_inputs):
     assert losses[-1] < 0.8 * losses[0], losses
     with pytest.raises(ValueError, match="actions must be"):
         tiny_model.diffusion_loss(params, jax.random.key(0), obs, tasks, actions[:, :1])
+
+
+def test_create_tasks_flags(tiny_model, word_tokenizer):
+    from byovla_jax.models.octo import make_text_processor
+
+    m = type(tiny_model)(
+        tiny_model.module,
+        tiny_model.params,
+        tiny_model.config,
+        tiny_model.example_batch,
+        tiny_model.dataset_statistics,
+        make_text_processor(word_tokenizer),
+    )
+    t = m.create_tasks(texts=["put the carrot", "open"])
+    assert t["image_primary"].shape == (2, 48, 48, 3) and not t["image_primary"].any()
+    assert t["pad_mask_dict"]["language_instruction"].all()
+    assert not t["pad_mask_dict"]["image_primary"].any()
+    np.testing.assert_array_equal(
+        t["language_instruction"]["input_ids"][1, :3], [word_tokenizer("open")[0][0], 1, 0]
+    )
+    goal = {"image_primary": np.full((2, 48, 48, 3), 7, np.uint8)}
+    g = m.create_tasks(goals=goal)
+    assert g["pad_mask_dict"]["image_primary"].all()
+    assert not g["pad_mask_dict"]["language_instruction"].any()
