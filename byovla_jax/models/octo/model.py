@@ -9,14 +9,19 @@
 
 Noise for sampling is explicit (``noise=(noise_init, noise_steps)``, Octo's layout
 [*S, B, W, H*A] and [steps, *S, B, W, H*A]) or drawn from ``rng`` exactly as Octo does
-(``octo_noise``; bit-identical to the reference inside ``jax.threefry_partitionable(False)``,
-because JAX >= 0.5 changed the default bits a key produces). ``shared_noise`` draws common
+(``octo_noise``; inside ``jax.threefry_partitionable(False)`` it gives the reference's random
+bits, normals within one ulp, because JAX >= 0.5 changed the default bits a key produces). ``shared_noise`` draws common
 random numbers: one draw per sample, shared by every batch row.
 
 Attention weights (GradCAM): ``attention_weights(...)`` returns f32[B, H, N, N] per chosen
 layer (``encoderblock_<k>``); ``attention_perturbations(...)`` gives a zero tree to pass as
 the ``perturbations`` collection of ``module.apply`` so that ``jax.grad`` with respect to it
-is d(target)/d(attention weights). ``token_layout`` gives each group's index ranges in N.
+is d(target)/d(attention weights). ``token_layout`` gives each group's index ranges in N
+(primary image tokens are row-major, 16x16 for 256x256 inputs). The paper's GradCAM
+"layer 6" is ambiguous (spec §5): ``encoderblock_5`` is the sixth block counted from 1,
+``encoderblock_6`` the block with index 6; both are available. A typical map is
+``relu(mean_heads(w * dtarget/dw))`` over rows ``obs_task_language`` and columns
+``obs_primary``. ``OctoPolicy.model_inputs`` builds the exact inputs the policy samples from.
 
 Training: ``diffusion_loss(params, key, observations, tasks, actions, ...)`` is Octo's
 eps-prediction loss (actions already normalised); ``OctoModel.from_config`` builds a model
