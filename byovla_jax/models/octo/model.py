@@ -10,8 +10,8 @@
 Noise for sampling is explicit (``noise=(noise_init, noise_steps)``, Octo's layout
 [*S, B, W, H*A] and [steps, *S, B, W, H*A]) or drawn from ``rng`` exactly as Octo does
 (``octo_noise``; inside ``jax.threefry_partitionable(False)`` it gives the reference's random
-bits, normals within one ulp, because JAX >= 0.5 changed the default bits a key produces). ``shared_noise`` draws common
-random numbers: one draw per sample, shared by every batch row.
+bits, normals within one ulp, because JAX >= 0.5 changed the default bits a key produces).
+``shared_noise`` draws common random numbers: one draw per sample, shared by every batch row.
 
 Attention weights (GradCAM): ``attention_weights(...)`` returns f32[B, H, N, N] per chosen
 layer (``encoderblock_<k>``); ``attention_perturbations(...)`` gives a zero tree to pass as
