@@ -343,3 +343,31 @@ def test_token_layout_and_input_errors(tiny):
         model.run_transformer(bad, tasks, pad)
     with pytest.raises(ValueError, match="max_horizon"):
         model.run_transformer(obs, tasks, np.ones((2, 11), bool))
+
+
+@pytest.mark.weights
+def test_released_checkpoint_loads_and_samples(octo_fixture_dir):
+    """Set OCTO_CHECKPOINT to a downloaded octo-small-1.5 / octo-base-1.5 / octo-base folder."""
+    import os
+
+    path = os.environ.get("OCTO_CHECKPOINT")
+    if not path or not os.path.isdir(path):
+        pytest.skip("set OCTO_CHECKPOINT to a released Octo checkpoint folder to run this")
+    model = load_octo(path)
+    size = "base" if model.octo_config.token_embedding_size == 768 else "small"
+    want = _fixture_tree(octo_fixture_dir / f"param_tree_octo_{size}_1.5.json")
+    assert _tree(model.params) == want
+    eb = model.example_batch
+    lang = eb["task"]["language_instruction"]
+    tasks = model.create_tasks(language={k: np.asarray(v) for k, v in lang.items()})
+    obs = {k: v for k, v in eb["observation"].items() if k.startswith("image_")}
+    obs["pad_mask_dict"] = eb["observation"]["pad_mask_dict"]
+    a = model.sample_actions(
+        obs,
+        tasks,
+        timestep_pad_mask=eb["observation"]["timestep_pad_mask"],
+        rng=jax.random.PRNGKey(0),
+        sample_shape=(2,),
+        unnormalization_statistics=model.dataset_statistics["bridge_dataset"]["action"],
+    )
+    assert a.shape == (2, 1, 4, 7) and np.isfinite(np.asarray(a)).all()
