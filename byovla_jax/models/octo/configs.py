@@ -69,18 +69,23 @@ class T5Config:
 
 
 T5_BASE = T5Config()
+#: Small T5 sizes for tests and toy models (resolvable by name like "t5-base").
+TINY_T5 = T5Config(vocab_size=100, d_model=32, d_kv=16, d_ff=64, num_layers=2, num_heads=2)
+#: T5 configs known by name (no config.json needed).
+T5_CONFIGS = {"t5-base": T5_BASE, "google-t5/t5-base": T5_BASE, "octo-tiny-t5": TINY_T5}
 
 
 def resolve_t5_config(name: str, base_dir: str | pathlib.Path | None = None) -> T5Config:
     """Resolves Octo's ``LanguageTokenizer.encoder`` name to a ``T5Config``.
 
-    ``"t5-base"`` is built from its known values (no hub access needed). Otherwise ``name``
+    ``"t5-base"`` (and the other names in ``T5_CONFIGS``) is built from its known values (no
+    hub access needed). Otherwise ``name``
     is a directory with an HF ``config.json`` (or that file itself); a relative name is
     looked up relative to ``base_dir`` (the checkpoint directory) first, then its parent
     (the fixture layout), then the working directory.
     """
-    if name in ("t5-base", "google-t5/t5-base"):
-        return T5_BASE
+    if name in T5_CONFIGS:
+        return T5_CONFIGS[name]
     cand = pathlib.Path(name)
     tries = [cand] if cand.is_absolute() else []
     if not cand.is_absolute():
@@ -174,19 +179,16 @@ class OctoConfig:
                     f"observation tokenizer {name!r}: unsupported encoder {enc_name!r}"
                 )
             ekw = enc.get("kwargs", {}) if isinstance(enc, dict) else {}
-            for bad in ("use_film",):
-                if ekw.get(bad):
-                    raise ValueError(f"SmallStem16 option {bad}=True is not supported")
-            for bad, default in (
-                ("use_token_learner", False),
-                ("conditioning_type", "none"),
-                ("task_film_keys", ()),
-            ):
-                if kw.get(bad, default) not in (
-                    default,
-                    list(default) if isinstance(default, tuple) else default,
-                ):
-                    raise ValueError(f"ImageTokenizer option {bad}={kw[bad]!r} is not supported")
+            if ekw.get("use_film"):
+                raise ValueError("SmallStem16 option use_film=True is not supported")
+            unsupported = {
+                "use_token_learner": bool(kw.get("use_token_learner", False)),
+                "conditioning_type": kw.get("conditioning_type", "none") != "none",
+                "task_film_keys": bool(kw.get("task_film_keys", ())),
+            }
+            for opt, used in unsupported.items():
+                if used:
+                    raise ValueError(f"ImageTokenizer option {opt}={kw[opt]!r} is not supported")
             obs.append(
                 ImageTokenizerConfig(
                     name=name,
@@ -324,8 +326,6 @@ def _released(size: str, v15: bool) -> OctoConfig:
     )
 
 
-TINY_T5 = T5Config(vocab_size=100, d_model=32, d_kv=16, d_ff=64, num_layers=2, num_heads=2)
-
 CONFIGS: dict[str, OctoConfig] = {
     "octo-small-1.5": _released("vit_s", True),
     "octo-base-1.5": _released("vit_b", True),
@@ -334,7 +334,7 @@ CONFIGS: dict[str, OctoConfig] = {
     # Test sizes: odd sizes so shape bugs surface.
     "octo-tiny": OctoConfig(
         observation_tokenizers=(_PRIMARY, _WRIST),
-        task_tokenizers=(LanguageTokenizerConfig("language", "tiny", TINY_T5),),
+        task_tokenizers=(LanguageTokenizerConfig("language", "octo-tiny-t5", TINY_T5),),
         readouts=(("action", 1),),
         token_embedding_size=24,
         num_layers=2,
@@ -346,7 +346,7 @@ CONFIGS: dict[str, OctoConfig] = {
     ),
     "octo-tiny-v1": OctoConfig(
         observation_tokenizers=(_PRIMARY, _WRIST),
-        task_tokenizers=(LanguageTokenizerConfig("language", "tiny", TINY_T5),),
+        task_tokenizers=(LanguageTokenizerConfig("language", "octo-tiny-t5", TINY_T5),),
         readouts=(("action", 1),),
         token_embedding_size=24,
         num_layers=2,
