@@ -1,6 +1,7 @@
 import importlib.util
 import json
 import pathlib
+import sys
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
@@ -8,6 +9,7 @@ REPO = pathlib.Path(__file__).resolve().parents[1]
 def load_script(name):
     spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
     module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # dataclasses resolve annotations through sys.modules
     spec.loader.exec_module(module)
     return module
 

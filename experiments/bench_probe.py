@@ -1,0 +1,567 @@
+r"""Probe performance: the project's batched probe against the release's schedule and the limit.
+
+Measured in one run, on one machine, per model (Octo-Small / Octo-Base sized with random
+weights, window 1, primary camera only; or the analytic policy for a quick check):
+
+  limit      R + 1 plain forward passes of the model, one batch (Octo: the transformer only;
+             analytic: its sampler with one sample)
+  probe      ``probe.run_probe``: perturbation + R + 1 rows x K samples + Eq. 1, one jit
+  release    the authors' schedule with the same model code: the original and then every
+             region as a separate call on a batch of K identical images (one sample per
+             row, each row its own noise), Delta on the host
+  colours    background colour search: M candidates in one call of 2M rows (ours) against
+             the release's 2K batch-1 calls per colour; time per colour tried
+  step       a full BYOVLA step (probe + OpenCV inpainting + one colour-search round),
+             every region edited (thresholds 0: the worst case)
+
+Every figure is the median of ``--repeats`` runs after ``--warmup`` runs; the first call of
+each measurement is reported separately as ``first_s`` (compilation + one run). The probe
+also records how many new traces each measurement caused, to show that changing R within
+a padding bucket does not recompile. Results: ``results.json`` (reloadable), a printed ratio
+table, ``probe_times.png``.
+
+    python experiments/bench_probe.py --models octo-small --grid full \
+        --output_dir outputs/bench_small
+    python experiments/bench_probe.py --models octo-base --grid cross \
+        --output_dir outputs/bench_base
+    python experiments/bench_probe.py --models analytic --regions 1,3,5,8 --samples 1,5,10
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import platform
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from absl import app, flags
+from tqdm import tqdm
+
+from byovla_jax import perturb, probe
+from byovla_jax.byovla import Byovla, ByovlaConfig
+from byovla_jax.editors.recolor import RecolorConfig, draw_colours, fill_colour
+from byovla_jax.localize import FixedLocalizer
+from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.policies.base import JaxPolicy, Policy, PureSampler
+from byovla_jax.types import Region
+
+_MODELS = flags.DEFINE_list("models", ["octo-small"], "octo-small, octo-base, octo-tiny, analytic")
+_REGIONS = flags.DEFINE_list("regions", ["1", "3", "5", "8"], "R values")
+_SAMPLES = flags.DEFINE_list("samples", ["1", "5", "10"], "K values")
+_GRID = flags.DEFINE_enum("grid", "full", ["full", "cross"], "all (R, K) or R at K=5 plus K at R=5")
+_RELEASE = flags.DEFINE_enum(
+    "release", "cross", ["full", "cross", "target"], "release schedule grid"
+)
+_CANDIDATES = flags.DEFINE_integer("candidates", 8, "M, colours per search round")
+_REPEATS = flags.DEFINE_integer("repeats", 3, "timed runs per measurement (median)")
+_WARMUP = flags.DEFINE_integer("warmup", 1, "untimed runs after the first call")
+_IMAGE_SIZE = flags.DEFINE_integer("image_size", 256, "frame size (Octo's primary camera: 256)")
+_SEED = flags.DEFINE_integer("seed", 0, "PRNG seed")
+_OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/bench_probe", "where results are written")
+
+TARGET_R, TARGET_K = 5, 5
+INSTRUCTION = "put the carrot on the plate"
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchConfig:
+    models: tuple[str, ...] = ("octo-small",)
+    regions: tuple[int, ...] = (1, 3, 5, 8)
+    samples: tuple[int, ...] = (1, 5, 10)
+    grid: str = "full"
+    release: str = "cross"
+    candidates: int = 8
+    repeats: int = 3
+    warmup: int = 1
+    image_size: int = 256
+    seed: int = 0
+
+
+# ----------------------------------------------------------------------------- models
+
+
+@dataclasses.dataclass
+class BenchModel:
+    """What the benchmark needs from a model.
+
+    policy: the project's policy (pure sampler, common random numbers across rows).
+    forward: images uint8[B, H, W, 3] -> a plain forward pass per row (the limit).
+    release_sample: (key, images[B]) -> f32[B, T, A], one sample per row with its own noise
+      (the released sampler's behaviour on a batch of identical images).
+    """
+
+    name: str
+    policy: Policy
+    forward: Callable[[jax.Array], jax.Array]
+    release_sample: Callable[[jax.Array, jax.Array], jax.Array]
+    params_m: float
+
+
+def analytic_model() -> BenchModel:
+    policy = BoxStatisticPolicy("top_left", gain=1.0, noise_std=0.01)
+    s1 = policy.pure_sampler(INSTRUCTION, 1)
+    key0 = jax.random.key(0)
+    forward = jax.jit(lambda x: s1.fn(s1.params, key0, x))
+    release = jax.jit(lambda k, x: s1.fn(s1.params, k, x)[:, 0])
+    return BenchModel("analytic", policy, forward, release, 0.0)
+
+
+class _OctoSampler(JaxPolicy):
+    """Octo with random weights as a policy: window 1, primary camera, fixed token ids.
+
+    Sample k's diffusion noise comes from ``fold_in(key, k)`` and is shared by every row
+    (common random numbers); images must already be at the model's image size.
+    """
+
+    def __init__(self, model, text_length: int = 16):
+        self.model, self.text_length = model, text_length
+        self.params = jax.tree.map(jnp.asarray, model.params)
+        self._fns: dict[int, Any] = {}
+
+    def inputs(self, images):
+        b = images.shape[0]
+        obs = {
+            "image_primary": images[:, None],  # [B, W=1, H, W, 3]
+            "timestep_pad_mask": jnp.ones((b, 1), bool),
+            "pad_mask_dict": {"image_primary": jnp.ones((b, 1), bool)},
+        }
+        lang = {
+            "input_ids": jnp.zeros((b, self.text_length), jnp.int32),
+            "attention_mask": jnp.ones((b, self.text_length), jnp.int32),
+        }
+        tasks = {
+            "language_instruction": lang,
+            "pad_mask_dict": {"language_instruction": jnp.ones((b,), bool)},
+        }
+        return obs, tasks
+
+    def sample_with(self, params, images, noise):
+        from byovla_jax.models.octo.octo_module import OctoModule
+
+        obs, tasks = self.inputs(images)
+        n0, ns = noise
+        return self.model.module.apply(
+            {"params": params},
+            obs,
+            tasks,
+            obs["timestep_pad_mask"],
+            n0,
+            ns,
+            None,
+            method=OctoModule.sample,
+        )
+
+    def pure_sampler(self, instruction: str, num_samples: int) -> PureSampler:
+        from byovla_jax.models.octo import shared_noise
+
+        head = self.model.octo_config.head
+        if num_samples not in self._fns:
+
+            def fn(params, key, images):  # -> [B, K, T, A]
+                flat = head.action_dim * head.action_horizon
+                noise = shared_noise(
+                    key, num_samples, images.shape[0], 1, flat, head.diffusion_steps
+                )
+                return jnp.swapaxes(self.sample_with(params, images, noise), 0, 1)
+
+            self._fns[num_samples] = fn
+        return PureSampler(self._fns[num_samples], self.params, num_samples)
+
+
+def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
+    from byovla_jax.models.octo import OctoModel, get_config, make_example_batch, octo_noise
+    from byovla_jax.models.octo.octo_module import OctoModule
+
+    config = get_config(name)
+    example = make_example_batch(config, image_sizes={"image_primary": image_size}, window=1)
+    model = OctoModel.from_config(config, example, jax.random.key(seed))
+    policy = _OctoSampler(model)
+    head = config.head
+
+    @jax.jit
+    def forward(images):
+        obs, tasks = policy.inputs(images)
+        out = model.module.apply(
+            {"params": policy.params},
+            obs,
+            tasks,
+            obs["timestep_pad_mask"],
+            method=OctoModule.run_transformer,
+        )
+        return out[head.readout_key].tokens
+
+    @jax.jit
+    def release_sample(key, images):  # Octo's own key plumbing: every row its own noise
+        shape = (images.shape[0], 1, head.action_dim * head.action_horizon)
+        return policy.sample_with(
+            policy.params, images, octo_noise(key, shape, head.diffusion_steps)
+        )
+
+    n = sum(x.size for x in jax.tree.leaves(policy.params)) / 1e6
+    return BenchModel(name, policy, forward, release_sample, n)
+
+
+def build_model(name: str, image_size: int, seed: int) -> BenchModel:
+    if name == "analytic":
+        return analytic_model()
+    if name.startswith("octo"):
+        return octo_model(name, image_size, seed)
+    raise ValueError(f"unknown model {name!r}: use analytic or an Octo config name")
+
+
+# ----------------------------------------------------------------------------- scene
+
+
+def bench_scene(num_regions: int, size: int, seed: int) -> tuple[np.ndarray, list[Region]]:
+    """A textured frame with R regions: objects (discs) and backgrounds (bands), alternating."""
+    rng = np.random.default_rng(seed)
+    image = rng.integers(0, 256, (size, size, 3), dtype=np.uint8)
+    yy, xx = np.mgrid[0:size, 0:size]
+    regions = []
+    for i in range(num_regions):
+        if i % 2 == 0:
+            cy, cx = rng.integers(size // 8, size - size // 8, 2)
+            mask = (yy - cy) ** 2 + (xx - cx) ** 2 <= (size // 10) ** 2
+            regions.append(Region(f"object{i}", "object", mask))
+        else:
+            top = int(rng.integers(0, size - size // 6))
+            mask = (yy >= top) & (yy < top + size // 6)
+            regions.append(Region(f"background{i}", "background", mask))
+    return image, regions
+
+
+# ----------------------------------------------------------------------------- timing
+
+
+def _block(x):
+    return jax.tree.map(lambda a: np.asarray(a) if isinstance(a, jax.Array) else a, x)
+
+
+def measure(fn: Callable[[], Any], warmup: int, repeats: int) -> dict[str, Any]:
+    """First call (compile + run) separately, then the median of ``repeats`` after warm-up."""
+    t0 = time.perf_counter()
+    _block(fn())
+    first = time.perf_counter() - t0
+    for _ in range(warmup):
+        _block(fn())
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _block(fn())
+        times.append(time.perf_counter() - t0)
+    return {"first_s": first, "median_s": statistics.median(times), "times_s": times}
+
+
+def release_probe(
+    model: BenchModel, key, image, regions: Sequence[Region], k: int, cfg: probe.ProbeConfig
+):
+    """The release's schedule: one call per image (original, then each region) on K copies."""
+    w = np.asarray(cfg.weights)
+
+    def delta(a, b):  # the release's numpy Eq. 1
+        return float(np.mean(np.sqrt(np.sum(w * (a - b) ** 2, axis=-1))))
+
+    tile = lambda x: jnp.broadcast_to(jnp.asarray(x), (k, *x.shape))  # noqa: E731
+    original = np.asarray(model.release_sample(key, tile(image)))  # [K, T, A]
+    deltas = []
+    for i, r in enumerate(regions):
+        ki = jax.random.fold_in(key, i)
+        if r.kind == "object":
+            pert = _blur_jit(ki, image, r.mask, cfg.blur_sigma_frac)
+        else:
+            pert = _noise_jit(ki, image, r.mask, cfg.noise_std)
+        deltas.append(delta(original, np.asarray(model.release_sample(key, tile(pert)))))
+    return deltas
+
+
+_blur_jit = jax.jit(perturb.blur_in_mask, static_argnums=3)
+_noise_jit = jax.jit(perturb.noise_in_mask, static_argnums=3)
+
+
+def release_colour(
+    model: BenchModel, key, image, mask, k: int, cfg: probe.ProbeConfig, rcfg: RecolorConfig
+):
+    """One colour tried by the release: recolour, K batch-1 calls, noise, K batch-1 calls."""
+    colour = np.asarray(draw_colours(key, 1, rcfg))[0]
+    recoloured = fill_colour(image, mask, colour)
+    noised = _noise_jit(key, recoloured, mask, cfg.noise_std)
+    a = [
+        np.asarray(model.release_sample(jax.random.PRNGKey(j), recoloured[None]))[0]
+        for j in range(k)
+    ]
+    b = [np.asarray(model.release_sample(jax.random.PRNGKey(j), noised[None]))[0] for j in range(k)]
+    w = np.asarray(cfg.weights)
+    return float(np.mean(np.sqrt(np.sum(w * (np.stack(a) - np.stack(b)) ** 2, axis=-1))))
+
+
+def _grid(cfg: BenchConfig, kind: str) -> list[tuple[int, int]]:
+    if kind == "target":
+        return [(TARGET_R, TARGET_K)]
+    if kind == "full":
+        return [(r, k) for k in cfg.samples for r in cfg.regions]
+    pairs = [(r, TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]) for r in cfg.regions]
+    r0 = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
+    return list(dict.fromkeys(pairs + [(r0, k) for k in cfg.samples]))
+
+
+def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
+    key = jax.random.key(cfg.seed)
+    meas = lambda f: measure(f, cfg.warmup, cfg.repeats)  # noqa: E731
+    max_r = max(cfg.regions)
+    image, all_regions = bench_scene(max_r, cfg.image_size, cfg.seed)
+    work = [("limit", r, None) for r in cfg.regions]
+    work += [("probe", r, k) for r, k in _grid(cfg, cfg.grid)]
+    work += [("release", r, k) for r, k in _grid(cfg, cfg.release)]
+    k_col = TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]
+    r_step = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
+    work += [("colours", None, k_col), ("release_colours", None, k_col), ("step", r_step, k_col)]
+
+    def one(what: str, r: int | None, k: int | None) -> dict[str, Any]:
+        regions = all_regions[:r] if r else all_regions
+        rec: dict[str, Any] = {"model": model.name, "measure": what, "R": r, "K": k}
+        if what == "limit":
+            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
+            rec.update(meas(lambda b=batch: model.forward(b)))
+        elif what == "probe":
+            pcfg = probe.ProbeConfig(num_samples=k)
+            before = probe.trace_counts().get("probe", 0)
+            rec.update(
+                meas(
+                    lambda: (
+                        probe.run_probe(model.policy, key, image, regions, INSTRUCTION, pcfg).deltas
+                    )
+                )
+            )
+            rec["new_traces"] = probe.trace_counts().get("probe", 0) - before
+            rec["batch_rows"] = pcfg.rows(probe.bucket_size(r, pcfg.buckets))
+        elif what == "release":
+            pcfg = probe.ProbeConfig(num_samples=k)
+            rec.update(meas(lambda: release_probe(model, key, image, regions, k, pcfg)))
+            rec["batch_rows"] = (r + 1) * k
+        elif what in ("colours", "release_colours"):
+            pcfg, rcfg = (
+                probe.ProbeConfig(num_samples=k),
+                RecolorConfig(num_candidates=cfg.candidates),
+            )
+            mask = (
+                next(x.mask for x in all_regions if x.kind == "background")
+                if max_r > 1
+                else all_regions[0].mask
+            )
+            if what == "colours":
+                sampler = model.policy.pure_sampler(INSTRUCTION, k)
+                rec.update(meas(lambda: _colour_round(sampler, key, image, mask, rcfg, pcfg)))
+                rec["colours_per_call"] = cfg.candidates
+            else:
+                rec.update(meas(lambda: release_colour(model, key, image, mask, k, pcfg, rcfg)))
+                rec["colours_per_call"] = 1
+            rec["per_colour_s"] = rec["median_s"] / rec["colours_per_call"]
+        elif what == "step":
+            bcfg = ByovlaConfig(
+                tau_object=0.0,
+                tau_background=0.0,
+                probe_every=1,
+                probe=probe.ProbeConfig(num_samples=k),
+                recolor=RecolorConfig(num_candidates=cfg.candidates, max_rounds=1),
+            )
+            byovla = Byovla(model.policy, FixedLocalizer(regions), config=bcfg)
+            rec.update(meas(lambda: byovla.edit(key, image, INSTRUCTION)[0]))
+        return rec
+
+    return [one(what, r, k) for what, r, k in tqdm(work, desc=model.name)]
+
+
+def _colour_round(sampler, key, image, mask, rcfg: RecolorConfig, pcfg: probe.ProbeConfig):
+    from byovla_jax.editors.recolor import _round_jit, round_keys
+
+    return _round_jit(
+        sampler.fn, sampler.params, round_keys(key, 0), image, mask, recolor=rcfg, probe=pcfg
+    )
+
+
+# ----------------------------------------------------------------------------- analysis
+
+
+def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
+    """Ratios and fits per model: probe vs release / limit, linearity in R, flatness in K."""
+    out: dict[str, Any] = {}
+    for name in dict.fromkeys(r["model"] for r in records):
+        recs = [r for r in records if r["model"] == name]
+        get = {(r["measure"], r["R"], r["K"]): r["median_s"] for r in recs}
+        table = []
+        for r in recs:
+            if r["measure"] != "probe":
+                continue
+            lim, rel = get.get(("limit", r["R"], None)), get.get(("release", r["R"], r["K"]))
+            table.append(
+                {
+                    "R": r["R"],
+                    "K": r["K"],
+                    "probe_s": r["median_s"],
+                    "limit_s": lim,
+                    "release_s": rel,
+                    "probe_over_limit": r["median_s"] / lim if lim else None,
+                    "release_over_probe": rel / r["median_s"] if rel else None,
+                    "new_traces": r["new_traces"],
+                }
+            )
+        fits = {}
+        for k in sorted({t["K"] for t in table}):
+            pts = sorted((t["R"], t["probe_s"]) for t in table if t["K"] == k)
+            if len(pts) >= 2:
+                x, y = np.array(pts, float).T
+                slope, icpt = np.polyfit(x, y, 1)
+                resid = y - (slope * x + icpt)
+                fits[str(k)] = {
+                    "slope_s_per_region": slope,
+                    "intercept_s": icpt,
+                    "max_rel_residual": float(np.max(np.abs(resid) / y)),
+                }
+        ks = sorted(t["K"] for t in table if t["R"] == TARGET_R)
+        flat = None
+        if len(ks) >= 2:
+            flat = get[("probe", TARGET_R, ks[-1])] / get[("probe", TARGET_R, ks[0])]
+        per = {
+            m: next((r["per_colour_s"] for r in recs if r["measure"] == m), None)
+            for m in ("colours", "release_colours")
+        }
+        target = next((t for t in table if (t["R"], t["K"]) == (TARGET_R, TARGET_K)), None)
+        out[name] = {
+            "table": table,
+            "linear_fit_in_R": fits,
+            "probe_K_max_over_K_min_at_R5": flat,
+            "colour_search_per_colour_s": per,
+            "colour_speedup": per["release_colours"] / per["colours"]
+            if all(per.values())
+            else None,
+            "step_s": get.get(("step", TARGET_R, TARGET_K)),
+            "target": target,
+            "targets_met": None
+            if target is None or target["release_over_probe"] is None
+            else {
+                "release_over_probe_>=5": target["release_over_probe"] >= 5,
+                "probe_over_limit_<=1.3": target["probe_over_limit"] <= 1.3,
+            },
+        }
+    return out
+
+
+def _fmt(v, width: int = 9) -> str:
+    return f"{v:{width}.4f}" if v is not None else " " * (width - 1) + "-"
+
+
+def print_table(summary: dict[str, Any]) -> None:
+    cols = ("R", "K", "limit s", "probe s", "release s", "probe/limit", "release/probe", "traces")
+    widths = (3, 3, 9, 9, 10, 12, 14, 7)
+    for name, s in summary.items():
+        print(f"\n== {name} ==")
+        print(" ".join(f"{c:>{w}}" for c, w in zip(cols, widths, strict=True)))
+        for t in s["table"]:
+            keys = ("limit_s", "probe_s", "release_s", "probe_over_limit", "release_over_probe")
+            vals = [_fmt(t[k], w) for k, w in zip(keys, widths[2:7], strict=True)]
+            print(f"{t['R']:>3} {t['K']:>3} " + " ".join(vals) + f" {t['new_traces']:>7}")
+        c = s["colour_search_per_colour_s"]
+        print(
+            f"colour search, s per colour: batched {c['colours']}, release {c['release_colours']}"
+        )
+        print(f"colour search speed-up: {s['colour_speedup']}")
+        print(f"full BYOVLA step (R={TARGET_R}, K={TARGET_K}): {s['step_s']} s")
+        print(
+            f"probe K-flatness (K max / K min at R={TARGET_R}): {s['probe_K_max_over_K_min_at_R5']}"
+        )
+        print(f"targets: {s['targets_met']}")
+
+
+def plot(records: list[dict[str, Any]], path: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    names = list(dict.fromkeys(r["model"] for r in records))
+    fig, axes = plt.subplots(len(names), 2, figsize=(10, 3.6 * len(names)), squeeze=False)
+    for row, name in zip(axes, names, strict=True):
+        recs = [r for r in records if r["model"] == name]
+        for measure, style in (("probe", "-o"), ("release", "--s")):
+            for k in sorted({r["K"] for r in recs if r["measure"] == measure}):
+                pts = sorted(
+                    (r["R"], r["median_s"]) for r in recs if r["measure"] == measure and r["K"] == k
+                )
+                if len(pts) > 1:
+                    row[0].plot(*zip(*pts, strict=True), style, label=f"{measure} K={k}")
+            pts = sorted(
+                (r["K"], r["median_s"])
+                for r in recs
+                if r["measure"] == measure and r["R"] == TARGET_R
+            )
+            if len(pts) > 1:
+                row[1].plot(*zip(*pts, strict=True), style, label=f"{measure} R={TARGET_R}")
+        lim = sorted((r["R"], r["median_s"]) for r in recs if r["measure"] == "limit")
+        row[0].plot(*zip(*lim, strict=True), ":k", label="limit (R+1 passes)")
+        row[0].set(
+            xlabel="regions R", ylabel="seconds (median)", title=f"{name}: time vs R", yscale="log"
+        )
+        row[1].set(
+            xlabel="samples K", ylabel="seconds (median)", title=f"{name}: time vs K", yscale="log"
+        )
+        for ax in row:
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(cfg: BenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:
+    output_dir.mkdir(parents=True, exist_ok=True)
+    records = []
+    build = {}
+    for name in cfg.models:
+        t0 = time.perf_counter()
+        model = build_model(name, cfg.image_size, cfg.seed)
+        build[name] = {"build_s": time.perf_counter() - t0, "params_m": model.params_m}
+        records += bench_model(model, cfg)
+    summary = summarise(records)
+    result = {
+        "config": dataclasses.asdict(cfg),
+        "machine": {
+            "platform": platform.platform(),
+            "devices": [str(d) for d in jax.devices()],
+            "jax": jax.__version__,
+        },
+        "models": build,
+        "records": records,
+        "summary": summary,
+    }
+    (output_dir / "results.json").write_text(json.dumps(result, indent=1, default=float))
+    plot(records, output_dir / "probe_times.png")
+    print_table(summary)
+    return result
+
+
+def main(argv):
+    del argv
+    cfg = BenchConfig(
+        models=tuple(_MODELS.value),
+        regions=tuple(int(x) for x in _REGIONS.value),
+        samples=tuple(int(x) for x in _SAMPLES.value),
+        grid=_GRID.value,
+        release=_RELEASE.value,
+        candidates=_CANDIDATES.value,
+        repeats=_REPEATS.value,
+        warmup=_WARMUP.value,
+        image_size=_IMAGE_SIZE.value,
+        seed=_SEED.value,
+    )
+    run(cfg, pathlib.Path(_OUTPUT_DIR.value))
+
+
+if __name__ == "__main__":
+    app.run(main)

@@ -1,0 +1,44 @@
+import json
+
+import numpy as np
+from test_demo_byovla import load_script
+
+
+def test_benchmark_bookkeeping_in_a_tiny_configuration(tmp_path):
+    bench = load_script("bench_probe")
+    cfg = bench.BenchConfig(
+        models=("analytic",),
+        regions=(5, 6),
+        samples=(2,),
+        grid="full",
+        release="cross",
+        candidates=3,
+        repeats=2,
+        warmup=0,
+        image_size=33,
+    )
+    bench.run(cfg, tmp_path)
+    saved = json.loads((tmp_path / "results.json").read_text())
+    assert (tmp_path / "probe_times.png").stat().st_size > 0
+    recs = saved["records"]
+    measures = {r["measure"] for r in recs}
+    assert measures == {"limit", "probe", "release", "colours", "release_colours", "step"}
+    for r in recs:
+        assert (
+            len(r["times_s"]) == 2 and r["median_s"] == np.median(r["times_s"]) and r["first_s"] > 0
+        )
+    probes = {(r["R"], r["K"]): r for r in recs if r["measure"] == "probe"}
+    assert set(probes) == {(5, 2), (6, 2)}
+    for k in (2,):
+        # R = 5 and R = 6 share the padding bucket 6: one compilation for both.
+        assert probes[(5, k)]["new_traces"] == 1 and probes[(6, k)]["new_traces"] == 0
+        assert probes[(5, k)]["batch_rows"] == probes[(6, k)]["batch_rows"] == 7
+    release = {(r["R"], r["K"]): r for r in recs if r["measure"] == "release"}
+    assert release[(5, 2)]["batch_rows"] == 6 * 2
+    summary = saved["summary"]["analytic"]
+    row = next(t for t in summary["table"] if (t["R"], t["K"]) == (5, 2))
+    assert row["probe_over_limit"] == row["probe_s"] / row["limit_s"]
+    assert row["release_over_probe"] == row["release_s"] / row["probe_s"]
+    per = summary["colour_search_per_colour_s"]
+    colours = next(r for r in recs if r["measure"] == "colours")
+    assert per["colours"] == colours["median_s"] / 3
