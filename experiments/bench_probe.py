@@ -244,19 +244,34 @@ def _block(x):
     return jax.tree.map(lambda a: np.asarray(a) if isinstance(a, jax.Array) else a, x)
 
 
-def measure(fn: Callable[[], Any], warmup: int, repeats: int) -> dict[str, Any]:
-    """First call (compile + run) separately, then the median of ``repeats`` after warm-up."""
-    t0 = time.perf_counter()
-    _block(fn())
-    first = time.perf_counter() - t0
-    for _ in range(warmup):
-        _block(fn())
-    times = []
-    for _ in range(repeats):
+def time_round_robin(
+    items: list[tuple[dict[str, Any], Callable[[], Any]]], warmup: int, repeats: int, desc: str
+) -> int:
+    """Times every item: the first call (compile + run) alone, then ``warmup`` untimed rounds
+    and ``repeats`` timed rounds over all items in turn, so that load changes on a shared
+    machine fall on every item alike. Fills first_s, times_s, median_s, min_s, new_traces
+    (probe traces during the item's first call). Returns the probe traces during the timed
+    rounds (0: nothing recompiled after the first calls)."""
+    for rec, fn in tqdm(items, desc=f"{desc}: first calls"):
+        before = probe.trace_counts().get("probe", 0)
         t0 = time.perf_counter()
         _block(fn())
-        times.append(time.perf_counter() - t0)
-    return {"first_s": first, "median_s": statistics.median(times), "times_s": times}
+        rec["first_s"] = time.perf_counter() - t0
+        rec["new_traces"] = probe.trace_counts().get("probe", 0) - before
+        rec["times_s"] = []
+    for _ in range(warmup):
+        for _, fn in items:
+            _block(fn())
+    before = probe.trace_counts().get("probe", 0)
+    for _ in tqdm(range(repeats), desc=f"{desc}: timed rounds"):
+        for rec, fn in items:
+            t0 = time.perf_counter()
+            _block(fn())
+            rec["times_s"].append(time.perf_counter() - t0)
+    for rec, _ in items:
+        rec["median_s"] = statistics.median(rec["times_s"])
+        rec["min_s"] = min(rec["times_s"])
+    return probe.trace_counts().get("probe", 0) - before
 
 
 def release_probe(
@@ -313,7 +328,6 @@ def _grid(cfg: BenchConfig, kind: str) -> list[tuple[int, int]]:
 
 def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
     key = jax.random.key(cfg.seed)
-    meas = lambda f: measure(f, cfg.warmup, cfg.repeats)  # noqa: E731
     max_r = max(cfg.regions)
     image, all_regions = bench_scene(max_r, cfg.image_size, cfg.seed)
     work = [("limit", r, None) for r in cfg.regions]
@@ -323,27 +337,22 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
     r_step = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
     work += [("colours", None, k_col), ("release_colours", None, k_col), ("step", r_step, k_col)]
 
-    def one(what: str, r: int | None, k: int | None) -> dict[str, Any]:
+    def one(what: str, r: int | None, k: int | None) -> tuple[dict[str, Any], Callable[[], Any]]:
         regions = all_regions[:r] if r else all_regions
         rec: dict[str, Any] = {"model": model.name, "measure": what, "R": r, "K": k}
         if what == "limit":
             batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
-            rec.update(meas(lambda b=batch: model.forward(b)))
+            fn = lambda: model.forward(batch)  # noqa: E731
         elif what == "probe":
             pcfg = probe.ProbeConfig(num_samples=k)
-            before = probe.trace_counts().get("probe", 0)
-            rec.update(
-                meas(
-                    lambda: (
-                        probe.run_probe(model.policy, key, image, regions, INSTRUCTION, pcfg).deltas
-                    )
-                )
-            )
-            rec["new_traces"] = probe.trace_counts().get("probe", 0) - before
+
+            def fn():
+                return probe.run_probe(model.policy, key, image, regions, INSTRUCTION, pcfg).deltas
+
             rec["batch_rows"] = pcfg.rows(probe.bucket_size(r, pcfg.buckets))
         elif what == "release":
             pcfg = probe.ProbeConfig(num_samples=k)
-            rec.update(meas(lambda: release_probe(model, key, image, regions, k, pcfg)))
+            fn = lambda: release_probe(model, key, image, regions, k, pcfg)  # noqa: E731
             rec["batch_rows"] = (r + 1) * k
         elif what in ("colours", "release_colours"):
             pcfg, rcfg = (
@@ -357,12 +366,11 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
             )
             if what == "colours":
                 sampler = model.policy.pure_sampler(INSTRUCTION, k)
-                rec.update(meas(lambda: _colour_round(sampler, key, image, mask, rcfg, pcfg)))
+                fn = lambda: _colour_round(sampler, key, image, mask, rcfg, pcfg)  # noqa: E731
                 rec["colours_per_call"] = cfg.candidates
             else:
-                rec.update(meas(lambda: release_colour(model, key, image, mask, k, pcfg, rcfg)))
+                fn = lambda: release_colour(model, key, image, mask, k, pcfg, rcfg)  # noqa: E731
                 rec["colours_per_call"] = 1
-            rec["per_colour_s"] = rec["median_s"] / rec["colours_per_call"]
         elif what == "step":
             bcfg = ByovlaConfig(
                 tau_object=0.0,
@@ -372,10 +380,17 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
                 recolor=RecolorConfig(num_candidates=cfg.candidates, max_rounds=1),
             )
             byovla = Byovla(model.policy, FixedLocalizer(regions), config=bcfg)
-            rec.update(meas(lambda: byovla.edit(key, image, INSTRUCTION)[0]))
-        return rec
+            fn = lambda: byovla.edit(key, image, INSTRUCTION)[0]  # noqa: E731
+        return rec, fn
 
-    return [one(what, r, k) for what, r, k in tqdm(work, desc=model.name)]
+    items = [one(what, r, k) for what, r, k in work]
+    retraces = time_round_robin(items, cfg.warmup, cfg.repeats, model.name)
+    records = [rec for rec, _ in items]
+    for rec in records:
+        rec["retraces_in_timed_rounds"] = retraces
+        if "colours_per_call" in rec:
+            rec["per_colour_s"] = rec["median_s"] / rec["colours_per_call"]
+    return records
 
 
 def _colour_round(sampler, key, image, mask, rcfg: RecolorConfig, pcfg: probe.ProbeConfig):
