@@ -16,10 +16,11 @@ once. Eq. 1 is the release's form: mean over the K samples and the T actions of 
 
 Retracing: the number of regions changes from scene to scene. To keep one compiled probe for
 many R, the masks are padded with empty masks up to a bucket size (``ProbeConfig.buckets``;
-default 1, 2, 3, 4, 6, 8, 12, 16, 24, 32, then multiples of 16). A padded row is the
-original image again (an empty mask perturbs nothing); its Delta is dropped. The buckets are
-dense at small R so that the padding rarely costs more than a third of a batch; set
-``buckets=None`` to run exactly R + 1 rows (one compilation per distinct R).
+default 1-6, 8, 10, 12, 16, 24, 32, then multiples of 16). A padded row is the original
+image again (an empty mask perturbs nothing); its Delta is dropped. Typical scenes have up to
+about six regions, which run unpadded; above that a padded probe does at most ~1/8 more
+work than needed (R = 7: 9 rows instead of 8) in exchange for one compilation per bucket.
+Set ``buckets=None`` to run exactly R + 1 rows (one compilation per distinct R).
 
 Keys: ``k_perturb, k_policy = probe_keys(key)``; region i is perturbed with
 ``fold_in(k_perturb, i)`` (K-observations mode: copy j with ``fold_in(fold_in(k_perturb, i),
@@ -54,7 +55,7 @@ from byovla_jax.policies.base import Policy, PureSampler, check_images
 from byovla_jax.types import Region
 
 DEFAULT_WEIGHTS: tuple[float, ...] = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0)  # x, y, z translations
-DEFAULT_BUCKETS: tuple[int, ...] = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32)
+DEFAULT_BUCKETS: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 24, 32)
 ProbeMode = Literal["single", "k_observations"]
 
 # Trace counts of the jitted probe pieces (a Python side effect runs only while tracing).

@@ -8,7 +8,7 @@ def test_benchmark_bookkeeping_in_a_tiny_configuration(tmp_path):
     bench = load_script("bench_probe")
     cfg = bench.BenchConfig(
         models=("analytic",),
-        regions=(5, 6),
+        regions=(7, 8),
         samples=(2,),
         grid="full",
         release="cross",
@@ -28,15 +28,15 @@ def test_benchmark_bookkeeping_in_a_tiny_configuration(tmp_path):
             len(r["times_s"]) == 2 and r["median_s"] == np.median(r["times_s"]) and r["first_s"] > 0
         )
     probes = {(r["R"], r["K"]): r for r in recs if r["measure"] == "probe"}
-    assert set(probes) == {(5, 2), (6, 2)}
+    assert set(probes) == {(7, 2), (8, 2)}
     for k in (2,):
-        # R = 5 and R = 6 share the padding bucket 6: one compilation for both.
-        assert probes[(5, k)]["new_traces"] == 1 and probes[(6, k)]["new_traces"] == 0
-        assert probes[(5, k)]["batch_rows"] == probes[(6, k)]["batch_rows"] == 7
+        # R = 7 and R = 8 share the padding bucket 8: one compilation for both.
+        assert probes[(7, k)]["new_traces"] == 1 and probes[(8, k)]["new_traces"] == 0
+        assert probes[(7, k)]["batch_rows"] == probes[(8, k)]["batch_rows"] == 9
     release = {(r["R"], r["K"]): r for r in recs if r["measure"] == "release"}
-    assert release[(5, 2)]["batch_rows"] == 6 * 2
+    assert release[(7, 2)]["batch_rows"] == 8 * 2
     summary = saved["summary"]["analytic"]
-    row = next(t for t in summary["table"] if (t["R"], t["K"]) == (5, 2))
+    row = next(t for t in summary["table"] if (t["R"], t["K"]) == (7, 2))
     assert row["probe_over_limit"] == row["probe_s"] / row["limit_s"]
     assert row["release_over_probe"] == row["release_s"] / row["probe_s"]
     per = summary["colour_search_per_colour_s"]

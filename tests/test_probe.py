@@ -86,10 +86,10 @@ def test_batched_probe_equals_a_loop_and_calls_the_policy_once(key, host):
     img, regions = textured_image(1), scene_regions()
     inner = POLICY
     counting = CountingPolicy(inner, host=host)
-    cfg = CFG  # 5 regions -> bucket 6 (one padding row)
+    cfg = CFG  # 5 regions: bucket 5, no padding
     result = probe.run_probe(counting, key, img, regions, INSTR, cfg)
     jax.effects_barrier()
-    assert counting.batches == ([len(regions) + 1] if host else [6 + 1])
+    assert counting.batches == [len(regions) + 1]
     assert result.jitted is (not host)
 
     # Reference: one region at a time, two-row batches, the documented keys.
@@ -132,24 +132,24 @@ def test_no_retracing_when_r_changes_within_a_bucket(key):
     policy = BoxStatisticPolicy("top_right")  # a fresh sampler: its own compilations
     regions = [
         Region(f"r{i}", "object" if i % 2 else "background", box_mask(i, i + 3, 0, 9))
-        for i in range(9)
+        for i in range(10)
     ]
     cfg = CFG
     before = probe.trace_counts().get("probe", 0)
-    probe.sensitivity(policy, key, img, regions[:5], INSTR, cfg)  # bucket 6
-    probe.sensitivity(policy, key, img, regions[:6], INSTR, cfg)  # bucket 6
-    assert probe.trace_counts()["probe"] - before == 1
     probe.sensitivity(policy, key, img, regions[:7], INSTR, cfg)  # bucket 8
-    probe.sensitivity(policy, key, img, regions[:8], INSTR, cfg)
+    probe.sensitivity(policy, key, img, regions[:8], INSTR, cfg)  # bucket 8
+    assert probe.trace_counts()["probe"] - before == 1
+    probe.sensitivity(policy, key, img, regions[:9], INSTR, cfg)  # bucket 10
+    probe.sensitivity(policy, key, img, regions[:10], INSTR, cfg)
     assert probe.trace_counts()["probe"] - before == 2
     assert probe.bucket_size(33, cfg.buckets) == 48 and probe.bucket_size(5, None) == 5
 
 
 def test_padding_does_not_change_the_deltas(key):
     img, regions = textured_image(2), scene_regions()
-    padded = probe.sensitivity(POLICY, key, img, regions, INSTR, CFG)
-    exact = probe.sensitivity(
-        POLICY, key, img, regions, INSTR, ProbeConfig(num_samples=2, buckets=None)
+    exact = probe.sensitivity(POLICY, key, img, regions, INSTR, CFG)  # 5 regions, bucket 5
+    padded = probe.sensitivity(
+        POLICY, key, img, regions, INSTR, ProbeConfig(num_samples=2, buckets=(8,))
     )
     np.testing.assert_allclose(padded, exact, rtol=1e-6)
 
