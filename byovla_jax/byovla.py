@@ -152,7 +152,7 @@ class Byovla(Policy):
       object_editor: an ``ObjectEditor`` or a name in ``OBJECT_EDITORS``.
       background_editor: a callable ``(key, policy, image, mask, instruction, *, tau, probe)
         -> (image, info)`` or a name in ``BACKGROUND_EDITORS`` (built with ``config.recolor``).
-      config: ``ByovlaConfig``.
+      config: ``ByovlaConfig``; for a deterministic policy the probe draws K = 1 sample.
     """
 
     def __init__(
@@ -165,6 +165,11 @@ class Byovla(Policy):
     ):
         if not isinstance(policy, Policy):
             raise ValueError(f"policy must be a Policy, got {type(policy).__name__}")
+        if policy.deterministic and config.probe.mode == "single" and config.probe.num_samples > 1:
+            # A deterministic policy (OpenVLA greedy decoding) gives K identical samples.
+            config = dataclasses.replace(
+                config, probe=dataclasses.replace(config.probe, num_samples=1)
+            )
         self.policy, self.localizer, self.config = policy, localizer, config
         if isinstance(object_editor, str):
             object_editor = OBJECT_EDITORS.create(

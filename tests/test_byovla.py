@@ -200,5 +200,11 @@ def test_repeated_names_get_their_own_decisions(key):
     assert set(res) == {"cup", "cup#2"} and res["cup"].edited and not res["cup#2"].edited
 
 
+def test_deterministic_policy_probes_with_one_sample():
+    byovla = make(BoxStatisticPolicy("top_left", noise_std=0.0))
+    assert byovla.deterministic and byovla.config.probe.num_samples == 1
+    assert make().config.probe.num_samples == 2
+
+
 def test_selectors_registry_has_probe_and_all():
     assert {"probe", "all"} <= set(SELECTORS.names())
