@@ -528,7 +528,8 @@ def plot(records: list[dict[str, Any]], path: pathlib.Path) -> None:
         )
         for ax in row:
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=7)
+            if ax.get_legend_handles_labels()[0]:
+                ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
