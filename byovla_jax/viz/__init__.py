@@ -1,0 +1,1 @@
+"""Figures (matplotlib, Agg backend): maps and overlays people would rather look at than read."""

@@ -1,0 +1,151 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from byovla_jax import gradcam
+from byovla_jax.types import Region
+
+# ----------------------------------------------------------------------------- map functions
+
+
+def test_top_quarter_selects_exactly_the_top_of_the_range():
+    # Range [0, 8]: the cut is 8 - 0.25 * 8 = 6, so exactly the cells >= 6 survive.
+    score = np.array(
+        [
+            [0.0, 1.0, 2.0],
+            [5.9, 6.0, 7.0],
+            [8.0, 3.0, 6.5],
+        ],
+        np.float32,
+    )
+    want = np.array(
+        [
+            [False, False, False],
+            [False, True, True],
+            [True, False, True],
+        ]
+    )
+    np.testing.assert_array_equal(np.asarray(gradcam.top_quarter_mask(jnp.asarray(score))), want)
+
+
+def test_top_quarter_uses_the_range_not_the_values():
+    # Shifting and scaling the map by a positive factor selects the same pixels;
+    # a negative-valued map is handled the same way (the cut is relative to min).
+    rng = np.random.default_rng(3)
+    score = rng.normal(size=(5, 7)).astype(np.float32)
+    base = np.asarray(gradcam.top_quarter_mask(jnp.asarray(score)))
+    shifted = np.asarray(gradcam.top_quarter_mask(jnp.asarray(3.0 * score - 10.0)))
+    np.testing.assert_array_equal(base, shifted)
+    cut = score.max() - 0.25 * (score.max() - score.min())
+    np.testing.assert_array_equal(base, score >= cut)
+
+
+def test_top_quarter_flat_map_selects_nothing_and_checks_fraction():
+    assert not np.asarray(gradcam.top_quarter_mask(jnp.full((4, 4), 2.5))).any()
+    with pytest.raises(ValueError, match="fraction"):
+        gradcam.top_quarter_mask(jnp.zeros((2, 2)), fraction=0.0)
+
+
+def test_token_map_averages_task_tokens_before_the_product():
+    # 2 heads, 2 task tokens (queries), 3 image tokens (keys). By hand:
+    # head 0: mean_i A = [.3,.5,.2], mean_i dA = [1, 0, -1] -> [.3, 0, -.2]
+    # head 1: mean_i A = [.1,.1,.8], mean_i dA = [2, 2, 2] -> [.2, .2, 1.6]
+    # L = mean over heads = [.25, .1, .7]
+    a = np.array(
+        [
+            [[0.2, 0.6, 0.2], [0.4, 0.4, 0.2]],
+            [[0.1, 0.1, 0.8], [0.1, 0.1, 0.8]],
+        ],
+        np.float32,
+    )
+    da = np.array(
+        [
+            [[2.0, 1.0, -3.0], [0.0, -1.0, 1.0]],
+            [[1.0, 3.0, 2.0], [3.0, 1.0, 2.0]],
+        ],
+        np.float32,
+    )
+    got = gradcam.token_map(jnp.asarray(a), jnp.asarray(da), task_axis=1)
+    np.testing.assert_allclose(np.asarray(got), [0.25, 0.1, 0.7], rtol=1e-6)
+    # The same numbers with task tokens as keys ([H, image, task]).
+    got_t = gradcam.token_map(
+        jnp.asarray(a.transpose(0, 2, 1)), jnp.asarray(da.transpose(0, 2, 1)), task_axis=2
+    )
+    np.testing.assert_allclose(np.asarray(got_t), [0.25, 0.1, 0.7], rtol=1e-6)
+    with pytest.raises(ValueError, match="task_axis"):
+        gradcam.token_map(jnp.asarray(a), jnp.asarray(da), task_axis=0)
+
+
+def test_upsample_and_blur_keeps_the_hot_cell_where_it_was():
+    grid = np.zeros((4, 5), np.float32)
+    grid[1, 3] = 1.0  # row 1, col 3 of a 4 x 5 token grid
+    out = np.asarray(gradcam.upsample_and_blur(jnp.asarray(grid), (32, 40), sigma_px=2.0))
+    assert out.shape == (32, 40)
+    r, c = np.unravel_index(np.argmax(out), out.shape)
+    # Cell (1, 3) covers rows 8..15 and cols 24..31 of the 32 x 40 frame.
+    assert 8 <= r <= 15 and 24 <= c <= 31
+    # Nearest upsampling without blur is a block copy.
+    blocky = np.asarray(
+        gradcam.upsample_and_blur(jnp.asarray(grid), (32, 40), sigma_px=0, method="nearest")
+    )
+    np.testing.assert_array_equal(blocky, np.kron(grid, np.ones((8, 8), np.float32)))
+
+
+def test_gaussian_blur_preserves_mass_and_constants():
+    x = np.zeros((21, 23), np.float32)
+    x[10, 11] = 1.0
+    y = np.asarray(gradcam.gaussian_blur(jnp.asarray(x), 1.5))
+    np.testing.assert_allclose(y.sum(), 1.0, rtol=1e-5)
+    assert y[10, 11] == y.max() and y[10, 11] < 1.0
+    np.testing.assert_allclose(y, y[::-1, ::-1], atol=1e-7)  # symmetric kernel
+    c = np.asarray(gradcam.gaussian_blur(jnp.full((6, 9), 3.0), 4.0))
+    np.testing.assert_allclose(c, 3.0, rtol=1e-6)  # edge replication keeps a flat map flat
+
+
+def test_upsample_and_blur_errors():
+    with pytest.raises(ValueError, match="2-D"):
+        gradcam.upsample_and_blur(jnp.zeros((2, 2, 2)), (4, 4), sigma_px=1.0)
+    with pytest.raises(ValueError, match="method"):
+        gradcam.upsample_and_blur(jnp.zeros((2, 2)), (4, 4), sigma_px=1.0, method="area")
+
+
+def test_overlap_fractions():
+    keep = np.zeros((4, 6), bool)
+    keep[:2, :3] = True
+    a = np.zeros((4, 6), bool)
+    a[:2, :2] = True  # fully inside
+    b = np.zeros((4, 6), bool)
+    b[1:3, 2:4] = True  # 1 of 4 pixels inside
+    c = np.zeros((4, 6), bool)
+    c[3, 5] = True  # outside
+    regions = [Region("a", "object", a), Region("b", "object", b), Region("c", "background", c)]
+    np.testing.assert_allclose(gradcam.overlap_fractions(keep, regions), [1.0, 0.25, 0.0])
+    with pytest.raises(ValueError, match="does not match"):
+        gradcam.overlap_fractions(keep, [Region("d", "object", np.zeros((3, 3), bool))])
+
+
+def test_map_functions_jit():
+    f = jax.jit(
+        lambda g: gradcam.top_quarter_mask(gradcam.upsample_and_blur(g, (16, 16), sigma_px=1.0))
+    )
+    out = f(jnp.arange(16.0).reshape(4, 4))
+    assert out.shape == (16, 16) and out.dtype == jnp.bool_ and out[-1, -1] and not out[0, 0]
+
+
+def test_overlay_figure_writes_a_png(tmp_path):
+    from byovla_jax.viz.gradcam_overlay import plot_gradcam
+
+    img = np.full((24, 32, 3), 120, np.uint8)
+    grid = np.zeros((3, 4), np.float32)
+    grid[0, 0] = 1.0
+    score = np.asarray(gradcam.upsample_and_blur(jnp.asarray(grid), (24, 32), sigma_px=1.0))
+    keep = np.asarray(gradcam.top_quarter_mask(jnp.asarray(score)))
+    m = np.zeros((24, 32), bool)
+    m[:6, :6] = True
+    path = plot_gradcam(img, score, keep, tmp_path / "fig" / "gradcam.png",
+                        regions=[Region("cup", "object", m)], selected=[True], title="pick")
+    data = path.read_bytes()
+    assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 1000
+    with pytest.raises(ValueError, match="must match"):
+        plot_gradcam(img, score[:-1], keep, tmp_path / "bad.png")
