@@ -20,6 +20,7 @@ at the end of the module.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from collections.abc import Sequence
 
@@ -184,3 +185,231 @@ class GradCamMap:
     target: float
     layer: int
     direction: str
+
+
+# ----------------------------------------------------------------------------- Octo
+
+DIRECTIONS = ("auto", "task_to_image", "image_to_task")
+
+
+@dataclasses.dataclass(frozen=True)
+class GradCamConfig:
+    """Settings of the GradCAM baseline.
+
+    Attributes:
+      layer: transformer block whose attention is used. Default 5 = ``encoderblock_5``, the
+        6th block counted from 1: this project reads the paper's "layer 6" 1-based.
+      direction: which attention entries link task tokens i and image tokens j.
+        "task_to_image": queries = the repeated language tokens ``obs_task_language`` of the
+        last window step, keys = that step's ``obs_primary`` tokens (v1.5; the prefix
+        ``task_language`` tokens never attend to images, so their rows are exactly 0).
+        "image_to_task": queries = the last step's ``obs_primary`` tokens, keys = the prefix
+        ``task_language`` tokens (the only non-zero task-image entries in v1.0).
+        "auto": "task_to_image" when the model repeats task tokens, else "image_to_task".
+      image_group: the image token group (``obs_primary``).
+      action_index: which action of the chunk enters the target (0 = the first).
+      action_dims: which action dimensions are summed (x, y, z translation by default).
+      num_samples: diffusion noise draws; the target is averaged over them (1 = one draw).
+      sigma_cells: Gaussian blur std in token cells (a cell is image_size / grid pixels of
+        the frame); 0.5 blurs by half a cell.
+      upsample: ``jax.image.resize`` method for the token grid.
+      fraction: the kept top part of the (max - min) range (0.25 = top quarter).
+      min_overlap: a region is edited when more than this fraction of its pixels lies in
+        the kept mask (0 = any pixel).
+    """
+
+    layer: int = 5
+    direction: str = "auto"
+    image_group: str = "obs_primary"
+    action_index: int = 0
+    action_dims: tuple[int, ...] = (0, 1, 2)
+    num_samples: int = 1
+    sigma_cells: float = 0.5
+    upsample: str = "linear"
+    fraction: float = 0.25
+    min_overlap: float = 0.0
+
+    def __post_init__(self):
+        if isinstance(self.layer, bool) or not isinstance(self.layer, int) or self.layer < 0:
+            raise ValueError(f"layer must be a block index >= 0, got {self.layer!r}")
+        if self.direction not in DIRECTIONS:
+            raise ValueError(f"direction must be one of {DIRECTIONS}, got {self.direction!r}")
+        if not self.action_dims:
+            raise ValueError("action_dims must name at least one action dimension")
+        if self.num_samples < 1:
+            raise ValueError(f"num_samples must be >= 1, got {self.num_samples}")
+        if self.sigma_cells < 0:
+            raise ValueError(f"sigma_cells must be >= 0, got {self.sigma_cells}")
+        if self.upsample not in UPSAMPLE_METHODS:
+            raise ValueError(f"upsample must be one of {UPSAMPLE_METHODS}, got {self.upsample!r}")
+        if not 0.0 < self.fraction <= 1.0:
+            raise ValueError(f"fraction must be in (0, 1], got {self.fraction}")
+        if not 0.0 <= self.min_overlap < 1.0:
+            raise ValueError(f"min_overlap must be in [0, 1), got {self.min_overlap}")
+
+
+@dataclasses.dataclass(frozen=True)
+class AttentionSlice:
+    """Where the task x image attention entries sit in one block's [B, H, N, N] weights.
+
+    Attributes:
+      layer: block name (``encoderblock_<k>``).
+      rows: [start, end) of the query tokens; cols: [start, end) of the key tokens.
+      task_axis: 1 when the task tokens are the rows (queries), 2 when they are the columns.
+      direction: "task_to_image" or "image_to_task".
+      grid: (h, w) token grid of the image group (token = row * w + col).
+    """
+
+    layer: str
+    rows: tuple[int, int]
+    cols: tuple[int, int]
+    task_axis: int
+    direction: str
+    grid: tuple[int, int]
+
+
+def attention_slice(
+    layout: dict[str, list[tuple[int, int]]],
+    image_hw: tuple[int, int],
+    num_layers: int,
+    config: GradCamConfig,
+) -> AttentionSlice:
+    """Picks the task x image block of the attention matrix from the token layout.
+
+    Args:
+      layout: {group name: [(start, end), ...]} as ``OctoModel.token_layout`` returns it
+        (one range for prefix groups, one per window step for timestep groups).
+      image_hw: (H, W) of the model's input image for ``config.image_group``.
+      num_layers: number of transformer blocks (to check ``config.layer``).
+      config: the GradCAM settings.
+    """
+    if config.layer >= num_layers:
+        raise ValueError(
+            f"GradCAM layer {config.layer} does not exist: the model has {num_layers} blocks "
+            f"(encoderblock_0 .. encoderblock_{num_layers - 1})"
+        )
+    if config.image_group not in layout:
+        raise ValueError(
+            f"the model has no image group {config.image_group!r} (groups: {sorted(layout)})"
+        )
+    image = layout[config.image_group][-1]  # the last window step: the frame being acted on
+    direction = config.direction
+    if direction == "auto":
+        direction = "task_to_image" if "obs_task_language" in layout else "image_to_task"
+    if direction == "task_to_image":
+        if "obs_task_language" not in layout:
+            raise ValueError(
+                "direction 'task_to_image' needs repeated task tokens (obs_task_language, "
+                "Octo v1.5); this model has none: use 'image_to_task' or 'auto'"
+            )
+        rows, cols, task_axis = layout["obs_task_language"][-1], image, 1
+    else:
+        if "task_language" not in layout:
+            raise ValueError(f"the model has no language task tokens (groups: {sorted(layout)})")
+        rows, cols, task_axis = image, layout["task_language"][0], 2
+    n = image[1] - image[0]
+    h, w = image_hw
+    cell = math.sqrt(h * w / n)
+    grid = (int(round(h / cell)), int(round(w / cell)))
+    if grid[0] * grid[1] != n:
+        raise ValueError(f"{n} image tokens do not form a grid over a {h}x{w} image")
+    return AttentionSlice(
+        f"encoderblock_{config.layer}", tuple(rows), tuple(cols), task_axis, direction, grid
+    )
+
+
+_BLOCKS = ("octo_transformer", "BlockTransformer_0", "Transformer_0")
+_ATTN = ("MultiHeadDotProductAttention_0", "attention_weights")
+
+
+def _get(tree, path):
+    for k in path:
+        tree = tree[k]
+    return tree
+
+
+def _set(tree, path, value):
+    """A copy of nested dict ``tree`` with ``path`` replaced by ``value`` (others shared)."""
+    if not path:
+        return value
+    out = dict(tree)
+    out[path[0]] = _set(tree[path[0]], path[1:], value)
+    return out
+
+
+@functools.lru_cache(maxsize=32)
+def octo_target_fns(
+    module,
+    sl: AttentionSlice,
+    action_index: int,
+    action_dims: tuple[int, ...],
+    unnorm: tuple[tuple[float, ...], tuple[float, ...], tuple[bool, ...]] | None,
+):
+    """Builds the jitted GradCAM computation for one Octo module and slice (cached).
+
+    The scalar target is
+        target = mean_k sum_{d in action_dims} action_k[action_index, d]
+    of the batch-1 action chunk sampled with the given (fixed) diffusion noise, in the
+    policy's output units (un-normalised with ``unnorm = (mean, std, mask)`` when given,
+    else normalised units). It is differentiable end to end: the transformer, the
+    readout embedding and all DDPM steps of the head (the noise is an input, not drawn
+    inside).
+
+    Returns:
+      (grad_fn, target_fn):
+      ``grad_fn(params, observations, tasks, pad, noise_init, noise_steps)`` -> dict with
+      ``tokens`` f32[J] (the GradCAM scores L), ``target`` f32[], ``weights`` and ``grads``
+      (the [H, rows, cols] slices of A and dA for batch row 0);
+      ``target_fn(params, perturbation, observations, tasks, pad, noise_init, noise_steps)``
+      -> f32[] the target with an additive ``perturbation`` f32[B, H, N, N] on the block's
+      attention weights (for finite differences).
+    """
+    from byovla_jax.models.octo import OctoModule
+
+    layer_path = (*_BLOCKS, sl.layer, *_ATTN)
+    r0, r1 = sl.rows
+    c0, c1 = sl.cols
+    dims = jnp.asarray(action_dims)
+    if unnorm is not None:
+        mean, std, mask = (np.asarray(v) for v in unnorm)
+
+    def zero_perturbations(params, observations, tasks, pad):
+        # One zero entry per block: flax's perturb raises if the collection lacks any block.
+        shapes = jax.eval_shape(
+            lambda: module.init(jax.random.PRNGKey(0), observations, tasks, pad)
+        )["perturbations"]
+        dtype = jax.tree.leaves(params)[0].dtype
+        return jax.tree.map(lambda s: jnp.zeros(s.shape, dtype), shapes)
+
+    def target_and_weights(pert_layer, zeros, params, observations, tasks, pad, n0, ns):
+        pert = _set(zeros, layer_path, pert_layer)
+        ed = None if unnorm is None else len(mask)
+        actions, state = module.apply(
+            {"params": params, "perturbations": pert},
+            observations, tasks, pad, n0, ns, ed,
+            method=OctoModule.sample, mutable=["intermediates"],
+        )  # [K, B, T, A] normalised
+        if unnorm is not None:
+            a = actions[..., : len(mask)]
+            actions = jnp.where(mask, a * std + mean, a)
+        target = jnp.mean(jnp.sum(actions[:, 0, action_index, dims], axis=-1))
+        weights = _get(state["intermediates"], layer_path)[0]  # [B, H, N, N], before perturb
+        return target, weights
+
+    @jax.jit
+    def grad_fn(params, observations, tasks, pad, n0, ns):
+        zeros = zero_perturbations(params, observations, tasks, pad)
+        (target, weights), grads = jax.value_and_grad(target_and_weights, has_aux=True)(
+            _get(zeros, layer_path), zeros, params, observations, tasks, pad, n0, ns
+        )
+        a = weights[0, :, r0:r1, c0:c1]  # [H, rows, cols]
+        da = grads[0, :, r0:r1, c0:c1]
+        return {"tokens": token_map(a, da, task_axis=sl.task_axis), "target": target,
+                "weights": a, "grads": da}
+
+    @jax.jit
+    def target_fn(params, perturbation, observations, tasks, pad, n0, ns):
+        zeros = zero_perturbations(params, observations, tasks, pad)
+        return target_and_weights(perturbation, zeros, params, observations, tasks, pad, n0, ns)[0]
+
+    return grad_fn, target_fn

@@ -149,3 +149,45 @@ def test_overlay_figure_writes_a_png(tmp_path):
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 1000
     with pytest.raises(ValueError, match="must match"):
         plot_gradcam(img, score[:-1], keep, tmp_path / "bad.png")
+
+
+# ----------------------------------------------------------------------------- token layout
+
+# Octo v1.5 layout with a 3 x 3 primary grid, no wrist camera, W = 2.
+V15_LAYOUT = {
+    "task_language": [(0, 16)],
+    "obs_primary": [(16, 25), (42, 51)],
+    "obs_task_language": [(25, 41), (51, 67)],
+    "readout_action": [(41, 42), (67, 68)],
+}
+V10_LAYOUT = {
+    "task_language": [(0, 16)],
+    "obs_primary": [(16, 25), (26, 35)],
+    "readout_action": [(25, 26), (35, 36)],
+}
+
+
+def test_attention_slice_picks_last_step_task_and_image_tokens():
+    cfg = gradcam.GradCamConfig(layer=1)
+    sl = gradcam.attention_slice(V15_LAYOUT, (48, 48), num_layers=2, config=cfg)
+    want = gradcam.AttentionSlice("encoderblock_1", (51, 67), (42, 51), 1, "task_to_image", (3, 3))
+    assert sl == want
+    # v1.0 has no repeated language tokens: image queries attend to the prefix language.
+    sl = gradcam.attention_slice(V10_LAYOUT, (48, 48), num_layers=2, config=cfg)
+    want = gradcam.AttentionSlice("encoderblock_1", (26, 35), (0, 16), 2, "image_to_task", (3, 3))
+    assert sl == want
+    forced = gradcam.GradCamConfig(layer=0, direction="image_to_task")
+    assert gradcam.attention_slice(V15_LAYOUT, (48, 48), 2, forced).cols == (0, 16)
+
+
+def test_attention_slice_errors():
+    with pytest.raises(ValueError, match="has 2 blocks"):
+        gradcam.attention_slice(V15_LAYOUT, (48, 48), 2, gradcam.GradCamConfig())  # layer 5
+    with pytest.raises(ValueError, match="repeated task tokens"):
+        gradcam.attention_slice(
+            V10_LAYOUT, (48, 48), 2, gradcam.GradCamConfig(layer=0, direction="task_to_image")
+        )
+    with pytest.raises(ValueError, match="do not form a grid"):
+        gradcam.attention_slice(V15_LAYOUT, (48, 80), 2, gradcam.GradCamConfig(layer=0))
+    with pytest.raises(ValueError, match="direction"):
+        gradcam.GradCamConfig(direction="sideways")
