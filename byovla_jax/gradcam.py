@@ -337,23 +337,45 @@ def _set(tree, path, value):
     return out
 
 
+def freeze_stats(stats: dict | None, normalization_type: str = "normal"):
+    """Action statistics as a hashable key for ``octo_target_fns`` (None: normalised units)."""
+    if stats is None:
+        return None
+    items = tuple(
+        (k, tuple(np.asarray(v).reshape(-1).tolist())) for k, v in sorted(stats.items())
+    )
+    return normalization_type, items
+
+
+def _thaw_stats(frozen):
+    kind, items = frozen
+    stats = {k: np.asarray(v, bool if k == "mask" else np.float32) for k, v in items}
+    return kind, stats
+
+
 @functools.lru_cache(maxsize=32)
 def octo_target_fns(
     module,
     sl: AttentionSlice,
     action_index: int,
     action_dims: tuple[int, ...],
-    unnorm: tuple[tuple[float, ...], tuple[float, ...], tuple[bool, ...]] | None,
+    frozen_stats=None,
 ):
     """Builds the jitted GradCAM computation for one Octo module and slice (cached).
 
     The scalar target is
         target = mean_k sum_{d in action_dims} action_k[action_index, d]
     of the batch-1 action chunk sampled with the given (fixed) diffusion noise, in the
-    policy's output units (un-normalised with ``unnorm = (mean, std, mask)`` when given,
-    else normalised units). It is differentiable end to end: the transformer, the
-    readout embedding and all DDPM steps of the head (the noise is an input, not drawn
-    inside).
+    policy's output units (un-normalised with the statistics ``frozen_stats``, see
+    ``freeze_stats``; None keeps normalised units). It is differentiable end to end: the
+    transformer, the readout embedding and all DDPM steps of the head (the noise is an
+    input, not drawn inside; the clip to +-max_action has derivative 0 where it binds).
+
+    Args:
+      module: the ``OctoModule``.
+      sl: where the task x image entries sit (``attention_slice``).
+      action_index, action_dims: which action and dimensions enter the target.
+      frozen_stats: ``freeze_stats(stats, normalization_type)`` or None.
 
     Returns:
       (grad_fn, target_fn):
@@ -364,14 +386,17 @@ def octo_target_fns(
       -> f32[] the target with an additive ``perturbation`` f32[B, H, N, N] on the block's
       attention weights (for finite differences).
     """
-    from byovla_jax.models.octo import OctoModule
+    from byovla_jax.models.octo import OctoModule, unnormalize
 
     layer_path = (*_BLOCKS, sl.layer, *_ATTN)
     r0, r1 = sl.rows
     c0, c1 = sl.cols
     dims = jnp.asarray(action_dims)
-    if unnorm is not None:
-        mean, std, mask = (np.asarray(v) for v in unnorm)
+    if frozen_stats is not None:
+        kind, stats = _thaw_stats(frozen_stats)
+        embodiment_action_dim = int(stats["mask"].shape[0]) if "mask" in stats else None
+    else:
+        embodiment_action_dim = None
 
     def zero_perturbations(params, observations, tasks, pad):
         # One zero entry per block: flax's perturb raises if the collection lacks any block.
@@ -383,15 +408,13 @@ def octo_target_fns(
 
     def target_and_weights(pert_layer, zeros, params, observations, tasks, pad, n0, ns):
         pert = _set(zeros, layer_path, pert_layer)
-        ed = None if unnorm is None else len(mask)
         actions, state = module.apply(
             {"params": params, "perturbations": pert},
-            observations, tasks, pad, n0, ns, ed,
+            observations, tasks, pad, n0, ns, embodiment_action_dim,
             method=OctoModule.sample, mutable=["intermediates"],
         )  # [K, B, T, A] normalised
-        if unnorm is not None:
-            a = actions[..., : len(mask)]
-            actions = jnp.where(mask, a * std + mean, a)
+        if frozen_stats is not None:
+            actions = unnormalize(actions, stats, kind)
         target = jnp.mean(jnp.sum(actions[:, 0, action_index, dims], axis=-1))
         weights = _get(state["intermediates"], layer_path)[0]  # [B, H, N, N], before perturb
         return target, weights

@@ -191,3 +191,89 @@ def test_attention_slice_errors():
         gradcam.attention_slice(V15_LAYOUT, (48, 80), 2, gradcam.GradCamConfig(layer=0))
     with pytest.raises(ValueError, match="direction"):
         gradcam.GradCamConfig(direction="sideways")
+
+
+# ----------------------------------------------------------------------------- tiny Octo
+
+IMG = 48  # 3 x 3 primary tokens (odd, so row/column mix-ups show)
+
+
+@pytest.fixture(scope="module")
+def tiny_octo():
+    """A random octo-tiny (2 blocks, 3 heads, d = 24, v1.5 token layout) on 48x48 images, W = 1."""
+    from byovla_jax.models.octo import OctoModel, get_config, make_example_batch
+
+    cfg = get_config("octo-tiny")
+    eb = make_example_batch(cfg, image_sizes={"image_primary": IMG, "image_wrist": 32}, window=1)
+    for part in ("observation", "task"):
+        eb[part].pop("image_wrist")
+        eb[part]["pad_mask_dict"].pop("image_wrist")
+    model = OctoModel.from_config(cfg, eb, jax.random.key(7))
+    rng = np.random.default_rng(0)
+    obs = {
+        "image_primary": rng.integers(0, 256, (1, 1, IMG, IMG, 3), dtype=np.uint8),
+        "timestep_pad_mask": np.ones((1, 1), bool),
+        "pad_mask_dict": {"image_primary": np.ones((1, 1), bool)},
+    }
+    ids = np.zeros((1, 16), np.int32)
+    ids[0, :6] = rng.integers(2, 100, 6)
+    mask = (ids > 0).astype(np.int32)
+    tasks = model.create_tasks(language={"input_ids": ids, "attention_mask": mask})
+    return model, obs, tasks
+
+
+def _slice_and_noise(model, obs, tasks, config, key):
+    from byovla_jax.models.octo import shared_noise
+
+    pad = obs["timestep_pad_mask"]
+    layout = model.token_layout(obs, tasks, pad)
+    sl = gradcam.attention_slice(layout, (IMG, IMG), model.octo_config.num_layers, config)
+    h = model.octo_config.head
+    n0, ns = shared_noise(key, config.num_samples, 1, 1, h.action_dim * h.action_horizon,
+                          h.diffusion_steps)
+    return sl, pad, n0, ns
+
+
+def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key):
+    model, obs, tasks = tiny_octo
+    cfg = gradcam.GradCamConfig(layer=0)  # block 0 of 2: its task rows feed block 1
+    sl, pad, n0, ns = _slice_and_noise(model, obs, tasks, cfg, key)
+    assert sl.direction == "task_to_image" and sl.grid == (3, 3)
+    grad_fn, target_fn = gradcam.octo_target_fns(model.module, sl, 0, (0, 1, 2), None)
+    with jax.enable_x64(True):
+        p64 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), model.params)
+        n64, s64 = jnp.asarray(n0, jnp.float64), jnp.asarray(ns, jnp.float64)
+        out = grad_fn(p64, obs, tasks, pad, n64, s64)
+        assert out["grads"].dtype == jnp.float64
+        n_tok = model.token_layout(obs, tasks, pad)["readout_action"][-1][1]
+        zero = jnp.zeros((1, model.octo_config.num_attention_heads, n_tok, n_tok), jnp.float64)
+        eps = 1e-6
+        for h, i, j in [(0, 0, 4), (1, 5, 0), (2, 15, 8)]:  # (head, task token, image token)
+            e = zero.at[0, h, sl.rows[0] + i, sl.cols[0] + j].set(eps)
+            up = target_fn(p64, e, obs, tasks, pad, n64, s64)
+            down = target_fn(p64, -e, obs, tasks, pad, n64, s64)
+            fd = float((up - down) / (2 * eps))
+            # float64 central differences: truncation ~eps^2 and rounding ~1e-16/eps, both far
+            # below 1e-6 relative; a wrong index or a missed path gives O(1) differences.
+            assert abs(fd) > 1e-5
+            np.testing.assert_allclose(float(out["grads"][h, i, j]), fd, rtol=1e-6)
+        # The token map is the paper's formula applied to the returned slices.
+        want = jnp.mean(out["grads"].mean(axis=1) * out["weights"].mean(axis=1), axis=0)
+        np.testing.assert_allclose(np.asarray(out["tokens"]), np.asarray(want), rtol=1e-12)
+
+
+def test_zero_perturbation_changes_no_output(tiny_octo, key):
+    model, obs, tasks = tiny_octo
+    cfg = gradcam.GradCamConfig(layer=1, num_samples=2)
+    sl, pad, n0, ns = _slice_and_noise(model, obs, tasks, cfg, key)
+    grad_fn, _ = gradcam.octo_target_fns(model.module, sl, 0, (0, 1, 2), None)
+    out = grad_fn(model.params, obs, tasks, pad, n0, ns)
+    actions = model.sample_actions(obs, tasks, noise=(n0, ns), sample_shape=(2,))  # no hook
+    want = jnp.mean(jnp.sum(actions[:, 0, 0, :3], axis=-1))
+    assert float(out["target"]) == float(want)  # bit for bit
+    # The sown weights are a softmax over keys: rows sum to 1.
+    full = model.attention_weights(obs, tasks, pad, layers="encoderblock_1")[0]["encoderblock_1"]
+    np.testing.assert_allclose(np.asarray(full[0, :, sl.rows[0]:sl.rows[1], sl.cols[0]:sl.cols[1]]),
+                               np.asarray(out["weights"]), rtol=1e-6)
+    # Last block: only the readout row reaches the head, so task-token rows get no gradient.
+    assert not np.asarray(out["grads"]).any()
