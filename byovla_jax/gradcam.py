@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
-from byovla_jax.types import Region
+from byovla_jax.types import Region, RegionResult
 
 UPSAMPLE_METHODS = ("nearest", "linear", "cubic")
 
@@ -436,3 +436,149 @@ def octo_target_fns(
         return target_and_weights(perturbation, zeros, params, observations, tasks, pad, n0, ns)[0]
 
     return grad_fn, target_fn
+
+
+# ----------------------------------------------------------------------------- OctoPolicy
+
+
+def octo_model_inputs(policy, frames: np.ndarray, instruction: str):
+    """Octo's (observations, tasks, timestep_pad_mask) for batch-1 preprocessed frames,
+    built exactly as ``OctoPolicy``'s sampler builds them (same history, padding, blank
+    goals and wrist camera), so the GradCAM target is the action the policy would take.
+
+    Args:
+      policy: an ``OctoPolicy``.
+      frames: uint8[1, S, S, 3], already through ``policy.preprocess``.
+      instruction: the language instruction.
+    """
+    w = policy.window
+    size = tuple(frames.shape[1:3])
+    if w > 1:
+        hist, valid = policy._history_params()  # [W-1, S, S, 3], bool[W-1]
+    else:
+        hist, valid = np.zeros((0, *size, 3), np.uint8), np.zeros((0,), bool)
+    hist = np.where(valid[:, None, None, None], hist, frames)  # missing history = current
+    images = np.concatenate([hist, frames], axis=0)[None]  # [1, W, S, S, 3]
+    pad = np.concatenate([valid, [True]])[None]  # [1, W]
+    observations = {
+        "image_primary": images,
+        "timestep_pad_mask": pad,
+        "pad_mask_dict": {"image_primary": np.ones((1, w), bool)},
+    }
+    if policy.wrist_size is not None:
+        observations["image_wrist"] = np.zeros((1, w, *policy.wrist_size, 3), np.uint8)
+        observations["pad_mask_dict"]["image_wrist"] = np.zeros((1, w), bool)
+    ex_task = policy.model.example_batch["task"]
+    goals = [k for k in ex_task if k not in ("pad_mask_dict", "language_instruction")]
+    tasks = {k: np.zeros((1, *ex_task[k].shape[1:]), ex_task[k].dtype) for k in goals}
+    tasks["pad_mask_dict"] = {k: np.zeros((1,), bool) for k in goals}
+    language = policy.tokenize(instruction)
+    if language:
+        tasks["language_instruction"] = {
+            k: np.asarray(v).reshape(1, -1) for k, v in language.items()
+        }
+        tasks["pad_mask_dict"]["language_instruction"] = np.ones((1,), bool)
+    return observations, tasks, pad
+
+
+@functools.partial(jax.jit, static_argnames=("out_hw", "sigma_px", "method", "fraction"))
+def _frame_map(grid, *, out_hw, sigma_px, method, fraction):
+    score = upsample_and_blur(grid, out_hw, sigma_px=sigma_px, method=method)
+    return score, top_quarter_mask(score, fraction)
+
+
+def octo_gradcam(
+    key: jax.Array,
+    policy,
+    image: np.ndarray,
+    instruction: str,
+    config: GradCamConfig = GradCamConfig(),
+) -> GradCamMap:
+    """GradCAM of an ``OctoPolicy`` on one frame (one forward + one backward pass, jitted).
+
+    Args:
+      key: draws the fixed diffusion noise (``shared_noise``, as the policy's sampler does,
+        so with the same key the target is the policy's own first action).
+      policy: an ``OctoPolicy``.
+      image: uint8[H, W, 3] camera frame.
+      instruction: language instruction.
+      config: ``GradCamConfig``.
+
+    Returns:
+      ``GradCamMap`` with the token map, the frame-sized score and its top-quarter mask.
+    """
+    from byovla_jax.models.octo import shared_noise
+    from byovla_jax.policies.base import check_images
+    from byovla_jax.policies.octo import OctoPolicy
+
+    if not isinstance(policy, OctoPolicy):
+        raise ValueError(
+            "GradCAM reads Octo's attention weights and needs an OctoPolicy, "
+            f"got {type(policy).__name__}"
+        )
+    check_images(image, name="image", batched=False)
+    model = policy.model
+    oc = model.octo_config
+    h = oc.head
+    if max(config.action_dims) >= h.action_dim or config.action_index >= h.action_horizon:
+        raise ValueError(
+            f"action_dims {config.action_dims} / action_index {config.action_index} do not fit "
+            f"the model's chunk [{h.action_horizon}, {h.action_dim}]"
+        )
+    frames = np.asarray(policy.preprocess(jnp.asarray(image)[None]))  # [1, S, S, 3]
+    observations, tasks, pad = octo_model_inputs(policy, frames, instruction)
+    layout = model.token_layout(observations, tasks, pad)
+    sl = attention_slice(layout, frames.shape[1:3], oc.num_layers, config)
+    n0, ns = shared_noise(key, config.num_samples, 1, policy.window,
+                          h.action_dim * h.action_horizon, h.diffusion_steps)
+    grad_fn, _ = octo_target_fns(
+        model.module, sl, config.action_index, tuple(config.action_dims),
+        freeze_stats(policy.stats, policy.normalization_type),
+    )
+    out = grad_fn(model.params, observations, tasks, pad, n0, ns)
+    grid = out["tokens"].reshape(sl.grid)  # row-major tokens -> [h, w]
+    hw = tuple(int(s) for s in image.shape[:2])
+    cell = 0.5 * (hw[0] / sl.grid[0] + hw[1] / sl.grid[1])  # frame pixels per token cell
+    score, keep = _frame_map(grid, out_hw=hw, sigma_px=float(config.sigma_cells * cell),
+                             method=config.upsample, fraction=float(config.fraction))
+    return GradCamMap(
+        tokens=np.asarray(grid), score=np.asarray(score), keep=np.asarray(keep),
+        target=float(out["target"]), layer=config.layer, direction=sl.direction,
+    )
+
+
+def select_regions(
+    cam: GradCamMap, regions: Sequence[Region], min_overlap: float = 0.0
+) -> list[RegionResult]:
+    """GradCAM's decision per region: edit it when more than ``min_overlap`` of its pixels
+    lie in the top-quarter mask. Non-finite maps edit nothing (safe fallback).
+
+    ``delta`` stays None (no Eq. 1 value is computed); ``tau`` holds ``min_overlap``; the
+    overlap fraction is in ``extra["gradcam_overlap"]``.
+    """
+    if not np.all(np.isfinite(cam.score)):
+        why = "GradCAM map is not finite (non-finite gradients); not edited"
+        return [RegionResult(r.name, r.kind, None, min_overlap, False, False, why) for r in regions]
+    fractions = overlap_fractions(cam.keep, regions)
+    out = []
+    for r, f in zip(regions, fractions.tolist(), strict=True):
+        hit = f > min_overlap
+        why = (f"GradCAM top quarter covers {f:.0%} of the region "
+               f"({'>' if hit else '<='} {min_overlap:.0%})")
+        extra = {"gradcam_overlap": f, "gradcam_layer": cam.layer,
+                 "gradcam_direction": cam.direction}
+        out.append(RegionResult(r.name, r.kind, None, min_overlap, hit, False, why, extra))
+    return out
+
+
+def make_gradcam_selector(config: GradCamConfig = GradCamConfig()):
+    """A ``Byovla`` selector ``(key, policy, image, regions, instruction, byovla_config)``
+    that edits the task-irrelevant regions hit by the GradCAM top-quarter mask."""
+
+    def gradcam_selector(key, policy, image, regions, instruction, byovla_config):
+        del byovla_config  # GradCAM's settings come from ``config``
+        cam = octo_gradcam(key, policy, image, instruction, config)
+        return select_regions(cam, regions, config.min_overlap)
+
+    gradcam_selector.gradcam_config = config
+    return gradcam_selector

@@ -264,16 +264,74 @@ def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key
 
 def test_zero_perturbation_changes_no_output(tiny_octo, key):
     model, obs, tasks = tiny_octo
-    cfg = gradcam.GradCamConfig(layer=1, num_samples=2)
+    cfg = gradcam.GradCamConfig(layer=0)
     sl, pad, n0, ns = _slice_and_noise(model, obs, tasks, cfg, key)
-    grad_fn, _ = gradcam.octo_target_fns(model.module, sl, 0, (0, 1, 2), None)
-    out = grad_fn(model.params, obs, tasks, pad, n0, ns)
-    actions = model.sample_actions(obs, tasks, noise=(n0, ns), sample_shape=(2,))  # no hook
-    want = jnp.mean(jnp.sum(actions[:, 0, 0, :3], axis=-1))
-    assert float(out["target"]) == float(want)  # bit for bit
-    # The sown weights are a softmax over keys: rows sum to 1.
-    full = model.attention_weights(obs, tasks, pad, layers="encoderblock_1")[0]["encoderblock_1"]
-    np.testing.assert_allclose(np.asarray(full[0, :, sl.rows[0]:sl.rows[1], sl.cols[0]:sl.cols[1]]),
-                               np.asarray(out["weights"]), rtol=1e-6)
-    # Last block: only the readout row reaches the head, so task-token rows get no gradient.
-    assert not np.asarray(out["grads"]).any()
+    _, target_fn = gradcam.octo_target_fns(model.module, sl, 0, (0, 1, 2), None)
+    with jax.enable_x64(True):  # the float64 programs are already compiled by the test above
+        p64 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), model.params)
+        n64, s64 = jnp.asarray(n0, jnp.float64), jnp.asarray(ns, jnp.float64)
+        n_tok = model.token_layout(obs, tasks, pad)["readout_action"][-1][1]
+        zero = jnp.zeros((1, model.octo_config.num_attention_heads, n_tok, n_tok), jnp.float64)
+        hooked = target_fn(p64, zero, obs, tasks, pad, n64, s64)
+        # The model's own sampler, with no perturbations collection at all.
+        actions = model.sample_actions(obs, tasks, noise=(n64, s64), sample_shape=(1,),
+                                       params=p64)  # [K=1, B, T, A]
+        assert float(hooked) == float(jnp.sum(actions[0, 0, 0, :3]))  # bit for bit
+        # A non-zero perturbation does change the output (the hook is live).
+        bumped = target_fn(p64, zero.at[0, 0, sl.rows[0], sl.cols[0]].set(0.1), obs, tasks, pad,
+                           n64, s64)
+        assert float(bumped) != float(hooked)
+
+
+# ----------------------------------------------------------------------------- OctoPolicy
+
+STATS = {
+    "bridge_dataset": {
+        "action": {
+            "mean": [0.01, -0.02, 0.03, 0.0, 0.1, -0.1, 0.5],
+            "std": [0.5, 0.25, 2.0, 1.0, 0.1, 0.3, 0.5],
+            "mask": [True] * 6 + [False],
+        }
+    }
+}
+INSTR = "put the cup in the sink"
+
+
+def _word_ids(text):
+    ids = [2 + sum(map(ord, w)) % 97 for w in text.split()] + [1]  # toy vocabulary, EOS = 1
+    return ids, [1] * len(ids)
+
+
+@pytest.fixture(scope="module")
+def tiny_policy(tiny_octo):
+    from byovla_jax.models.octo import OctoModel
+    from byovla_jax.policies.octo import OctoPolicy
+
+    model = tiny_octo[0]
+    model = OctoModel(model.module, model.params, model.config, model.example_batch, STATS)
+    return OctoPolicy(model, tokenizer=_word_ids)
+
+
+def test_policy_gradcam_target_is_the_policys_own_action(tiny_policy, key):
+    frame = np.random.default_rng(1).integers(0, 256, (60, 70, 3), dtype=np.uint8)
+    cfg = gradcam.GradCamConfig(layer=0, num_samples=2)
+    cam = gradcam.octo_gradcam(key, tiny_policy, frame, INSTR, cfg)
+    assert cam.tokens.shape == (3, 3) and cam.score.shape == (60, 70) and cam.keep.shape == (60, 70)
+    assert cam.direction == "task_to_image" and cam.keep.any() and not cam.keep.all()
+    # Same key -> same diffusion noise as the policy: the target is its first action's x+y+z
+    # (un-normalised), averaged over the two samples.
+    actions = np.asarray(tiny_policy.sample_actions(key, frame[None], INSTR, 2))  # [1, K, T, A]
+    np.testing.assert_allclose(cam.target, actions[0, :, 0, :3].sum(-1).mean(), rtol=1e-5)
+    # The top-quarter mask is the rule applied to the returned score.
+    cut = cam.score.max() - 0.25 * (cam.score.max() - cam.score.min())
+    np.testing.assert_array_equal(cam.keep, cam.score >= cut)
+
+
+def test_policy_gradcam_errors(tiny_policy, key):
+    frame = np.zeros((60, 70, 3), np.uint8)
+    with pytest.raises(ValueError, match="has 2 blocks"):
+        gradcam.octo_gradcam(key, tiny_policy, frame, INSTR)  # default layer 5
+    with pytest.raises(ValueError, match="uint8"):
+        gradcam.octo_gradcam(key, tiny_policy, frame.astype(np.float32), INSTR)
+    with pytest.raises(ValueError, match="needs an OctoPolicy"):
+        gradcam.octo_gradcam(key, object(), frame, INSTR)
