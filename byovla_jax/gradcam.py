@@ -15,6 +15,12 @@ Data flow (paper appendix "GradCAM Calculation"):
 The map functions below (``token_map``, ``upsample_and_blur``, ``top_quarter_mask``,
 ``overlap_fractions``) are pure and model-free; the Octo part and the selector follow
 at the end of the module.
+
+Importing this module registers the selector "gradcam" in ``byovla.SELECTORS``, so
+``Byovla(policy, ..., config=ByovlaConfig(selector="gradcam"))`` runs the baseline with
+the same localizer and editors as BYOVLA: the selected regions are edited, the others
+kept. The policy must be an ``OctoPolicy``; anything else fails inside the selector and
+``Byovla`` then acts on the unedited frame and says why (its documented fallback).
 """
 
 from __future__ import annotations
@@ -29,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float
 
+from byovla_jax.byovla import SELECTORS
 from byovla_jax.types import Region, RegionResult
 
 UPSAMPLE_METHODS = ("nearest", "linear", "cubic")
@@ -197,8 +204,12 @@ class GradCamConfig:
     """Settings of the GradCAM baseline.
 
     Attributes:
-      layer: transformer block whose attention is used. Default 5 = ``encoderblock_5``, the
-        6th block counted from 1: this project reads the paper's "layer 6" 1-based.
+      layer: transformer block whose attention is used, or None for the paper's choice
+        scaled to the model's depth: block ceil(L / 2) - 1 of L blocks, which is
+        ``encoderblock_5`` of the 12-block released Octo models (this project reads the
+        paper's "layer 6" 1-based: the 6th block) and block 0 of a 2-block model. The last
+        block is refused: after it only the readout token reaches the action head, so the
+        gradient on every task and image row there is exactly zero.
       direction: which attention entries link task tokens i and image tokens j.
         "task_to_image": queries = the repeated language tokens ``obs_task_language`` of the
         last window step, keys = that step's ``obs_primary`` tokens (v1.5; the prefix
@@ -218,7 +229,7 @@ class GradCamConfig:
         the kept mask (0 = any pixel).
     """
 
-    layer: int = 5
+    layer: int | None = None
     direction: str = "auto"
     image_group: str = "obs_primary"
     action_index: int = 0
@@ -230,8 +241,10 @@ class GradCamConfig:
     min_overlap: float = 0.0
 
     def __post_init__(self):
-        if isinstance(self.layer, bool) or not isinstance(self.layer, int) or self.layer < 0:
-            raise ValueError(f"layer must be a block index >= 0, got {self.layer!r}")
+        if self.layer is not None and (
+            isinstance(self.layer, bool) or not isinstance(self.layer, int) or self.layer < 0
+        ):
+            raise ValueError(f"layer must be None or a block index >= 0, got {self.layer!r}")
         if self.direction not in DIRECTIONS:
             raise ValueError(f"direction must be one of {DIRECTIONS}, got {self.direction!r}")
         if not self.action_dims:
@@ -246,6 +259,21 @@ class GradCamConfig:
             raise ValueError(f"fraction must be in (0, 1], got {self.fraction}")
         if not 0.0 <= self.min_overlap < 1.0:
             raise ValueError(f"min_overlap must be in [0, 1), got {self.min_overlap}")
+
+    def block(self, num_layers: int) -> int:
+        """The block index used on a model with ``num_layers`` blocks (see ``layer``)."""
+        layer = math.ceil(num_layers / 2) - 1 if self.layer is None else self.layer
+        if layer >= num_layers:
+            raise ValueError(
+                f"GradCAM layer {layer} does not exist: the model has {num_layers} blocks "
+                f"(encoderblock_0 .. encoderblock_{num_layers - 1})"
+            )
+        if layer == num_layers - 1:
+            raise ValueError(
+                f"GradCAM layer {layer} is the last block: there only the readout token reaches "
+                "the action head, so the map is identically zero; choose an earlier block"
+            )
+        return layer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -283,11 +311,7 @@ def attention_slice(
       num_layers: number of transformer blocks (to check ``config.layer``).
       config: the GradCAM settings.
     """
-    if config.layer >= num_layers:
-        raise ValueError(
-            f"GradCAM layer {config.layer} does not exist: the model has {num_layers} blocks "
-            f"(encoderblock_0 .. encoderblock_{num_layers - 1})"
-        )
+    layer = config.block(num_layers)
     if config.image_group not in layout:
         raise ValueError(
             f"the model has no image group {config.image_group!r} (groups: {sorted(layout)})"
@@ -314,7 +338,7 @@ def attention_slice(
     if grid[0] * grid[1] != n:
         raise ValueError(f"{n} image tokens do not form a grid over a {h}x{w} image")
     return AttentionSlice(
-        f"encoderblock_{config.layer}", tuple(rows), tuple(cols), task_axis, direction, grid
+        f"encoderblock_{layer}", tuple(rows), tuple(cols), task_axis, direction, grid
     )
 
 
@@ -543,7 +567,8 @@ def octo_gradcam(
                              method=config.upsample, fraction=float(config.fraction))
     return GradCamMap(
         tokens=np.asarray(grid), score=np.asarray(score), keep=np.asarray(keep),
-        target=float(out["target"]), layer=config.layer, direction=sl.direction,
+        target=float(out["target"]), layer=int(sl.layer.rsplit("_", 1)[1]),
+        direction=sl.direction,
     )
 
 
@@ -582,3 +607,15 @@ def make_gradcam_selector(config: GradCamConfig = GradCamConfig()):
 
     gradcam_selector.gradcam_config = config
     return gradcam_selector
+
+
+def register_gradcam_selector(name: str, config: GradCamConfig):
+    """Registers a GradCAM selector with non-default settings in ``SELECTORS`` under
+    ``name`` (for example another layer) and returns it; ``ByovlaConfig(selector=name)``
+    then uses it."""
+    return SELECTORS.register(name)(make_gradcam_selector(config))
+
+
+# "gradcam": the paper's baseline with the defaults above (encoderblock_5 of the released
+# 12-block models, the middle block in general; top quarter; any overlap).
+register_gradcam_selector("gradcam", GradCamConfig())

@@ -167,13 +167,25 @@ V10_LAYOUT = {
 }
 
 
+def test_default_layer_is_the_6th_of_12_blocks():
+    cfg = gradcam.GradCamConfig()
+    assert cfg.block(12) == 5 and cfg.block(2) == 0 and cfg.block(7) == 3
+    assert gradcam.GradCamConfig(layer=3).block(12) == 3
+    with pytest.raises(ValueError, match="has 4 blocks"):
+        gradcam.GradCamConfig(layer=5).block(4)
+    with pytest.raises(ValueError, match="last block"):
+        gradcam.GradCamConfig(layer=3).block(4)
+    with pytest.raises(ValueError, match="last block"):
+        cfg.block(1)
+
+
 def test_attention_slice_picks_last_step_task_and_image_tokens():
     cfg = gradcam.GradCamConfig(layer=1)
-    sl = gradcam.attention_slice(V15_LAYOUT, (48, 48), num_layers=2, config=cfg)
+    sl = gradcam.attention_slice(V15_LAYOUT, (48, 48), num_layers=3, config=cfg)
     want = gradcam.AttentionSlice("encoderblock_1", (51, 67), (42, 51), 1, "task_to_image", (3, 3))
     assert sl == want
     # v1.0 has no repeated language tokens: image queries attend to the prefix language.
-    sl = gradcam.attention_slice(V10_LAYOUT, (48, 48), num_layers=2, config=cfg)
+    sl = gradcam.attention_slice(V10_LAYOUT, (48, 48), num_layers=3, config=cfg)
     want = gradcam.AttentionSlice("encoderblock_1", (26, 35), (0, 16), 2, "image_to_task", (3, 3))
     assert sl == want
     forced = gradcam.GradCamConfig(layer=0, direction="image_to_task")
@@ -182,7 +194,7 @@ def test_attention_slice_picks_last_step_task_and_image_tokens():
 
 def test_attention_slice_errors():
     with pytest.raises(ValueError, match="has 2 blocks"):
-        gradcam.attention_slice(V15_LAYOUT, (48, 48), 2, gradcam.GradCamConfig())  # layer 5
+        gradcam.attention_slice(V15_LAYOUT, (48, 48), 2, gradcam.GradCamConfig(layer=5))
     with pytest.raises(ValueError, match="repeated task tokens"):
         gradcam.attention_slice(
             V10_LAYOUT, (48, 48), 2, gradcam.GradCamConfig(layer=0, direction="task_to_image")
@@ -247,14 +259,16 @@ def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key
         assert out["grads"].dtype == jnp.float64
         n_tok = model.token_layout(obs, tasks, pad)["readout_action"][-1][1]
         zero = jnp.zeros((1, model.octo_config.num_attention_heads, n_tok, n_tok), jnp.float64)
-        eps = 1e-6
+        # Central differences in float64. eps = 1e-4 balances the two errors: truncation
+        # ~eps^2 (measured on this model: relative error 1e-5 at eps 1e-2, 1e-7 at 1e-3)
+        # and rounding amplified by the 20 DDPM steps (visible below eps 1e-5). The rtol
+        # of 1e-6 leaves a 100x margin; a wrong index or a missed path is off by O(1).
+        eps = 1e-4
         for h, i, j in [(0, 0, 4), (1, 5, 0), (2, 15, 8)]:  # (head, task token, image token)
             e = zero.at[0, h, sl.rows[0] + i, sl.cols[0] + j].set(eps)
             up = target_fn(p64, e, obs, tasks, pad, n64, s64)
             down = target_fn(p64, -e, obs, tasks, pad, n64, s64)
             fd = float((up - down) / (2 * eps))
-            # float64 central differences: truncation ~eps^2 and rounding ~1e-16/eps, both far
-            # below 1e-6 relative; a wrong index or a missed path gives O(1) differences.
             assert abs(fd) > 1e-5
             np.testing.assert_allclose(float(out["grads"][h, i, j]), fd, rtol=1e-6)
         # The token map is the paper's formula applied to the returned slices.
@@ -329,9 +343,103 @@ def test_policy_gradcam_target_is_the_policys_own_action(tiny_policy, key):
 
 def test_policy_gradcam_errors(tiny_policy, key):
     frame = np.zeros((60, 70, 3), np.uint8)
-    with pytest.raises(ValueError, match="has 2 blocks"):
-        gradcam.octo_gradcam(key, tiny_policy, frame, INSTR)  # default layer 5
+    with pytest.raises(ValueError, match="last block"):
+        gradcam.octo_gradcam(key, tiny_policy, frame, INSTR, gradcam.GradCamConfig(layer=1))
     with pytest.raises(ValueError, match="uint8"):
         gradcam.octo_gradcam(key, tiny_policy, frame.astype(np.float32), INSTR)
     with pytest.raises(ValueError, match="needs an OctoPolicy"):
         gradcam.octo_gradcam(key, object(), frame, INSTR)
+
+
+def test_gradcam_is_registered_as_a_selector():
+    from byovla_jax.byovla import SELECTORS
+
+    sel = SELECTORS.get("gradcam")
+    assert sel.gradcam_config == gradcam.GradCamConfig()  # middle block, top quarter
+
+
+def _box(shape, r0, r1, c0, c1):
+    m = np.zeros(shape, bool)
+    m[r0:r1, c0:c1] = True
+    return m
+
+
+def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_policy, key):
+    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+    from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
+    from byovla_jax.localize import FixedLocalizer
+
+    cfg = SELECTORS.get("gradcam").gradcam_config  # block 0 of the tiny model's 2
+    frame = np.random.default_rng(1).integers(0, 256, (60, 70, 3), dtype=np.uint8)
+    # Byovla hands the selector the first half of its split key (documented in byovla.py).
+    cam = gradcam.octo_gradcam(jax.random.split(key)[0], tiny_policy, frame, INSTR, cfg)
+    # One irrelevant object over the hottest pixel, one in a frame corner that the kept
+    # area does not touch; the kept area reaches beyond the first object.
+    r, c = np.unravel_index(np.argmax(cam.score), cam.score.shape)
+    hit = _box(frame.shape[:2], max(r - 2, 0), r + 2, max(c - 2, 0), c + 2)
+    for corner in [(0, 0), (0, 69), (59, 0), (59, 69)]:
+        dist = np.hypot(np.arange(60)[:, None] - corner[0], np.arange(70)[None] - corner[1])
+        far = dist < 6
+        if not (far & cam.keep).any() and not (far & hit).any():
+            break
+    else:
+        pytest.fail("the kept mask touches every corner of the frame")
+    assert cam.keep[hit].any() and not cam.keep[far].any() and (cam.keep & ~hit).any()
+    regions = [Region("cup", "object", hit), Region("towel", "object", far)]
+
+    byo = Byovla(tiny_policy, FixedLocalizer(regions), OpenCVInpainter("telea", 3.0, 1),
+                 config=ByovlaConfig(selector="gradcam"))
+    edited, report = byo.edit(key, frame, INSTR)
+    assert report.probed and not report.notes
+    by_name = {x.name: x for x in report.regions}
+    assert by_name["cup"].edited and by_name["cup"].sensitive
+    assert not by_name["towel"].edited and not by_name["towel"].sensitive
+    assert by_name["cup"].extra["gradcam_overlap"] > 0 == by_name["towel"].extra["gradcam_overlap"]
+    assert "GradCAM" in by_name["cup"].why
+    # Only the selected region (grown by the editor's 1-pixel dilation) changed: the hot
+    # pixels outside every irrelevant region are task-relevant and stay as they were.
+    changed = np.any(edited != frame, axis=-1)
+    assert changed.any() and not changed[~dilate(hit, 1)].any()
+
+
+def test_custom_selector_registration_and_safe_fallback():
+    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+    from byovla_jax.localize import FixedLocalizer
+    from byovla_jax.policies.analytic import BoxStatisticPolicy
+
+    name = "gradcam_test_layer1"
+    if name not in SELECTORS:
+        gradcam.register_gradcam_selector(name, gradcam.GradCamConfig(layer=1))
+    assert SELECTORS.get(name).gradcam_config.layer == 1
+    # A non-Octo policy: the selector fails, Byovla keeps the frame and says why.
+    frame = np.random.default_rng(2).integers(0, 256, (20, 24, 3), dtype=np.uint8)
+    region = Region("cup", "object", _box((20, 24), 2, 6, 2, 6))
+    policy = BoxStatisticPolicy()
+    byo = Byovla(policy, FixedLocalizer([region]), config=ByovlaConfig(selector="gradcam"))
+    edited, report = byo.edit(jax.random.key(0), frame, INSTR)
+    np.testing.assert_array_equal(edited, frame)
+    assert not report.regions[0].edited and "needs an OctoPolicy" in " ".join(report.notes)
+
+
+def test_figure_script_writes_reloadable_results(tiny_policy, tmp_path):
+    import importlib.util
+    import json
+    import pathlib
+
+    path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "gradcam_figure.py"
+    spec = importlib.util.spec_from_file_location("gradcam_figure", path)
+    script = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(script)
+
+    frame = np.random.default_rng(1).integers(0, 256, (60, 70, 3), dtype=np.uint8)
+    regions = [Region("cup", "object", _box((60, 70), 0, 30, 0, 35)),
+               Region("wall", "background", _box((60, 70), 30, 60, 35, 70))]
+    summary = script.run(tiny_policy, frame, INSTR, tmp_path, regions=regions, seed=0)
+    saved = json.loads((tmp_path / "gradcam.json").read_text())
+    assert saved == summary and saved["layer"] == 0 and len(saved["regions"]) == 2
+    with np.load(tmp_path / "gradcam.npz") as maps:
+        assert maps["tokens"].shape == (3, 3) and maps["score"].shape == (60, 70)
+        keep = maps["keep"]
+    assert saved["kept_fraction"] == pytest.approx(keep.mean())
+    assert [r["edit"] for r in saved["regions"]] == [bool((keep & r.mask).any()) for r in regions]
+    assert (tmp_path / "gradcam.png").read_bytes()[:4] == b"\x89PNG"

@@ -2,7 +2,7 @@
 
 Three panels: the frame with the blurred GradCAM score as a translucent heat map; the
 top-quarter mask over a dimmed frame; and, when regions are given, the task-irrelevant
-regions that the mask selects (outlined, selected ones filled).
+regions (outlined; the ones selected for editing filled) with the mask's outline dashed.
 """
 
 from __future__ import annotations
@@ -88,7 +88,10 @@ def plot_gradcam(
                 label = f"{r.name}{' (edit)' if sel else ''}"
                 axes[2].text(cc.mean(), rr.mean(), label, color="white", fontsize=7, ha="center",
                              bbox=dict(facecolor=colour, alpha=0.7, pad=1, linewidth=0))
-        axes[2].set_title("irrelevant regions x mask")
+        if keep.any() and not keep.all():
+            axes[2].contour(keep.astype(np.float32), levels=[0.5], colors="white",
+                            linewidths=1.0, linestyles="dashed")
+        axes[2].set_title("irrelevant regions x mask (dashed)")
 
     for ax in axes:
         ax.set_xticks([])
