@@ -327,18 +327,26 @@ def tiny_policy(tiny_octo):
 
 
 def test_policy_gradcam_target_is_the_policys_own_action(tiny_policy, key):
-    frame = np.random.default_rng(1).integers(0, 256, (60, 70, 3), dtype=np.uint8)
+    from byovla_jax.policies.octo import OctoPolicy
+
+    # Window 2 exercises the history: padded on the first frame, the observed frame after.
+    policy = OctoPolicy(tiny_policy.model, tokenizer=_word_ids, window=2)
+    rng = np.random.default_rng(1)
+    frames = rng.integers(0, 256, (2, 60, 70, 3), dtype=np.uint8)
     cfg = gradcam.GradCamConfig(layer=0, num_samples=2)
-    cam = gradcam.octo_gradcam(key, tiny_policy, frame, INSTR, cfg)
-    assert cam.tokens.shape == (3, 3) and cam.score.shape == (60, 70) and cam.keep.shape == (60, 70)
-    assert cam.direction == "task_to_image" and cam.keep.any() and not cam.keep.all()
-    # Same key -> same diffusion noise as the policy: the target is its first action's x+y+z
-    # (un-normalised), averaged over the two samples.
-    actions = np.asarray(tiny_policy.sample_actions(key, frame[None], INSTR, 2))  # [1, K, T, A]
-    np.testing.assert_allclose(cam.target, actions[0, :, 0, :3].sum(-1).mean(), rtol=1e-5)
-    # The top-quarter mask is the rule applied to the returned score.
-    cut = cam.score.max() - 0.25 * (cam.score.max() - cam.score.min())
-    np.testing.assert_array_equal(cam.keep, cam.score >= cut)
+    for step, frame in enumerate(frames):
+        cam = gradcam.octo_gradcam(key, policy, frame, INSTR, cfg)
+        assert cam.tokens.shape == (3, 3) and cam.score.shape == cam.keep.shape == (60, 70)
+        assert cam.direction == "task_to_image" and cam.keep.any() and not cam.keep.all()
+        # Same key -> same diffusion noise as the policy: the target is its first action's
+        # x + y + z (un-normalised), averaged over the two samples.
+        actions = np.asarray(policy.sample_actions(key, frame[None], INSTR, 2))  # [1, K, T, A]
+        np.testing.assert_allclose(cam.target, actions[0, :, 0, :3].sum(-1).mean(), rtol=1e-5,
+                                   err_msg=f"step {step}")
+        # The top-quarter mask is the rule applied to the returned score.
+        cut = cam.score.max() - 0.25 * (cam.score.max() - cam.score.min())
+        np.testing.assert_array_equal(cam.keep, cam.score >= cut)
+        policy.observe(frame)
 
 
 def test_policy_gradcam_errors(tiny_policy, key):
