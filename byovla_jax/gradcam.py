@@ -49,7 +49,7 @@ def token_map(
     grads: Float[Array, "heads queries keys"],
     *,
     task_axis: int,
-) -> Float[Array, "image_tokens"]:
+) -> Float[Array, " image_tokens"]:
     """Eq. (GradCAM) of the paper: L[j] = 1/H sum_h mean_i(dA[h,i,j]) * mean_i(A[h,i,j]).
 
     The task-token average is taken separately for the weights and for their gradients,
@@ -203,6 +203,12 @@ DIRECTIONS = ("auto", "task_to_image", "image_to_task")
 class GradCamConfig:
     """Settings of the GradCAM baseline.
 
+    The scalar whose gradient is taken is the action the policy would output:
+    target = mean over ``num_samples`` fixed diffusion-noise draws of
+    sum_{d in action_dims} a[action_index, d], un-normalised with the policy's statistics
+    (by default the x + y + z translation of the first action of the chunk), through the
+    whole DDPM loop of the head given that noise.
+
     Attributes:
       layer: transformer block whose attention is used, or None for the paper's choice
         scaled to the model's depth: block ceil(L / 2) - 1 of L blocks, which is
@@ -217,6 +223,8 @@ class GradCamConfig:
         "image_to_task": queries = the last step's ``obs_primary`` tokens, keys = the prefix
         ``task_language`` tokens (the only non-zero task-image entries in v1.0).
         "auto": "task_to_image" when the model repeats task tokens, else "image_to_task".
+        In both, all language positions count as task tokens, T5 padding included: Octo
+        keeps padded positions as tokens (its language mask is per instruction).
       image_group: the image token group (``obs_primary``).
       action_index: which action of the chunk enters the target (0 = the first).
       action_dims: which action dimensions are summed (x, y, z translation by default).

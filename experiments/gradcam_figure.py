@@ -62,9 +62,10 @@ def read_regions(path: pathlib.Path, image_shape) -> list[Region]:
 
 
 def run(policy, image: np.ndarray, instruction: str, output_dir: pathlib.Path, *,
-        config: gradcam.GradCamConfig = gradcam.GradCamConfig(),
+        config: gradcam.GradCamConfig | None = None,
         regions: list[Region] = (), seed: int = 0) -> dict:
     """Computes GradCAM for ``policy`` (an ``OctoPolicy``) on ``image`` and writes the files."""
+    config = gradcam.GradCamConfig() if config is None else config
     output_dir.mkdir(parents=True, exist_ok=True)
     cam = gradcam.octo_gradcam(jax.random.key(seed), policy, image, instruction, config)
     results = gradcam.select_regions(cam, regions, config.min_overlap) if regions else []
