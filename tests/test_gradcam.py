@@ -281,7 +281,7 @@ def test_zero_perturbation_changes_no_output(tiny_octo, key):
     cfg = gradcam.GradCamConfig(layer=0)
     sl, pad, n0, ns = _slice_and_noise(model, obs, tasks, cfg, key)
     _, target_fn = gradcam.octo_target_fns(model.module, sl, 0, (0, 1, 2), None)
-    with jax.enable_x64(True):  # the float64 programs are already compiled by the test above
+    with jax.enable_x64(True):  # target_fn in float64 is already compiled by the test above
         p64 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), model.params)
         n64, s64 = jnp.asarray(n0, jnp.float64), jnp.asarray(ns, jnp.float64)
         n_tok = model.token_layout(obs, tasks, pad)["readout_action"][-1][1]
