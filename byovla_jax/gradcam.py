@@ -584,13 +584,18 @@ def select_regions(
     cam: GradCamMap, regions: Sequence[Region], min_overlap: float = 0.0
 ) -> list[RegionResult]:
     """GradCAM's decision per region: edit it when more than ``min_overlap`` of its pixels
-    lie in the top-quarter mask. Non-finite maps edit nothing (safe fallback).
+    lie in the top-quarter mask. Non-finite or flat maps edit nothing (safe fallback).
 
     ``delta`` stays None (no Eq. 1 value is computed); ``tau`` holds ``min_overlap``; the
     overlap fraction is in ``extra["gradcam_overlap"]``.
     """
     if not np.all(np.isfinite(cam.score)):
         why = "GradCAM map is not finite (non-finite gradients); not edited"
+        return [RegionResult(r.name, r.kind, None, min_overlap, False, False, why) for r in regions]
+    if not cam.keep.any():
+        # Flat map: typically a zero gradient, e.g. every target action clipped at
+        # +-max_action inside the sampler, where the clip has derivative 0.
+        why = "GradCAM map is flat (zero gradient: no pixel stands out); not edited"
         return [RegionResult(r.name, r.kind, None, min_overlap, False, False, why) for r in regions]
     fractions = overlap_fractions(cam.keep, regions)
     out = []

@@ -1,3 +1,5 @@
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -5,6 +7,12 @@ import pytest
 
 from byovla_jax import gradcam
 from byovla_jax.types import Region
+
+
+def _box(shape, r0, r1, c0, c1):
+    m = np.zeros(shape, bool)
+    m[r0:r1, c0:c1] = True
+    return m
 
 # ----------------------------------------------------------------------------- map functions
 
@@ -133,6 +141,30 @@ def test_map_functions_jit():
     assert out.shape == (16, 16) and out.dtype == jnp.bool_ and out[-1, -1] and not out[0, 0]
 
 
+def test_select_regions_decisions_and_fallbacks():
+    shape = (6, 8)
+    grid = np.zeros((2, 2), np.float32)
+    grid[0, 0] = 1.0  # hot top-left cell
+    score = np.asarray(gradcam.upsample_and_blur(jnp.asarray(grid), shape, sigma_px=0,
+                                                 method="nearest"))
+    keep = np.asarray(gradcam.top_quarter_mask(jnp.asarray(score)))
+    cam = gradcam.GradCamMap(grid, score, keep, target=0.0, layer=5, direction="task_to_image")
+    regions = [Region("cup", "object", _box(shape, 0, 2, 0, 2)),  # inside the hot cell
+               Region("half", "object", _box(shape, 2, 4, 2, 6)),  # 2 of its 8 pixels hot
+               Region("wall", "background", _box(shape, 3, 6, 4, 8))]  # cold
+    got = gradcam.select_regions(cam, regions)
+    assert [r.sensitive for r in got] == [True, True, False]
+    assert [r.extra["gradcam_overlap"] for r in got] == [1.0, 0.25, 0.0]
+    assert not any(r.edited for r in got) and all(r.delta is None for r in got)
+    assert [r.sensitive for r in gradcam.select_regions(cam, regions, min_overlap=0.5)] == [
+        True, False, False]
+    flat = dataclasses.replace(cam, score=np.zeros(shape, np.float32), keep=np.zeros(shape, bool))
+    assert not any(r.sensitive for r in gradcam.select_regions(flat, regions))
+    assert "flat" in gradcam.select_regions(flat, regions)[0].why
+    bad = dataclasses.replace(cam, score=np.full(shape, np.nan, np.float32))
+    assert "not finite" in gradcam.select_regions(bad, regions)[0].why
+
+
 def test_overlay_figure_writes_a_png(tmp_path):
     from byovla_jax.viz.gradcam_overlay import plot_gradcam
 
@@ -210,16 +242,18 @@ def test_attention_slice_errors():
 IMG = 48  # 3 x 3 primary tokens (odd, so row/column mix-ups show)
 
 
-@pytest.fixture(scope="module")
-def tiny_octo():
-    """A random octo-tiny (2 blocks, 3 heads, d = 24, v1.5 token layout) on 48x48 images, W = 1."""
+def _tiny(name):
+    """A random ``name`` (2 blocks, 3 heads, d = 24) on 48x48 primary images, W = 1, with
+    a batch-1 observation and a language task."""
     from byovla_jax.models.octo import OctoModel, get_config, make_example_batch
 
-    cfg = get_config("octo-tiny")
+    cfg = get_config(name)
     eb = make_example_batch(cfg, image_sizes={"image_primary": IMG, "image_wrist": 32}, window=1)
     for part in ("observation", "task"):
         eb[part].pop("image_wrist")
         eb[part]["pad_mask_dict"].pop("image_wrist")
+    # Seed 7 keeps the random head's x, y, z inside +-max_action (a clipped action has zero
+    # gradient, which would make the finite-difference checks vacuous).
     model = OctoModel.from_config(cfg, eb, jax.random.key(7))
     rng = np.random.default_rng(0)
     obs = {
@@ -234,6 +268,12 @@ def tiny_octo():
     return model, obs, tasks
 
 
+@pytest.fixture(scope="module")
+def tiny_octo():
+    """octo-tiny: the v1.5 token layout (repeated language tokens)."""
+    return _tiny("octo-tiny")
+
+
 def _slice_and_noise(model, obs, tasks, config, key):
     from byovla_jax.models.octo import shared_noise
 
@@ -246,11 +286,10 @@ def _slice_and_noise(model, obs, tasks, config, key):
     return sl, pad, n0, ns
 
 
-def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key):
-    model, obs, tasks = tiny_octo
-    cfg = gradcam.GradCamConfig(layer=0)  # block 0 of 2: its task rows feed block 1
+def _check_against_finite_differences(model, obs, tasks, key, direction, entries):
+    cfg = gradcam.GradCamConfig(layer=0)  # block 0 of 2: its task/image rows feed block 1
     sl, pad, n0, ns = _slice_and_noise(model, obs, tasks, cfg, key)
-    assert sl.direction == "task_to_image" and sl.grid == (3, 3)
+    assert sl.direction == direction and sl.grid == (3, 3)
     grad_fn, target_fn = gradcam.octo_target_fns(model.module, sl, 0, (0, 1, 2), None)
     with jax.enable_x64(True):
         p64 = jax.tree.map(lambda x: jnp.asarray(x, jnp.float64), model.params)
@@ -264,7 +303,7 @@ def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key
         # and rounding amplified by the 20 DDPM steps (visible below eps 1e-5). The rtol
         # of 1e-6 leaves a 100x margin; a wrong index or a missed path is off by O(1).
         eps = 1e-4
-        for h, i, j in [(0, 0, 4), (1, 5, 0), (2, 15, 8)]:  # (head, task token, image token)
+        for h, i, j in entries:  # (head, query row, key column) inside the slice
             e = zero.at[0, h, sl.rows[0] + i, sl.cols[0] + j].set(eps)
             up = target_fn(p64, e, obs, tasks, pad, n64, s64)
             down = target_fn(p64, -e, obs, tasks, pad, n64, s64)
@@ -272,8 +311,22 @@ def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key
             assert abs(fd) > 1e-5
             np.testing.assert_allclose(float(out["grads"][h, i, j]), fd, rtol=1e-6)
         # The token map is the paper's formula applied to the returned slices.
-        want = jnp.mean(out["grads"].mean(axis=1) * out["weights"].mean(axis=1), axis=0)
+        ax = sl.task_axis
+        want = jnp.mean(out["grads"].mean(axis=ax) * out["weights"].mean(axis=ax), axis=0)
         np.testing.assert_allclose(np.asarray(out["tokens"]), np.asarray(want), rtol=1e-12)
+
+
+def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key):
+    # Rows: the 16 repeated language tokens; columns: the 9 image tokens.
+    _check_against_finite_differences(*tiny_octo, key, "task_to_image",
+                                      [(0, 0, 4), (1, 5, 0), (2, 15, 8)])
+
+
+def test_jax_grad_matches_finite_differences_v1_layout(key):
+    # Octo v1.0 (no repeated language, off-by-one group assignment): rows are the image
+    # tokens, columns the prefix language tokens.
+    _check_against_finite_differences(*_tiny("octo-tiny-v1"), key, "image_to_task",
+                                      [(0, 4, 3), (2, 8, 15)])
 
 
 def test_zero_perturbation_changes_no_output(tiny_octo, key):
@@ -364,12 +417,6 @@ def test_gradcam_is_registered_as_a_selector():
 
     sel = SELECTORS.get("gradcam")
     assert sel.gradcam_config == gradcam.GradCamConfig()  # middle block, top quarter
-
-
-def _box(shape, r0, r1, c0, c1):
-    m = np.zeros(shape, bool)
-    m[r0:r1, c0:c1] = True
-    return m
 
 
 def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_policy, key):
