@@ -9,14 +9,19 @@
 
 Noise for sampling is explicit (``noise=(noise_init, noise_steps)``, Octo's layout
 [*S, B, W, H*A] and [steps, *S, B, W, H*A]) or drawn from ``rng`` exactly as Octo does
-(``octo_noise``; bit-identical to the reference inside ``jax.threefry_partitionable(False)``,
-because JAX >= 0.5 changed the default bits a key produces). ``shared_noise`` draws common
-random numbers: one draw per sample, shared by every batch row.
+(``octo_noise``; inside ``jax.threefry_partitionable(False)`` it gives the reference's random
+bits, normals within one ulp, because JAX >= 0.5 changed the default bits a key produces).
+``shared_noise`` draws common random numbers: one draw per sample, shared by every batch row.
 
 Attention weights (GradCAM): ``attention_weights(...)`` returns f32[B, H, N, N] per chosen
 layer (``encoderblock_<k>``); ``attention_perturbations(...)`` gives a zero tree to pass as
 the ``perturbations`` collection of ``module.apply`` so that ``jax.grad`` with respect to it
-is d(target)/d(attention weights). ``token_layout`` gives each group's index ranges in N.
+is d(target)/d(attention weights). ``token_layout`` gives each group's index ranges in N
+(primary image tokens are row-major, 16x16 for 256x256 inputs). The paper's GradCAM
+"layer 6" is ambiguous (spec §5): ``encoderblock_5`` is the sixth block counted from 1,
+``encoderblock_6`` the block with index 6; both are available. A typical map is
+``relu(mean_heads(w * dtarget/dw))`` over rows ``obs_task_language`` and columns
+``obs_primary``. ``OctoPolicy.model_inputs`` builds the exact inputs the policy samples from.
 
 Training: ``diffusion_loss(params, key, observations, tasks, actions, ...)`` is Octo's
 eps-prediction loss (actions already normalised); ``OctoModel.from_config`` builds a model
@@ -29,6 +34,7 @@ import copy
 import dataclasses
 import functools
 import json
+import logging
 import pathlib
 import shutil
 from typing import Any
@@ -238,6 +244,27 @@ def abstract_params(name: str | OctoConfig, example_batch: dict | None = None) -
     )["params"]
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def _run_transformer(module: OctoModule, params, observations, tasks, pad):
+    return module.apply(
+        {"params": params}, observations, tasks, pad, method=OctoModule.run_transformer
+    )
+
+
+@functools.partial(jax.jit, static_argnums=(0, 5))
+def _sample_head(
+    module: OctoModule, params, readout_tokens, noise_init, noise_steps, embodiment_action_dim
+):
+    return module.apply(
+        {"params": params},
+        readout_tokens,
+        noise_init,
+        noise_steps,
+        embodiment_action_dim,
+        method=OctoModule.sample_from_readout,
+    )
+
+
 def _np_tree(tree):
     return jax.tree.map(np.asarray, tree)
 
@@ -262,18 +289,9 @@ class OctoModel:
         self.dataset_statistics = dataset_statistics or {}
         self.text_processor = text_processor
         self.directory = directory
-        m = module
-        self._run = jax.jit(
-            lambda p, o, t, pad: m.apply(
-                {"params": p}, o, t, pad, method=OctoModule.run_transformer
-            )
-        )
-        self._sample = jax.jit(
-            lambda p, o, t, pad, n0, ns, ed: m.apply(
-                {"params": p}, o, t, pad, n0, ns, ed, method=OctoModule.sample
-            ),
-            static_argnums=6,
-        )
+        # Jitted entry points shared by every model with an equal module (config).
+        self._run = functools.partial(_run_transformer, module)
+        self._sample_head = functools.partial(_sample_head, module)
 
     # ---- construction --------------------------------------------------------------
     @property
@@ -344,6 +362,8 @@ class OctoModel:
             }
             pad = {k: np.zeros((b,), bool) for k in tasks}
         if "language_instruction" in ex:
+            # Goal-only tasks carry an empty instruction flagged as padding.
+            lang_valid = texts is not None or language is not None
             if language is None:
                 if texts is None:
                     texts = [""] * b
@@ -354,9 +374,7 @@ class OctoModel:
                     )
                 language = self.text_processor(texts)
             tasks["language_instruction"] = {k: np.asarray(v) for k, v in language.items()}
-            pad["language_instruction"] = np.full((b,), texts is not None or goals is None)
-            if goals is not None and texts is None:
-                pad["language_instruction"] = np.zeros((b,), bool)
+            pad["language_instruction"] = np.full((b,), lang_valid)
         tasks["pad_mask_dict"] = pad
         return tasks
 
@@ -424,15 +442,9 @@ class OctoModel:
         if unnormalization_statistics is not None:
             ref = unnormalization_statistics.get("mean", unnormalization_statistics.get("p01"))
             ed = len(np.asarray(ref)) if ref is not None else None
-        a = self._sample(
-            self.params if params is None else params,
-            observations,
-            tasks,
-            pad,
-            jnp.asarray(n0),
-            jnp.asarray(ns),
-            ed,
-        )
+        p = self.params if params is None else params
+        readout = self._run(p, observations, tasks, pad)[self.octo_config.head.readout_key]
+        a = self._sample_head(p, readout.tokens, jnp.asarray(n0), jnp.asarray(ns), ed)
         if unnormalization_statistics is not None:
             a = unnormalize(a, unnormalization_statistics, normalization_type)
         return a
@@ -688,8 +700,10 @@ def load_octo(path, step: int | None = None, *, tokenizer: Any = None) -> OctoMo
     length = lang["input_ids"].shape[-1] if isinstance(lang, dict) else 16
     try:
         tp = make_text_processor(tokenizer, checkpoint_dir=d, config=config, length=length)
-    except FileNotFoundError:
+    except FileNotFoundError as e:
         if tokenizer is not None:
             raise
+        if (config.get("text_processor") or {}) or (d / "tokenizer").exists():
+            logging.warning("Octo checkpoint %s: no text processor (%s)", d, e)
         tp = None
     return OctoModel(module, params, config, example_batch, stats, tp, directory=d)

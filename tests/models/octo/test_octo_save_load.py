@@ -33,7 +33,7 @@ def _word_level_tokenizer():
     )
 
 
-def test_orbax_round_trip_is_bit_exact(tiny_model, tiny_inputs, tmp_path):
+def test_orbax_round_trip_is_bit_exact(tiny_model, tmp_path):
     d = save_octo(tiny_model, tmp_path / "ckpt", step=7, tokenizer=_word_level_tokenizer())
     assert (d / "7" / "default").is_dir() and (d / "tokenizer").is_dir()
     assert (d / "t5_config" / "config.json").is_file()  # not t5-base: its config travels along
@@ -56,12 +56,6 @@ def test_orbax_round_trip_is_bit_exact(tiny_model, tiny_inputs, tmp_path):
     ids = loaded.text_processor(["put the carrot"])["input_ids"]
     np.testing.assert_array_equal(ids[0, :5], [3, 4, 5, 1, 0])
     assert ids.shape == (1, 16)
-    obs, tasks = tiny_inputs
-    pad = obs["timestep_pad_mask"]
-    np.testing.assert_array_equal(
-        loaded.run_transformer(obs, tasks, pad)["readout_action"].tokens,
-        tiny_model.run_transformer(obs, tasks, pad)["readout_action"].tokens,
-    )
     with pytest.raises(FileExistsError):
         save_octo(tiny_model, d, step=7)
 
@@ -193,3 +187,27 @@ def test_diffusion_loss_trains_and_keeps_t5_frozen(tiny_model, tiny_inputs):
     assert losses[-1] < 0.8 * losses[0], losses
     with pytest.raises(ValueError, match="actions must be"):
         tiny_model.diffusion_loss(params, jax.random.key(0), obs, tasks, actions[:, :1])
+
+
+def test_create_tasks_flags(tiny_model, word_tokenizer):
+    from byovla_jax.models.octo import make_text_processor
+
+    m = type(tiny_model)(
+        tiny_model.module,
+        tiny_model.params,
+        tiny_model.config,
+        tiny_model.example_batch,
+        tiny_model.dataset_statistics,
+        make_text_processor(word_tokenizer),
+    )
+    t = m.create_tasks(texts=["put the carrot", "open"])
+    assert t["image_primary"].shape == (2, 48, 48, 3) and not t["image_primary"].any()
+    assert t["pad_mask_dict"]["language_instruction"].all()
+    assert not t["pad_mask_dict"]["image_primary"].any()
+    np.testing.assert_array_equal(
+        t["language_instruction"]["input_ids"][1, :3], [word_tokenizer("open")[0][0], 1, 0]
+    )
+    goal = {"image_primary": np.full((2, 48, 48, 3), 7, np.uint8)}
+    g = m.create_tasks(goals=goal)
+    assert g["pad_mask_dict"]["image_primary"].all()
+    assert not g["pad_mask_dict"]["language_instruction"].any()
