@@ -473,46 +473,6 @@ def octo_target_fns(
 # ----------------------------------------------------------------------------- OctoPolicy
 
 
-def octo_model_inputs(policy, frames: np.ndarray, instruction: str):
-    """Octo's (observations, tasks, timestep_pad_mask) for batch-1 preprocessed frames,
-    built exactly as ``OctoPolicy``'s sampler builds them (same history, padding, blank
-    goals and wrist camera), so the GradCAM target is the action the policy would take.
-
-    Args:
-      policy: an ``OctoPolicy``.
-      frames: uint8[1, S, S, 3], already through ``policy.preprocess``.
-      instruction: the language instruction.
-    """
-    w = policy.window
-    size = tuple(frames.shape[1:3])
-    if w > 1:
-        hist, valid = policy._history_params()  # [W-1, S, S, 3], bool[W-1]
-    else:
-        hist, valid = np.zeros((0, *size, 3), np.uint8), np.zeros((0,), bool)
-    hist = np.where(valid[:, None, None, None], hist, frames)  # missing history = current
-    images = np.concatenate([hist, frames], axis=0)[None]  # [1, W, S, S, 3]
-    pad = np.concatenate([valid, [True]])[None]  # [1, W]
-    observations = {
-        "image_primary": images,
-        "timestep_pad_mask": pad,
-        "pad_mask_dict": {"image_primary": np.ones((1, w), bool)},
-    }
-    if policy.wrist_size is not None:
-        observations["image_wrist"] = np.zeros((1, w, *policy.wrist_size, 3), np.uint8)
-        observations["pad_mask_dict"]["image_wrist"] = np.zeros((1, w), bool)
-    ex_task = policy.model.example_batch["task"]
-    goals = [k for k in ex_task if k not in ("pad_mask_dict", "language_instruction")]
-    tasks = {k: np.zeros((1, *ex_task[k].shape[1:]), ex_task[k].dtype) for k in goals}
-    tasks["pad_mask_dict"] = {k: np.zeros((1,), bool) for k in goals}
-    language = policy.tokenize(instruction)
-    if language:
-        tasks["language_instruction"] = {
-            k: np.asarray(v).reshape(1, -1) for k, v in language.items()
-        }
-        tasks["pad_mask_dict"]["language_instruction"] = np.ones((1,), bool)
-    return observations, tasks, pad
-
-
 @functools.partial(jax.jit, static_argnames=("out_hw", "sigma_px", "method", "fraction"))
 def _frame_map(grid, *, out_hw, sigma_px, method, fraction):
     score = upsample_and_blur(grid, out_hw, sigma_px=sigma_px, method=method)
@@ -557,10 +517,12 @@ def octo_gradcam(
             f"action_dims {config.action_dims} / action_index {config.action_index} do not fit "
             f"the model's chunk [{h.action_horizon}, {h.action_dim}]"
         )
-    frames = np.asarray(policy.preprocess(jnp.asarray(image)[None]))  # [1, S, S, 3]
-    observations, tasks, pad = octo_model_inputs(policy, frames, instruction)
+    # The sampler's own inputs (resize, history, blank goals, language): the target below
+    # is the action the policy would take on this frame.
+    observations, tasks, pad = policy.model_inputs(np.asarray(image)[None], instruction)
     layout = model.token_layout(observations, tasks, pad)
-    sl = attention_slice(layout, frames.shape[1:3], oc.num_layers, config)
+    size = tuple(observations["image_primary"].shape[2:4])  # [1, W, S, S, 3]
+    sl = attention_slice(layout, size, oc.num_layers, config)
     n0, ns = shared_noise(key, config.num_samples, 1, policy.window,
                           h.action_dim * h.action_horizon, h.diffusion_steps)
     grad_fn, _ = octo_target_fns(
