@@ -12,7 +12,7 @@ Blur width is a fraction of the image width (default 25/640: the release blurs 6
 camera frames with a Gaussian of standard deviation 25 px before resizing), so the same
 setting means the same thing at 256x256 or 640x480. The kernel is truncated at
 ``BLUR_TRUNCATE`` standard deviations and renormalised; image borders are extended by
-edge replication.
+edge replication. Each separable pass is a banded matrix product (fast on every backend).
 """
 
 from __future__ import annotations
@@ -58,21 +58,32 @@ def gaussian_kernel(sigma_px: Float[Array, ""], radius: int) -> Float[Array, " L
     return taps / taps.sum()
 
 
+def blur_matrix(sigma_px: Float[Array, ""], radius: int, size: int) -> Float[Array, "N N"]:
+    """The 1-D blur along an axis of ``size`` pixels as a matrix, edges replicated.
+
+    Row i holds the taps of output pixel i: tap o (|o| <= radius) lands on input pixel
+    clip(i + o, 0, size - 1), so multiplying by it equals convolving the edge-padded signal.
+    """
+    taps = gaussian_kernel(sigma_px, radius)  # [L]
+    offsets = jnp.arange(-radius, radius + 1)
+    cols = jnp.clip(jnp.arange(size)[:, None] + offsets[None, :], 0, size - 1)  # [N, L]
+    rows = jnp.broadcast_to(jnp.arange(size)[:, None], cols.shape)
+    vals = jnp.broadcast_to(taps[None, :], cols.shape)
+    return jnp.zeros((size, size), jnp.float32).at[rows, cols].add(vals)
+
+
 def gaussian_blur(
     image: Float[Array, "H W C"], sigma_px: Float[Array, ""], radius: int
 ) -> Float[Array, "H W C"]:
-    """Separable Gaussian blur of a float image with edge-replicated borders."""
-    kernel = gaussian_kernel(sigma_px, radius)  # [L]
-    x = jnp.pad(image, ((radius, radius), (radius, radius), (0, 0)), mode="edge")
-    x = jnp.moveaxis(x, -1, 0)[:, None]  # [C, 1, H + 2r, W + 2r]: channels as batch
-    dn = ("NCHW", "OIHW", "NCHW")
-    x = jax.lax.conv_general_dilated(
-        x, kernel.reshape(1, 1, -1, 1), (1, 1), "VALID", dimension_numbers=dn
-    )
-    x = jax.lax.conv_general_dilated(
-        x, kernel.reshape(1, 1, 1, -1), (1, 1), "VALID", dimension_numbers=dn
-    )
-    return jnp.moveaxis(x[:, 0], 0, -1)  # [H, W, C]
+    """Separable Gaussian blur of a float image with edge-replicated borders.
+
+    Each 1-D pass is a banded matrix product (``blur_matrix``): on CPUs and accelerators a
+    dense matmul is far faster than a one-channel convolution with a wide kernel.
+    """
+    h, w = image.shape[:2]
+    hi = jax.lax.Precision.HIGHEST  # full f32 also where the default is TF32/bf16 (GPU, TPU)
+    x = jnp.einsum("ij,jwc->iwc", blur_matrix(sigma_px, radius, h), image, precision=hi)  # along H
+    return jnp.einsum("kw,iwc->ikc", blur_matrix(sigma_px, radius, w), x, precision=hi)  # along W
 
 
 def to_uint8(x: Float[Array, ...]) -> UInt8[Array, ...]:
