@@ -49,7 +49,7 @@ from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.editors.recolor import RecolorConfig, draw_colours, fill_colour
 from byovla_jax.localize import FixedLocalizer
 from byovla_jax.policies.analytic import BoxStatisticPolicy
-from byovla_jax.policies.base import JaxPolicy, Policy, PureSampler
+from byovla_jax.policies.base import Policy
 from byovla_jax.types import Region
 
 _MODELS = flags.DEFINE_list("models", ["octo-small"], "octo-small, octo-base, octo-tiny, analytic")
@@ -113,98 +113,58 @@ def analytic_model() -> BenchModel:
     return BenchModel("analytic", policy, forward, release, 0.0)
 
 
-class _OctoSampler(JaxPolicy):
-    """Octo with random weights as a policy: window 1, primary camera, fixed token ids.
-
-    Sample k's diffusion noise comes from ``fold_in(key, k)`` and is shared by every row
-    (common random numbers); images must already be at the model's image size.
-    """
-
-    def __init__(self, model, text_length: int = 16):
-        self.model, self.text_length = model, text_length
-        self.params = jax.tree.map(jnp.asarray, model.params)
-        self._fns: dict[int, Any] = {}
-
-    def inputs(self, images):
-        b = images.shape[0]
-        obs = {
-            "image_primary": images[:, None],  # [B, W=1, H, W, 3]
-            "timestep_pad_mask": jnp.ones((b, 1), bool),
-            "pad_mask_dict": {"image_primary": jnp.ones((b, 1), bool)},
-        }
-        lang = {
-            "input_ids": jnp.zeros((b, self.text_length), jnp.int32),
-            "attention_mask": jnp.ones((b, self.text_length), jnp.int32),
-        }
-        tasks = {
-            "language_instruction": lang,
-            "pad_mask_dict": {"language_instruction": jnp.ones((b,), bool)},
-        }
-        return obs, tasks
-
-    def sample_with(self, params, images, noise):
-        from byovla_jax.models.octo.octo_module import OctoModule
-
-        obs, tasks = self.inputs(images)
-        n0, ns = noise
-        return self.model.module.apply(
-            {"params": params},
-            obs,
-            tasks,
-            obs["timestep_pad_mask"],
-            n0,
-            ns,
-            None,
-            method=OctoModule.sample,
-        )
-
-    def pure_sampler(self, instruction: str, num_samples: int) -> PureSampler:
-        from byovla_jax.models.octo import shared_noise
-
-        head = self.model.octo_config.head
-        if num_samples not in self._fns:
-
-            def fn(params, key, images):  # -> [B, K, T, A]
-                flat = head.action_dim * head.action_horizon
-                noise = shared_noise(
-                    key, num_samples, images.shape[0], 1, flat, head.diffusion_steps
-                )
-                return jnp.swapaxes(self.sample_with(params, images, noise), 0, 1)
-
-            self._fns[num_samples] = fn
-        return PureSampler(self._fns[num_samples], self.params, num_samples)
+def _fixed_tokens(text: str, length: int = 16):
+    """Stand-in tokenizer for random weights: every text becomes the same ids."""
+    return np.ones(length, np.int32), np.ones(length, np.int32)
 
 
 def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
+    """An Octo-sized ``OctoPolicy`` with random weights (window 1, primary camera only)."""
     from byovla_jax.models.octo import OctoModel, get_config, make_example_batch, octo_noise
     from byovla_jax.models.octo.octo_module import OctoModule
+    from byovla_jax.policies.octo import OctoPolicy
 
     config = get_config(name)
     example = make_example_batch(config, image_sizes={"image_primary": image_size}, window=1)
-    model = OctoModel.from_config(config, example, jax.random.key(seed))
-    policy = _OctoSampler(model)
     head = config.head
+    stats = {
+        "bench": {
+            "action": {
+                "mean": np.zeros(head.action_dim),
+                "std": np.ones(head.action_dim),
+                "mask": np.ones(head.action_dim, bool),
+            }
+        }
+    }
+    model = OctoModel.from_config(config, example, jax.random.key(seed), dataset_statistics=stats)
+    # Device arrays once: numpy weights would be copied into every jitted call.
+    model.params = jax.tree.map(jnp.asarray, model.params)
+    policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench")
 
     @jax.jit
-    def forward(images):
-        obs, tasks = policy.inputs(images)
+    def _forward(params, images):  # the limit: the transformer on the sampler's own inputs
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION)
         out = model.module.apply(
-            {"params": policy.params},
-            obs,
-            tasks,
-            obs["timestep_pad_mask"],
-            method=OctoModule.run_transformer,
+            {"params": params}, obs, tasks, pad, method=OctoModule.run_transformer
         )
         return out[head.readout_key].tokens
 
     @jax.jit
-    def release_sample(key, images):  # Octo's own key plumbing: every row its own noise
+    def _release(params, key, images):  # Octo's own key plumbing: every row its own noise
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION)
         shape = (images.shape[0], 1, head.action_dim * head.action_horizon)
-        return policy.sample_with(
-            policy.params, images, octo_noise(key, shape, head.diffusion_steps)
+        n0, ns = octo_noise(key, shape, head.diffusion_steps)
+        return model.module.apply(
+            {"params": params}, obs, tasks, pad, n0, ns, None, method=OctoModule.sample
         )
 
-    n = sum(x.size for x in jax.tree.leaves(policy.params)) / 1e6
+    def forward(images):
+        return _forward(model.params, images)
+
+    def release_sample(key, images):
+        return _release(model.params, key, images)
+
+    n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
     return BenchModel(name, policy, forward, release_sample, n)
 
 
@@ -456,7 +416,14 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             "colour_speedup": per["release_colours"] / per["colours"]
             if all(per.values())
             else None,
-            "step_s": get.get(("step", TARGET_R, TARGET_K)),
+            "step": next(
+                (
+                    {"R": r["R"], "K": r["K"], "median_s": r["median_s"]}
+                    for r in recs
+                    if r["measure"] == "step"
+                ),
+                None,
+            ),
             "target": target,
             "targets_met": None
             if target is None or target["release_over_probe"] is None
@@ -487,7 +454,7 @@ def print_table(summary: dict[str, Any]) -> None:
             f"colour search, s per colour: batched {c['colours']}, release {c['release_colours']}"
         )
         print(f"colour search speed-up: {s['colour_speedup']}")
-        print(f"full BYOVLA step (R={TARGET_R}, K={TARGET_K}): {s['step_s']} s")
+        print(f"full BYOVLA step (probe + edits): {s['step']}")
         print(
             f"probe K-flatness (K max / K min at R={TARGET_R}): {s['probe_K_max_over_K_min_at_R5']}"
         )
