@@ -52,19 +52,33 @@ from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import Policy
 from byovla_jax.types import Region
 
-_MODELS = flags.DEFINE_list("models", ["octo-small"], "octo-small, octo-base, octo-tiny, analytic")
-_REGIONS = flags.DEFINE_list("regions", ["1", "3", "5", "8"], "R values")
-_SAMPLES = flags.DEFINE_list("samples", ["1", "5", "10"], "K values")
-_GRID = flags.DEFINE_enum("grid", "full", ["full", "cross"], "all (R, K) or R at K=5 plus K at R=5")
-_RELEASE = flags.DEFINE_enum(
-    "release", "cross", ["full", "cross", "target"], "release schedule grid"
-)
-_CANDIDATES = flags.DEFINE_integer("candidates", 8, "M, colours per search round")
-_REPEATS = flags.DEFINE_integer("repeats", 3, "timed runs per measurement (median)")
-_WARMUP = flags.DEFINE_integer("warmup", 1, "untimed runs after the first call")
-_IMAGE_SIZE = flags.DEFINE_integer("image_size", 256, "frame size (Octo's primary camera: 256)")
-_SEED = flags.DEFINE_integer("seed", 0, "PRNG seed")
-_OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/bench_probe", "where results are written")
+
+def define_flags() -> dict:
+    """The command-line flags (defined only when run as a script, so modules import cleanly)."""
+    return {
+        "models": flags.DEFINE_list(
+            "models", ["octo-small"], "octo-small, octo-base, octo-tiny, analytic"
+        ),
+        "regions": flags.DEFINE_list("regions", ["1", "3", "5", "8"], "R values"),
+        "samples": flags.DEFINE_list("samples", ["1", "5", "10"], "K values"),
+        "grid": flags.DEFINE_enum(
+            "grid", "full", ["full", "cross"], "all (R, K) or R at K=5 plus K at R=5"
+        ),
+        "release": flags.DEFINE_enum(
+            "release", "cross", ["full", "cross", "target"], "release schedule grid"
+        ),
+        "candidates": flags.DEFINE_integer("candidates", 8, "M, colours per search round"),
+        "repeats": flags.DEFINE_integer("repeats", 3, "timed runs per measurement (median)"),
+        "warmup": flags.DEFINE_integer("warmup", 1, "untimed runs after the first call"),
+        "image_size": flags.DEFINE_integer(
+            "image_size", 256, "frame size (Octo's primary camera: 256)"
+        ),
+        "seed": flags.DEFINE_integer("seed", 0, "PRNG seed"),
+        "output_dir": flags.DEFINE_string(
+            "output_dir", "outputs/bench_probe", "where results are written"
+        ),
+    }
+
 
 TARGET_R, TARGET_K = 5, 5
 INSTRUCTION = "put the carrot on the plate"
@@ -532,19 +546,22 @@ def run(cfg: BenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:
 def main(argv):
     del argv
     cfg = BenchConfig(
-        models=tuple(_MODELS.value),
-        regions=tuple(int(x) for x in _REGIONS.value),
-        samples=tuple(int(x) for x in _SAMPLES.value),
-        grid=_GRID.value,
-        release=_RELEASE.value,
-        candidates=_CANDIDATES.value,
-        repeats=_REPEATS.value,
-        warmup=_WARMUP.value,
-        image_size=_IMAGE_SIZE.value,
-        seed=_SEED.value,
+        models=tuple(_FLAGS["models"].value),
+        regions=tuple(int(x) for x in _FLAGS["regions"].value),
+        samples=tuple(int(x) for x in _FLAGS["samples"].value),
+        grid=_FLAGS["grid"].value,
+        release=_FLAGS["release"].value,
+        candidates=_FLAGS["candidates"].value,
+        repeats=_FLAGS["repeats"].value,
+        warmup=_FLAGS["warmup"].value,
+        image_size=_FLAGS["image_size"].value,
+        seed=_FLAGS["seed"].value,
     )
-    run(cfg, pathlib.Path(_OUTPUT_DIR.value))
+    run(cfg, pathlib.Path(_FLAGS["output_dir"].value))
 
+
+_FLAGS: dict = {}
 
 if __name__ == "__main__":
+    _FLAGS.update(define_flags())
     app.run(main)

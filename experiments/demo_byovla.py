@@ -25,11 +25,21 @@ from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.types import Region
 
-_OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/demo_byovla", "where results are written")
-_SEED = flags.DEFINE_integer("seed", 0, "PRNG seed (frame texture and BYOVLA's keys)")
-_SELECTOR = flags.DEFINE_string("selector", "probe", "'probe' (BYOVLA) or 'all' (BYOVLA\\Sens)")
-_STEPS = flags.DEFINE_integer("steps", 3, "frames to run (the probe runs on the first)")
-_NUM_SAMPLES = flags.DEFINE_integer("num_samples", 5, "K, action samples per image")
+
+def define_flags() -> dict:
+    """The command-line flags (defined only when run as a script, so modules import cleanly)."""
+    return {
+        "output_dir": flags.DEFINE_string(
+            "output_dir", "outputs/demo_byovla", "where results are written"
+        ),
+        "seed": flags.DEFINE_integer("seed", 0, "PRNG seed (frame texture and BYOVLA's keys)"),
+        "selector": flags.DEFINE_string(
+            "selector", "probe", "'probe' (BYOVLA) or 'all' (BYOVLA\\Sens)"
+        ),
+        "steps": flags.DEFINE_integer("steps", 3, "frames to run (the probe runs on the first)"),
+        "num_samples": flags.DEFINE_integer("num_samples", 5, "K, action samples per image"),
+    }
+
 
 INSTRUCTION = "put the carrot on the plate"
 H, W = 120, 160
@@ -92,13 +102,16 @@ def run(output_dir: pathlib.Path, seed: int, selector: str, steps: int, num_samp
 def main(argv):
     del argv
     run(
-        pathlib.Path(_OUTPUT_DIR.value),
-        _SEED.value,
-        _SELECTOR.value,
-        _STEPS.value,
-        _NUM_SAMPLES.value,
+        pathlib.Path(_FLAGS["output_dir"].value),
+        _FLAGS["seed"].value,
+        _FLAGS["selector"].value,
+        _FLAGS["steps"].value,
+        _FLAGS["num_samples"].value,
     )
 
 
+_FLAGS: dict = {}
+
 if __name__ == "__main__":
+    _FLAGS.update(define_flags())
     app.run(main)
