@@ -151,7 +151,7 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
         }
     }
     model = OctoModel.from_config(config, example, jax.random.key(seed), dataset_statistics=stats)
-    # Device arrays once: numpy weights would be copied into every jitted call.
+    # Device arrays once: on an accelerator numpy weights would be transferred on every call.
     model.params = jax.tree.map(jnp.asarray, model.params)
     policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench")
 
