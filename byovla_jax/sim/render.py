@@ -88,9 +88,12 @@ def _extruded_hit(p0, slope, centre, yaw, axes, z_lo, z_hi, is_box):
     Returns (hit bool[H,W], z_hit f32[H,W], local coords at the hit f32[H,W,2]).
     """
     c, s = jnp.cos(yaw), jnp.sin(yaw)
-    rot = jnp.array([[c, s], [-s, c]])  # world -> local
-    q0 = ((p0 - centre) @ rot.T) / axes  # [H, W, 2]
-    q1 = (slope @ rot.T) / axes
+
+    def to_local(v):  # world -> local frame, scaled by the semi-axes (elementwise: fast on CPU)
+        return jnp.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], -1) / axes
+
+    q0 = to_local(p0 - centre)  # [H, W, 2]
+    q1 = to_local(slope)
     # Ellipse: |q0 + z q1|^2 <= 1  <=>  a z^2 + 2 b z + g <= 0.
     a = jnp.sum(q1 * q1, -1)
     b = jnp.sum(q0 * q1, -1)
@@ -296,7 +299,7 @@ def render_with_labels(state: env.State, size: int = DEFAULT_SIZE):
     bright, tint, az, seed = state.light[0], state.light[1:4], state.light[4], state.light[5]
     light_dir = jnp.array([0.55 * jnp.sin(az), -0.45, 0.75])
     light_dir = light_dir / jnp.linalg.norm(light_dir)
-    shade = 0.5 + 0.5 * jnp.maximum(normal @ light_dir, 0.0)
+    shade = 0.5 + 0.5 * jnp.maximum(jnp.sum(normal * light_dir, -1), 0.0)
     # Soft gripper shadow straight below the gripper, on anything lower than the fingers.
     g = state.gripper
     gap = jnp.where(state.gripper_open, FINGER_GAP_OPEN, FINGER_GAP_CLOSED)

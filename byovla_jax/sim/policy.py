@@ -1,0 +1,380 @@
+"""The kitchenette's policy: a small Octo trained by behaviour cloning on expert demos.
+
+Data flow:
+  ``collect_demos``  vmapped expert rollouts (noisy execution, clean labels: the expert's
+                     action at every visited state, so the data shows recoveries) ->
+                     frames uint8[N, H, W, 3], action chunks f32[N, T, 7] + pad masks,
+                     task ids.
+  ``action_stats``   Octo-format dataset statistics (translations normalised, the
+                     gripper dimension masked out as in Bridge's statistics).
+  ``build_model``    an Octo from ``policy_config`` (primary camera only, window 1, a
+                     tiny random frozen T5, a word-level tokenizer built offline).
+  ``train``          optax AdamW on Octo's diffusion loss (the T5 stays frozen).
+  ``save``           ``OctoModel.save`` + ``tokenizer/``: a checkpoint ``load_octo``
+                     reads like any released Octo.
+
+The shipped checkpoint (``SHIPPED_CHECKPOINT``) is reproduced by
+``experiments/train_kitchenette_policy.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import pathlib
+import time
+
+import jax
+import jax.numpy as jnp
+import ml_collections
+import numpy as np
+import optax
+from tqdm.auto import tqdm
+
+from byovla_jax.models.octo import OctoModel, load_octo, make_example_batch
+from byovla_jax.models.octo.configs import (
+    DiffusionHeadConfig,
+    ImageTokenizerConfig,
+    LanguageTokenizerConfig,
+    OctoConfig,
+    T5Config,
+)
+from byovla_jax.sim import catalogue as cat
+from byovla_jax.sim import env, expert, render
+
+DATASET_NAME = "kitchenette"
+SHIPPED_CHECKPOINT = pathlib.Path(__file__).resolve().parent / "assets" / "kitchenette_octo"
+TEXT_LENGTH = 16
+PAD, UNK, EOS = "<pad>", "<unk>", "</s>"
+
+
+def policy_config() -> ml_collections.ConfigDict:
+    """Model, data and optimisation settings of the shipped policy."""
+    c = ml_collections.ConfigDict()
+    c.seed = 0
+    c.image_size = render.DEFAULT_SIZE
+    c.action_horizon = 4
+    # Octo transformer (primary camera only, window 1).
+    c.token_embedding_size = 64
+    c.num_layers = 2
+    c.mlp_dim = 128
+    c.num_attention_heads = 4
+    c.head_hidden_dim = 128
+    c.head_num_blocks = 2
+    c.diffusion_steps = 20
+    # Tiny random T5 (frozen).
+    c.t5_d_model = 32
+    c.t5_layers = 2
+    # Demonstrations.
+    c.num_episodes = 240
+    c.episode_steps = 52
+    c.expert_noise = 0.004
+    c.clutter_fraction = 0.2  # share of demos with 1-3 catalogue distractors (Bridge has clutter)
+    c.clutter_range = (1, 3)
+    # Optimisation.
+    c.batch_size = 64
+    c.num_steps = 3000
+    c.learning_rate = 3e-4
+    c.warmup_steps = 200
+    c.weight_decay = 0.01
+    c.grad_clip = 1.0
+    c.log_every = 100
+    return c
+
+
+# --------------------------------------------------------------------------------------
+# Tokenizer
+
+
+def build_tokenizer():
+    """A word-level tokenizer over the task vocabulary (HF ``PreTrainedTokenizerFast``)."""
+    from tokenizers import Tokenizer, models, pre_tokenizers, processors
+    from transformers import PreTrainedTokenizerFast
+
+    words = sorted(
+        {w for s in cat.INSTRUCTIONS for w in s.lower().split()}
+        | {w for n in cat.OBJECT_NAMES for w in n.split()}
+        | {"put", "the", "on", "in", "place", "move", "to", "into", "pick", "up"}
+    )
+    vocab = {PAD: 0, EOS: 1, UNK: 2}
+    for w in words:
+        vocab.setdefault(w, len(vocab))
+    tok = Tokenizer(models.WordLevel(vocab=vocab, unk_token=UNK))
+    tok.pre_tokenizer = pre_tokenizers.Whitespace()
+    tok.post_processor = processors.TemplateProcessing(
+        single=f"$A {EOS}", special_tokens=[(EOS, 1)]
+    )
+    from tokenizers import normalizers
+
+    tok.normalizer = normalizers.Lowercase()
+    return PreTrainedTokenizerFast(
+        tokenizer_object=tok,
+        pad_token=PAD,
+        unk_token=UNK,
+        eos_token=EOS,
+        model_max_length=TEXT_LENGTH,
+    )
+
+
+# --------------------------------------------------------------------------------------
+# Demonstrations
+
+
+def _demo_scene(key, task, clutter_fraction, clutter_range):
+    k_c, k_n, k_p = jax.random.split(key, 3)
+    clutter = jax.random.uniform(k_c) < clutter_fraction
+    n = jax.random.randint(k_n, (), clutter_range[0], clutter_range[1] + 1)
+    ranks = jnp.argsort(jax.random.uniform(k_p, (len(cat.DISTRACTOR_SLOTS),)))
+    d = jnp.zeros(cat.NUM_OBJECTS, bool).at[cat.NUM_TASK_SLOTS :].set(clutter & (ranks < n))
+    return env.Scene(jnp.int32(task), d, jnp.int32(0), jnp.int32(0))
+
+
+@functools.partial(jax.jit, static_argnames=("steps", "horizon", "size", "noise_std"))
+def _demo_batch(
+    keys, tasks, clutter_fraction, steps, horizon, size, noise_std, clutter_range=(1, 3)
+):
+    """Expert episodes: frames [B, T, H, W, 3], label chunks [B, T, h, 7], masks, success."""
+
+    def one(key, task):
+        k_scene, k_reset, k_noise = jax.random.split(key, 3)
+        scene = _demo_scene(k_scene, task, clutter_fraction, clutter_range)
+        state = env.reset(k_reset, scene)
+
+        def body(s, k):
+            label = expert.expert_action(k, s, 0.0)
+            noisy = label.at[:3].add(noise_std * jax.random.normal(k, (3,)))
+            return env.step(s, noisy), (render.render(s, size), label, env.success(s))
+
+        final, (frames, labels, succ) = jax.lax.scan(body, state, jax.random.split(k_noise, steps))
+        # Episode ends a few steps after first success (the rest is idle waiting).
+        first = jnp.where(succ.any(), jnp.argmax(succ), steps)
+        length = jnp.minimum(first + 3, steps)
+        t = jnp.arange(steps)
+        idx = jnp.minimum(t[:, None] + jnp.arange(horizon)[None], steps - 1)  # [T, h]
+        chunks = labels[idx]  # [T, h, 7]
+        chunk_mask = (t[:, None] + jnp.arange(horizon)[None]) < length
+        return frames, chunks, chunk_mask, t < length, env.success(final)
+
+    return jax.vmap(one)(keys, tasks)
+
+
+def collect_demos(key: jax.Array, config: ml_collections.ConfigDict, batch: int = 32) -> dict:
+    """Rolls out ``config.num_episodes`` noisy expert episodes (both tasks, alternating).
+
+    Returns numpy arrays: ``images`` uint8[N, H, W, 3], ``actions`` f32[N, h, 7] (label
+    chunks), ``action_mask`` bool[N, h], ``task`` int32[N], plus ``episode_success``.
+    """
+    out = {k: [] for k in ("images", "actions", "action_mask", "task")}
+    succ = []
+    n = config.num_episodes
+    for start in tqdm(range(0, n, batch), desc="expert demos"):
+        b = min(batch, n - start)
+        keys = jax.random.split(jax.random.fold_in(key, start), batch)
+        tasks = (jnp.arange(start, start + batch) % len(cat.TASKS)).astype(jnp.int32)
+        frames, chunks, cmask, valid, ok = jax.device_get(
+            _demo_batch(
+                keys,
+                tasks,
+                config.clutter_fraction,
+                config.episode_steps,
+                config.action_horizon,
+                config.image_size,
+                config.expert_noise,
+                tuple(config.clutter_range),
+            )
+        )
+        for i in range(b):
+            v = valid[i]
+            out["images"].append(frames[i][v])
+            out["actions"].append(chunks[i][v])
+            out["action_mask"].append(cmask[i][v])
+            out["task"].append(np.full(v.sum(), int(tasks[i]), np.int32))
+            succ.append(bool(ok[i]))
+    data = {k: np.concatenate(v) for k, v in out.items()}
+    data["episode_success"] = np.asarray(succ)
+    return data
+
+
+def action_stats(actions: np.ndarray, mask: np.ndarray) -> dict:
+    """Octo-format action statistics over the valid actions [N, h, 7] (mask [N, h])."""
+    a = actions[mask].astype(np.float64)  # [M, 7]
+    stat_mask = np.array([True] * 6 + [False])
+    return {
+        "mean": a.mean(0).tolist(),
+        "std": a.std(0).tolist(),
+        "min": a.min(0).tolist(),
+        "max": a.max(0).tolist(),
+        "p01": np.quantile(a, 0.01, axis=0).tolist(),
+        "p99": np.quantile(a, 0.99, axis=0).tolist(),
+        "mask": stat_mask.tolist(),
+    }
+
+
+def normalize_actions(actions, stats):
+    mean, std = np.asarray(stats["mean"], np.float32), np.asarray(stats["std"], np.float32)
+    m = np.asarray(stats["mask"])
+    return np.where(m, (actions - mean) / (std + 1e-8), actions).astype(np.float32)
+
+
+# --------------------------------------------------------------------------------------
+# Model
+
+
+def octo_config(config: ml_collections.ConfigDict, vocab_size: int) -> OctoConfig:
+    t5 = T5Config(
+        vocab_size=vocab_size,
+        d_model=config.t5_d_model,
+        d_kv=16,
+        d_ff=2 * config.t5_d_model,
+        num_layers=config.t5_layers,
+        num_heads=2,
+    )
+    return OctoConfig(
+        observation_tokenizers=(
+            ImageTokenizerConfig("primary", ("image_primary",), ("image_primary",)),
+        ),
+        task_tokenizers=(LanguageTokenizerConfig("language", "kitchenette_t5", t5),),
+        readouts=(("action", 1),),
+        token_embedding_size=config.token_embedding_size,
+        num_layers=config.num_layers,
+        mlp_dim=config.mlp_dim,
+        num_attention_heads=config.num_attention_heads,
+        max_horizon=1,
+        repeat_task_tokens=True,
+        use_correct_attention=True,
+        head=DiffusionHeadConfig(
+            action_horizon=config.action_horizon,
+            hidden_dim=config.head_hidden_dim,
+            num_blocks=config.head_num_blocks,
+            diffusion_steps=config.diffusion_steps,
+            time_dim=16,
+        ),
+    )
+
+
+def build_model(
+    key: jax.Array, config: ml_collections.ConfigDict, tokenizer, stats: dict
+) -> OctoModel:
+    from byovla_jax.models.octo.text import from_hf
+
+    oc = octo_config(config, len(tokenizer))
+    eb = make_example_batch(
+        oc, image_sizes={"image_primary": config.image_size}, window=1, text_length=TEXT_LENGTH
+    )
+    return OctoModel.from_config(
+        oc,
+        eb,
+        key,
+        dataset_statistics={DATASET_NAME: {"action": stats}},
+        text_processor=from_hf(tokenizer, TEXT_LENGTH),
+    )
+
+
+def _frozen(path) -> bool:
+    return any("task_tokenizers" in str(getattr(p, "key", p)) for p in path)
+
+
+@dataclasses.dataclass
+class TrainResult:
+    model: OctoModel
+    params: dict
+    losses: list[float]
+    seconds: float
+
+
+def train(
+    key: jax.Array,
+    model: OctoModel,
+    data: dict,
+    config: ml_collections.ConfigDict,
+    progress: bool = True,
+) -> TrainResult:
+    """Behaviour cloning with Octo's diffusion loss; returns the trained params."""
+    stats = model.dataset_statistics[DATASET_NAME]["action"]
+    actions = normalize_actions(data["actions"], stats)  # [N, h, 7]
+    images, amask, task_ids = data["images"], data["action_mask"], data["task"]
+    lang = jax.tree.map(
+        jnp.asarray, model.create_tasks(texts=list(cat.INSTRUCTIONS))
+    )  # rows = task ids
+    n = len(images)
+    if n < config.batch_size:
+        raise ValueError(f"only {n} demonstration frames for batch size {config.batch_size}")
+
+    schedule = optax.warmup_cosine_decay_schedule(
+        0.0,
+        config.learning_rate,
+        config.warmup_steps,
+        max(config.num_steps, config.warmup_steps + 1),
+    )
+    labels = jax.tree_util.tree_map_with_path(
+        lambda p, _: "frozen" if _frozen(p) else "train", model.params
+    )
+    tx = optax.multi_transform(
+        {
+            "train": optax.chain(
+                optax.clip_by_global_norm(config.grad_clip),
+                optax.adamw(schedule, weight_decay=config.weight_decay),
+            ),
+            "frozen": optax.set_to_zero(),
+        },
+        labels,
+    )
+    params = jax.tree.map(jnp.asarray, model.params)
+    opt_state = tx.init(params)
+
+    def batch_tasks(tid):
+        return jax.tree.map(lambda x: x[tid], lang)
+
+    @jax.jit
+    def update(params, opt_state, key, img, act, am, tid):
+        b = img.shape[0]
+        obs = {
+            "image_primary": img[:, None],
+            "timestep_pad_mask": jnp.ones((b, 1), bool),
+            "pad_mask_dict": {"image_primary": jnp.ones((b, 1), bool)},
+        }
+        apm = jnp.broadcast_to(am[:, None, :, None], (b, 1, *act.shape[1:]))
+
+        def loss_fn(p):
+            loss, _ = model.diffusion_loss(p, key, obs, batch_tasks(tid), act[:, None], apm)
+            return loss
+
+        loss, grads = jax.value_and_grad(loss_fn)(params)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, loss
+
+    rng = np.random.default_rng(config.seed)
+    losses, t0 = [], time.time()
+    bar = tqdm(range(config.num_steps), desc="train", disable=not progress)
+    for i in bar:
+        idx = rng.integers(0, n, config.batch_size)
+        params, opt_state, loss = update(
+            params,
+            opt_state,
+            jax.random.fold_in(key, i),
+            images[idx],
+            actions[idx],
+            amask[idx],
+            task_ids[idx],
+        )
+        if i % config.log_every == 0 or i == config.num_steps - 1:
+            losses.append(float(loss))
+            bar.set_postfix(loss=f"{losses[-1]:.4f}")
+    model.params = jax.device_get(params)
+    return TrainResult(model, model.params, losses, time.time() - t0)
+
+
+def save(model: OctoModel, directory, tokenizer) -> pathlib.Path:
+    """Writes the checkpoint (Octo layout + ``tokenizer/``) that ``load_octo`` reads."""
+    return model.save(directory, step=0, tokenizer=tokenizer)
+
+
+def load_policy(path=SHIPPED_CHECKPOINT) -> OctoModel:
+    """Loads a kitchenette checkpoint with the project's Octo loader."""
+    path = pathlib.Path(path)
+    if not (path / "config.json").is_file():
+        raise FileNotFoundError(
+            f"no kitchenette checkpoint at {path}; train one with "
+            "`python experiments/train_kitchenette_policy.py --output_dir <dir>`"
+        )
+    return load_octo(path)
