@@ -1,0 +1,124 @@
+"""The kitchenette evaluation: smoke run of every method, outputs, determinism, bad flags."""
+
+import json
+import os
+import pathlib
+import subprocess
+import sys
+
+import jax
+import numpy as np
+import pytest
+
+from byovla_jax.sim import catalogue as cat
+from byovla_jax.sim import env, evaluate, render
+from byovla_jax.sim import policy as sim_policy
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def test_wilson_interval_hand_checked():
+    lo, hi = evaluate.wilson_interval(5, 10)
+    assert (lo, hi) == pytest.approx((0.2366, 0.7634), abs=1e-4)
+    lo, hi = evaluate.wilson_interval(0, 50)
+    assert lo == 0.0 and hi == pytest.approx(0.0713, abs=1e-4)
+    with pytest.raises(ValueError, match="trials"):
+        evaluate.wilson_interval(0, 0)
+
+
+@pytest.mark.parametrize(
+    "field,value,match",
+    [
+        ("methods", "vla,telepathy", "unknown method 'telepathy'"),
+        ("conditions", "nominal,fog", "unknown condition 'fog'"),
+        ("methods", "", "no method"),
+        ("trials", 0, "trials must be a positive int"),
+        ("methods", "vla,vla", "repeated method"),
+    ],
+)
+def test_bad_config_is_a_clear_error(field, value, match):
+    c = evaluate.smoke_config()
+    c[field] = value
+    with pytest.raises(ValueError, match=match):
+        evaluate.validate(c)
+
+
+def test_cli_rejects_bad_flags(tmp_path):
+    for flags, msg in [
+        (["--methods=vla,nope"], "unknown method"),
+        (["--conditions=sideways"], "unknown condition"),
+        (["--trials=0"], "trials must be a positive int"),
+    ]:
+        r = subprocess.run(
+            [
+                sys.executable,
+                str(REPO / "experiments" / "kitchenette_eval.py"),
+                f"--output_dir={tmp_path}",
+                *flags,
+            ],
+            env={**os.environ, "PYTHONPATH": str(REPO)},  # this checkout, not an install
+            capture_output=True,
+            text=True,
+            cwd=REPO,
+            timeout=120,
+        )
+        assert r.returncode != 0 and msg in r.stderr, r.stderr[-2000:]
+
+
+@pytest.fixture(scope="module")
+def shipped_policy():
+    if not (sim_policy.SHIPPED_CHECKPOINT / "config.json").is_file():
+        pytest.skip("the shipped kitchenette checkpoint is absent")
+    return evaluate.load_policy(str(sim_policy.SHIPPED_CHECKPOINT))
+
+
+def test_shipped_checkpoint_loads_and_acts(shipped_policy):
+    state = jax.jit(env.reset)(jax.random.key(0), env.make_scene(0))
+    img = np.asarray(render.render(state))[None]
+    a = np.asarray(shipped_policy.sample_actions(jax.random.key(1), img, cat.INSTRUCTIONS[0], 3))
+    assert a.shape == (1, 3, 4, 7) and np.isfinite(a).all()
+    # Bridge magnitudes: centimetre-scale translations, a gripper command near 0 or 1.
+    assert np.abs(a[..., :3]).max() < 0.05
+    assert a[..., 6].min() > -0.5 and a[..., 6].max() < 1.5
+
+
+@pytest.fixture(scope="module")
+def smoke_run(shipped_policy, tmp_path_factory):
+    out = tmp_path_factory.mktemp("smoke")
+    return out, evaluate.run(evaluate.smoke_config(), out)
+
+
+def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
+    out, cells = smoke_run
+    c = evaluate.smoke_config()
+    methods, conditions = evaluate.validate(c)
+    assert set(methods) == set(evaluate.available_methods())
+    assert {(x["method"], x["condition"]) for x in cells} == {
+        (m, k) for m in methods for k in conditions
+    }
+    saved = json.loads((out / "results.json").read_text())
+    assert saved["results"] == cells and saved["config"]["trials"] == c.trials
+    for x in cells:
+        assert x["trials"] == c.trials and 0 <= x["successes"] <= x["trials"]
+        assert x["ci_low"] <= x["rate"] <= x["ci_high"]
+    table = (out / "results.md").read_text()
+    assert all(evaluate.METHOD_LABELS[m] in table for m in methods)
+    for png in ("success_rates.png", "example_frames.png"):
+        assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    # The example comes from a probed frame with per-region Deltas.
+    assert saved["example_regions"] and all("delta" in r for r in saved["example_regions"])
+
+
+def test_identical_seeds_identical_results(smoke_run, tmp_path):
+    _, cells = smoke_run
+    c = evaluate.smoke_config()
+    c.methods, c.conditions = "vla,byovla", "objects"
+    again = evaluate.run(c, tmp_path)
+    first = [x for x in cells if x["method"] in ("vla", "byovla") and x["condition"] == "objects"]
+    assert again == first
+    # Episode by episode: same outcome and the same final object position.
+    eps_a = json.loads((smoke_run[0] / "results.json").read_text())["episodes"]
+    eps_b = json.loads((tmp_path / "results.json").read_text())["episodes"]
+    assert set(eps_b) == {"vla/objects", "byovla/objects"}
+    for k, v in eps_b.items():
+        assert v == eps_a[k] and len(v) == c.trials
