@@ -3,7 +3,8 @@
     python experiments/train_kitchenette_policy.py \
         --output_dir byovla_jax/sim/assets/kitchenette_octo
 
-reproduces the shipped checkpoint (about 20 minutes on 2 CPU cores). Settings live in
+reproduces the shipped checkpoint (about 15 minutes on 2 shared CPU cores: demos ~3 min,
+2400 steps ~12 min). Settings live in
 ``byovla_jax.sim.policy.policy_config`` and can be overridden, e.g.
 ``--config.num_steps=500``. The checkpoint directory is a regular Octo checkpoint (plus
 ``tokenizer/`` and ``training_log.json``) that ``load_octo`` reads.

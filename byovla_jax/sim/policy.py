@@ -66,16 +66,16 @@ def policy_config() -> ml_collections.ConfigDict:
     c.t5_d_model = 32
     c.t5_layers = 2
     # Demonstrations.
-    c.num_episodes = 240
+    c.num_episodes = 200
     c.episode_steps = 52
     c.expert_noise = 0.004
     c.clutter_fraction = 0.2  # share of demos with 1-3 catalogue distractors (Bridge has clutter)
     c.clutter_range = (1, 3)
     # Optimisation.
     c.batch_size = 64
-    c.num_steps = 3000
-    c.learning_rate = 3e-4
-    c.warmup_steps = 200
+    c.num_steps = 2400
+    c.learning_rate = 1e-3
+    c.warmup_steps = 100
     c.weight_decay = 0.01
     c.grad_clip = 1.0
     c.log_every = 100

@@ -77,9 +77,11 @@ def test_shipped_checkpoint_loads_and_acts(shipped_policy):
     img = np.asarray(render.render(state))[None]
     a = np.asarray(shipped_policy.sample_actions(jax.random.key(1), img, cat.INSTRUCTIONS[0], 3))
     assert a.shape == (1, 3, 4, 7) and np.isfinite(a).all()
-    # Bridge magnitudes: centimetre-scale translations, a gripper command near 0 or 1.
+    # Un-normalised with its own statistics: translations within the diffusion head's clip
+    # (5 standard deviations of the demos' centimetre steps), not raw normalised values.
     assert np.abs(a[..., :3]).max() < 0.05
-    assert a[..., 6].min() > -0.5 and a[..., 6].max() < 1.5
+    # At the start of an episode the fingers stay open (Bridge's >= 0.7), as in every demo.
+    assert (a[..., 0, 6] >= 0.7).mean() >= 2 / 3
 
 
 @pytest.fixture(scope="module")
