@@ -2,4 +2,13 @@
 
 from byovla_jax.localize.base import LOCALIZERS, FixedLocalizer, Localizer, check_regions
 
+
+@LOCALIZERS.register("vlm_grounded")
+def _vlm_grounded(*args, **kwargs) -> Localizer:
+    """VLM names + Grounding DINO/SAM2 masks (``grounded.VlmGroundedLocalizer``), lazily."""
+    from byovla_jax.localize.grounded import VlmGroundedLocalizer
+
+    return VlmGroundedLocalizer(*args, **kwargs)
+
+
 __all__ = ["LOCALIZERS", "FixedLocalizer", "Localizer", "check_regions"]
