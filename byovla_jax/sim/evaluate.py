@@ -206,13 +206,18 @@ def _byovla_config(method: str, config) -> ByovlaConfig:
     )
 
 
+# ``Byovla._fail`` ends every stage-failure note with this phrase.
+FALLBACK_NOTE = "acting on the unedited regions"
+
+
 def run_cell(
     octo_policy, method: str, condition: str, config, progress=None, example: dict | None = None
 ) -> tuple[int, int, list[dict]]:
     """Runs ``config.trials`` episodes of one method x condition.
 
     Returns (successes, trials, per-episode records: task, success, final distance of the
-    task object from its goal in cm).
+    task object from its goal in cm, and ``fallback_frames``: frames on which a BYOVLA stage
+    failed and the policy acted on the unedited regions, see ``Byovla._fail``).
     """
     size = octo_policy.image_size[0] if hasattr(octo_policy, "image_size") else render.DEFAULT_SIZE
     horizon = octo_policy.model.octo_config.head.action_horizon
@@ -252,6 +257,7 @@ def run_cell(
                     )
                 )
         done = jnp.zeros(n, bool)
+        fallbacks = np.zeros(n, int)
         for q in range(n_calls):
             images, labels = map(np.asarray, _render_batch(states, size))
             frames = images
@@ -268,6 +274,7 @@ def run_cell(
                     frames[b], report = w.edit(
                         jax.random.fold_in(jax.random.fold_in(k_edit, b), q), images[b], instruction
                     )
+                    fallbacks[b] += any(FALLBACK_NOTE in note for note in report.notes)
                     if example is not None and not example and report.probed and q == 0:
                         example.update(
                             _example(
@@ -293,8 +300,13 @@ def run_cell(
         o, g = cat.TASKS[task].object_slot, cat.TASKS[task].goal_slot
         dist = np.linalg.norm(final.obj_pos[:, o, :2] - final.obj_pos[:, g, :2], axis=-1)
         episodes += [
-            {"task": task, "success": bool(d), "object_goal_cm": round(float(x) * 100, 3)}
-            for d, x in zip(np.asarray(done), dist, strict=True)
+            {
+                "task": task,
+                "success": bool(d),
+                "object_goal_cm": round(float(x) * 100, 3),
+                "fallback_frames": int(f),
+            }
+            for d, x, f in zip(np.asarray(done), dist, fallbacks, strict=True)
         ]
     return successes, config.trials, episodes
 
@@ -455,6 +467,9 @@ def run(config: ml_collections.ConfigDict, workdir) -> list[dict]:
                         "rate": s / n,
                         "ci_low": lo,
                         "ci_high": hi,
+                        # Episodes where a stage failed and the policy saw unedited regions:
+                        # a method row with many of these is measuring the raw policy.
+                        "fallback_episodes": sum(e["fallback_frames"] > 0 for e in eps),
                     }
                 )
                 episodes[f"{method}/{condition}"] = eps
@@ -476,5 +491,11 @@ def run(config: ml_collections.ConfigDict, workdir) -> list[dict]:
     plot_bars(cells, methods, conditions, workdir / "success_rates.png")
     plot_example(example, workdir / "example_frames.png")
     print(table)
+    for c in cells:
+        if c["fallback_episodes"]:
+            print(
+                f"warning: {c['method']}/{c['condition']}: {c['fallback_episodes']} of "
+                f"{c['trials']} episodes fell back to unedited frames (see the reports' notes)"
+            )
     print(f"{len(methods) * len(conditions)} cells in {seconds:.0f} s; outputs in {workdir}")
     return cells

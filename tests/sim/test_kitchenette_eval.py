@@ -103,6 +103,8 @@ def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
     for x in cells:
         assert x["trials"] == c.trials and 0 <= x["successes"] <= x["trials"]
         assert x["ci_low"] <= x["rate"] <= x["ci_high"]
+        # Every method really ran: no episode silently fell back to unedited frames.
+        assert x["fallback_episodes"] == 0, x
     table = (out / "results.md").read_text()
     assert all(evaluate.METHOD_LABELS[m] in table for m in methods)
     for png in ("success_rates.png", "example_frames.png"):
