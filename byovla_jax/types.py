@@ -35,10 +35,14 @@ class Region:
 
     def __post_init__(self):
         if self.kind not in REGION_KINDS:
-            raise ValueError(f"Region {self.name!r}: kind must be one of {REGION_KINDS}, got {self.kind!r}")
+            raise ValueError(
+                f"Region {self.name!r}: kind must be one of {REGION_KINDS}, got {self.kind!r}"
+            )
         mask = np.asarray(self.mask)
         if mask.ndim != 2:
-            raise ValueError(f"Region {self.name!r}: mask must be 2-D [H, W], got shape {mask.shape}")
+            raise ValueError(
+                f"Region {self.name!r}: mask must be 2-D [H, W], got shape {mask.shape}"
+            )
         if mask.dtype != np.bool_:
             raise ValueError(f"Region {self.name!r}: mask must be boolean, got dtype {mask.dtype}")
         object.__setattr__(self, "mask", mask)

@@ -51,6 +51,7 @@ def test_fixed_localizer_checks_mask_shape():
 
 
 def test_report_round_trips_to_json():
-    rep = ProbeReport(step=0, probed=True, regions=[RegionResult("a", "object", np.float32(0.5), 0.002, True, True, "delta >= tau")])
+    result = RegionResult("a", "object", np.float32(0.5), 0.002, True, True, "delta >= tau")
+    rep = ProbeReport(step=0, probed=True, regions=[result])
     assert '"delta": 0.5' in rep.to_json()
     assert rep.edited_names == ["a"]

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from byovla_jax.stats import wilson_interval
 from byovla_jax.types import Region
 
 _GRID_NAME = re.compile(r"^r(\d+)c(\d+)$")
@@ -77,17 +78,6 @@ def episode_region_matrix(
     return frames, regions, mat
 
 
-def wilson_interval(successes: int, trials: int, z: float = 1.96) -> tuple[float, float]:
-    """Wilson score interval for a binomial rate (95% by default); (0, 1) with no trials."""
-    if trials <= 0:
-        return 0.0, 1.0
-    p = successes / trials
-    denom = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
-
-
 def load_benchmark(path: str | os.PathLike) -> list[dict[str, Any]]:
     """Benchmark results as ``[{method, condition, successes, trials, rate, low, high}]``.
 
@@ -117,7 +107,7 @@ def load_benchmark(path: str | os.PathLike) -> list[dict[str, Any]]:
             s_t[1] += 1
     out = []
     for (method, condition), (s, t) in sorted(agg.items()):
-        low, high = wilson_interval(s, t)
+        low, high = wilson_interval(s, t) if t > 0 else (0.0, 1.0)
         out.append(
             dict(
                 method=method,

@@ -17,7 +17,7 @@ from byovla_jax.registry import Registry
 @runtime_checkable
 class ObjectEditor(Protocol):
     def __call__(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
-        """Returns a copy of ``image`` (uint8[H, W, 3]) with the ``mask`` (bool[H, W]) area filled."""
+        """Returns a copy of ``image`` (uint8[H, W, 3]) with the ``mask`` area filled."""
         ...
 
 

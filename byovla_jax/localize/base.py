@@ -36,7 +36,8 @@ def check_regions(regions: Sequence[Region], image_shape: tuple[int, ...]) -> li
             raise ValueError(f"expected Region, got {type(r).__name__}")
         if r.mask.shape != (h, w):
             raise ValueError(
-                f"region {r.name!r}: mask shape {r.mask.shape} does not match image [H, W] = {(h, w)}"
+                f"region {r.name!r}: mask shape {r.mask.shape} "
+                f"does not match image [H, W] = {(h, w)}"
             )
         out.append(r)
     return out

@@ -61,7 +61,10 @@ def check_images(images: Any, *, name: str = "images", batched: bool = True) -> 
     if len(shape) != rank:
         raise ValueError(f"{name} must have shape {want}, got shape {tuple(shape)}")
     if shape[-1] != 3:
-        raise ValueError(f"{name} must have 3 (RGB) channels in the last axis, got {shape[-1]} (shape {tuple(shape)})")
+        raise ValueError(
+            f"{name} must have 3 (RGB) channels in the last axis, "
+            f"got {shape[-1]} (shape {tuple(shape)})"
+        )
     if np.dtype(dtype) != np.uint8:
         raise ValueError(f"{name} must be uint8 RGB in [0, 255], got dtype {np.dtype(dtype)}")
     if any(int(s) == 0 for s in shape):
@@ -70,7 +73,9 @@ def check_images(images: Any, *, name: str = "images", batched: bool = True) -> 
 
 
 def check_num_samples(num_samples: Any) -> int:
-    if isinstance(num_samples, bool) or not isinstance(num_samples, (int, np.integer)) or num_samples < 1:
+    if isinstance(num_samples, bool) or not isinstance(num_samples, (int, np.integer)):
+        raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
+    if num_samples < 1:
         raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
     return int(num_samples)
 
@@ -91,7 +96,7 @@ class Policy(abc.ABC):
         """A jittable sampler for the probe, or None for host-side (non-JAX) policies."""
         return None
 
-    def reset(self) -> None:
+    def reset(self) -> None:  # noqa: B027 - optional hook, stateless policies keep it
         """Called at the start of an episode (clears per-episode state, if any)."""
 
 

@@ -43,6 +43,7 @@ from byovla_jax.probe import ProbeConfig
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.sim import env, render
 from byovla_jax.sim import policy as sim_policy
+from byovla_jax.stats import wilson_interval
 
 CONDITIONS = ("nominal", "objects", "background")
 BASE_METHODS = ("vla", "byovla", "byovla_nosens", "byovla_full")
@@ -123,17 +124,6 @@ def validate(config) -> tuple[list[str], list[str]]:
     if config.full_probe_every < 1:
         raise ValueError(f"full_probe_every must be >= 1, got {config.full_probe_every}")
     return methods, conditions
-
-
-def wilson_interval(successes: int, trials: int, z: float = 1.959964) -> tuple[float, float]:
-    """95% Wilson score interval of a binomial proportion."""
-    if trials <= 0:
-        raise ValueError(f"trials must be positive, got {trials}")
-    p = successes / trials
-    denom = 1 + z * z / trials
-    centre = (p + z * z / (2 * trials)) / denom
-    half = z * math.sqrt(p * (1 - p) / trials + z * z / (4 * trials * trials)) / denom
-    return max(0.0, centre - half), min(1.0, centre + half)
 
 
 # --------------------------------------------------------------------------------------
