@@ -15,7 +15,15 @@ Missing history frames repeat the current frame and are marked padded (Octo's
 ``HistoryWrapper``). The history is part of the sampler's params, so the probe's perturbed
 copies all share the same (unperturbed) past.
 
-Language: ``tokenizer`` may be a callable ``str -> (input_ids, attention_mask)``, an HF
+Language is encoded once per instruction: ``pure_sampler`` runs the checkpoint's T5 encoder
+eagerly on the instruction's tokens (batch 1), caches the output per instruction (for the
+current weights) and carries it in the sampler's params as ``language_encoded``
+f32[1, L, D]; the jitted sampler feeds it, broadcast over the B rows, to the transformer in
+place of the token ids. The R + 1 rows of a probe and every call of an episode therefore
+share one T5 pass instead of running it per row and per call; actions equal the
+token-id path to float rounding. ``encoder_runs`` counts the T5 passes the policy made.
+
+Tokenizer: ``tokenizer`` may be a callable ``str -> (input_ids, attention_mask)``, an HF
 tokenizer object or folder; otherwise ``<checkpoint>/tokenizer/`` or the config's
 ``t5-base`` from the local Hugging Face cache (see ``models.octo.text``).
 """
@@ -32,7 +40,7 @@ import numpy as np
 
 from byovla_jax.models.octo import OctoModel, load_octo, shared_noise, unnormalize
 from byovla_jax.models.octo.model import NORMALIZATION_TYPES, action_statistics
-from byovla_jax.models.octo.octo_module import OctoModule
+from byovla_jax.models.octo.octo_module import OctoModule, encode_language, language_tokenizer
 from byovla_jax.models.octo.text import make_text_processor
 from byovla_jax.policies.base import JaxPolicy, PureSampler, check_images, check_num_samples
 
@@ -173,6 +181,9 @@ class OctoPolicy(JaxPolicy):
         self._lut = warm_filter_lut() if warm_filter else None
         self._fns: dict[int, Any] = {}
         self._tokens: dict[str, dict[str, np.ndarray]] = {}
+        # instruction -> (the weights it was encoded with, T5 output f32[1, L, D])
+        self._encoded: dict[str, tuple[Any, jax.Array]] = {}
+        self.encoder_runs = 0  # T5 encoder passes made by this policy (one per instruction)
         self.reset()
 
     # ---- episode state -------------------------------------------------------------
@@ -209,6 +220,25 @@ class OctoPolicy(JaxPolicy):
             }
         return self._tokens[instruction]
 
+    def encode_instruction(self, instruction: str) -> jax.Array | None:
+        """The T5 encoder's output f32[1, L, D] for ``instruction``, computed once and cached
+        (recomputed only when ``model.params`` is replaced). None when the model has no
+        single language tokenizer (the sampler then runs the encoder from the token ids)."""
+        tokens = self.tokenize(instruction)
+        if not tokens or language_tokenizer(self.model.octo_config) is None:
+            return None
+        hit = self._encoded.get(instruction)
+        if hit is None or hit[0] is not self.model.params:
+            # Eager even when called while tracing (e.g. model_inputs inside a jit), so the
+            # cache never holds a tracer.
+            with jax.ensure_compile_time_eval():
+                enc = encode_language(self.model.octo_config, self.model.params, tokens)
+            if isinstance(enc, jax.core.Tracer):  # traced weights: nothing to cache
+                return enc
+            self._encoded[instruction] = hit = (self.model.params, enc)
+            self.encoder_runs += 1
+        return hit[1]
+
     def _history_params(self):
         h = self.window - 1
         frames = np.zeros((h, *self.image_size, 3), np.uint8)
@@ -223,13 +253,16 @@ class OctoPolicy(JaxPolicy):
         frames, valid = self._history_params()
         params = {
             "weights": self.model.params,
-            "language": self.tokenize(instruction),
+            "language": self.tokenize(instruction),  # token ids (the release's inputs)
             "stats": {
                 n: np.asarray(v, np.float32 if n != "mask" else bool) for n, v in self.stats.items()
             },
             "history": frames,
             "history_valid": valid,
         }
+        encoded = self.encode_instruction(instruction)
+        if encoded is not None:
+            params["language_encoded"] = encoded  # what the sampler feeds the transformer
         if k not in self._fns:
             self._fns[k] = self._make_fn(k)
         return PureSampler(self._fns[k], params, k)
@@ -256,9 +289,14 @@ class OctoPolicy(JaxPolicy):
             _FN_CACHE[spec] = _build_sampler(spec)
         return _FN_CACHE[spec]
 
-    def model_inputs(self, images: Any, instruction: str):
+    def model_inputs(self, images: Any, instruction: str, encoded_language: bool = True):
         """The exact model inputs the sampler builds: ``(observations, tasks,
         timestep_pad_mask)`` for uint8[B, H, W, 3] frames (current history included).
+
+        ``tasks["language_instruction"]`` is the cached T5 output f32[B, L, D], as the sampler
+        feeds it; ``encoded_language=False`` gives the token ids ``{input_ids,
+        attention_mask}`` int[B, L] instead (the released model's inputs: the encoder then
+        runs inside every forward pass; same outputs to float rounding).
 
         For attention maps / GradCAM on what the policy sees::
 
@@ -267,6 +305,8 @@ class OctoPolicy(JaxPolicy):
         """
         check_images(images)
         params = self.pure_sampler(instruction, 1).params
+        if not encoded_language:
+            params = {k: v for k, v in params.items() if k != "language_encoded"}
         return _model_inputs(self._spec(1), params, jnp.asarray(images))
 
 
@@ -309,7 +349,11 @@ def _model_inputs(spec: _SamplerSpec, params, images):
         observations["pad_mask_dict"]["image_wrist"] = jnp.zeros((b, w), bool)
     tasks = {k: jnp.zeros((b, *s), np.dtype(d)) for k, s, d in spec.task_template}
     tasks["pad_mask_dict"] = {k: jnp.zeros((b,), bool) for k, _, _ in spec.task_template}
-    if params["language"]:
+    if "language_encoded" in params:  # the T5 output, computed once per instruction
+        enc = params["language_encoded"]  # [1, L, D]
+        tasks["language_instruction"] = jnp.broadcast_to(enc, (b, *enc.shape[1:]))
+        tasks["pad_mask_dict"]["language_instruction"] = jnp.ones((b,), bool)
+    elif params["language"]:
         tasks["language_instruction"] = {
             k: jnp.broadcast_to(v, (b, v.shape[-1])) for k, v in params["language"].items()
         }

@@ -18,15 +18,25 @@ Data flow (spec §2.2). Inputs use Octo's dict keys: ``observations`` leaves [B,
    concatenated) and ``obs`` (all ``obs_*`` timestep groups concatenated on tokens).
 
 The top-level parameter tree has exactly ``octo_transformer`` and ``heads_action``.
+
+Precomputed language: ``tasks["language_instruction"]`` may hold the T5 encoder's output
+f32[B, L, D] instead of ``{input_ids, attention_mask}``; the transformer then skips the
+encoder (same parameter tree, same result). ``encode_language`` computes that output from
+the checkpoint's own encoder, so callers that reuse one instruction for many forward passes
+(the policy, the probe) run T5 once per instruction instead of once per row.
 """
 
 from __future__ import annotations
 
+import functools
+
 import flax.linen as nn
+import jax
 import jax.numpy as jnp
 
 from byovla_jax.models.octo.action_heads import DiffusionActionHead
-from byovla_jax.models.octo.configs import OctoConfig
+from byovla_jax.models.octo.configs import LanguageTokenizerConfig, OctoConfig
+from byovla_jax.models.octo.t5 import T5Encoder
 from byovla_jax.models.octo.tokenizers import ImageTokenizer, LanguageTokenizer, TokenGroup
 from byovla_jax.models.octo.transformer import (
     OBS_RULES,
@@ -121,6 +131,39 @@ class OctoTransformer(nn.Module):
                 jnp.concatenate([outputs[n].mask for n in obs_names], axis=2),
             )
         return outputs
+
+
+def language_tokenizer(config: OctoConfig) -> LanguageTokenizerConfig | None:
+    """The model's one language tokenizer, or None when it has none or several (several
+    would all read ``tasks["language_instruction"]``, so one precomputed output cannot
+    stand for them)."""
+    if len(config.task_tokenizers) != 1:
+        return None
+    return config.task_tokenizers[0]
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _encode(t5_config, hf_params, input_ids, attention_mask):
+    return T5Encoder(t5_config).apply({"params": hf_params}, input_ids, attention_mask)
+
+
+def encode_language(config: OctoConfig, params: dict, language: dict) -> jax.Array:
+    """The language tokenizer's T5 output f32[B, L, D] for ``{input_ids, attention_mask}``
+    int[B, L], from the model's own weights (``params`` is the full Octo tree). Passing it
+    as ``tasks["language_instruction"]`` gives the same transformer outputs as the ids."""
+    tc = language_tokenizer(config)
+    if tc is None:
+        raise ValueError(
+            "encode_language needs exactly one language tokenizer, the config has "
+            f"{[t.name for t in config.task_tokenizers]}"
+        )
+    for k in ("input_ids", "attention_mask"):
+        if k not in language or jnp.ndim(language[k]) != 2:
+            raise ValueError(f"language[{k!r}] must be int[B, L], got {language.get(k)!r}")
+    hf = params["octo_transformer"][f"task_tokenizers_{tc.name}"]["hf_model"]
+    return _encode(
+        tc.t5, hf, jnp.asarray(language["input_ids"]), jnp.asarray(language["attention_mask"])
+    )
 
 
 class OctoModule(nn.Module):

@@ -7,7 +7,9 @@ returns tokens [B, W, h*w, 512] (row-major) with mask [B, W, h*w] = OR of the se
 ``pad_mask_dict`` flags (all True when absent). Returns None when no key matches.
 
 ``LanguageTokenizer``: the T5 encoder (``hf_model``) on ``language_instruction``
-(``input_ids``/``attention_mask``), gradient stopped unless ``finetune_encoder``. The mask is
+(``input_ids``/``attention_mask``), gradient stopped unless ``finetune_encoder``; an
+array in its place (f32[B, L, D], e.g. from ``octo_module.encode_language``) is taken as the
+encoder's output and the encoder is skipped. The mask is
 ``pad_mask_dict["language_instruction"]`` broadcast over the 16 tokens; the T5 attention
 mask is NOT part of it (padded T5 positions stay tokens).
 """

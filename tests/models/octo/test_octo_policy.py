@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import flax.linen as nn
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from byovla_jax.models.octo import shared_noise, unnormalize
+from byovla_jax.models.octo import OctoModel, shared_noise, unnormalize
+from byovla_jax.models.octo.t5 import T5Encoder
 from byovla_jax.policies.octo import OctoPolicy, resize_images, warm_filter_lut
 
 INSTR = "put the carrot on the plate"
@@ -64,6 +66,77 @@ def test_efficient_sampler_equals_naive_loop(tiny_model, word_tokenizer, images)
                 unnormalization_statistics=stats,
             )
             np.testing.assert_allclose(got[:, i], want, rtol=1e-5, atol=1e-5, err_msg=f"sample {i}")
+
+
+def _t5_calls(fn, *args) -> int:
+    """T5 encoder calls while tracing ``fn(*args)`` (a fresh trace, no jit cache)."""
+    calls = []
+
+    def count(next_fun, call_args, kwargs, context):
+        if isinstance(context.module, T5Encoder) and context.method_name == "__call__":
+            calls.append(context.module.name)
+        return next_fun(*call_args, **kwargs)
+
+    with nn.intercept_methods(count):
+        jax.make_jaxpr(fn)(*args)
+    return len(calls)
+
+
+def test_language_encoded_once_per_instruction(tiny_model, word_tokenizer, images):
+    """The cached T5 output gives the token-id path's actions, and T5 runs once per
+    instruction: never inside the sampler, not again for later calls or other K."""
+    model = OctoModel(  # own wrapper: its params are replaced below
+        tiny_model.module,
+        tiny_model.params,
+        tiny_model.config,
+        tiny_model.example_batch,
+        tiny_model.dataset_statistics,
+    )
+    pol = OctoPolicy(model, tokenizer=word_tokenizer, window=2)
+    pol.observe(images[2])
+    key = jax.random.key(21)
+    s = pol.pure_sampler(INSTR, 3)
+    d = model.octo_config.task_tokenizers[0].t5.d_model
+    assert s.params["language_encoded"].shape == (1, 16, d) and pol.encoder_runs == 1
+    plain = {k: v for k, v in s.params.items() if k != "language_encoded"}  # ids only
+    with jax.default_matmul_precision("highest"):
+        cached = np.asarray(s.fn(s.params, key, images))
+        uncached = np.asarray(s.fn(plain, key, images))
+    # Actions un-normalised up to ~10; the readouts below agree to rounding, and the 20-step
+    # DDPM loop, compiled into a different graph, rounds differently (~4e-5 seen on CPU).
+    np.testing.assert_allclose(cached, uncached, rtol=1e-4, atol=1e-4)
+    other = np.asarray(pol.sample_actions(key, images, "open the drawer", 3))
+    assert np.abs(other - cached).max() > 1e-3  # the language reaches the actions
+    assert pol.encoder_runs == 2
+    # The jitted sampler never runs T5 on cached language; from ids it does (once per trace).
+    assert _t5_calls(s.fn, s.params, key, images) == 0
+    assert _t5_calls(s.fn, plain, key, images) == 1
+    # Later calls, other K, other batch sizes: no new encoder pass for a known instruction.
+    pol.sample_actions(key, images, INSTR, 2)
+    pol.sample_actions(key, images[:1], INSTR, 5)
+    pol.pure_sampler(INSTR, 4)
+    assert pol.encoder_runs == 2
+    # model_inputs describes the sampler's inputs; the ids form is the released model's.
+    _, tasks, _ = pol.model_inputs(images, INSTR)
+    np.testing.assert_array_equal(
+        tasks["language_instruction"], np.broadcast_to(s.params["language_encoded"], (3, 16, d))
+    )
+    obs, tasks_ids, pad = pol.model_inputs(images, INSTR, encoded_language=False)
+    assert set(tasks_ids["language_instruction"]) == {"input_ids", "attention_mask"}
+    got, want = model.run_transformer(obs, tasks, pad), model.run_transformer(obs, tasks_ids, pad)
+    for name in ("task_language", "obs_task_language", "readout_action"):
+        np.testing.assert_allclose(
+            got[name].tokens, want[name].tokens, rtol=1e-6, atol=1e-6, err_msg=name
+        )
+    # First seen while tracing (model_inputs inside a jit): encoded eagerly, no leaked tracer.
+    jax.jit(lambda x: pol.model_inputs(x, "pick up the spoon")[1]["language_instruction"])(images)
+    assert pol.encoder_runs == 3
+    assert np.isfinite(np.asarray(pol.sample_actions(key, images, "pick up the spoon", 2))).all()
+    assert pol.encoder_runs == 3
+    # New weights invalidate the cache.
+    model.params = jax.tree.map(lambda x: x, model.params)
+    pol.pure_sampler(INSTR, 3)
+    assert pol.encoder_runs == 4
 
 
 def test_common_random_numbers(tiny_model, word_tokenizer, images):
