@@ -3,12 +3,17 @@ r"""Probe performance: the project's batched probe against the release's schedul
 Measured in one run, on one machine, per model (Octo-Small / Octo-Base sized with random
 weights, window 1, primary camera only; or the analytic policy for a quick check):
 
-  limit      R + 1 plain forward passes of the model, one batch (Octo: the transformer only;
-             analytic: its sampler with one sample)
+  limit      R + 1 plain forward passes of the model, one batch (Octo: the transformer on
+             the instruction's precomputed T5 output, as the probe feeds it: the encoder
+             depends only on the instruction and runs once per instruction, outside every
+             probe; analytic: its sampler with one sample)
+  limit_t5   Octo only: the same R + 1 passes with the T5 encoder run inside on every row
+             (the released model's plain forward pass on token ids)
   probe      ``probe.run_probe``: perturbation + R + 1 rows x K samples + Eq. 1, one jit
   release    the authors' schedule with the same model code: the original and then every
              region as a separate call on a batch of K identical images (one sample per
-             row, each row its own noise), Delta on the host
+             row, each row its own noise), Delta on the host; token ids in, so T5 runs
+             inside every call on all K rows, as in the release
   colours    background colour search: M candidates in one call of 2M rows (ours) against
              the release's 2K batch-1 calls per colour; time per colour tried
   step       a full BYOVLA step (probe + OpenCV inpainting + one colour-search round),
@@ -30,6 +35,7 @@ table, ``probe_times.png``.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import json
 import pathlib
 import platform
@@ -109,6 +115,8 @@ class BenchModel:
     forward: images uint8[B, H, W, 3] -> a plain forward pass per row (the limit).
     release_sample: (key, images[B]) -> f32[B, T, A], one sample per row with its own noise
       (the released sampler's behaviour on a batch of identical images).
+    forward_t5: like ``forward`` with the language encoder run inside on every row (models
+      with one; None otherwise).
     """
 
     name: str
@@ -116,6 +124,7 @@ class BenchModel:
     forward: Callable[[jax.Array], jax.Array]
     release_sample: Callable[[jax.Array, jax.Array], jax.Array]
     params_m: float
+    forward_t5: Callable[[jax.Array], jax.Array] | None = None
 
 
 def analytic_model() -> BenchModel:
@@ -155,9 +164,10 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     model.params = jax.tree.map(jnp.asarray, model.params)
     policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench")
 
-    @jax.jit
-    def _forward(params, images):  # the limit: the transformer on the sampler's own inputs
-        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION)
+    @functools.partial(jax.jit, static_argnums=0)
+    def _forward(encoded, params, images):  # the limit: the transformer on given inputs
+        # encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside)
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=encoded)
         out = model.module.apply(
             {"params": params}, obs, tasks, pad, method=OctoModule.run_transformer
         )
@@ -165,7 +175,8 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
 
     @jax.jit
     def _release(params, key, images):  # Octo's own key plumbing: every row its own noise
-        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION)
+        # Token ids, as the release passes them: T5 runs inside, on every row of every call.
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=False)
         shape = (images.shape[0], 1, head.action_dim * head.action_horizon)
         n0, ns = octo_noise(key, shape, head.diffusion_steps)
         return model.module.apply(
@@ -173,13 +184,16 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
         )
 
     def forward(images):
-        return _forward(model.params, images)
+        return _forward(True, model.params, images)
+
+    def forward_t5(images):
+        return _forward(False, model.params, images)
 
     def release_sample(key, images):
         return _release(model.params, key, images)
 
     n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
-    return BenchModel(name, policy, forward, release_sample, n)
+    return BenchModel(name, policy, forward, release_sample, n, forward_t5)
 
 
 def build_model(name: str, image_size: int, seed: int) -> BenchModel:
@@ -305,6 +319,8 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
     max_r = max(cfg.regions)
     image, all_regions = bench_scene(max_r, cfg.image_size, cfg.seed)
     work = [("limit", r, None) for r in cfg.regions]
+    if model.forward_t5 is not None:
+        work += [("limit_t5", r, None) for r in cfg.regions]
     work += [("probe", r, k) for r, k in _grid(cfg, cfg.grid)]
     work += [("release", r, k) for r, k in _grid(cfg, cfg.release)]
     k_col = TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]
@@ -314,9 +330,10 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
     def one(what: str, r: int | None, k: int | None) -> tuple[dict[str, Any], Callable[[], Any]]:
         regions = all_regions[:r] if r else all_regions
         rec: dict[str, Any] = {"model": model.name, "measure": what, "R": r, "K": k}
-        if what == "limit":
+        if what in ("limit", "limit_t5"):
             batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
-            fn = lambda: model.forward(batch)  # noqa: E731
+            forward = model.forward if what == "limit" else model.forward_t5
+            fn = lambda: forward(batch)  # noqa: E731
         elif what == "probe":
             pcfg = probe.ProbeConfig(num_samples=k)
 
@@ -389,14 +406,17 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             if r["measure"] != "probe":
                 continue
             lim, rel = get.get(("limit", r["R"], None)), get.get(("release", r["R"], r["K"]))
+            lim_t5 = get.get(("limit_t5", r["R"], None))
             table.append(
                 {
                     "R": r["R"],
                     "K": r["K"],
                     "probe_s": r["median_s"],
                     "limit_s": lim,
+                    "limit_t5_s": lim_t5,
                     "release_s": rel,
                     "probe_over_limit": r["median_s"] / lim if lim else None,
+                    "probe_over_limit_t5": r["median_s"] / lim_t5 if lim_t5 else None,
                     "release_over_probe": rel / r["median_s"] if rel else None,
                     "new_traces": r["new_traces"],
                 }
@@ -454,14 +474,20 @@ def _fmt(v, width: int = 9) -> str:
 
 
 def print_table(summary: dict[str, Any]) -> None:
-    cols = ("R", "K", "limit s", "probe s", "release s", "probe/limit", "release/probe", "traces")
-    widths = (3, 3, 9, 9, 10, 12, 14, 7)
+    cols = (
+        "R", "K", "limit s", "limit+T5 s", "probe s", "release s", "probe/limit",
+        "probe/limit+T5", "release/probe", "traces",
+    )  # fmt: skip
+    widths = (3, 3, 9, 11, 9, 10, 12, 15, 14, 7)
+    keys = (
+        "limit_s", "limit_t5_s", "probe_s", "release_s", "probe_over_limit",
+        "probe_over_limit_t5", "release_over_probe",
+    )  # fmt: skip
     for name, s in summary.items():
         print(f"\n== {name} ==")
         print(" ".join(f"{c:>{w}}" for c, w in zip(cols, widths, strict=True)))
         for t in s["table"]:
-            keys = ("limit_s", "probe_s", "release_s", "probe_over_limit", "release_over_probe")
-            vals = [_fmt(t[k], w) for k, w in zip(keys, widths[2:7], strict=True)]
+            vals = [_fmt(t.get(k), w) for k, w in zip(keys, widths[2:9], strict=True)]
             print(f"{t['R']:>3} {t['K']:>3} " + " ".join(vals) + f" {t['new_traces']:>7}")
         c = s["colour_search_per_colour_s"]
         print(
@@ -499,8 +525,13 @@ def plot(records: list[dict[str, Any]], path: pathlib.Path) -> None:
             )
             if len(pts) > 1:
                 row[1].plot(*zip(*pts, strict=True), style, label=f"{measure} R={TARGET_R}")
-        lim = sorted((r["R"], r["median_s"]) for r in recs if r["measure"] == "limit")
-        row[0].plot(*zip(*lim, strict=True), ":k", label="limit (R+1 passes)")
+        for measure, style, label in (
+            ("limit", ":k", "limit (R+1 passes)"),
+            ("limit_t5", "-.k", "limit, T5 per row"),
+        ):
+            lim = sorted((r["R"], r["median_s"]) for r in recs if r["measure"] == measure)
+            if lim:
+                row[0].plot(*zip(*lim, strict=True), style, label=label)
         row[0].set(
             xlabel="regions R", ylabel="seconds (median)", title=f"{name}: time vs R", yscale="log"
         )
