@@ -55,3 +55,12 @@ def octo_fixture_dir(shared_dir) -> pathlib.Path:
 @pytest.fixture(scope="session")
 def bridge_debug_dir(shared_dir) -> pathlib.Path:
     return shared_dir / "data" / "bridge_debug"
+
+
+@pytest.fixture(scope="session")
+def bridge_dir(bridge_debug_dir) -> pathlib.Path:
+    """The BridgeV2 debug slice's version folder (features.json, TFRecord shard)."""
+    d = bridge_debug_dir / "1.0.0"
+    if not (d / "features.json").is_file():
+        pytest.skip(f"BridgeV2 slice not found at {d}")
+    return d

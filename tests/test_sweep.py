@@ -80,14 +80,6 @@ def _config(bridge_dir, out, **kw):
 
 
 @pytest.fixture(scope="module")
-def bridge_dir(request):
-    d = request.getfixturevalue("bridge_debug_dir") / "1.0.0"
-    if not (d / "features.json").is_file():
-        pytest.skip(f"BridgeV2 slice not found at {d}")
-    return d
-
-
-@pytest.fixture(scope="module")
 def policy():
     return InstructionGainPolicy("top_left", statistic="std", noise_std=0.01)
 

@@ -29,14 +29,6 @@ BRIDGE_INSTRUCTIONS = {
 
 
 @pytest.fixture(scope="module")
-def bridge_dir(request):
-    d = request.getfixturevalue("bridge_debug_dir") / "1.0.0"
-    if not (d / "features.json").is_file():
-        pytest.skip(f"BridgeV2 slice not found at {d}")
-    return d
-
-
-@pytest.fixture(scope="module")
 def episodes(bridge_dir):
     return list(RLDSDataset(bridge_dir.parent))
 
