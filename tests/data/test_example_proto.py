@@ -15,7 +15,7 @@ from byovla_jax.data.example_proto import (
 )
 from byovla_jax.data.tfrecord import iter_records
 
-SHARD = "1.0.0/bridge_dataset-train.tfrecord-00000-of-00001"
+SHARD = "bridge_dataset-train.tfrecord-00000-of-00001"
 
 
 def test_hand_written_example_bytes():
@@ -79,11 +79,9 @@ def test_malformed_bytes_raise_with_position(buf, msg):
     assert "payload byte" in str(e.value)
 
 
-def test_real_records_reencode_byte_identically(bridge_debug_dir):
+def test_real_records_reencode_byte_identically(bridge_dir):
     """Decoding then encoding reproduces every real record exactly: nothing is lost."""
-    path = bridge_debug_dir / SHARD
-    if not path.is_file():
-        pytest.skip(f"BridgeV2 slice not found at {path}")
+    path = bridge_dir / SHARD
     n = 0
     for _, payload in iter_records(path):
         assert encode_example(parse_example(payload)) == payload

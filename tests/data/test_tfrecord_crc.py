@@ -12,7 +12,7 @@ from byovla_jax.data import crc as crc_mod
 from byovla_jax.data.crc import crc32c, masked_crc32c
 from byovla_jax.data.tfrecord import TFRecordError, frame_record, iter_records, write_records
 
-SHARD = "1.0.0/bridge_dataset-train.tfrecord-00000-of-00001"
+SHARD = "bridge_dataset-train.tfrecord-00000-of-00001"
 
 # RFC 3720 (iSCSI) appendix B.4 test vectors, plus the usual "123456789" check value.
 VECTORS = [
@@ -56,10 +56,8 @@ def test_roundtrip_write_read(tmp_path):
 
 
 @pytest.fixture
-def shard_copy(bridge_debug_dir, tmp_path):
-    src = bridge_debug_dir / SHARD
-    if not src.is_file():
-        pytest.skip(f"BridgeV2 slice not found at {src}")
+def shard_copy(bridge_dir, tmp_path):
+    src = bridge_dir / SHARD
     dst = tmp_path / src.name
     shutil.copyfile(src, dst)
     os.chmod(dst, 0o644)

@@ -344,19 +344,11 @@ CONFIGS: dict[str, OctoConfig] = {
         use_correct_attention=True,
         head=DiffusionHeadConfig(hidden_dim=20, num_blocks=2, time_dim=8),
     ),
-    "octo-tiny-v1": OctoConfig(
-        observation_tokenizers=(_PRIMARY, _WRIST),
-        task_tokenizers=(LanguageTokenizerConfig("language", "octo-tiny-t5", TINY_T5),),
-        readouts=(("action", 1),),
-        token_embedding_size=24,
-        num_layers=2,
-        mlp_dim=40,
-        num_attention_heads=3,
-        repeat_task_tokens=False,
-        use_correct_attention=False,
-        head=DiffusionHeadConfig(hidden_dim=20, num_blocks=2, time_dim=8),
-    ),
 }
+# The tiny v1.0 variant: no repeated language tokens, v1.0's attention rule.
+CONFIGS["octo-tiny-v1"] = dataclasses.replace(
+    CONFIGS["octo-tiny"], repeat_task_tokens=False, use_correct_attention=False
+)
 
 #: Image sizes and window of the released models' example batch.
 RELEASED_IMAGE_SIZES = {"image_primary": 256, "image_wrist": 128}
