@@ -1,0 +1,278 @@
+"""What the server serves (``ServedPolicy``) and the state each connection owns (``Session``).
+
+    served = ServedPolicy(policy, "kitchenette", byovla=ByovlaSpec(config))
+    session = served.new_session()          # one per connection
+    session.step(observation) -> reply      # {"actions": f32[T, A], "byovla": report, ...}
+    session.control(request)  -> ack        # {"__ack__": "episode_start", ...}
+
+Episodes. A session starts its first episode with its first observation; a new episode also
+starts on ``{"__ctrl__": "episode_start"}`` (newer openpi clients) or on an observation with
+``episode_start: True`` (the 0.1.2 client has no control methods). Starting an episode
+resets the BYOVLA wrapper (decisions, frame index; the VLM query and the first-frame probe
+happen again), its localizer and the session's copy of the policy.
+
+Randomness. An episode has a seed (sent with its start, else the server's default); step t
+uses ``step_key(seed, t) = fold_in(key(seed), t)``, given to ``Byovla.act`` (which splits it
+into the edit and the action keys) or to ``policy.sample_actions`` without BYOVLA. The same
+seed and frames give the same actions as an in-process ``Byovla.act`` loop with those keys.
+
+Isolation. Each session holds ``copy.copy(policy)`` (shared weights and caches, its own
+episode state such as Octo's frame history), its own localizer and its own ``Byovla``.
+Sessions are not thread safe: the server runs every session call on its one model worker.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import numpy as np
+
+from byovla_jax.byovla import Byovla, ByovlaConfig
+from byovla_jax.localize.base import Localizer
+from byovla_jax.policies.base import Policy
+from byovla_jax.serving import protocol
+from byovla_jax.serving.protocol import Observation, ProtocolError
+from byovla_jax.serving.regions import ClientRegionsLocalizer
+
+
+def step_key(seed: int, step: int) -> jax.Array:
+    """The key of frame ``step`` of an episode with ``seed``."""
+    return jax.random.fold_in(jax.random.key(seed), step)
+
+
+@dataclasses.dataclass(frozen=True)
+class ByovlaSpec:
+    """How the served policy is wrapped: Algorithm 1's settings, editors and localizer."""
+
+    config: ByovlaConfig = ByovlaConfig()
+    object_editor: str = "opencv_telea"
+    background_editor: str = "neutral_search"
+    localizer: str = ClientRegionsLocalizer.name  # what the metadata calls it
+    localizer_factory: Callable[[], Localizer] = ClientRegionsLocalizer
+
+    def wrap(self, policy: Policy, localizer: Localizer) -> Byovla:
+        return Byovla(policy, localizer, self.object_editor, self.background_editor, self.config)
+
+    def metadata(self) -> dict[str, Any]:
+        c = self.config
+        return {
+            "enabled": True,
+            "selector": c.selector,
+            "tau_object": c.tau_object,
+            "tau_background": c.tau_background,
+            "probe_every": c.probe_every,
+            "num_samples": c.probe.num_samples,
+            "probe_mode": c.probe.mode,
+            "object_editor": self.object_editor,
+            "background_editor": self.background_editor,
+            "localizer": self.localizer,
+            "regions_key": protocol.REGIONS,
+            "regions_format": "list of {name: str, kind: 'object'|'background', "
+            "mask: bool or uint8 0/1 [H, W]}",
+        }
+
+
+def _image_size(policy: Policy) -> tuple[int, int]:
+    size = getattr(policy, "image_size", 224)
+    return (int(size), int(size)) if np.ndim(size) == 0 else tuple(int(s) for s in size)[:2]
+
+
+class ServedPolicy:
+    """A policy (optionally wrapped in BYOVLA) and the settings the server announces.
+
+    Args:
+      policy: any ``Policy``.
+      name: what the metadata calls it ("kitchenette", "octo", ...).
+      byovla: wrap in BYOVLA with these settings (None: serve the raw policy).
+      image_key: the observation key of the camera image.
+      seed: the seed of an episode whose start does not send one.
+      info: extra metadata about the policy (checkpoint, dataset, ...).
+    """
+
+    def __init__(
+        self,
+        policy: Policy,
+        name: str,
+        *,
+        byovla: ByovlaSpec | None = None,
+        image_key: str = protocol.OBS_IMAGE,
+        seed: int = 0,
+        info: dict[str, Any] | None = None,
+    ):
+        if not isinstance(policy, Policy):
+            raise ValueError(f"policy must be a Policy, got {type(policy).__name__}")
+        self.policy, self.name, self.byovla = policy, name, byovla
+        self.image_key = image_key
+        self.seed = protocol.parse_seed(seed, "seed")
+        self.info = dict(info or {})
+        self.image_size = _image_size(policy)
+        # One call on a black frame: the action shape of any policy (and a compiled sampler).
+        dummy = np.zeros((1, *self.image_size, 3), np.uint8)
+        out = np.asarray(policy.sample_actions(jax.random.key(0), dummy, "warm up", 1))
+        self.action_shape = tuple(int(s) for s in out.shape[2:])
+        policy.reset()
+
+    def metadata(self) -> dict[str, Any]:
+        h, w = self.image_size
+        return {
+            "server": "byovla-jax",
+            "protocol_version": protocol.PROTOCOL_VERSION,
+            "policy": {"name": self.name, "class": type(self.policy).__name__, **self.info},
+            "image_keys": {
+                self.image_key: {
+                    "shape": [h, w, 3],
+                    "dtype": "uint8",
+                    "required": True,
+                    "note": "primary camera RGB; other sizes are resized by the policy",
+                }
+            },
+            "image_size": [h, w],
+            "prompt_key": protocol.PROMPT,
+            "action_shape": list(self.action_shape),
+            "action_dtype": "float32",
+            "byovla": self.byovla.metadata() if self.byovla else {"enabled": False},
+            "episode": {
+                "starts_on": [
+                    "a new connection",
+                    f"{{'{protocol.CTRL}': '{protocol.EPISODE_START_CTRL}'}}",
+                    f"an observation with '{protocol.EPISODE_START}': True",
+                ],
+                "flag_key": protocol.EPISODE_START,
+                "seed_key": protocol.SEED,
+                "default_seed": self.seed,
+                "seed_range": list(protocol.SEED_RANGE),
+                "step_key": "fold_in(key(seed), step)",
+                "ctrl": [protocol.EPISODE_START_CTRL, protocol.EPISODE_END_CTRL],
+            },
+            "reply_keys": ["actions", "byovla", "episode", "server_timing"],
+        }
+
+    def new_session(self) -> Session:
+        return Session(self)
+
+
+@dataclasses.dataclass
+class _Episode:
+    id: int
+    seed: int
+    step: int = 0
+    info: dict[str, Any] = dataclasses.field(default_factory=dict)
+
+    def summary(self) -> dict[str, Any]:
+        return {"id": self.id, "seed": self.seed, "steps": self.step, **self.info}
+
+
+def _plain(x):
+    """JSON-able copy (numpy scalars and arrays become numbers and lists)."""
+    return json.loads(
+        json.dumps(x, default=lambda v: v.tolist() if hasattr(v, "tolist") else str(v))
+    )
+
+
+class Session:
+    """One connection's episode state; see the module docstring."""
+
+    def __init__(self, served: ServedPolicy):
+        self.served = served
+        self.policy = copy.copy(served.policy)  # own episode state, shared weights
+        self.localizer = None
+        self.wrapper = None
+        if served.byovla is not None:
+            self.localizer = served.byovla.localizer_factory()
+            self.wrapper = served.byovla.wrap(self.policy, self.localizer)
+        self.episode: _Episode | None = None
+        self.episodes = 0
+        self.steps = 0
+
+    # ------------------------------------------------------------------ episodes
+
+    def start_episode(self, seed: int | None = None, info: dict | None = None) -> dict:
+        if self.wrapper is not None:
+            self.wrapper.reset()  # resets the localizer and the policy too
+        else:
+            self.policy.reset()
+        seed = self.served.seed if seed is None else seed
+        self.episode = _Episode(self.episodes, seed, info=dict(info or {}))
+        self.episodes += 1
+        return self.episode.summary()
+
+    def end_episode(self, success: Any = None) -> dict | None:
+        if self.episode is None:
+            return None
+        out = self.episode.summary()
+        if success is not None:
+            out["success"] = success
+        self.episode = None
+        return out
+
+    def control(self, request: dict) -> dict:
+        """Answers a control message the way the newer openpi clients expect (an ack map)."""
+        name = request[protocol.CTRL]
+        if name == protocol.EPISODE_START_CTRL:
+            extra = request.get("__extra__")
+            extra = extra if isinstance(extra, dict) else {}
+            seed = request.get(protocol.SEED, extra.get(protocol.SEED))
+            seed = protocol.parse_seed(seed)
+            info = {
+                k.strip("_"): _plain(request[k])
+                for k in ("__experiment__", "__task__", "__episode_id__", "__episode_name__")
+                if k in request
+            }
+            return {protocol.ACK: name, "episode": self.start_episode(seed, info)}
+        if name == protocol.EPISODE_END_CTRL:
+            ended = self.end_episode(_plain(request.get("__success__")))
+            return {protocol.ACK: name, "episode": ended}
+        return {protocol.ACK: "ignored", protocol.CTRL: _plain(name), "why": "unknown control"}
+
+    # ------------------------------------------------------------------ one step
+
+    def step(self, obs: Observation) -> dict:
+        """Runs the policy (through BYOVLA) on one observation; returns the reply map."""
+        new = self.episode is None or obs.episode_start
+        if not new and obs.seed is not None and obs.seed != self.episode.seed:
+            raise ProtocolError(
+                f"'{protocol.SEED}' {obs.seed} differs from this episode's seed "
+                f"{self.episode.seed}; a seed is set at an episode's start only "
+                f"(send '{protocol.EPISODE_START}': True with it)"
+            )
+        if new:
+            self.start_episode(obs.seed)
+        ep = self.episode
+        t0 = time.perf_counter()
+        key = step_key(ep.seed, ep.step)
+        report = None
+        if self.wrapper is not None:
+            if isinstance(self.localizer, ClientRegionsLocalizer):
+                self.localizer.set_regions(obs.regions)
+            actions, edited, rep = self.wrapper.act(key, obs.image, obs.prompt, 1)
+            chunk = actions[0]
+            if obs.regions is not None and not isinstance(self.localizer, ClientRegionsLocalizer):
+                rep.notes.append(
+                    f"the observation's regions were ignored: this server localizes with "
+                    f"{self.served.byovla.localizer!r}"
+                )
+            report = _plain(rep.to_dict())
+            report["edited"] = rep.edited_names
+        else:
+            chunk = np.asarray(self.policy.sample_actions(key, obs.image[None], obs.prompt, 1))
+            chunk, edited = chunk[0, 0], obs.image
+        if hasattr(self.policy, "observe"):  # policies with a frame history (Octo window > 1)
+            self.policy.observe(edited)
+        policy_ms = (time.perf_counter() - t0) * 1000
+        reply = {
+            "actions": np.ascontiguousarray(chunk, np.float32),
+            "byovla": report,
+            "episode": {"id": ep.id, "step": ep.step, "seed": ep.seed, "new": bool(new)},
+            "server_timing": {"policy_ms": policy_ms},
+        }
+        if obs.return_edited:
+            reply["edited_image"] = np.ascontiguousarray(edited, np.uint8)
+        ep.step += 1
+        self.steps += 1
+        return reply
