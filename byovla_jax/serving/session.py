@@ -36,6 +36,7 @@ import numpy as np
 from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
+from byovla_jax.probe import ProbeConfig
 from byovla_jax.serving import protocol
 from byovla_jax.serving.protocol import Observation, ProtocolError
 from byovla_jax.serving.regions import ClientRegionsLocalizer
@@ -76,6 +77,21 @@ class ByovlaSpec:
             "regions_format": "list of {name: str, kind: 'object'|'background', "
             "mask: bool or uint8 0/1 [H, W]}",
         }
+
+
+def spec_from_metadata(meta: dict) -> ByovlaSpec | None:
+    """The server's BYOVLA settings from its metadata's ``byovla`` entry (None: disabled),
+    with the simulator oracle or another in-process localizer to be supplied by the caller."""
+    if not meta.get("enabled"):
+        return None
+    config = ByovlaConfig(
+        tau_object=float(meta["tau_object"]),
+        tau_background=float(meta["tau_background"]),
+        selector=meta["selector"],
+        probe_every=meta["probe_every"],
+        probe=ProbeConfig(num_samples=int(meta["num_samples"]), mode=meta["probe_mode"]),
+    )
+    return ByovlaSpec(config, meta["object_editor"], meta["background_editor"], meta["localizer"])
 
 
 def _image_size(policy: Policy) -> tuple[int, int]:
