@@ -1,0 +1,74 @@
+"""The two scripts as a user runs them: serve_policy.py, then robot_client_kitchenette.py."""
+
+from __future__ import annotations
+
+import os
+import pathlib
+import subprocess
+import sys
+import urllib.request
+
+import pytest
+from serving_utils import free_port, wait_for
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
+
+
+def _healthy(port: int) -> bool:
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=2) as r:
+            return r.status == 200
+    except OSError:
+        return False
+
+
+@pytest.mark.slow  # two processes load JAX and the policy: about a minute on 2 CPU cores
+def test_serve_policy_and_robot_client_scripts(tmp_path):
+    port = free_port()
+    env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
+    log = (tmp_path / "server.log").open("w")
+    server = subprocess.Popen(
+        [
+            sys.executable,
+            "experiments/serve_policy.py",
+            "--policy=kitchenette",
+            "--byovla",
+            "--num_samples=2",
+            "--host=127.0.0.1",
+            f"--port={port}",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=log,
+        stderr=subprocess.STDOUT,
+    )
+    try:
+        wait_for(lambda: server.poll() is not None or _healthy(port), 180, "the server up")
+        assert server.poll() is None, (tmp_path / "server.log").read_text()[-3000:]
+        robot = subprocess.run(
+            [
+                sys.executable,
+                "experiments/robot_client_kitchenette.py",
+                "--host=127.0.0.1",
+                f"--port={port}",
+                "--max_steps=4",
+                "--condition=objects",
+            ],
+            cwd=REPO,
+            env=env,
+            capture_output=True,
+            text=True,
+            timeout=300,
+        )
+        assert robot.returncode == 0, robot.stderr[-3000:]
+        last = robot.stdout.strip().splitlines()[-1]
+        assert last.startswith("outcome: success=") and "steps=" in last, robot.stdout
+    finally:
+        server.terminate()  # SIGTERM: the server closes its connections and exits
+        try:
+            assert server.wait(60) == 0
+        finally:
+            if server.poll() is None:
+                server.kill()
+                server.wait(30)
+            log.close()
