@@ -23,7 +23,7 @@ import websockets
 from conftest import MAX_FRAME_BYTES
 from serving_utils import TIMEOUT, bounded, client, observation, raw_call, wait_for
 
-from byovla_jax.serving import kitchenette, protocol
+from byovla_jax.serving import kitchenette, policies, protocol
 from byovla_jax.serving.server import PolicyServer
 from byovla_jax.serving.session import ServedPolicy
 
@@ -301,3 +301,17 @@ def test_wrong_api_key_is_refused_before_any_model_work(byovla_served):
         assert good.infer(observation())["actions"].shape == (4, 7)
         good._ws.close()
     assert calls == [1]
+
+
+def test_frame_over_the_hard_limit_closes_only_that_connection():
+    served = policies.build_served("analytic")
+    with PolicyServer(served, "127.0.0.1", 0, max_frame_bytes=20_000).start() as srv:
+        c = client(srv.port)
+        big = observation(**{"observation/image": np.zeros((100, 100, 3), np.uint8)})
+        assert "more than this server's limit" in raw_call(c, protocol.pack(big))  # 30 kB
+        huge = observation(**{"observation/image": np.zeros((200, 200, 3), np.uint8)})
+        with pytest.raises(websockets.ConnectionClosed) as err:
+            raw_call(c, protocol.pack(huge))  # 120 kB > 4 x 20 kB: not even read
+        assert err.value.rcvd.code == 1009  # "message too big"
+        wait_for(lambda: not srv.sessions, 30, "the session dropped")
+        assert client(srv.port).infer(observation())["actions"].shape == (4, 7)
