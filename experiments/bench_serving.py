@@ -41,6 +41,7 @@ _OUT = flags.DEFINE_string("out", "outputs/bench_serving/results.json", "JSON ou
 def _stats(xs) -> dict:
     xs = np.asarray(xs, np.float64)
     return {
+        "min": float(xs.min()),
         "median": float(np.median(xs)),
         "p90": float(np.percentile(xs, 90)),
         "mean": float(xs.mean()),

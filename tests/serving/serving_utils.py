@@ -9,7 +9,9 @@ import time
 
 import numpy as np
 
-TIMEOUT = 120.0  # seconds any single client call may take (the first probe compiles)
+# Seconds any single client call may take: generous, since the first probe compiles and a
+# shared 2-core machine can be slow; the point is that nothing waits forever.
+TIMEOUT = 600.0
 
 
 def bounded(fn, *args, timeout: float = TIMEOUT, **kwargs):

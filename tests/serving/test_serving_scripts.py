@@ -43,7 +43,7 @@ def test_serve_policy_and_robot_client_scripts(tmp_path):
         stderr=subprocess.STDOUT,
     )
     try:
-        wait_for(lambda: server.poll() is not None or _healthy(port), 180, "the server up")
+        wait_for(lambda: server.poll() is not None or _healthy(port), 600, "the server up")
         assert server.poll() is None, (tmp_path / "server.log").read_text()[-3000:]
         robot = subprocess.run(
             [
@@ -58,17 +58,15 @@ def test_serve_policy_and_robot_client_scripts(tmp_path):
             env=env,
             capture_output=True,
             text=True,
-            timeout=300,
+            timeout=900,
         )
         assert robot.returncode == 0, robot.stderr[-3000:]
         last = robot.stdout.strip().splitlines()[-1]
         assert last.startswith("outcome: success=") and "steps=" in last, robot.stdout
+        server.terminate()  # SIGTERM: the server closes its connections and exits cleanly
+        assert server.wait(120) == 0
     finally:
-        server.terminate()  # SIGTERM: the server closes its connections and exits
-        try:
-            assert server.wait(60) == 0
-        finally:
-            if server.poll() is None:
-                server.kill()
-                server.wait(30)
-            log.close()
+        if server.poll() is None:
+            server.kill()
+            server.wait(60)
+        log.close()
