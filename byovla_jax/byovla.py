@@ -30,9 +30,8 @@ one episode key for every frame.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -40,11 +39,18 @@ import numpy as np
 
 from byovla_jax.editors.base import OBJECT_EDITORS, ObjectEditor
 from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig, fill_colour
-from byovla_jax.localize.base import Localizer, check_regions
-from byovla_jax.policies.base import Policy, check_images, check_num_samples
+from byovla_jax.localize.base import Localizer
+from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig, run_probe
 from byovla_jax.registry import Registry
 from byovla_jax.types import ProbeReport, Region, RegionResult
+from byovla_jax.validate import (
+    check_images,
+    check_instruction,
+    check_num_samples,
+    check_regions,
+    unique_region_names,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,7 +99,6 @@ Selector = Callable[
 SELECTORS: Registry[list[RegionResult]] = Registry("selector")
 
 
-@SELECTORS.register("probe")
 def probe_selector(
     key, policy, image, regions, instruction, config: ByovlaConfig
 ) -> list[RegionResult]:
@@ -113,7 +118,6 @@ def probe_selector(
     return out
 
 
-@SELECTORS.register("all")
 def all_selector(
     key, policy, image, regions, instruction, config: ByovlaConfig
 ) -> list[RegionResult]:
@@ -123,17 +127,6 @@ def all_selector(
     return [
         RegionResult(r.name, r.kind, None, config.tau(r.kind), True, False, why) for r in regions
     ]
-
-
-def unique_names(regions: Sequence[Region]) -> list[Region]:
-    """Renames repeated names in order ("cup", "cup#2", ...), so each region keeps its decision."""
-    seen: collections.Counter[tuple[str, str]] = collections.Counter()
-    out = []
-    for r in regions:
-        seen[(r.name, r.kind)] += 1
-        n = seen[(r.name, r.kind)]
-        out.append(r if n == 1 else Region(f"{r.name}#{n}", r.kind, r.mask))
-    return out
 
 
 @dataclasses.dataclass
@@ -209,6 +202,7 @@ class Byovla(Policy):
     def edit(self, key: jax.Array, image, instruction: str) -> tuple[np.ndarray, ProbeReport]:
         """rho(o_t): the edited frame and the report of this frame (advances the frame index)."""
         image = np.asarray(check_images(image, name="image", batched=False))
+        check_instruction(instruction)
         edited, report = self._edit(key, image, instruction, allow_probe=True)
         self._step += 1
         return edited, report
@@ -235,6 +229,7 @@ class Byovla(Policy):
         in ``last_reports``.
         """
         images = np.asarray(check_images(images))
+        check_instruction(instruction)
         num_samples = check_num_samples(num_samples)
         k_edit, k_act = jax.random.split(key)
         edited, reports = [], []
@@ -266,7 +261,7 @@ class Byovla(Policy):
         k_select, k_background = jax.random.split(key)
         report = ProbeReport(step=self._step, probed=False)
         try:
-            regions = unique_names(
+            regions = unique_region_names(
                 check_regions(self.localizer.localize(image, instruction), image.shape)
             )
         except Exception as err:  # noqa: BLE001 - documented robot fallback

@@ -50,9 +50,9 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, UInt8
 
 from byovla_jax import perturb
-from byovla_jax.localize.base import check_regions
-from byovla_jax.policies.base import Policy, PureSampler, check_images
+from byovla_jax.policies.base import Policy, PureSampler, SampleFn
 from byovla_jax.types import Region
+from byovla_jax.validate import check_images, check_regions
 
 DEFAULT_WEIGHTS: tuple[float, ...] = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0)  # x, y, z translations
 DEFAULT_BUCKETS: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 24, 32)
@@ -282,8 +282,21 @@ def _perturb_jit(key, image, masks, is_object, config):
 
 
 @functools.partial(jax.jit, static_argnames=("fn", "config"))
-def _probe_jit(fn, params, key, image, masks, is_object, config):
-    """Deltas of all padded regions (R is not a static argument: no retrace within a bucket)."""
+def probe_deltas(
+    fn: SampleFn,
+    params,
+    key: jax.Array,
+    image: UInt8[Array, "H W 3"],
+    masks: Bool[Array, "Rp H W"],
+    is_object: Bool[Array, " Rp"],
+    config: ProbeConfig,
+) -> Float[Array, " Rp"]:
+    """The whole probe of one frame as one jitted call: f32[Rp] Deltas of the (padded) regions.
+
+    perturb_regions -> ``fn(params, k_policy, images)`` -> Eq. 1. ``run_probe`` calls it
+    for one frame; the sweep vmaps it over frames inside its own jit. R is not a static
+    argument: no retrace within a bucket.
+    """
     _TRACES["probe"] += 1
     k_perturb, k_policy = probe_keys(key)
     images = perturb_regions(k_perturb, image, masks, is_object, config)  # [N, H, W, 3]
@@ -362,7 +375,9 @@ def run_probe(
                 f"policy's pure sampler draws {sampler.num_samples} samples, "
                 f"the probe asked for {config.samples_per_row}"
             )
-        deltas = _probe_jit(sampler.fn, sampler.params, key, image, masks, is_object, config=config)
+        deltas = probe_deltas(
+            sampler.fn, sampler.params, key, image, masks, is_object, config=config
+        )
         return ProbeResult(np.asarray(deltas, np.float32)[:num], config.rows(padded), padded, True)
     k_perturb, k_policy = probe_keys(key)
     rows = config.rows(num)

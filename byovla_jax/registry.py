@@ -1,23 +1,71 @@
-"""Name -> factory registries for swappable parts (editors, localizers, policies, selectors).
+"""Name -> factory registries for swappable parts, and the one table of the built-in parts.
 
-A config names a part by string; an unknown name fails with the closest known names.
+A config names a part by string; an unknown name fails with the closest known names. Every
+built-in part is listed once, in ``BUILTINS`` below, as ``"module:attribute"``: the module
+is imported the first time the name is used, so no module registers itself as a side
+effect of being imported, and a part with heavy or optional dependencies (torch, the
+simulator, GradCAM's Octo plumbing) costs nothing until it is chosen. Code outside the
+package adds parts at run time with ``REGISTRY.register(name)``.
 """
 
 from __future__ import annotations
 
 import difflib
-from collections.abc import Callable, Iterator
+import importlib
+from collections.abc import Callable, Iterator, Mapping
 from typing import Generic, TypeVar
 
 T = TypeVar("T")
 
+# registry name -> {part name: "module:attribute"}. The one place parts are registered.
+BUILTINS: Mapping[str, Mapping[str, str]] = {
+    "selector": {
+        "probe": "byovla_jax.byovla:probe_selector",
+        "all": "byovla_jax.byovla:all_selector",
+        "gradcam": "byovla_jax.gradcam.selector:gradcam_selector",
+    },
+    "object editor": {
+        "opencv_telea": "byovla_jax.editors.inpaint:opencv_telea",
+        "opencv_ns": "byovla_jax.editors.inpaint:opencv_ns",
+        "lama": "byovla_jax.editors.lama_torch:lama",
+    },
+    "background editor": {
+        "neutral_search": "byovla_jax.editors.recolor:neutral_search",
+    },
+    "localizer": {
+        "fixed": "byovla_jax.localize.base:FixedLocalizer",
+        "grid": "byovla_jax.localize.grid:GridLocalizer",
+        "vlm_grounded": "byovla_jax.localize.grounded:VlmGroundedLocalizer",
+        "oracle": "byovla_jax.sim.oracle:OracleLocalizer",
+    },
+    "policy": {
+        "analytic": "byovla_jax.runs.components:analytic_policy",
+        "octo": "byovla_jax.runs.components:octo_policy",
+    },
+    "frame source": {
+        "rlds": "byovla_jax.runs.frames:iter_frames",
+        "kitchenette": "byovla_jax.runs.frames:kitchenette_frames",
+    },
+}
+
+
+def resolve(target: str):
+    """The object named by ``"package.module:attribute"`` (imports the module)."""
+    module, _, attr = target.partition(":")
+    return getattr(importlib.import_module(module), attr)
+
 
 class Registry(Generic[T]):
-    """A small string -> factory table with helpful errors."""
+    """A string -> factory table with helpful errors; built-ins resolve lazily by name.
+
+    Args:
+      what: the registry's name ("selector", "localizer", ...); its built-in parts are
+        ``BUILTINS[what]``.
+    """
 
     def __init__(self, what: str):
         self._what = what
-        self._table: dict[str, Callable[..., T]] = {}
+        self._table: dict[str, Callable[..., T] | str] = dict(BUILTINS.get(what, {}))
 
     def register(self, name: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
         def deco(factory: Callable[..., T]) -> Callable[..., T]:
@@ -30,13 +78,23 @@ class Registry(Generic[T]):
 
     def get(self, name: str) -> Callable[..., T]:
         try:
-            return self._table[name]
+            entry = self._table[name]
         except KeyError:
             close = difflib.get_close_matches(name, list(self._table), n=3, cutoff=0.3)
             hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
             raise KeyError(
                 f"unknown {self._what} {name!r}{hint} (known: {', '.join(sorted(self._table))})"
             ) from None
+        if isinstance(entry, str):
+            try:
+                entry = resolve(entry)
+            except ImportError as e:
+                raise ValueError(
+                    f"{self._what} {name!r} needs {entry.partition(':')[0]}, "
+                    f"which cannot be imported: {e}"
+                ) from e
+            self._table[name] = entry
+        return entry
 
     def create(self, name: str, *args, **kwargs) -> T:
         return self.get(name)(*args, **kwargs)

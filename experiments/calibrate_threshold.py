@@ -6,7 +6,7 @@ r"""Chooses the sensitivity threshold tau from sweep results: third quartile and
         --out outputs/sweeps/tau.json
 
 Without --labels (and without an ``innocuous`` field in the rows) only the quartile rule
-is reported. See ``byovla_jax/data/calibrate.py`` for the rules and their guarantees.
+is reported. See ``byovla_jax/runs/calibrate.py`` for the rules and their guarantees.
 """
 
 from __future__ import annotations
@@ -15,7 +15,7 @@ import json
 
 from absl import app, flags
 
-from byovla_jax.data.calibrate import run_calibration
+from byovla_jax.runs.calibrate import run_calibration
 
 _RESULTS = flags.DEFINE_string("results", None, "Sweep results (JSONL).", required=True)
 _OUT = flags.DEFINE_string("out", None, "Where to write the thresholds (JSON).")

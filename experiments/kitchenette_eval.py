@@ -7,7 +7,7 @@
 
 Writes results.json, results.md, success_rates.png and example_frames.png to
 ``--output_dir``. The same flags give the same table. The logic lives in
-``byovla_jax.sim.evaluate.run``.
+``byovla_jax.runs.kitchenette_eval.run``.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 from absl import app, flags  # noqa: E402
 from ml_collections import config_flags  # noqa: E402
 
-from byovla_jax.sim import evaluate  # noqa: E402
+from byovla_jax.runs import kitchenette_eval as evaluate  # noqa: E402
 
 _OUT = flags.DEFINE_string("output_dir", "outputs/kitchenette", "where results and figures go")
 _METHODS = flags.DEFINE_string("methods", None, "comma-separated methods (default: all available)")

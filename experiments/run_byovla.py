@@ -6,7 +6,7 @@ r"""BYOVLA on one image: writes the edited image, the per-region report and a he
         --config.localizer.name=grid --config.byovla.tau_object=0.004
 
 Outputs: <out>/edited.png, <out>/report.json (one entry per region: Delta, tau, sensitive,
-edited, why), <out>/heatmap.png. See byovla_jax/data/single_image.py.
+edited, why), <out>/heatmap.png. See byovla_jax/runs/single_image.py.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ import json
 from absl import app, flags
 from ml_collections import config_flags
 
-from byovla_jax.data.single_image import default_config, run_on_image
+from byovla_jax.runs.single_image import default_config, run_on_image
 
 _IMAGE = flags.DEFINE_string("image", None, "Input image file (PNG/JPEG).", required=True)
 _INSTRUCTION = flags.DEFINE_string("instruction", None, "Task instruction.", required=True)

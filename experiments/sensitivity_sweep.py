@@ -8,7 +8,7 @@ r"""Offline sensitivity sweep: Delta for every selected frame x region of an RLD
 
 Rerunning the same command resumes: finished rows are kept and not recomputed. Multi-host:
 add --config.distributed.enabled=true (plus coordinator_address, num_processes, process_id
-where the cluster does not provide them). See byovla_jax/data/sweep.py.
+where the cluster does not provide them). See byovla_jax/runs/sweep.py.
 """
 
 from __future__ import annotations
@@ -18,7 +18,7 @@ import json
 from absl import app
 from ml_collections import config_flags
 
-from byovla_jax.data.sweep import default_config, run_sweep
+from byovla_jax.runs.sweep import default_config, run_sweep
 
 _CONFIG = config_flags.DEFINE_config_dict("config", default_config(), "Sweep settings.")
 

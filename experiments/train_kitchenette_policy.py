@@ -1,11 +1,11 @@
 """Trains the kitchenette's small Octo by behaviour cloning on scripted expert demos.
 
     python experiments/train_kitchenette_policy.py \
-        --output_dir byovla_jax/sim/assets/kitchenette_octo
+        --output_dir byovla_jax/training/assets/kitchenette_octo
 
 reproduces the shipped checkpoint (about 15 minutes on 2 shared CPU cores: demos ~3 min,
 2400 steps ~12 min). Settings live in
-``byovla_jax.sim.policy.policy_config`` and can be overridden, e.g.
+``byovla_jax.training.kitchenette.policy_config`` and can be overridden, e.g.
 ``--config.num_steps=500``. The checkpoint directory is a regular Octo checkpoint (plus
 ``tokenizer/`` and ``training_log.json``) that ``load_octo`` reads.
 """
@@ -23,7 +23,7 @@ import jax  # noqa: E402
 from absl import app, flags  # noqa: E402
 from ml_collections import config_flags  # noqa: E402
 
-from byovla_jax.sim import policy  # noqa: E402
+from byovla_jax.training import kitchenette as policy  # noqa: E402
 
 _OUT = flags.DEFINE_string("output_dir", str(policy.SHIPPED_CHECKPOINT), "checkpoint directory")
 _OVERWRITE = flags.DEFINE_bool("overwrite", False, "replace an existing checkpoint directory")

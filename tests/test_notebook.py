@@ -11,8 +11,8 @@ import pytest
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-from byovla_jax.data.calibrate import run_calibration  # noqa: E402
-from byovla_jax.data.results import ResultsFile  # noqa: E402
+from byovla_jax.runs.calibrate import run_calibration  # noqa: E402
+from byovla_jax.runs.results import ResultsFile  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 NOTEBOOK = REPO / "notebooks" / "analysis.ipynb"

@@ -12,8 +12,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
-from byovla_jax.editors.base import OBJECT_EDITORS
-from byovla_jax.policies.base import check_images
+from byovla_jax.validate import check_images
 
 _METHODS = {"telea": cv2.INPAINT_TELEA, "ns": cv2.INPAINT_NS}
 
@@ -65,11 +64,9 @@ class OpenCVInpainter:
         return cv2.inpaint(np.ascontiguousarray(image), grown, self.radius, _METHODS[self.method])
 
 
-@OBJECT_EDITORS.register("opencv_telea")
 def opencv_telea(radius: float = 3.0, dilation: int = 10) -> OpenCVInpainter:
     return OpenCVInpainter("telea", radius, dilation)
 
 
-@OBJECT_EDITORS.register("opencv_ns")
 def opencv_ns(radius: float = 3.0, dilation: int = 10) -> OpenCVInpainter:
     return OpenCVInpainter("ns", radius, dilation)

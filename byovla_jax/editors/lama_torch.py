@@ -31,9 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from byovla_jax.editors.base import OBJECT_EDITORS
 from byovla_jax.editors.inpaint import check_mask, dilate
-from byovla_jax.policies.base import check_images
+from byovla_jax.validate import check_images
 
 LAMA_PATH_ENV = "BYOVLA_LAMA_PATH"
 PAD_MULTIPLE = 8
@@ -109,7 +108,6 @@ class LamaEditor:
         return np.where(grown[..., None], filled, image)
 
 
-@OBJECT_EDITORS.register("lama")
 def lama(
     path: str | os.PathLike | None = None, device: Any = None, dilation: int = 10
 ) -> LamaEditor:

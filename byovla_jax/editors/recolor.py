@@ -25,9 +25,10 @@ import numpy as np
 
 from byovla_jax import perturb
 from byovla_jax.editors.inpaint import check_mask
-from byovla_jax.policies.base import Policy, check_images
+from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig, check_actions, paired_deltas, trim_horizon
 from byovla_jax.registry import Registry
+from byovla_jax.validate import check_images
 
 
 @dataclasses.dataclass(frozen=True)
@@ -222,6 +223,5 @@ class NeutralRecolor:
         }
 
 
-@BACKGROUND_EDITORS.register("neutral_search")
 def neutral_search(**kwargs) -> NeutralRecolor:
     return NeutralRecolor(RecolorConfig(**kwargs))

@@ -1,14 +1,10 @@
-"""Step 1 of Algorithm 1: find the task-irrelevant regions of a frame."""
+"""Step 1 of Algorithm 1: find the task-irrelevant regions of a frame.
+
+Localizers are chosen by name from ``LOCALIZERS`` ("fixed", "grid", "vlm_grounded"; the
+simulator's "oracle" lives in ``byovla_jax.sim.oracle``), resolved lazily
+(``registry.BUILTINS``).
+"""
 
 from byovla_jax.localize.base import LOCALIZERS, FixedLocalizer, Localizer, check_regions
-
-
-@LOCALIZERS.register("vlm_grounded")
-def _vlm_grounded(*args, **kwargs) -> Localizer:
-    """VLM names + Grounding DINO/SAM2 masks (``grounded.VlmGroundedLocalizer``), lazily."""
-    from byovla_jax.localize.grounded import VlmGroundedLocalizer
-
-    return VlmGroundedLocalizer(*args, **kwargs)
-
 
 __all__ = ["LOCALIZERS", "FixedLocalizer", "Localizer", "check_regions"]

@@ -12,9 +12,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
-from byovla_jax.policies.base import check_images
 from byovla_jax.registry import Registry
 from byovla_jax.types import Region
+from byovla_jax.validate import check_images, check_regions
 
 
 @runtime_checkable
@@ -26,24 +26,9 @@ class Localizer(Protocol):
 
 LOCALIZERS: Registry[Localizer] = Registry("localizer")
 
-
-def check_regions(regions: Sequence[Region], image_shape: tuple[int, ...]) -> list[Region]:
-    """Checks every region's mask matches the image's [H, W]; raises ValueError naming it."""
-    h, w = image_shape[:2]
-    out = []
-    for r in regions:
-        if not isinstance(r, Region):
-            raise ValueError(f"expected Region, got {type(r).__name__}")
-        if r.mask.shape != (h, w):
-            raise ValueError(
-                f"region {r.name!r}: mask shape {r.mask.shape} "
-                f"does not match image [H, W] = {(h, w)}"
-            )
-        out.append(r)
-    return out
+__all__ = ["LOCALIZERS", "FixedLocalizer", "Localizer", "check_regions"]  # check: ``validate``
 
 
-@LOCALIZERS.register("fixed")
 class FixedLocalizer:
     """Returns the same regions for every frame (tests, scripted use, fixed cameras)."""
 

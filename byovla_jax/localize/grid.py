@@ -9,9 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from byovla_jax.localize.base import LOCALIZERS
-from byovla_jax.policies.base import check_images
 from byovla_jax.types import REGION_KINDS, Region
+from byovla_jax.validate import check_images
 
 
 def grid_masks(height: int, width: int, rows: int, cols: int) -> np.ndarray:
@@ -29,7 +28,6 @@ def grid_masks(height: int, width: int, rows: int, cols: int) -> np.ndarray:
     return masks
 
 
-@LOCALIZERS.register("grid")
 class GridLocalizer:
     """Returns the same ``rows x cols`` grid cells for every frame.
 

@@ -34,10 +34,9 @@ from typing import Any
 
 import numpy as np
 
-from byovla_jax.localize.base import check_regions
 from byovla_jax.localize.vlm import Proposal, VlmClient, VlmError, clean_name
-from byovla_jax.policies.base import check_images
 from byovla_jax.types import Image, Region, RegionKind
+from byovla_jax.validate import check_images, check_regions
 
 log = logging.getLogger(__name__)
 

@@ -45,8 +45,8 @@ from typing import Any
 import cv2
 import numpy as np
 
-from byovla_jax.policies.base import check_images
 from byovla_jax.types import Image
+from byovla_jax.validate import check_images
 
 log = logging.getLogger(__name__)
 

@@ -27,7 +27,12 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
-import numpy as np
+
+from byovla_jax.validate import check_images, check_num_samples
+
+__all__ = [  # the checks are re-exported from ``validate`` for older imports
+    "JaxPolicy", "Policy", "PureSampler", "SampleFn", "check_images", "check_num_samples",
+]
 
 PyTree = Any
 SampleFn = Callable[[PyTree, jax.Array, jax.Array], jax.Array]
@@ -44,40 +49,6 @@ class PureSampler:
     fn: SampleFn
     params: PyTree
     num_samples: int
-
-
-def check_images(images: Any, *, name: str = "images", batched: bool = True) -> Any:
-    """Validate a uint8 [B, H, W, 3] (or [H, W, 3] when ``batched=False``) image array.
-
-    Accepts numpy or JAX arrays and returns the input unchanged, or raises ValueError
-    naming what is wrong (dtype, rank, channel count, empty size).
-    """
-    shape = getattr(images, "shape", None)
-    dtype = getattr(images, "dtype", None)
-    if shape is None or dtype is None:
-        raise ValueError(f"{name} must be an array, got {type(images).__name__}")
-    want = "[B, H, W, 3]" if batched else "[H, W, 3]"
-    rank = 4 if batched else 3
-    if len(shape) != rank:
-        raise ValueError(f"{name} must have shape {want}, got shape {tuple(shape)}")
-    if shape[-1] != 3:
-        raise ValueError(
-            f"{name} must have 3 (RGB) channels in the last axis, "
-            f"got {shape[-1]} (shape {tuple(shape)})"
-        )
-    if np.dtype(dtype) != np.uint8:
-        raise ValueError(f"{name} must be uint8 RGB in [0, 255], got dtype {np.dtype(dtype)}")
-    if any(int(s) == 0 for s in shape):
-        raise ValueError(f"{name} has an empty axis: shape {tuple(shape)}")
-    return images
-
-
-def check_num_samples(num_samples: Any) -> int:
-    if isinstance(num_samples, bool) or not isinstance(num_samples, (int, np.integer)):
-        raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
-    if num_samples < 1:
-        raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
-    return int(num_samples)
 
 
 class Policy(abc.ABC):

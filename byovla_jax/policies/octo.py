@@ -39,10 +39,11 @@ import jax.numpy as jnp
 import numpy as np
 
 from byovla_jax.models.octo import OctoModel, load_octo, shared_noise, unnormalize
-from byovla_jax.models.octo.model import NORMALIZATION_TYPES, action_statistics
+from byovla_jax.models.octo.normalization import NORMALIZATION_TYPES, action_statistics
 from byovla_jax.models.octo.octo_module import OctoModule, encode_language, language_tokenizer
 from byovla_jax.models.octo.text import make_text_processor
-from byovla_jax.policies.base import JaxPolicy, PureSampler, check_images, check_num_samples
+from byovla_jax.policies.base import JaxPolicy, PureSampler
+from byovla_jax.validate import check_images, check_num_samples
 
 # The paper's warm filter: per-channel tone curves through these points (green unchanged).
 WARM_CURVE_X = (0, 64, 128, 255)

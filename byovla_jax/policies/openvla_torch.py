@@ -55,7 +55,8 @@ except ImportError as e:  # pragma: no cover - exercised only without torch
         "byovla_jax.policies.openvla_torch needs torch (pip install 'byovla-jax[torch]')"
     ) from e
 
-from byovla_jax.policies.base import Policy, check_images, check_num_samples
+from byovla_jax.policies.base import Policy
+from byovla_jax.validate import check_images, check_num_samples
 
 log = logging.getLogger(__name__)
 

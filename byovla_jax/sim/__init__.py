@@ -7,5 +7,5 @@
     policy.py     the shipped small Octo policy (demonstrations, training, loading)
     evaluate.py   closed-loop success rates of every method x condition
 
-The oracle localizer over this simulator lives in ``byovla_jax.localize.oracle``.
+The oracle localizer over this simulator lives in ``byovla_jax.sim.oracle``.
 """

@@ -12,8 +12,8 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from byovla_jax.policies.base import check_images
 from byovla_jax.types import Region
+from byovla_jax.validate import check_images
 
 
 def plot_gradcam(

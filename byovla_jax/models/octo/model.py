@@ -31,206 +31,43 @@ and ``save_octo``/``model.save`` write a directory that ``load_octo`` reads.
 from __future__ import annotations
 
 import copy
-import dataclasses
 import functools
-import json
-import logging
 import pathlib
-import shutil
 from typing import Any
 
-import flax.serialization
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from byovla_jax.models.octo import checkpoint as ckpt
-from byovla_jax.models.octo.configs import (
-    RELEASED_IMAGE_SIZES,
-    T5_BASE,
-    OctoConfig,
-    get_config,
+from byovla_jax.models.octo import attention
+from byovla_jax.models.octo.configs import OctoConfig, get_config
+from byovla_jax.models.octo.inputs import check_inputs, init_args, make_example_batch
+from byovla_jax.models.octo.noise import octo_noise, shared_noise
+from byovla_jax.models.octo.normalization import (
+    NORMALIZATION_TYPES,
+    action_statistics,
+    unnormalize,
 )
 from byovla_jax.models.octo.octo_module import OctoModule
-from byovla_jax.models.octo.text import TextProcessor, make_text_processor
+from byovla_jax.models.octo.text import TextProcessor
 from byovla_jax.models.octo.tokenizers import TokenGroup
 
-NORMALIZATION_TYPES = ("normal", "bounds")
-
-
-# --------------------------------------------------------------------------------------
-# Noise
-
-
-def octo_noise(rng: jax.Array, shape: tuple[int, ...], steps: int) -> tuple[jax.Array, jax.Array]:
-    """Octo's draws from one key: ``rng, k = split(rng)`` before the initial draw and before
-    each of the ``steps`` updates. Returns (noise_init ``shape``, noise_steps [steps, *shape])."""
-    rng, key = jax.random.split(rng)
-    init = jax.random.normal(key, shape)
-
-    def body(r, _):
-        r, k = jax.random.split(r)
-        return r, jax.random.normal(k, shape)
-
-    _, zs = jax.lax.scan(body, rng, None, length=steps)
-    return init, zs
-
-
-def shared_noise(
-    key: jax.Array, num_samples: int, batch: int, window: int, flat: int, steps: int
-) -> tuple[jax.Array, jax.Array]:
-    """Common random numbers: sample k's noise (from ``fold_in(key, k)``) is the same for every
-    batch row and does not depend on ``num_samples`` or ``batch``.
-
-    Returns (noise_init [K, B, W, flat], noise_steps [steps, K, B, W, flat]).
-    """
-
-    def one(k):
-        z = jax.random.normal(jax.random.fold_in(key, k), (steps + 1, window, flat))
-        return z
-
-    z = jax.vmap(one)(jnp.arange(num_samples))  # [K, steps+1, W, flat]
-    z = jnp.broadcast_to(z[:, :, None], (num_samples, steps + 1, batch, window, flat))
-    return z[:, 0], jnp.moveaxis(z[:, 1:], 1, 0)
-
-
-# --------------------------------------------------------------------------------------
-# Statistics
-
-
-def action_statistics(dataset_statistics: dict, dataset: str) -> dict:
-    """``dataset_statistics[dataset]["action"]``; unknown name -> error listing the known ones."""
-    if dataset not in dataset_statistics:
-        raise ValueError(
-            f"unknown dataset {dataset!r} for un-normalisation; this checkpoint has "
-            f"statistics for {sorted(dataset_statistics)}"
-        )
-    stats = dataset_statistics[dataset]
-    if "action" not in stats:
-        raise ValueError(
-            f"dataset_statistics[{dataset!r}] has no 'action' entry (keys: {sorted(stats)})"
-        )
-    return stats["action"]
-
-
-def unnormalize(actions: jax.Array, stats: dict, normalization_type: str = "normal") -> jax.Array:
-    """Octo's un-normalisation on the masked dims; cut to ``len(mask)`` (spec §4.4)."""
-    need = ("mean", "std") if normalization_type == "normal" else ("p01", "p99")
-    if normalization_type not in NORMALIZATION_TYPES:
-        raise ValueError(
-            f"normalization_type must be one of {NORMALIZATION_TYPES}, got {normalization_type!r}"
-        )
-    missing = [k for k in need if k not in stats]
-    if missing:
-        raise ValueError(f"action statistics lack {missing} (have {sorted(stats)})")
-    ref = stats[need[0]]
-    mask = stats["mask"] if "mask" in stats else jnp.ones(jnp.shape(ref), bool)
-    mask = jnp.asarray(mask).astype(bool)
-    actions = actions[..., : mask.shape[0]]
-    if normalization_type == "normal":
-        out = actions * jnp.asarray(stats["std"], jnp.float32) + jnp.asarray(
-            stats["mean"], jnp.float32
-        )
-    else:
-        lo, hi = jnp.asarray(stats["p01"], jnp.float32), jnp.asarray(stats["p99"], jnp.float32)
-        out = (actions + 1) * (hi - lo) / 2 + lo
-    return jnp.where(mask, out, actions)
-
-
-# --------------------------------------------------------------------------------------
-# Input checks
-
-
-def check_inputs(
-    observations: dict, tasks: dict, timestep_pad_mask, example_batch: dict, max_horizon: int
-) -> None:
-    """Raises ValueError for inputs that do not fit the model (shapes from the example batch)."""
-    if not isinstance(observations, dict) or not isinstance(tasks, dict):
-        raise ValueError("observations and tasks must be dicts with Octo's keys")
-    ex_obs, ex_task = example_batch["observation"], example_batch["task"]
-    tpm = np.shape(timestep_pad_mask)
-    if len(tpm) != 2:
-        raise ValueError(f"timestep_pad_mask must be [B, W], got shape {tpm}")
-    if tpm[1] > max_horizon:
-        raise ValueError(f"window {tpm[1]} exceeds max_horizon {max_horizon}")
-    if not any(k.startswith("image_") for k in observations):
-        raise ValueError(f"observations hold no image (keys: {sorted(observations)})")
-    for k, v in observations.items():
-        if not k.startswith("image_"):
-            continue
-        if k not in ex_obs:
-            raise ValueError(
-                f"observation key {k!r} is unknown to this model (has {sorted(ex_obs)})"
-            )
-        want = tuple(ex_obs[k].shape[2:])
-        if tuple(np.shape(v)[:2]) != tpm or tuple(np.shape(v)[2:]) != want:
-            raise ValueError(
-                f"observations[{k!r}] must have shape [B, W, *{want}] with [B, W] = {tpm}, "
-                f"got {tuple(np.shape(v))}"
-            )
-        if np.dtype(v.dtype) != np.uint8:
-            raise ValueError(
-                f"observations[{k!r}] must be uint8 RGB, got dtype {np.dtype(v.dtype)}"
-            )
-    for k, v in tasks.items():
-        if k in ("pad_mask_dict", "language_instruction") or k not in ex_task:
-            continue
-        want = tuple(ex_task[k].shape[1:])
-        if tuple(np.shape(v)[1:]) != want:
-            raise ValueError(f"tasks[{k!r}] must have shape [B, *{want}], got {tuple(np.shape(v))}")
-    lang = tasks.get("language_instruction")
-    if isinstance(lang, dict):
-        ex = ex_task.get("language_instruction", {})
-        for kk in ("input_ids", "attention_mask"):
-            if kk not in lang:
-                raise ValueError(f"tasks['language_instruction'] lacks {kk!r}")
-            if "input_ids" in ex and np.shape(lang[kk])[1:] != tuple(ex["input_ids"].shape[1:]):
-                raise ValueError(
-                    f"tasks['language_instruction'][{kk!r}] must be [B, "
-                    f"{ex['input_ids'].shape[1]}], got {np.shape(lang[kk])}"
-                )
+# Re-exported: the model's helpers, importable from here as before the split.
+__all__ = [
+    "NORMALIZATION_TYPES",
+    "OctoModel",
+    "abstract_params",
+    "action_statistics",
+    "check_inputs",
+    "make_example_batch",
+    "octo_noise",
+    "shared_noise",
+    "unnormalize",
+]
 
 
 # --------------------------------------------------------------------------------------
 # Model
-
-
-def _init_args(example_batch):
-    obs = example_batch["observation"]
-    return obs, example_batch["task"], obs["timestep_pad_mask"]
-
-
-def make_example_batch(
-    config: OctoConfig,
-    image_sizes: dict[str, int] | None = None,
-    window: int = 2,
-    text_length: int = 16,
-) -> dict:
-    """A zero example batch (batch size 1) for a config: image keys from its tokenizers."""
-    sizes = dict(RELEASED_IMAGE_SIZES)
-    sizes.update(image_sizes or {})
-    obs, task = {"pad_mask_dict": {}}, {"pad_mask_dict": {}}
-    for t in config.observation_tokenizers:
-        for k in t.obs_stack_keys:
-            s = sizes.get(k, 256)
-            obs[k] = np.zeros((1, window, s, s, 3), np.uint8)
-            obs["pad_mask_dict"][k] = np.ones((1, window), bool)
-            task[k] = np.zeros((1, s, s, 3), np.uint8)
-            task["pad_mask_dict"][k] = np.ones((1,), bool)
-    obs["timestep_pad_mask"] = np.ones((1, window), bool)
-    if config.task_tokenizers:
-        task["language_instruction"] = {
-            "input_ids": np.zeros((1, text_length), np.int32),
-            "attention_mask": np.ones((1, text_length), np.int32),
-        }
-        task["pad_mask_dict"]["language_instruction"] = np.ones((1,), bool)
-    a = config.head
-    return {
-        "observation": obs,
-        "task": task,
-        "action": np.zeros((1, window, a.action_horizon, a.action_dim), np.float32),
-        "action_pad_mask": np.ones((1, window, a.action_horizon, a.action_dim), bool),
-    }
 
 
 def abstract_params(name: str | OctoConfig, example_batch: dict | None = None) -> dict:
@@ -240,7 +77,7 @@ def abstract_params(name: str | OctoConfig, example_batch: dict | None = None) -
     eb = example_batch or make_example_batch(config)
     module = OctoModule(config)
     return jax.eval_shape(
-        functools.partial(module.init, train=False), jax.random.PRNGKey(0), *_init_args(eb)
+        functools.partial(module.init, train=False), jax.random.PRNGKey(0), *init_args(eb)
     )["params"]
 
 
@@ -263,10 +100,6 @@ def _sample_head(
         embodiment_action_dim,
         method=OctoModule.sample_from_readout,
     )
-
-
-def _np_tree(tree):
-    return jax.tree.map(np.asarray, tree)
 
 
 class OctoModel:
@@ -330,10 +163,9 @@ class OctoModel:
         # RngBitGenerator) than from threefry; the RBG key is derived from `key`.
         bits = jax.random.bits(key, (4,), jnp.uint32)
         init_key = jax.random.wrap_key_data(bits, impl="unsafe_rbg")
-        variables = jax.jit(functools.partial(module.init, train=False))(init_key, *_init_args(eb))
-        return cls(
-            module, _np_tree(variables["params"]), full, eb, dataset_statistics, text_processor
-        )
+        variables = jax.jit(functools.partial(module.init, train=False))(init_key, *init_args(eb))
+        params = jax.tree.map(np.asarray, variables["params"])
+        return cls(module, params, full, eb, dataset_statistics, text_processor)
 
     # ---- tasks ---------------------------------------------------------------------
     def create_tasks(
@@ -526,7 +358,7 @@ class OctoModel:
                 raise ValueError(f"unknown layer {lname!r}; layers are {known}")
         variables = {"params": self.params if params is None else params}
         if perturbations is not None:  # flax needs every layer's entry once the collection exists
-            variables["perturbations"] = _merge(
+            variables["perturbations"] = attention.merge(
                 self._zero_perturbations(observations, tasks, pad), perturbations
             )
         return self._attention(variables, observations, tasks, pad, tuple(layers or known))
@@ -541,16 +373,11 @@ class OctoModel:
             method=OctoModule.run_transformer,
             mutable=["intermediates"],
         )
-        blocks = state["intermediates"]["octo_transformer"]["BlockTransformer_0"]["Transformer_0"]
-        return {
-            k: blocks[k]["MultiHeadDotProductAttention_0"]["attention_weights"][0] for k in layers
-        }, out
+        weights = {k: attention.layer_weights(state["intermediates"], k) for k in layers}
+        return weights, out
 
     def _zero_perturbations(self, observations, tasks, pad) -> dict:
-        shapes = jax.eval_shape(
-            lambda: self.module.init(jax.random.PRNGKey(0), observations, tasks, pad)
-        )["perturbations"]
-        return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+        return attention.zero_perturbations(self.module, observations, tasks, pad)
 
     def attention_perturbations(
         self,
@@ -571,10 +398,10 @@ class OctoModel:
         if isinstance(layers, str):
             layers = (layers,)
         zeros = self._zero_perturbations(observations, tasks, pad)
-        blocks = zeros["octo_transformer"]["BlockTransformer_0"]["Transformer_0"]
+        blocks = attention.get(zeros, attention.BLOCKS)
         if layers is not None:
             blocks = {k: v for k, v in blocks.items() if k in layers}
-        return {"octo_transformer": {"BlockTransformer_0": {"Transformer_0": blocks}}}
+        return attention.put({}, attention.BLOCKS, blocks)
 
     def token_layout(
         self, observations: dict, tasks: dict, timestep_pad_mask=None
@@ -613,97 +440,6 @@ class OctoModel:
     def save(
         self, directory, step: int = 0, tokenizer: Any = None, params: dict | None = None
     ) -> pathlib.Path:
+        from byovla_jax.models.octo.load import save_octo  # load.py builds OctoModel
+
         return save_octo(self, directory, step=step, tokenizer=tokenizer, params=params)
-
-
-def _merge(base: dict, update: dict) -> dict:
-    out = dict(base)
-    for k, v in update.items():
-        out[k] = _merge(base[k], v) if isinstance(v, dict) and k in base else v
-    return out
-
-
-def _jsonable(x):
-    if isinstance(x, dict):
-        return {k: _jsonable(v) for k, v in x.items()}
-    if isinstance(x, (np.ndarray, jax.Array, np.generic)):
-        return np.asarray(x).tolist()
-    return x
-
-
-def save_octo(
-    model: OctoModel, directory, step: int = 0, tokenizer: Any = None, params: dict | None = None
-) -> pathlib.Path:
-    """Writes a checkpoint directory that ``load_octo`` (and the original layout) reads.
-
-    Writes config.json, dataset_statistics.json, example_batch.msgpack, ``<step>/default``
-    (orbax), the T5 config as ``t5_config/config.json`` when the encoder is not t5-base, and
-    ``tokenizer/`` when ``tokenizer`` has ``save_pretrained`` (an HF tokenizer).
-    """
-    d = pathlib.Path(directory)
-    step_dir = d / str(step) / "default"
-    if step_dir.exists():
-        raise FileExistsError(f"{step_dir} already exists")
-    d.mkdir(parents=True, exist_ok=True)
-    config = copy.deepcopy(model.config)
-    oc = model.octo_config
-    tasks = []
-    for t in oc.task_tokenizers:
-        if t.t5 != T5_BASE:
-            sub = f"t5_config_{t.name}" if len(oc.task_tokenizers) > 1 else "t5_config"
-            (d / sub).mkdir(exist_ok=True)
-            (d / sub / "config.json").write_text(json.dumps(t.t5.to_hf_dict(), indent=2))
-            t = dataclasses.replace(t, encoder=sub)
-        else:
-            t = dataclasses.replace(t, encoder="t5-base")
-        tasks.append(t)
-    config["model"] = dataclasses.replace(oc, task_tokenizers=tuple(tasks)).to_model_dict()
-    (d / "config.json").write_text(json.dumps(config))
-    (d / "dataset_statistics.json").write_text(json.dumps(_jsonable(model.dataset_statistics)))
-    (d / "example_batch.msgpack").write_bytes(
-        flax.serialization.msgpack_serialize(_np_tree(model.example_batch))
-    )
-    if tokenizer is not None:
-        if not hasattr(tokenizer, "save_pretrained"):
-            raise ValueError("tokenizer must have save_pretrained (an HF tokenizer) to be saved")
-        tdir = d / "tokenizer"
-        if tdir.exists():
-            shutil.rmtree(tdir)
-        tokenizer.save_pretrained(str(tdir))
-    ckpt.write_params(step_dir, model.params if params is None else params)
-    return d
-
-
-def load_octo(path, step: int | None = None, *, tokenizer: Any = None) -> OctoModel:
-    """Loads an Octo checkpoint directory (or ``hf://owner/name``).
-
-    Restores the params against ``jax.eval_shape`` of init on the stored example batch and
-    raises listing missing/extra/mis-shaped keys. The text processor is built when one is
-    available (see ``text.make_text_processor``); otherwise ``model.text_processor`` is None.
-    """
-    if step is not None and str(path).startswith("hf://"):
-        raise ValueError("a step cannot be given with an hf:// path")
-    d = ckpt.resolve_path(path)
-    config = ckpt.read_config(d / "config.json")
-    example_batch = ckpt.read_example_batch(d / "example_batch.msgpack")
-    stats = ckpt.read_statistics(d / "dataset_statistics.json")
-    oc = OctoConfig.from_model_dict(config["model"], base_dir=d)
-    module = OctoModule(oc)
-    abstract = jax.eval_shape(
-        functools.partial(module.init, train=False),
-        jax.random.PRNGKey(0),
-        *_init_args(example_batch),
-    )["params"]
-    default_dir = ckpt.find_step(d, step)
-    params = ckpt.check_params(ckpt.read_params(default_dir), abstract, where=str(default_dir))
-    lang = example_batch["task"].get("language_instruction")
-    length = lang["input_ids"].shape[-1] if isinstance(lang, dict) else 16
-    try:
-        tp = make_text_processor(tokenizer, checkpoint_dir=d, config=config, length=length)
-    except FileNotFoundError as e:
-        if tokenizer is not None:
-            raise
-        if (config.get("text_processor") or {}) or (d / "tokenizer").exists():
-            logging.warning("Octo checkpoint %s: no text processor (%s)", d, e)
-        tp = None
-    return OctoModel(module, params, config, example_batch, stats, tp, directory=d)

@@ -62,7 +62,6 @@ def select_steps(spec: str, num_steps: int) -> list[int]:
     return [s for s in steps if 0 <= s < num_steps]
 
 
-@FRAME_SOURCES.register("rlds")
 def iter_frames(
     config: ml_collections.ConfigDict, *, shard_index: int = 0, num_shards: int = 1
 ) -> tuple[str, int | None, Iterator[Frame]]:
@@ -96,7 +95,6 @@ def iter_frames(
     return name, total, frames()
 
 
-@FRAME_SOURCES.register("kitchenette")
 def kitchenette_frames(
     config: ml_collections.ConfigDict, *, shard_index: int = 0, num_shards: int = 1
 ) -> tuple[str, int | None, Iterator[Frame]]:
@@ -105,9 +103,9 @@ def kitchenette_frames(
     Episode e uses task ``e % len(TASKS)`` and key ``fold_in(key(kitchenette.seed), e)``
     (split into scene and reset keys), so the frames are the same on every run.
     """
-    from byovla_jax.localize.oracle import oracle_regions
     from byovla_jax.sim import catalogue as cat
     from byovla_jax.sim import env, render
+    from byovla_jax.sim.oracle import oracle_regions
 
     k = config.kitchenette
     n = int(k.num_episodes)

@@ -24,11 +24,10 @@ import cv2
 import jax
 import numpy as np
 
-from byovla_jax.localize.base import LOCALIZERS, check_regions
-from byovla_jax.policies.base import check_images
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.sim import env, render
 from byovla_jax.types import Region
+from byovla_jax.validate import check_images, check_regions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,7 +111,6 @@ def oracle_regions(
     return regions
 
 
-@LOCALIZERS.register("oracle")
 class OracleLocalizer:
     """Localizer protocol over the simulator's truth; ``observe(state)`` each frame."""
 

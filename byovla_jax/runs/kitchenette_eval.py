@@ -38,12 +38,12 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
-from byovla_jax.localize.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.sim import env, render
-from byovla_jax.sim import policy as sim_policy
+from byovla_jax.sim.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.stats import wilson_interval
+from byovla_jax.training import kitchenette as sim_policy
 
 CONDITIONS = ("nominal", "objects", "background")
 BASE_METHODS = ("vla", "byovla", "byovla_nosens", "byovla_full")

@@ -20,16 +20,20 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 REQUIRED_FIELDS = ("dataset", "episode", "step", "region", "kind", "delta", "policy", "config_hash")
-RowKey = tuple[str, int, int, str, str]
+RowKey = tuple[str, int, int, str, str, str]
 
 
 def row_key(row: dict[str, Any]) -> RowKey:
-    """(dataset, episode, step, region, config_hash): one row per key in a results file."""
+    """(dataset, episode, step, region, kind, config_hash): one row per key in a results file.
+
+    Region names are unique per (name, kind) (``validate.unique_region_names``).
+    """
     return (
         str(row["dataset"]),
         int(row["episode"]),
         int(row["step"]),
         str(row["region"]),
+        str(row["kind"]),
         str(row["config_hash"]),
     )
 

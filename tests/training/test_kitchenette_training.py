@@ -6,7 +6,7 @@ import pytest
 
 from byovla_jax.models.octo import load_octo
 from byovla_jax.sim import catalogue as cat
-from byovla_jax.sim import policy
+from byovla_jax.training import kitchenette as policy
 
 
 def tiny_config():

@@ -12,7 +12,7 @@ import pytest
 
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.sim import env, evaluate, render
-from byovla_jax.sim import policy as sim_policy
+from byovla_jax.training import kitchenette as sim_policy
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from byovla_jax.data.single_image import default_config, read_rgb, run_on_image
+from byovla_jax.runs.single_image import default_config, read_rgb, run_on_image
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 from byovla_jax import probe
-from byovla_jax.data.frames import FRAME_SOURCES, Frame, iter_frames, select_steps
-from byovla_jax.data.results import read_rows, row_key
-from byovla_jax.data.sweep import default_config, frame_key, probe_config, run_sweep
+from byovla_jax.runs.frames import FRAME_SOURCES, Frame, iter_frames, select_steps
+from byovla_jax.runs.results import read_rows, row_key
+from byovla_jax.runs.sweep import default_config, frame_key, probe_config, run_sweep
 from byovla_jax.localize.grid import GridLocalizer, grid_masks
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import PureSampler
@@ -221,7 +221,7 @@ _SHARDED_SCRIPT = """
 import json, sys
 import jax
 from test_sweep import InstructionGainPolicy, _config
-from byovla_jax.data.sweep import run_sweep
+from byovla_jax.runs.sweep import run_sweep
 policy = InstructionGainPolicy("top_left", statistic="std", noise_std=0.01)
 bridge, out = sys.argv[1], sys.argv[2]
 summaries = [
@@ -262,7 +262,7 @@ def test_sharded_and_unsharded_sweeps_give_the_same_rows(bridge_dir, tmp_path):
 
 
 def test_components_by_name():
-    from byovla_jax.data.components import build_localizer, build_policy
+    from byovla_jax.runs.components import build_localizer, build_policy
 
     assert isinstance(build_localizer("grid", {"rows": 2, "cols": 5}), GridLocalizer)
     assert isinstance(
@@ -277,7 +277,7 @@ def test_components_by_name():
 
 
 def test_kitchenette_source_gives_oracle_regions():
-    from byovla_jax.data.frames import kitchenette_frames
+    from byovla_jax.runs.frames import kitchenette_frames
 
     config = default_config()
     config.kitchenette.num_episodes = 3
@@ -302,7 +302,7 @@ def test_kitchenette_source_gives_oracle_regions():
 
 
 def test_split_params_shares_common_leaves_and_stacks_the_rest():
-    from byovla_jax.data.sweep import _split_params
+    from byovla_jax.runs.sweep import _split_params
 
     weights = np.ones((3, 5), np.float32)
     params = [

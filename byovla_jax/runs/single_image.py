@@ -19,13 +19,14 @@ import jax
 import ml_collections
 import numpy as np
 
-from byovla_jax.byovla import Byovla, ByovlaConfig, unique_names
-from byovla_jax.data.analysis import plot_region_heatmap, region_heatmap, save_figure
-from byovla_jax.data.components import build_localizer, build_policy
+from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig
+from byovla_jax.runs.analysis import plot_region_heatmap, region_heatmap, save_figure
+from byovla_jax.runs.components import build_localizer, build_policy
 from byovla_jax.types import Region
+from byovla_jax.validate import unique_region_names
 
 
 def default_config() -> ml_collections.ConfigDict:
@@ -117,7 +118,7 @@ def run_on_image(
     )
     edited, report = byovla.edit(jax.random.key(int(config.seed)), image, instruction)
 
-    masks = {(r.name, r.kind): r for r in unique_names(recorder.last)}
+    masks = {(r.name, r.kind): r for r in unique_region_names(recorder.last)}
     shown = [
         (masks[(r.name, r.kind)], r.delta) for r in report.regions if (r.name, r.kind) in masks
     ]

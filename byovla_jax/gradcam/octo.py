@@ -1,26 +1,9 @@
-"""GradCAM on Octo's task-image attention: the paper's baseline to the sensitivity probe.
+"""GradCAM of an ``OctoPolicy``: the attention slice, the target and one jitted grad.
 
-Data flow (paper appendix "GradCAM Calculation"):
-
-    frame uint8[H, W, 3] --(policy resize)--> Octo forward pass with fixed diffusion noise
-      A[h, i, j]   attention weights of block ``layer`` between task tokens i and the
-                   primary-image tokens j of the last window step              (forward)
-      dA[h, i, j]  d target / d A, by ``jax.grad`` through the rest of the transformer
-                   and the diffusion head, given the fixed noise               (backward)
-      L[j] = 1/H sum_h mean_i(dA[h, i, j]) * mean_i(A[h, i, j])     -> [h_tok * w_tok] = 16 x 16
-      upsample L to [H, W] and Gaussian-blur it                      -> score f32[H, W]
-      keep pixels with score >= max - 0.25 * (max - min)             -> bool[H, W]
-      intersect with the localizer's task-irrelevant regions         -> regions to edit
-
-The map functions below (``token_map``, ``upsample_and_blur``, ``top_quarter_mask``,
-``overlap_fractions``) are pure and model-free; the Octo part and the selector follow
-at the end of the module.
-
-Importing this module registers the selector "gradcam" in ``byovla.SELECTORS``, so
-``Byovla(policy, ..., config=ByovlaConfig(selector="gradcam"))`` runs the baseline with
-the same localizer and editors as BYOVLA: the selected regions are edited, the others
-kept. The policy must be an ``OctoPolicy``; anything else fails inside the selector and
-``Byovla`` then acts on the unedited frame and says why (its documented fallback).
+Octo's own plumbing does the model side: the policy's ``model_inputs`` (resize, history,
+language), ``OctoModel.token_layout`` (where each token group sits), the sown attention
+weights and their zero ``perturbations`` (``models.octo.attention``) and the policy's
+``shared_noise`` draws; this module picks the task x image block and takes the gradient.
 """
 
 from __future__ import annotations
@@ -28,173 +11,20 @@ from __future__ import annotations
 import dataclasses
 import functools
 import math
-from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from jaxtyping import Array, Bool, Float
 
-from byovla_jax.byovla import SELECTORS
-from byovla_jax.types import Region, RegionResult
-
-UPSAMPLE_METHODS = ("nearest", "linear", "cubic")
-
-
-# ----------------------------------------------------------------------------- the map
-
-
-def token_map(
-    weights: Float[Array, "heads queries keys"],
-    grads: Float[Array, "heads queries keys"],
-    *,
-    task_axis: int,
-) -> Float[Array, " image_tokens"]:
-    """Eq. (GradCAM) of the paper: L[j] = 1/H sum_h mean_i(dA[h,i,j]) * mean_i(A[h,i,j]).
-
-    The task-token average is taken separately for the weights and for their gradients,
-    then multiplied, exactly as the appendix writes it (not the mean of the products).
-
-    Args:
-      weights: attention weights of one layer restricted to task x image tokens.
-      grads: d target / d weights, same shape.
-      task_axis: which of the last two axes indexes task tokens: 1 when task tokens are
-        the queries (rows, ``[H, task, image]``), 2 when they are the keys
-        (``[H, image, task]``).
-
-    Returns:
-      f32[image_tokens], one score per image token (no ReLU, as in the paper).
-    """
-    if weights.shape != grads.shape or weights.ndim != 3:
-        raise ValueError(
-            "weights and grads must both be [heads, queries, keys]; "
-            f"got {weights.shape} and {grads.shape}"
-        )
-    if task_axis not in (1, 2):
-        raise ValueError(
-            f"task_axis must be 1 (task tokens are queries) or 2 (keys), got {task_axis}"
-        )
-    a = jnp.mean(weights, axis=task_axis)  # [H, J]
-    da = jnp.mean(grads, axis=task_axis)  # [H, J]
-    return jnp.mean(da * a, axis=0)  # [J]
-
-
-def _gaussian_kernel(sigma: float) -> np.ndarray:
-    radius = max(1, int(math.ceil(3.0 * sigma)))
-    x = np.arange(-radius, radius + 1, dtype=np.float64)
-    k = np.exp(-0.5 * (x / sigma) ** 2)
-    return (k / k.sum()).astype(np.float32)
-
-
-def gaussian_blur(x: Float[Array, "H W"], sigma: float) -> Float[Array, "H W"]:
-    """Separable Gaussian blur of a float map, edges padded by replication.
-
-    ``sigma`` is in pixels and must be a Python float (it fixes the kernel size, so it is
-    static under jit); ``sigma <= 0`` returns the map unchanged.
-    """
-    if sigma <= 0:
-        return x
-    k = jnp.asarray(_gaussian_kernel(float(sigma)), x.dtype)
-    r = (k.shape[0] - 1) // 2
-    xp = jnp.pad(x, r, mode="edge")  # [H + 2r, W + 2r]
-    # Rows then columns; each 1-D pass is a 'valid' convolution over the padded axis.
-    rows = jax.vmap(lambda v: jnp.convolve(v, k, mode="valid"))(xp)  # [H + 2r, W]
-    return jax.vmap(lambda v: jnp.convolve(v, k, mode="valid"), in_axes=1, out_axes=1)(rows)
-
-
-def upsample_and_blur(
-    grid: Float[Array, "h w"],
-    out_hw: tuple[int, int],
-    *,
-    sigma_px: float,
-    method: str = "linear",
-) -> Float[Array, "H W"]:
-    """Resizes a token-grid map to the frame size, then Gaussian-blurs it.
-
-    The token grid covers the whole frame (the policy resizes the full frame to its input
-    size without cropping), so cell (r, c) maps to the frame block it was computed on.
-
-    Args:
-      grid: f32[h, w] scores, row-major token layout (token = row * w + col).
-      out_hw: (H, W) of the frame.
-      sigma_px: blur standard deviation in frame pixels (0 disables the blur).
-      method: ``jax.image.resize`` method, one of ``UPSAMPLE_METHODS``.
-
-    Returns:
-      f32[H, W].
-    """
-    if grid.ndim != 2:
-        raise ValueError(f"grid must be a 2-D [h, w] map, got shape {grid.shape}")
-    if method not in UPSAMPLE_METHODS:
-        raise ValueError(f"unknown upsample method {method!r}; choose one of {UPSAMPLE_METHODS}")
-    h, w = (int(s) for s in out_hw)
-    if h < 1 or w < 1:
-        raise ValueError(f"out_hw must be positive, got {out_hw}")
-    up = jax.image.resize(grid.astype(jnp.float32), (h, w), method=method)
-    return gaussian_blur(up, sigma_px)
-
-
-def top_quarter_mask(
-    score: Float[Array, "H W"], fraction: float = 0.25
-) -> Bool[Array, "H W"]:
-    """Pixels whose score lies in the top ``fraction`` of the (max - min) range.
-
-    keep = score >= max - fraction * (max - min). A flat map (max == min) carries no
-    information about where the policy looks, so it selects nothing (rather than every
-    pixel): the safe outcome is to leave the frame unedited. Jittable.
-    """
-    if not 0.0 < fraction <= 1.0:
-        raise ValueError(f"fraction must be in (0, 1], got {fraction}")
-    lo, hi = jnp.min(score), jnp.max(score)
-    cut = hi - fraction * (hi - lo)
-    return (score >= cut) & (hi > lo)
-
-
-def overlap_fractions(keep: np.ndarray, regions: Sequence[Region]) -> np.ndarray:
-    """For each region, the fraction of its pixels inside the kept (top-quarter) mask.
-
-    Args:
-      keep: bool[H, W] top-quarter mask.
-      regions: task-irrelevant regions with masks of the same [H, W].
-
-    Returns:
-      f32[R]; 0 for an empty region.
-    """
-    keep = np.asarray(keep, bool)
-    out = np.zeros(len(regions), np.float32)
-    for n, r in enumerate(regions):
-        if r.mask.shape != keep.shape:
-            raise ValueError(
-                f"region {r.name!r}: mask shape {r.mask.shape} "
-                f"does not match the map's {keep.shape}"
-            )
-        area = r.area
-        out[n] = (np.logical_and(r.mask, keep).sum() / area) if area else 0.0
-    return out
-
-
-@dataclasses.dataclass(frozen=True)
-class GradCamMap:
-    """One frame's GradCAM result (host arrays), for selection and figures.
-
-    Attributes:
-      tokens: f32[h, w] the token-grid map L.
-      score: f32[H, W] upsampled and blurred to the frame.
-      keep: bool[H, W] top-quarter mask of ``score``.
-      target: the scalar whose gradient was taken.
-      layer: the transformer block the weights came from.
-      direction: "task_to_image" or "image_to_task" (which tokens were the queries).
-    """
-
-    tokens: np.ndarray
-    score: np.ndarray
-    keep: np.ndarray
-    target: float
-    layer: int
-    direction: str
-
-
-# ----------------------------------------------------------------------------- Octo
+from byovla_jax.gradcam.maps import (
+    UPSAMPLE_METHODS,
+    GradCamMap,
+    token_map,
+    top_quarter_mask,
+    upsample_and_blur,
+)
+from byovla_jax.models.octo import attention
+from byovla_jax.validate import check_images
 
 DIRECTIONS = ("auto", "task_to_image", "image_to_task")
 
@@ -350,25 +180,6 @@ def attention_slice(
     )
 
 
-_BLOCKS = ("octo_transformer", "BlockTransformer_0", "Transformer_0")
-_ATTN = ("MultiHeadDotProductAttention_0", "attention_weights")
-
-
-def _get(tree, path):
-    for k in path:
-        tree = tree[k]
-    return tree
-
-
-def _set(tree, path, value):
-    """A copy of nested dict ``tree`` with ``path`` replaced by ``value`` (others shared)."""
-    if not path:
-        return value
-    out = dict(tree)
-    out[path[0]] = _set(tree[path[0]], path[1:], value)
-    return out
-
-
 def freeze_stats(stats: dict | None, normalization_type: str = "normal"):
     """Action statistics as a hashable key for ``octo_target_fns`` (None: normalised units)."""
     if stats is None:
@@ -420,7 +231,7 @@ def octo_target_fns(
     """
     from byovla_jax.models.octo import OctoModule, unnormalize
 
-    layer_path = (*_BLOCKS, sl.layer, *_ATTN)
+    layer_path = attention.layer_path(sl.layer)
     r0, r1 = sl.rows
     c0, c1 = sl.cols
     dims = jnp.asarray(action_dims)
@@ -430,16 +241,8 @@ def octo_target_fns(
     else:
         embodiment_action_dim = None
 
-    def zero_perturbations(params, observations, tasks, pad):
-        # One zero entry per block: flax's perturb raises if the collection lacks any block.
-        shapes = jax.eval_shape(
-            lambda: module.init(jax.random.PRNGKey(0), observations, tasks, pad)
-        )["perturbations"]
-        dtype = jax.tree.leaves(params)[0].dtype
-        return jax.tree.map(lambda s: jnp.zeros(s.shape, dtype), shapes)
-
     def target_and_weights(pert_layer, zeros, params, observations, tasks, pad, n0, ns):
-        pert = _set(zeros, layer_path, pert_layer)
+        pert = attention.put(zeros, layer_path, pert_layer)
         actions, state = module.apply(
             {"params": params, "perturbations": pert},
             observations, tasks, pad, n0, ns, embodiment_action_dim,
@@ -448,14 +251,14 @@ def octo_target_fns(
         if frozen_stats is not None:
             actions = unnormalize(actions, stats, kind)
         target = jnp.mean(jnp.sum(actions[:, 0, action_index, dims], axis=-1))
-        weights = _get(state["intermediates"], layer_path)[0]  # [B, H, N, N], before perturb
+        weights = attention.layer_weights(state["intermediates"], sl.layer)  # [B, H, N, N]
         return target, weights
 
     @jax.jit
     def grad_fn(params, observations, tasks, pad, n0, ns):
-        zeros = zero_perturbations(params, observations, tasks, pad)
+        zeros = attention.zero_perturbations(module, observations, tasks, pad)
         (target, weights), grads = jax.value_and_grad(target_and_weights, has_aux=True)(
-            _get(zeros, layer_path), zeros, params, observations, tasks, pad, n0, ns
+            attention.get(zeros, layer_path), zeros, params, observations, tasks, pad, n0, ns
         )
         a = weights[0, :, r0:r1, c0:c1]  # [H, rows, cols]
         da = grads[0, :, r0:r1, c0:c1]
@@ -464,13 +267,10 @@ def octo_target_fns(
 
     @jax.jit
     def target_fn(params, perturbation, observations, tasks, pad, n0, ns):
-        zeros = zero_perturbations(params, observations, tasks, pad)
+        zeros = attention.zero_perturbations(module, observations, tasks, pad)
         return target_and_weights(perturbation, zeros, params, observations, tasks, pad, n0, ns)[0]
 
     return grad_fn, target_fn
-
-
-# ----------------------------------------------------------------------------- OctoPolicy
 
 
 @functools.partial(jax.jit, static_argnames=("out_hw", "sigma_px", "method", "fraction"))
@@ -500,7 +300,6 @@ def octo_gradcam(
       ``GradCamMap`` with the token map, the frame-sized score and its top-quarter mask.
     """
     from byovla_jax.models.octo import shared_noise
-    from byovla_jax.policies.base import check_images
     from byovla_jax.policies.octo import OctoPolicy
 
     if not isinstance(policy, OctoPolicy):
@@ -540,57 +339,3 @@ def octo_gradcam(
         target=float(out["target"]), layer=int(sl.layer.rsplit("_", 1)[1]),
         direction=sl.direction,
     )
-
-
-def select_regions(
-    cam: GradCamMap, regions: Sequence[Region], min_overlap: float = 0.0
-) -> list[RegionResult]:
-    """GradCAM's decision per region: edit it when more than ``min_overlap`` of its pixels
-    lie in the top-quarter mask. Non-finite or flat maps edit nothing (safe fallback).
-
-    ``delta`` stays None (no Eq. 1 value is computed); ``tau`` holds ``min_overlap``; the
-    overlap fraction is in ``extra["gradcam_overlap"]``.
-    """
-    if not np.all(np.isfinite(cam.score)):
-        why = "GradCAM map is not finite (non-finite gradients); not edited"
-        return [RegionResult(r.name, r.kind, None, min_overlap, False, False, why) for r in regions]
-    if not cam.keep.any():
-        # Flat map: typically a zero gradient, e.g. every target action clipped at
-        # +-max_action inside the sampler, where the clip has derivative 0.
-        why = "GradCAM map is flat (zero gradient: no pixel stands out); not edited"
-        return [RegionResult(r.name, r.kind, None, min_overlap, False, False, why) for r in regions]
-    fractions = overlap_fractions(cam.keep, regions)
-    out = []
-    for r, f in zip(regions, fractions.tolist(), strict=True):
-        hit = f > min_overlap
-        why = (f"GradCAM top quarter covers {f:.0%} of the region "
-               f"({'>' if hit else '<='} {min_overlap:.0%})")
-        extra = {"gradcam_overlap": f, "gradcam_layer": cam.layer,
-                 "gradcam_direction": cam.direction}
-        out.append(RegionResult(r.name, r.kind, None, min_overlap, hit, False, why, extra))
-    return out
-
-
-def make_gradcam_selector(config: GradCamConfig = GradCamConfig()):
-    """A ``Byovla`` selector ``(key, policy, image, regions, instruction, byovla_config)``
-    that edits the task-irrelevant regions hit by the GradCAM top-quarter mask."""
-
-    def gradcam_selector(key, policy, image, regions, instruction, byovla_config):
-        del byovla_config  # GradCAM's settings come from ``config``
-        cam = octo_gradcam(key, policy, image, instruction, config)
-        return select_regions(cam, regions, config.min_overlap)
-
-    gradcam_selector.gradcam_config = config
-    return gradcam_selector
-
-
-def register_gradcam_selector(name: str, config: GradCamConfig):
-    """Registers a GradCAM selector with non-default settings in ``SELECTORS`` under
-    ``name`` (for example another layer) and returns it; ``ByovlaConfig(selector=name)``
-    then uses it."""
-    return SELECTORS.register(name)(make_gradcam_selector(config))
-
-
-# "gradcam": the paper's baseline with the defaults above (encoderblock_5 of the released
-# 12-block models, the middle block in general; top quarter; any overlap).
-register_gradcam_selector("gradcam", GradCamConfig())

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from byovla_jax.data.results import read_rows
+from byovla_jax.runs.results import read_rows
 
 
 def _finite(deltas: Iterable[float | None]) -> np.ndarray:

@@ -11,14 +11,14 @@ import sys
 import numpy as np
 import pytest
 
-from byovla_jax.data.calibrate import (
+from byovla_jax.runs.calibrate import (
     calibrate,
     conformal_rank,
     conformal_tau,
     quartile_tau,
     run_calibration,
 )
-from byovla_jax.data.results import ResultsFile
+from byovla_jax.runs.results import ResultsFile
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
 

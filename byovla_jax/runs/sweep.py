@@ -51,12 +51,13 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
 from byovla_jax import probe
-from byovla_jax.data.components import build_localizer, build_policy
-from byovla_jax.data.frames import FRAME_SOURCES, Frame
-from byovla_jax.data.results import ResultsFile, row_key
-from byovla_jax.localize.base import Localizer, check_regions
+from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy, PureSampler
+from byovla_jax.runs.components import build_localizer, build_policy
+from byovla_jax.runs.frames import FRAME_SOURCES, Frame
+from byovla_jax.runs.results import ResultsFile, row_key
 from byovla_jax.types import Region
+from byovla_jax.validate import check_regions, unique_region_names
 
 AXIS = "items"
 # Config fields that change how fast a sweep runs or where it writes, not its rows.
@@ -136,16 +137,6 @@ def config_hash(config: ml_collections.ConfigDict) -> str:
     return hashlib.sha1(blob.encode()).hexdigest()[:12]
 
 
-def unique_region_names(regions: Sequence[Region]) -> list[Region]:
-    """Regions with unique names in order of appearance ("cup", "cup#2"): one row each."""
-    seen: dict[str, int] = {}
-    out = []
-    for r in regions:
-        seen[r.name] = seen.get(r.name, 0) + 1
-        out.append(r if seen[r.name] == 1 else Region(f"{r.name}#{seen[r.name]}", r.kind, r.mask))
-    return out
-
-
 def frame_key(seed: int, episode: int, step: int) -> jax.Array:
     """The probe key of a frame: independent of batching, devices and resumption."""
     return jax.random.fold_in(jax.random.fold_in(jax.random.key(seed), episode), step)
@@ -202,19 +193,6 @@ def _split_params(
     return treedef, tuple(shared), tuple(stacked), tuple(is_stacked)
 
 
-def _frame_deltas(fn, config: probe.ProbeConfig, params, key, image, masks, is_object):
-    """The probe of one frame: f32[Rp] Deltas (as ``probe.sensitivity`` computes them)."""
-    k_perturb, k_policy = probe.probe_keys(key)
-    images = probe.perturb_regions(k_perturb, image, masks, is_object, config)  # [N, H, W, 3]
-    actions = fn(params, k_policy, images)  # [N, K, T, A]
-    probe.check_actions(actions.shape, images.shape[0], config.samples_per_row, "the pure sampler")
-    actions = probe.trim_horizon(actions, config)
-    w = jnp.asarray(config.weights, jnp.float32)
-    if config.mode == "k_observations":
-        return probe.deltas_k_observations(actions, w, config.num_samples)
-    return probe.deltas_from_actions(actions, w)
-
-
 @functools.partial(jax.jit, static_argnames=("fn", "config", "treedef", "is_stacked"))
 def _sweep_step(
     fn, shared, stacked, keys, images, masks, is_object, *, config, treedef, is_stacked
@@ -225,7 +203,7 @@ def _sweep_step(
         it_shared, it_stacked = iter(shared), iter(stacked_f)
         leaves = [next(it_stacked) if s else next(it_shared) for s in is_stacked]
         params = jax.tree_util.tree_unflatten(treedef, leaves)
-        return _frame_deltas(fn, config, params, key, image, m, obj)
+        return probe.probe_deltas(fn, params, key, image, m, obj, config=config)  # [Rp]
 
     return jax.vmap(one)(stacked, keys, images, masks, is_object)
 
@@ -454,6 +432,7 @@ def run_sweep(
                     episode=frame.episode,
                     step=frame.step,
                     region=r.name,
+                    kind=r.kind,
                     config_hash=chash,
                 )
             )

@@ -1,0 +1,47 @@
+"""Policies and localizers built by name from a config (sweeps and scripts choose by flag).
+
+    policy:    "analytic"  a ``BoxStatisticPolicy`` (tests, demos; no weights)
+               "octo"      ``OctoPolicy(load_octo(path), **options)`` (real runs)
+    localizer: any name in ``LOCALIZERS`` ("grid", "fixed", "vlm_grounded", "oracle")
+
+Both registries resolve their built-in names lazily (``registry.BUILTINS``): heavy or
+optional pieces are imported only when chosen, and a missing one raises a ValueError that
+says which module is absent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from byovla_jax.localize.base import LOCALIZERS, Localizer
+from byovla_jax.policies.base import Policy
+from byovla_jax.registry import Registry, resolve
+
+POLICY_FACTORIES: Registry[Policy] = Registry("policy")
+
+
+def analytic_policy(path: str = "", **options: Any) -> Policy:
+    """A ``BoxStatisticPolicy`` (no weights: ``path`` is ignored)."""
+    del path
+    if "box" in options and not isinstance(options["box"], str):
+        options["box"] = tuple(float(x) for x in options["box"])
+    return resolve("byovla_jax.policies.analytic:BoxStatisticPolicy")(**options)
+
+
+def octo_policy(path: str = "", **options: Any) -> Policy:
+    """``OctoPolicy(load_octo(path), **options)``."""
+    if not path:
+        raise ValueError("the octo policy needs a checkpoint path (policy.path)")
+    load_octo = resolve("byovla_jax.models.octo:load_octo")
+    return resolve("byovla_jax.policies.octo:OctoPolicy")(load_octo(path), **options)
+
+
+def build_policy(name: str, path: str = "", options: Mapping[str, Any] | None = None) -> Policy:
+    """A policy by registered name; ``options`` go to its constructor."""
+    return POLICY_FACTORIES.create(name, path, **dict(options or {}))
+
+
+def build_localizer(name: str, options: Mapping[str, Any] | None = None) -> Localizer:
+    """A localizer by registered name; ``options`` go to its constructor."""
+    return LOCALIZERS.create(name, **dict(options or {}))
