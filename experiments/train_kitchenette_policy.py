@@ -1,55 +1,59 @@
 """Trains the kitchenette's small Octo by behaviour cloning on scripted expert demos.
 
     python experiments/train_kitchenette_policy.py \
-        --output_dir byovla_jax/training/assets/kitchenette_octo
+        --output_dir=byovla_jax/training/assets/kitchenette_octo --overwrite
 
 reproduces the shipped checkpoint (about 15 minutes on 2 shared CPU cores: demos ~3 min,
-2400 steps ~12 min). Settings live in
-``byovla_jax.training.kitchenette.policy_config`` and can be overridden, e.g.
-``--config.num_steps=500``. The checkpoint directory is a regular Octo checkpoint (plus
-``tokenizer/`` and ``training_log.json``) that ``load_octo`` reads.
+2400 steps ~12 min). Settings: ``experiments/configs/train_kitchenette.py``, overridden
+with e.g. ``--config.num_steps=500``. The checkpoint directory is a regular Octo
+checkpoint (plus ``tokenizer/`` and ``training_log.json``) that ``load_octo`` reads.
+``--platform=cpu`` forces the CPU (default: JAX picks the device).
 """
 
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import shutil
 
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+import jax
+from absl import app, flags
+from ml_collections import config_flags
 
-import jax  # noqa: E402
-from absl import app, flags  # noqa: E402
-from ml_collections import config_flags  # noqa: E402
+from byovla_jax.training import kitchenette
 
-from byovla_jax.training import kitchenette as policy  # noqa: E402
-
-_OUT = flags.DEFINE_string("output_dir", str(policy.SHIPPED_CHECKPOINT), "checkpoint directory")
+_CONFIG = config_flags.DEFINE_config_file(
+    "config", str(pathlib.Path(__file__).parent / "configs" / "train_kitchenette.py")
+)
+_OUTPUT_DIR = flags.DEFINE_string(
+    "output_dir", str(kitchenette.SHIPPED_CHECKPOINT), "checkpoint directory"
+)
 _OVERWRITE = flags.DEFINE_bool("overwrite", False, "replace an existing checkpoint directory")
-_CONFIG = config_flags.DEFINE_config_dict("config", policy.policy_config())
+_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 
 
 def main(argv):
-    del argv
+    if len(argv) > 1:
+        raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    if _PLATFORM.value:
+        jax.config.update("jax_platforms", _PLATFORM.value)
     config = _CONFIG.value
-    out = pathlib.Path(_OUT.value)
+    out = pathlib.Path(_OUTPUT_DIR.value)
     if out.exists():
         if not _OVERWRITE.value:
             raise app.UsageError(f"{out} exists; pass --overwrite to replace it")
         shutil.rmtree(out)
-    key = jax.random.key(config.seed)
-    k_data, k_init, k_train = jax.random.split(key, 3)
-    tokenizer = policy.build_tokenizer()
-    data = policy.collect_demos(k_data, config)
+    k_data, k_init, k_train = jax.random.split(jax.random.key(config.seed), 3)
+    tokenizer = kitchenette.build_tokenizer()
+    data = kitchenette.collect_demos(k_data, config)
     print(
         f"{len(data['images'])} frames from {len(data['episode_success'])} episodes "
         f"(expert success {data['episode_success'].mean():.0%})"
     )
-    stats = policy.action_stats(data["actions"], data["action_mask"])
-    model = policy.build_model(k_init, config, tokenizer, stats)
-    result = policy.train(k_train, model, data, config)
-    policy.save(result.model, out, tokenizer)
+    stats = kitchenette.action_stats(data["actions"], data["action_mask"])
+    model = kitchenette.build_model(k_init, config, tokenizer, stats)
+    result = kitchenette.train(k_train, model, data, config)
+    kitchenette.save(result.model, out, tokenizer)
     log = {
         "config": config.to_dict(),
         "losses": result.losses,

@@ -7,10 +7,11 @@ import pytest
 from byovla_jax.models.octo import load_octo
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.training import kitchenette as policy
+from experiments.configs import train_kitchenette
 
 
 def tiny_config():
-    c = policy.policy_config()
+    c = train_kitchenette.get_config()
     c.image_size = 32
     c.token_embedding_size = 12
     c.mlp_dim = 20

@@ -1,0 +1,49 @@
+"""Settings of the shipped kitchenette policy (``byovla_jax.training.kitchenette``).
+
+    python experiments/train_kitchenette_policy.py \
+        --config=experiments/configs/train_kitchenette.py --config.num_steps=500
+"""
+
+import ml_collections
+
+from byovla_jax.sim import render
+
+
+def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
+    if arg:
+        raise ValueError(f"train_kitchenette takes no config argument, got {arg!r}")
+    return policy_config()
+
+
+def policy_config() -> ml_collections.ConfigDict:
+    """Model, data and optimisation settings of the shipped policy."""
+    c = ml_collections.ConfigDict()
+    c.seed = 0
+    c.image_size = render.DEFAULT_SIZE
+    c.action_horizon = 4
+    # Octo transformer (primary camera only, window 1).
+    c.token_embedding_size = 64
+    c.num_layers = 2
+    c.mlp_dim = 128
+    c.num_attention_heads = 4
+    c.head_hidden_dim = 128
+    c.head_num_blocks = 2
+    c.diffusion_steps = 20
+    # Tiny random T5 (frozen).
+    c.t5_d_model = 32
+    c.t5_layers = 2
+    # Demonstrations.
+    c.num_episodes = 200
+    c.episode_steps = 52
+    c.expert_noise = 0.004
+    c.clutter_fraction = 0.2  # share of demos with 1-3 catalogue distractors (Bridge has clutter)
+    c.clutter_range = (1, 3)
+    # Optimisation.
+    c.batch_size = 64
+    c.num_steps = 2400
+    c.learning_rate = 1e-3
+    c.warmup_steps = 100
+    c.weight_decay = 0.01
+    c.grad_clip = 1.0
+    c.log_every = 100
+    return c
