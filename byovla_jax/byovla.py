@@ -17,9 +17,10 @@ selected backgrounds are painted the colour found at the probe. A region that wa
 present at the last probe is left alone until the next one. Several regions with the same
 name get unique names in order of appearance ("cup", "cup#2").
 
-Safe fallback: invalid input (not a uint8 [H, W, 3] image) raises ValueError. A failure
-inside a stage (localizer, probe, editor) or a non-finite Delta does not stop the robot:
-the affected regions stay unedited and the report says why (``fallback_on_error=False``
+Safe fallback: invalid input (not a uint8 [H, W, 3] image, an empty instruction) raises
+ValueError. A failure inside a stage (localizer, probe, editor) or a non-finite Delta does
+not stop the robot: the affected regions stay unedited, the report says why, and
+``report.fallback`` names the first stage that failed (``fallback_on_error=False``
 re-raises instead).
 
 Keys: ``edit`` splits its key into ``k_select`` (probe) and ``k_background`` (colour
@@ -99,6 +100,11 @@ Selector = Callable[
 SELECTORS: Registry[list[RegionResult]] = Registry("selector")
 
 
+def not_edited(region: Region, tau: float, why: str, extra: dict | None = None) -> RegionResult:
+    """The decision "leave this region as it is" (not probed or no usable Delta)."""
+    return RegionResult(region.name, region.kind, None, tau, False, False, why, dict(extra or {}))
+
+
 def probe_selector(
     key, policy, image, regions, instruction, config: ByovlaConfig
 ) -> list[RegionResult]:
@@ -110,7 +116,7 @@ def probe_selector(
         extra = {"batch_rows": result.batch_rows, "jitted": result.jitted}
         if not np.isfinite(delta):
             why = "the policy returned non-finite actions during the probe; not edited"
-            out.append(RegionResult(region.name, region.kind, None, tau, False, False, why, extra))
+            out.append(not_edited(region, tau, why, extra))
             continue
         sensitive = delta >= tau
         why = f"Delta {delta:.3g} {'>=' if sensitive else '<'} tau {tau:g}"
@@ -248,6 +254,8 @@ class Byovla(Policy):
     def _fail(self, report: ProbeReport, stage: str, err: Exception) -> None:
         if not self.config.fallback_on_error:
             raise err
+        if report.fallback is None:
+            report.fallback = stage
         report.notes.append(
             f"{stage} failed ({type(err).__name__}: {err}); acting on the unedited regions"
         )
@@ -273,15 +281,8 @@ class Byovla(Policy):
         results: dict[str, RegionResult] = {}
         for r in regions:
             if r.area == 0:
-                results[r.name] = RegionResult(
-                    r.name,
-                    r.kind,
-                    None,
-                    cfg.tau(r.kind),
-                    False,
-                    False,
-                    "mask is empty in this frame; nothing to perturb or edit",
-                )
+                why = "mask is empty in this frame; nothing to perturb or edit"
+                results[r.name] = not_edited(r, cfg.tau(r.kind), why)
         probing = allow_probe and self._probe_due() and bool(present)
         if probing:
             report.probed = True
@@ -293,18 +294,8 @@ class Byovla(Policy):
                     )
             except Exception as err:  # noqa: BLE001 - documented robot fallback
                 self._fail(report, f"selector {cfg.selector!r}", err)
-                chosen = [
-                    RegionResult(
-                        r.name,
-                        r.kind,
-                        None,
-                        cfg.tau(r.kind),
-                        False,
-                        False,
-                        "not edited: the selector failed (see notes)",
-                    )
-                    for r in present
-                ]
+                why = "not edited: the selector failed (see notes)"
+                chosen = [not_edited(r, cfg.tau(r.kind), why) for r in present]
             else:
                 self._decisions = {
                     (r.name, r.kind): _Decision(c, self._step)
@@ -324,15 +315,8 @@ class Byovla(Policy):
                         if self._probed_at is None
                         else f"the last probe, step {self._probed_at}"
                     )
-                    results[r.name] = RegionResult(
-                        r.name,
-                        r.kind,
-                        None,
-                        cfg.tau(r.kind),
-                        False,
-                        False,
-                        f"not present at {last}; not edited until the next probe",
-                    )
+                    why = f"not present at {last}; not edited until the next probe"
+                    results[r.name] = not_edited(r, cfg.tau(r.kind), why)
                 else:
                     results[r.name] = dataclasses.replace(
                         d.result,

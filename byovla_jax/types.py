@@ -71,12 +71,23 @@ class RegionResult:
 
 @dataclasses.dataclass
 class ProbeReport:
-    """Per-frame account of localisation, probing and editing."""
+    """Per-frame account of localisation, probing and editing.
+
+    Attributes:
+      step: frame index in the episode.
+      probed: whether the selector (the probe) ran on this frame.
+      regions: the decision per region.
+      notes: what else happened, in words.
+      fallback: the first stage that failed ("localizer", "selector 'probe'", "object
+        editor", "background editor"), after which the policy acted on the unedited
+        regions; None when every stage ran.
+    """
 
     step: int
     probed: bool
     regions: list[RegionResult] = dataclasses.field(default_factory=list)
     notes: list[str] = dataclasses.field(default_factory=list)
+    fallback: str | None = None
 
     @property
     def edited_names(self) -> list[str]:

@@ -3,7 +3,7 @@ r"""Chooses the sensitivity threshold tau from sweep results: third quartile and
     python experiments/calibrate_threshold.py \
         --results outputs/sweeps/bridge_debug.jsonl \
         --labels outputs/kitchenette/innocuous.jsonl --alpha 0.1 \
-        --out outputs/sweeps/tau.json
+        --output_dir outputs/sweeps      # writes outputs/sweeps/tau.json
 
 Without --labels (and without an ``innocuous`` field in the rows) only the quartile rule
 is reported. See ``byovla_jax/runs/calibrate.py`` for the rules and their guarantees.
@@ -12,13 +12,14 @@ is reported. See ``byovla_jax/runs/calibrate.py`` for the rules and their guaran
 from __future__ import annotations
 
 import json
+import os
 
 from absl import app, flags
 
 from byovla_jax.runs.calibrate import run_calibration
 
 _RESULTS = flags.DEFINE_string("results", None, "Sweep results (JSONL).", required=True)
-_OUT = flags.DEFINE_string("out", None, "Where to write the thresholds (JSON).")
+_OUTPUT_DIR = flags.DEFINE_string("output_dir", None, "Folder of tau.json (the thresholds).")
 _LABELS = flags.DEFINE_string("labels", None, "Innocuous-region labels (JSONL or JSON list).")
 _ALPHA = flags.DEFINE_float("alpha", 0.1, "Conformal level: P(innocuous region flagged) <= alpha.")
 _Q = flags.DEFINE_float("q", 0.75, "Quantile of the paper's rule (third quartile).")
@@ -30,7 +31,7 @@ def main(argv):
     del argv
     report = run_calibration(
         _RESULTS.value,
-        _OUT.value,
+        os.path.join(_OUTPUT_DIR.value, "tau.json") if _OUTPUT_DIR.value else None,
         alpha=_ALPHA.value,
         q=_Q.value,
         labels_path=_LABELS.value,

@@ -3,52 +3,56 @@
     python experiments/kitchenette_eval.py                       # default: 50 trials per cell
     python experiments/kitchenette_eval.py --smoke               # seconds, every method
     python experiments/kitchenette_eval.py --methods=vla,byovla --conditions=objects \
-        --config.trials=100 --output_dir=outputs/kitchenette_objects
+        --trials=100 --config.max_steps=80 --output_dir=outputs/kitchenette_objects
 
-Writes results.json, results.md, success_rates.png and example_frames.png to
-``--output_dir``. The same flags give the same table. The logic lives in
+Settings: ``experiments/configs/kitchenette_eval.py`` (``--config=<file>[:smoke]``, fields
+overridden with ``--config.<field>=``). ``--smoke`` is short for ``--config=<that
+file>:smoke``; ``--methods``, ``--conditions``, ``--trials`` and ``--seed`` are short for
+``--config.<same name>=`` (giving both for one field is an error). Writes results.json,
+results.md, success_rates.png and example_frames.png to ``--output_dir``. JAX picks the
+device; ``--platform=cpu`` forces the CPU. The logic lives in
 ``byovla_jax.runs.kitchenette_eval.run``.
 """
 
 from __future__ import annotations
 
-import os
+import pathlib
 
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+from absl import app, flags
+from ml_collections import config_flags
 
-from absl import app, flags  # noqa: E402
-from ml_collections import config_flags  # noqa: E402
+from byovla_jax.runs import cli, kitchenette_eval
 
-from byovla_jax.runs import kitchenette_eval as evaluate  # noqa: E402
+CONFIG_FILE = pathlib.Path(__file__).parent / "configs" / "kitchenette_eval.py"
 
-_OUT = flags.DEFINE_string("output_dir", "outputs/kitchenette", "where results and figures go")
-_METHODS = flags.DEFINE_string("methods", None, "comma-separated methods (default: all available)")
+_CONFIG = config_flags.DEFINE_config_file("config", str(CONFIG_FILE), "benchmark settings")
+_OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/kitchenette", "results and figures")
+_SMOKE = flags.DEFINE_bool("smoke", False, f"short for --config={CONFIG_FILE}:smoke")
+_METHODS = flags.DEFINE_string("methods", None, "comma-separated methods (default: all)")
 _CONDITIONS = flags.DEFINE_string(
     "conditions", None, "comma-separated conditions (nominal, objects, background; default: all)"
 )
 _TRIALS = flags.DEFINE_integer("trials", None, "episodes per method x condition")
 _SEED = flags.DEFINE_integer("seed", None, "seed of scenes and policy noise")
-_SMOKE = flags.DEFINE_bool("smoke", False, "tiny run (a few short episodes) for tests")
-_CONFIG = config_flags.DEFINE_config_dict("config", evaluate.get_config())
+_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 
 
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
-    config = evaluate.smoke_config() if _SMOKE.value else _CONFIG.value
-    for name, flag in [
-        ("methods", _METHODS),
-        ("conditions", _CONDITIONS),
-        ("trials", _TRIALS),
-        ("seed", _SEED),
-    ]:
-        if flag.value is not None:
-            config[name] = flag.value
+    config = _CONFIG.value
+    if _SMOKE.value:
+        if flags.FLAGS["config"].present:
+            raise app.UsageError("--smoke and --config both choose the config; give one")
+        config = cli.with_overrides(cli.load_config(CONFIG_FILE, "smoke"))
+    aliases = dict(methods=_METHODS, conditions=_CONDITIONS, trials=_TRIALS, seed=_SEED)
+    config = cli.apply_aliases(config, aliases)
+    cli.force_platform(_PLATFORM.value)
     try:
-        evaluate.validate(config)
+        kitchenette_eval.validate(config)
     except ValueError as e:
         raise app.UsageError(str(e)) from None
-    evaluate.run(config, _OUT.value)
+    kitchenette_eval.run(config, _OUTPUT_DIR.value)
 
 
 if __name__ == "__main__":

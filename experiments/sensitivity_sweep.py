@@ -4,29 +4,41 @@ r"""Offline sensitivity sweep: Delta for every selected frame x region of an RLD
         --config.dataset.data_dir=../shared/data/bridge_debug/1.0.0 \
         --config.localizer.name=grid --config.localizer.options.rows=4 \
         --config.policy.name=octo --config.policy.path=/path/to/octo-small \
-        --config.out=outputs/sweeps/bridge_debug.jsonl
+        --output_dir=outputs/sweeps
 
-Rerunning the same command resumes: finished rows are kept and not recomputed. Multi-host:
-add --config.distributed.enabled=true (plus coordinator_address, num_processes, process_id
-where the cluster does not provide them). See byovla_jax/runs/sweep.py.
+Settings: ``experiments/configs/sensitivity_sweep.py`` (``:kitchenette`` sweeps simulated
+frames with the oracle's masks). Rows go to ``<output_dir>/sweep.jsonl``. Rerunning the same
+command resumes: finished rows are kept and not recomputed. Multi-host: add
+--config.distributed.enabled=true (plus coordinator_address, num_processes, process_id where
+the cluster does not provide them). See ``byovla_jax/runs/sweep.py``.
 """
 
 from __future__ import annotations
 
 import json
+import os
+import pathlib
 
-from absl import app
+from absl import app, flags
 from ml_collections import config_flags
 
-from byovla_jax.runs.sweep import default_config, run_sweep
+from byovla_jax.runs import cli
+from byovla_jax.runs.sweep import run_sweep
 
-_CONFIG = config_flags.DEFINE_config_dict("config", default_config(), "Sweep settings.")
+_CONFIG = config_flags.DEFINE_config_file(
+    "config", str(pathlib.Path(__file__).parent / "configs" / "sensitivity_sweep.py")
+)
+_OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/sweeps", "folder of sweep.jsonl")
+_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 
 
 def main(argv):
-    del argv
-    summary = run_sweep(_CONFIG.value)
-    print(json.dumps(summary, indent=2))
+    if len(argv) > 1:
+        raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    cli.force_platform(_PLATFORM.value)
+    config = _CONFIG.value
+    config.results_path = os.path.join(_OUTPUT_DIR.value, "sweep.jsonl")
+    print(json.dumps(run_sweep(config), indent=2))
 
 
 if __name__ == "__main__":

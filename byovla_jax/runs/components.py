@@ -14,8 +14,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
+import ml_collections
+
 from byovla_jax.localize.base import LOCALIZERS, Localizer
 from byovla_jax.policies.base import Policy
+from byovla_jax.probe import ProbeConfig
 from byovla_jax.registry import Registry, resolve
 
 POLICY_FACTORIES: Registry[Policy] = Registry("policy")
@@ -45,3 +48,34 @@ def build_policy(name: str, path: str = "", options: Mapping[str, Any] | None = 
 def build_localizer(name: str, options: Mapping[str, Any] | None = None) -> Localizer:
     """A localizer by registered name; ``options`` go to its constructor."""
     return LOCALIZERS.create(name, **dict(options or {}))
+
+
+def component_config(name: str, path: str = "", **options: Any) -> ml_collections.ConfigDict:
+    """How a config names a part: ``{name, path, options}`` (``build_policy``'s arguments)."""
+    return ml_collections.ConfigDict(
+        {"name": name, "path": path, "options": ml_collections.ConfigDict(options)}
+    )
+
+
+# ProbeConfig fields a run's config exposes (the rest keep their library defaults).
+_PROBE_FIELDS = ("num_samples", "weights", "blur_sigma_frac", "noise_std", "mode")
+
+
+def probe_config_dict() -> ml_collections.ConfigDict:
+    """``ProbeConfig``'s defaults as a ConfigDict (``horizon`` 0: the whole chunk)."""
+    defaults = ProbeConfig()
+    c = ml_collections.ConfigDict({k: getattr(defaults, k) for k in _PROBE_FIELDS})
+    c.horizon = defaults.horizon or 0
+    return c
+
+
+def probe_from_config(c: ml_collections.ConfigDict) -> ProbeConfig:
+    """The ``ProbeConfig`` of a ``probe_config_dict`` (after command-line overrides)."""
+    return ProbeConfig(
+        num_samples=int(c.num_samples),
+        weights=tuple(float(w) for w in c.weights),
+        blur_sigma_frac=float(c.blur_sigma_frac),
+        noise_std=float(c.noise_std),
+        mode=c.mode,
+        horizon=int(c.horizon) or None,
+    )

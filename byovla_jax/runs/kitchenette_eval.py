@@ -1,6 +1,6 @@
 """Closed-loop success rates of the raw policy and BYOVLA variants in the kitchenette.
 
-    run(config, workdir) -> list of {method, condition, successes, trials, rate, ci_low, ci_high}
+    run(config, output_dir) -> list of {method, condition, successes, trials, rate, ci_low, ci_high}
 
 For each condition (``nominal``, ``objects``: 5-7 catalogue distractors, ``background``:
 a wall / counter variant) and each task, ``trials / 2`` episodes run as one batch: the
@@ -15,9 +15,11 @@ episode keys depend on (seed, condition, task) only.
 
 Methods: ``vla`` (raw policy), ``byovla`` (probe once, edit Delta >= tau), ``byovla_nosens``
 (edit every irrelevant region), ``byovla_full`` (probe every ``full_probe_every`` policy
-calls), ``gradcam`` (the "gradcam" selector, when registered in ``SELECTORS``).
+calls), ``gradcam`` (the "gradcam" selector).
 
-Outputs in ``workdir``: ``results.json`` (cells + config), ``results.md`` (the table),
+Settings: ``experiments/configs/kitchenette_eval.py`` (``get_config()``; ``"smoke"`` for a
+run of seconds). Outputs in ``output_dir``: ``results.json`` (cells + config),
+``results.md`` (the table),
 ``success_rates.png`` (bar chart with 95% Wilson intervals), ``example_frames.png``
 (original, per-region Delta, edited frame).
 """
@@ -25,7 +27,6 @@ Outputs in ``workdir``: ``results.json`` (cells + config), ``results.md`` (the t
 from __future__ import annotations
 
 import functools
-import importlib
 import json
 import math
 import pathlib
@@ -39,61 +40,38 @@ from tqdm.auto import tqdm
 
 from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
 from byovla_jax.probe import ProbeConfig
+from byovla_jax.runs.kitchenette_report import (
+    METHOD_LABELS,
+    example_record,
+    format_table,
+    plot_bars,
+    plot_example,
+)
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.sim import env, render
 from byovla_jax.sim.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.stats import wilson_interval
 from byovla_jax.training import kitchenette as sim_policy
 
+__all__ = [
+    "BASE_METHODS",
+    "CONDITIONS",
+    "METHOD_LABELS",
+    "available_methods",
+    "load_policy",
+    "run",
+    "run_cell",
+    "validate",
+    "wilson_interval",
+]
+
 CONDITIONS = ("nominal", "objects", "background")
 BASE_METHODS = ("vla", "byovla", "byovla_nosens", "byovla_full")
-METHOD_LABELS = {
-    "vla": "Octo (raw)",
-    "byovla": "BYOVLA",
-    "byovla_nosens": "BYOVLA\\Sens",
-    "byovla_full": "BYOVLA-Full",
-    "gradcam": "GradCAM",
-}
 
 
 def available_methods() -> tuple[str, ...]:
-    """The base methods, plus ``gradcam`` once a "gradcam" selector is registered."""
-    try:  # the GradCAM selector registers itself on import, where it exists
-        importlib.import_module("byovla_jax.gradcam")
-    except ModuleNotFoundError:
-        pass
+    """Every method: the base ones, plus ``gradcam`` (a selector ``SELECTORS`` resolves lazily)."""
     return BASE_METHODS + (("gradcam",) if "gradcam" in SELECTORS else ())
-
-
-def get_config() -> ml_collections.ConfigDict:
-    """Default evaluation (at least 50 trials per cell)."""
-    c = ml_collections.ConfigDict()
-    c.methods = ",".join(available_methods())
-    c.conditions = ",".join(CONDITIONS)
-    c.trials = 50  # per cell, split evenly over the two tasks
-    c.seed = 0
-    c.max_steps = 60
-    c.checkpoint = str(sim_policy.SHIPPED_CHECKPOINT)
-    c.tau_object = 0.002
-    c.tau_background = 0.001
-    c.num_samples = 5  # K of the probe
-    c.full_probe_every = 4  # policy calls between probes of byovla_full
-    c.object_editor = "opencv_telea"
-    c.oracle_miss_prob = 0.0
-    c.oracle_dilate_px = 0
-    c.oracle_erode_px = 0
-    c.example_size = 64
-    return c
-
-
-def smoke_config() -> ml_collections.ConfigDict:
-    """A few short episodes per cell: exercises every method and output (test suite)."""
-    c = get_config()
-    c.trials = 2
-    c.max_steps = 8
-    c.num_samples = 2
-    c.full_probe_every = 1
-    return c
 
 
 def parse_list(value, known: tuple[str, ...], what: str) -> list[str]:
@@ -196,10 +174,6 @@ def _byovla_config(method: str, config) -> ByovlaConfig:
     )
 
 
-# ``Byovla._fail`` ends every stage-failure note with this phrase.
-FALLBACK_NOTE = "acting on the unedited regions"
-
-
 def run_cell(
     octo_policy, method: str, condition: str, config, progress=None, example: dict | None = None
 ) -> tuple[int, int, list[dict]]:
@@ -207,7 +181,7 @@ def run_cell(
 
     Returns (successes, trials, per-episode records: task, success, final distance of the
     task object from its goal in cm, and ``fallback_frames``: frames on which a BYOVLA stage
-    failed and the policy acted on the unedited regions, see ``Byovla._fail``).
+    failed and the policy acted on the unedited regions: ``ProbeReport.fallback``).
     """
     size = octo_policy.image_size[0] if hasattr(octo_policy, "image_size") else render.DEFAULT_SIZE
     horizon = octo_policy.model.octo_config.head.action_horizon
@@ -264,10 +238,10 @@ def run_cell(
                     frames[b], report = w.edit(
                         jax.random.fold_in(jax.random.fold_in(k_edit, b), q), images[b], instruction
                     )
-                    fallbacks[b] += any(FALLBACK_NOTE in note for note in report.notes)
+                    fallbacks[b] += report.fallback is not None
                     if example is not None and not example and report.probed and q == 0:
                         example.update(
-                            _example(
+                            example_record(
                                 method,
                                 condition,
                                 images[b],
@@ -301,130 +275,6 @@ def run_cell(
     return successes, config.trials, episodes
 
 
-def _example(method, condition, image, edited, report, localizer, instruction) -> dict:
-    regions = {r.name: r for r in localizer.localize(image, instruction)}
-    delta = np.full(image.shape[:2], np.nan, np.float32)
-    items = []
-    for r in report.regions:
-        if r.name in regions and r.delta is not None:
-            delta[regions[r.name].mask] = r.delta
-            items.append(
-                {"name": r.name, "kind": r.kind, "delta": r.delta, "tau": r.tau, "edited": r.edited}
-            )
-    return {
-        "method": method,
-        "condition": condition,
-        "image": image,
-        "edited": edited,
-        "delta": delta,
-        "regions": items,
-        "instruction": instruction,
-    }
-
-
-# --------------------------------------------------------------------------------------
-# Outputs
-
-
-def format_table(cells: list[dict], methods, conditions) -> str:
-    by = {(c["method"], c["condition"]): c for c in cells}
-    head = "| method | " + " | ".join(conditions) + " |"
-    lines = [head, "|" + "---|" * (len(conditions) + 1)]
-    for m in methods:
-        row = [
-            f"{by[m, c]['rate']:.0%} [{by[m, c]['ci_low']:.0%}, {by[m, c]['ci_high']:.0%}] "
-            f"({by[m, c]['successes']}/{by[m, c]['trials']})"
-            for c in conditions
-        ]
-        lines.append(f"| {METHOD_LABELS.get(m, m)} | " + " | ".join(row) + " |")
-    return "\n".join(lines)
-
-
-def plot_bars(cells, methods, conditions, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    by = {(c["method"], c["condition"]): c for c in cells}
-    colours = {
-        "vla": "#9e9e9e",
-        "byovla": "#1f77b4",
-        "byovla_nosens": "#ff7f0e",
-        "byovla_full": "#2ca02c",
-        "gradcam": "#9467bd",
-    }
-    fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(conditions) * max(1, len(methods)) / 3, 3.2))
-    width = 0.8 / len(methods)
-    for i, m in enumerate(methods):
-        x = np.arange(len(conditions)) + (i - (len(methods) - 1) / 2) * width
-        rate = np.array([by[m, c]["rate"] for c in conditions]) * 100
-        lo = rate - np.array([by[m, c]["ci_low"] for c in conditions]) * 100
-        hi = np.array([by[m, c]["ci_high"] for c in conditions]) * 100 - rate
-        ax.bar(
-            x,
-            rate,
-            width * 0.95,
-            yerr=[lo, hi],
-            capsize=2,
-            label=METHOD_LABELS.get(m, m),
-            color=colours.get(m, None),
-            edgecolor="black",
-            linewidth=0.5,
-        )
-    ax.set_xticks(np.arange(len(conditions)))
-    ax.set_xticklabels([c.capitalize() for c in conditions])
-    ax.set_ylabel("Success rate (%)")
-    ax.set_ylim(0, 105)
-    n = sorted({c["trials"] for c in cells})
-    ax.set_title(f"Kitchenette, {'/'.join(map(str, n))} trials per bar (95% Wilson CI)", fontsize=9)
-    ax.spines[["top", "right"]].set_visible(False)
-    ax.legend(fontsize=7, frameon=False, ncol=min(len(methods), 3))
-    fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
-
-
-def plot_example(example: dict, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, 3, figsize=(9, 3.4))
-    if not example:
-        for a in axes:
-            a.axis("off")
-        axes[1].text(
-            0.5,
-            0.5,
-            "no probed frame in this run\n(methods without a probe)",
-            ha="center",
-            va="center",
-        )
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
-        return
-    axes[0].imshow(example["image"])
-    axes[0].set_title("original", fontsize=9)
-    im = axes[1].imshow(example["delta"] * 1000, cmap="magma")
-    axes[1].set_title("per-region Delta (mm)", fontsize=9)
-    fig.colorbar(im, ax=axes[1], fraction=0.046)
-    axes[2].imshow(example["edited"])
-    edited = [r["name"] for r in example["regions"] if r["edited"]]
-    axes[2].set_title(f"edited ({', '.join(edited) or 'nothing'})", fontsize=7)
-    for a in axes:
-        a.axis("off")
-    fig.suptitle(
-        f"{METHOD_LABELS.get(example['method'])} / {example['condition']}: "
-        f'"{example["instruction"]}"',
-        fontsize=9,
-    )
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 def load_policy(checkpoint: str):
     """The kitchenette Octo through the project's policy adapter."""
     from byovla_jax.policies.octo import OctoPolicy
@@ -432,10 +282,15 @@ def load_policy(checkpoint: str):
     return OctoPolicy(sim_policy.load_policy(checkpoint), dataset=sim_policy.DATASET_NAME)
 
 
-def run(config: ml_collections.ConfigDict, workdir) -> list[dict]:
-    """Evaluates every method x condition; writes table, JSON and figures to ``workdir``."""
+def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
+    """Evaluates every method x condition; writes table, JSON and figures to ``output_dir``.
+
+    Args:
+      config: the settings, ``experiments/configs/kitchenette_eval.py`` (``get_config``).
+      output_dir: folder of results.json, results.md and the two figures.
+    """
     methods, conditions = validate(config)
-    workdir = pathlib.Path(workdir)
+    workdir = pathlib.Path(output_dir)
     workdir.mkdir(parents=True, exist_ok=True)
     octo_policy = load_policy(config.checkpoint)
     horizon = octo_policy.model.octo_config.head.action_horizon

@@ -3,7 +3,9 @@
     image file + instruction
       -> localizer (recorded, so the masks of the report's regions are known)
       -> Byovla.edit: probe (Delta per region), edit the sensitive irrelevant regions
-      -> <out>/edited.png, <out>/report.json, <out>/heatmap.png
+      -> <output_dir>/edited.png, <output_dir>/report.json, <output_dir>/heatmap.png
+
+Settings: ``experiments/configs/run_byovla.py``.
 
 The heat map paints every probed region with its Delta (the largest where regions
 overlap) over the frame; regions that were not probed stay blank.
@@ -27,28 +29,6 @@ from byovla_jax.runs.analysis import plot_region_heatmap, region_heatmap, save_f
 from byovla_jax.runs.components import build_localizer, build_policy
 from byovla_jax.types import Region
 from byovla_jax.validate import unique_region_names
-
-
-def default_config() -> ml_collections.ConfigDict:
-    """Settings of ``run_on_image`` (override with ``--config.byovla.tau_object=0.004`` etc.)."""
-    c = ml_collections.ConfigDict()
-    c.policy = ml_collections.ConfigDict()
-    c.policy.name = "analytic"
-    c.policy.path = ""
-    c.policy.options = ml_collections.ConfigDict({"box": "top_left", "noise_std": 0.01})
-    c.localizer = ml_collections.ConfigDict()
-    c.localizer.name = "grid"
-    c.localizer.options = ml_collections.ConfigDict({"rows": 3, "cols": 3, "kind": "object"})
-    c.byovla = ml_collections.ConfigDict()
-    c.byovla.tau_object = ByovlaConfig().tau_object
-    c.byovla.tau_background = ByovlaConfig().tau_background
-    c.byovla.selector = "probe"
-    c.byovla.object_editor = "opencv_telea"
-    c.byovla.background_editor = "neutral_search"
-    c.byovla.num_samples = ProbeConfig().num_samples
-    c.image_size = 0  # resize to image_size x image_size first (0: as read)
-    c.seed = 0
-    return c
 
 
 class RecordingLocalizer:
@@ -83,7 +63,7 @@ def run_on_image(
     config: ml_collections.ConfigDict,
     image_path: str,
     instruction: str,
-    out_dir: str,
+    output_dir: str,
     *,
     policy: Policy | None = None,
     localizer: Localizer | None = None,
@@ -113,7 +93,7 @@ def run_on_image(
             tau_object=float(b.tau_object),
             tau_background=float(b.tau_background),
             selector=b.selector,
-            probe=ProbeConfig(num_samples=int(b.num_samples)),
+            probe=ProbeConfig(num_samples=int(b.num_samples)),  # the rest: library defaults
         ),
     )
     edited, report = byovla.edit(jax.random.key(int(config.seed)), image, instruction)
@@ -124,9 +104,9 @@ def run_on_image(
     ]
     heat = region_heatmap(image.shape[:2], [m for m, _ in shown], [d for _, d in shown])
 
-    os.makedirs(out_dir, exist_ok=True)
+    os.makedirs(output_dir, exist_ok=True)
     paths = {
-        k: os.path.join(out_dir, f"{k}.{ext}")
+        k: os.path.join(output_dir, f"{k}.{ext}")
         for k, ext in (("edited", "png"), ("report", "json"), ("heatmap", "png"))
     }
     cv2.imwrite(paths["edited"], cv2.cvtColor(edited, cv2.COLOR_RGB2BGR))

@@ -53,7 +53,7 @@ from tqdm.auto import tqdm
 from byovla_jax import probe
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy, PureSampler
-from byovla_jax.runs.components import build_localizer, build_policy
+from byovla_jax.runs.components import build_localizer, build_policy, probe_from_config
 from byovla_jax.runs.frames import FRAME_SOURCES, Frame
 from byovla_jax.runs.results import ResultsFile, row_key
 from byovla_jax.types import Region
@@ -61,71 +61,14 @@ from byovla_jax.validate import check_regions, unique_region_names
 
 AXIS = "items"
 # Config fields that change how fast a sweep runs or where it writes, not its rows.
-_NOT_HASHED = ("out", "batch_frames", "num_devices", "max_frames", "distributed", "progress")
-
-
-def default_config() -> ml_collections.ConfigDict:
-    """The sweep settings (override on the command line: ``--config.policy.name=octo``)."""
-    c = ml_collections.ConfigDict()
-    c.source = "rlds"  # a name in FRAME_SOURCES ("rlds", "kitchenette")
-    c.dataset = ml_collections.ConfigDict()
-    c.dataset.data_dir = ""  # TFDS version folder (or the dataset folder above it)
-    c.dataset.split = "train"
-    c.dataset.name = ""  # recorded in every row; default: the TFDS dataset name
-    c.dataset.image_key = "observation/image_0"
-    c.dataset.instruction_key = "language_instruction"
-    c.dataset.start = 0  # episodes [start, stop)
-    c.dataset.stop = -1  # -1: to the end
-    c.frames = "first"  # "first" | "all" | "every:N" | "0,5,9" (steps)
-    c.image_size = 0  # resize frames to image_size x image_size first (0: native)
-    c.kitchenette = ml_collections.ConfigDict()  # source "kitchenette"
-    c.kitchenette.num_episodes = 50
-    c.kitchenette.condition = "objects"  # "nominal" | "objects" | "background"
-    c.kitchenette.size = 64
-    c.kitchenette.seed = 0
-
-    c.policy = ml_collections.ConfigDict()
-    c.policy.name = "analytic"
-    c.policy.path = ""
-    c.policy.options = ml_collections.ConfigDict({"box": "top_left", "noise_std": 0.01})
-
-    c.localizer = ml_collections.ConfigDict()
-    c.localizer.name = "grid"  # or "source": the regions the frame source provides
-    c.localizer.options = ml_collections.ConfigDict({"rows": 3, "cols": 3, "kind": "object"})
-
-    c.probe = ml_collections.ConfigDict()
-    c.probe.num_samples = 5
-    c.probe.weights = probe.DEFAULT_WEIGHTS
-    c.probe.blur_sigma_frac = probe.ProbeConfig().blur_sigma_frac
-    c.probe.noise_std = probe.ProbeConfig().noise_std
-    c.probe.mode = "single"
-    c.probe.horizon = 0  # 0: the whole chunk
-
-    c.seed = 0
-    c.batch_frames = 8  # frames per device per step
-    c.num_devices = 0  # local devices to shard over (0: all)
-    c.max_frames = 0  # stop after this many newly computed frames (0: no limit)
-    c.out = "outputs/sweeps/sweep.jsonl"
-    c.progress = True
-
-    c.distributed = ml_collections.ConfigDict()
-    c.distributed.enabled = False
-    c.distributed.coordinator_address = ""
-    c.distributed.num_processes = 1
-    c.distributed.process_id = 0
-    return c
+_NOT_HASHED = (
+    "results_path", "batch_frames", "num_devices", "max_frames", "distributed", "progress"
+)
 
 
 def probe_config(config: ml_collections.ConfigDict) -> probe.ProbeConfig:
-    p = config.probe
-    return probe.ProbeConfig(
-        num_samples=int(p.num_samples),
-        weights=tuple(float(w) for w in p.weights),
-        blur_sigma_frac=float(p.blur_sigma_frac),
-        noise_std=float(p.noise_std),
-        mode=p.mode,
-        horizon=int(p.horizon) or None,
-    )
+    """The sweep's ``ProbeConfig`` (``config.probe``)."""
+    return probe_from_config(config.probe)
 
 
 def config_hash(config: ml_collections.ConfigDict) -> str:
@@ -316,7 +259,7 @@ class BatchProber:
 
 
 def _out_path(config, process_index: int, process_count: int) -> str:
-    path = config.out
+    path = config.results_path
     if process_count > 1:
         path = f"{path}.p{process_index}-of-{process_count}"
     return path
@@ -343,10 +286,10 @@ def run_sweep(
     policy: Policy | None = None,
     localizer: Localizer | None = None,
 ) -> dict[str, Any]:
-    """Runs (or resumes) a sweep; returns a summary. Rows go to ``config.out``.
+    """Runs (or resumes) a sweep; returns a summary. Rows go to ``config.results_path``.
 
     Args:
-      config: see ``default_config``.
+      config: see ``experiments/configs/sensitivity_sweep.py``.
       policy, localizer: already built objects to use instead of building them from the
         config (notebooks, repeated sweeps in one process: a policy's compiled probe is
         reused). The rows still record ``config.policy.name`` and the config hash.

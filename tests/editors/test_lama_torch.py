@@ -18,7 +18,7 @@ pytestmark = pytest.mark.filterwarnings("ignore:`torch.jit:DeprecationWarning")
 from byovla_jax.editors import OBJECT_EDITORS, lama_torch  # noqa: E402
 from byovla_jax.editors.inpaint import dilate  # noqa: E402
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+REPO = pathlib.Path(__file__).resolve().parents[2]
 
 
 class ColumnFill(torch.nn.Module):

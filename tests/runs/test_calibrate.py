@@ -20,7 +20,7 @@ from byovla_jax.runs.calibrate import (
 )
 from byovla_jax.runs.results import ResultsFile
 
-REPO = __import__("pathlib").Path(__file__).resolve().parents[1]
+REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
 
 
 def test_quartile_by_hand():
@@ -126,14 +126,14 @@ def test_run_calibration_with_label_file_and_cli(tmp_path):
     ResultsFile(res).append(_rows(policy="octo", cfg="def"))
     with pytest.raises(ValueError, match="several"):
         run_calibration(str(res))
-    out2 = tmp_path / "tau_octo.json"
+    out2 = tmp_path / "octo" / "tau.json"
     proc = subprocess.run(
         [
             sys.executable,
             str(REPO / "experiments" / "calibrate_threshold.py"),
             f"--results={res}",
             "--policy=octo",
-            f"--out={out2}",
+            f"--output_dir={out2.parent}",
         ],
         capture_output=True,
         text=True,

@@ -10,9 +10,11 @@ import jax
 import numpy as np
 import pytest
 
+from byovla_jax.runs import kitchenette_eval as evaluate
 from byovla_jax.sim import catalogue as cat
-from byovla_jax.sim import env, evaluate, render
+from byovla_jax.sim import env, render
 from byovla_jax.training import kitchenette as sim_policy
+from experiments.configs import kitchenette_eval as eval_configs
 
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
@@ -37,7 +39,7 @@ def test_wilson_interval_hand_checked():
     ],
 )
 def test_bad_config_is_a_clear_error(field, value, match):
-    c = evaluate.smoke_config()
+    c = eval_configs.get_config("smoke")
     c[field] = value
     with pytest.raises(ValueError, match=match):
         evaluate.validate(c)
@@ -87,12 +89,12 @@ def test_shipped_checkpoint_loads_and_acts(shipped_policy):
 @pytest.fixture(scope="module")
 def smoke_run(shipped_policy, tmp_path_factory):
     out = tmp_path_factory.mktemp("smoke")
-    return out, evaluate.run(evaluate.smoke_config(), out)
+    return out, evaluate.run(eval_configs.get_config("smoke"), out)
 
 
 def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
     out, cells = smoke_run
-    c = evaluate.smoke_config()
+    c = eval_configs.get_config("smoke")
     methods, conditions = evaluate.validate(c)
     assert set(methods) == set(evaluate.available_methods())
     assert {(x["method"], x["condition"]) for x in cells} == {
@@ -115,7 +117,7 @@ def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
 
 def test_identical_seeds_identical_results(smoke_run, tmp_path):
     _, cells = smoke_run
-    c = evaluate.smoke_config()
+    c = eval_configs.get_config("smoke")
     c.methods, c.conditions = "vla,byovla", "objects"
     again = evaluate.run(c, tmp_path)
     first = [x for x in cells if x["method"] in ("vla", "byovla") and x["condition"] == "objects"]

@@ -11,8 +11,9 @@ import cv2
 import numpy as np
 import pytest
 
-from byovla_jax.runs.single_image import default_config, read_rgb, run_on_image
 from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.runs.single_image import read_rgb, run_on_image
+from experiments.configs.run_byovla import get_config as default_config
 
 REPO = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 
@@ -71,7 +72,7 @@ def test_cli_writes_the_three_outputs(tmp_path):
             os.path.join(REPO, "experiments", "run_byovla.py"),
             f"--image={tmp_path / 'frame.png'}",
             "--instruction=pick up the cup",
-            f"--out={tmp_path / 'cli'}",
+            f"--output_dir={tmp_path / 'cli'}",
             "--config.localizer.options.rows=1",
             "--config.byovla.selector=all",
         ],

@@ -16,15 +16,16 @@ import numpy as np
 import pytest
 
 from byovla_jax import probe
-from byovla_jax.runs.frames import FRAME_SOURCES, Frame, iter_frames, select_steps
-from byovla_jax.runs.results import read_rows, row_key
-from byovla_jax.runs.sweep import default_config, frame_key, probe_config, run_sweep
 from byovla_jax.localize.grid import GridLocalizer, grid_masks
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import PureSampler
+from byovla_jax.runs.frames import FRAME_SOURCES, Frame, iter_frames, select_steps
+from byovla_jax.runs.results import read_rows, row_key
+from byovla_jax.runs.sweep import frame_key, probe_config, run_sweep
 from byovla_jax.types import Region
+from experiments.configs.sensitivity_sweep import get_config as default_config
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
+REPO = pathlib.Path(__file__).resolve().parents[2]
 
 
 class InstructionGainPolicy(BoxStatisticPolicy):
@@ -68,7 +69,7 @@ def _config(bridge_dir, out, **kw):
     c.localizer.options.cols = 2
     c.probe.num_samples = 3
     c.batch_frames = 4
-    c.out = str(out)
+    c.results_path = str(out)
     c.progress = False
     for k, v in kw.items():
         node = c
@@ -239,7 +240,7 @@ def test_sharded_and_unsharded_sweeps_give_the_same_rows(bridge_dir, tmp_path):
         os.environ,
         XLA_FLAGS="--xla_force_host_platform_device_count=4",
         JAX_PLATFORMS="cpu",
-        PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "tests")]),
+        PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "tests"), str(REPO / "tests" / "runs")]),
     )
     out = str(tmp_path / "s.jsonl")
     proc = subprocess.run(

@@ -5,9 +5,9 @@ import numpy as np
 import pytest
 
 from byovla_jax.localize.base import LOCALIZERS
-from byovla_jax.sim.oracle import OracleConfig, OracleLocalizer, oracle_regions
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.sim import env, render
+from byovla_jax.sim.oracle import OracleConfig, OracleLocalizer, oracle_regions
 
 SIZE = 40
 

@@ -1,0 +1,49 @@
+r"""Kitchenette benchmark settings (``byovla_jax.runs.kitchenette_eval.run``).
+
+    python experiments/kitchenette_eval.py                      # this file: 50 trials per cell
+    python experiments/kitchenette_eval.py --config=experiments/configs/kitchenette_eval.py:smoke
+    python experiments/kitchenette_eval.py --methods=vla,byovla --conditions=objects \
+        --config.max_steps=80 --output_dir=outputs/kitchenette_objects
+
+Thresholds, K and the oracle's noise default to the library's own defaults
+(``ByovlaConfig``, ``OracleConfig``).
+"""
+
+import ml_collections
+
+from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.runs import kitchenette_eval
+from byovla_jax.sim.oracle import OracleConfig
+from byovla_jax.training.kitchenette import SHIPPED_CHECKPOINT
+
+ARGS = ("smoke",)
+
+
+def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
+    """The default evaluation (50 trials per cell), or ``"smoke"``: a few short episodes per
+    cell that exercise every method and output (the test suite)."""
+    byovla, oracle = ByovlaConfig(), OracleConfig()
+    c = ml_collections.ConfigDict()
+    c.methods = ",".join(kitchenette_eval.available_methods())
+    c.conditions = ",".join(kitchenette_eval.CONDITIONS)
+    c.trials = 50  # per cell, split evenly over the two tasks
+    c.seed = 0
+    c.max_steps = 60
+    c.checkpoint = str(SHIPPED_CHECKPOINT)
+    c.tau_object = byovla.tau_object
+    c.tau_background = byovla.tau_background
+    c.num_samples = byovla.probe.num_samples  # K of the probe
+    c.full_probe_every = 4  # policy calls between probes of byovla_full
+    c.object_editor = "opencv_telea"
+    c.oracle_miss_prob = oracle.miss_prob
+    c.oracle_dilate_px = oracle.dilate_px
+    c.oracle_erode_px = oracle.erode_px
+    c.example_size = 64
+    if arg == "smoke":
+        c.trials = 2
+        c.max_steps = 8
+        c.num_samples = 2
+        c.full_probe_every = 1
+    elif arg:
+        raise ValueError(f"unknown kitchenette_eval config {arg!r}; known: {', '.join(ARGS)}")
+    return c

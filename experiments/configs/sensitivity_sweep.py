@@ -1,0 +1,60 @@
+r"""Offline sensitivity sweep settings (``byovla_jax.runs.sweep.run_sweep``).
+
+    python experiments/sensitivity_sweep.py \
+        --config=experiments/configs/sensitivity_sweep.py \
+        --config.dataset.data_dir=../shared/data/bridge_debug/1.0.0 --config.frames=all \
+        --output_dir=outputs/sweeps
+
+``get_config("kitchenette")`` sweeps the simulator's first frames with the oracle's masks.
+"""
+
+import ml_collections
+
+from byovla_jax.runs.components import component_config, probe_config_dict
+
+ARGS = ("kitchenette",)
+
+
+def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
+    c = ml_collections.ConfigDict()
+    c.source = "rlds"  # a name in FRAME_SOURCES ("rlds", "kitchenette")
+    c.dataset = ml_collections.ConfigDict()
+    c.dataset.data_dir = ""  # TFDS version folder (or the dataset folder above it)
+    c.dataset.split = "train"
+    c.dataset.name = ""  # recorded in every row; default: the TFDS dataset name
+    c.dataset.image_key = "observation/image_0"
+    c.dataset.instruction_key = "language_instruction"
+    c.dataset.start = 0  # episodes [start, stop)
+    c.dataset.stop = -1  # -1: to the end
+    c.frames = "first"  # "first" | "all" | "every:N" | "0,5,9" (steps)
+    c.image_size = 0  # resize frames to image_size x image_size first (0: native)
+    c.kitchenette = ml_collections.ConfigDict()  # source "kitchenette"
+    c.kitchenette.num_episodes = 50
+    c.kitchenette.condition = "objects"  # "nominal" | "objects" | "background"
+    c.kitchenette.size = 64
+    c.kitchenette.seed = 0
+
+    c.policy = component_config("analytic", box="top_left", noise_std=0.01)
+    # "source": the regions the frame source provides (the simulator's oracle)
+    c.localizer = component_config("grid", rows=3, cols=3, kind="object")
+    c.probe = probe_config_dict()
+
+    c.seed = 0
+    c.batch_frames = 8  # frames per device per step
+    c.num_devices = 0  # local devices to shard over (0: all)
+    c.max_frames = 0  # stop after this many newly computed frames (0: no limit)
+    c.results_path = "outputs/sweeps/sweep.jsonl"  # the script sets <output_dir>/sweep.jsonl
+    c.progress = True
+
+    c.distributed = ml_collections.ConfigDict()
+    c.distributed.enabled = False
+    c.distributed.coordinator_address = ""
+    c.distributed.num_processes = 1
+    c.distributed.process_id = 0
+
+    if arg == "kitchenette":
+        c.source = "kitchenette"
+        c.localizer = component_config("source")
+    elif arg:
+        raise ValueError(f"unknown sweep config {arg!r}; known: {', '.join(ARGS)}")
+    return c
