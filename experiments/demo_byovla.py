@@ -5,113 +5,34 @@ distractors touching that quadrant are the ones it is sensitive to; BYOVLA shoul
 those and leave the rest. Writes original.png, edited_<step>.png, report.json (per-frame
 probe reports and actions) into --output_dir.
 
-    python experiments/demo_byovla.py --output_dir outputs/demo
+    python experiments/demo_byovla.py --output_dir outputs/demo          # byovla_jax/runs/demo.py
     python experiments/demo_byovla.py --output_dir outputs/demo_all --selector all
 """
 
 from __future__ import annotations
 
-import json
 import pathlib
 
-import cv2
-import jax
-import numpy as np
 from absl import app, flags
 
-from byovla_jax.byovla import Byovla, ByovlaConfig
-from byovla_jax.localize import FixedLocalizer
-from byovla_jax.policies.analytic import BoxStatisticPolicy
-from byovla_jax.probe import ProbeConfig
-from byovla_jax.types import Region
+from byovla_jax.runs import cli
+from byovla_jax.runs.demo import run
 
-
-def define_flags() -> dict:
-    """The command-line flags (defined only when run as a script, so modules import cleanly)."""
-    return {
-        "output_dir": flags.DEFINE_string(
-            "output_dir", "outputs/demo_byovla", "where results are written"
-        ),
-        "seed": flags.DEFINE_integer("seed", 0, "PRNG seed (frame texture and BYOVLA's keys)"),
-        "selector": flags.DEFINE_string(
-            "selector", "probe", "'probe' (BYOVLA) or 'all' (BYOVLA\\Sens)"
-        ),
-        "steps": flags.DEFINE_integer("steps", 3, "frames to run (the probe runs on the first)"),
-        "num_samples": flags.DEFINE_integer("num_samples", 5, "K, action samples per image"),
-    }
-
-
-INSTRUCTION = "put the carrot on the plate"
-H, W = 120, 160
-
-
-def synthetic_scene(seed: int) -> tuple[np.ndarray, list[Region]]:
-    """A textured table with a dark tiled strip and three coloured distractors."""
-    rng = np.random.default_rng(seed)
-    yy, xx = np.mgrid[0:H, 0:W]
-    table = np.stack([150 + 40 * np.sin(xx / 9.0), 120 + 30 * np.cos(yy / 7.0), 90 + 0 * xx], -1)
-    image = np.clip(table + rng.normal(0, 25, (H, W, 3)), 0, 255).astype(np.uint8)
-
-    def disc(cy, cx, r):
-        return (yy - cy) ** 2 + (xx - cx) ** 2 <= r * r
-
-    tiles = np.zeros((H, W), bool)
-    tiles[35:75, 10:150] = True
-    image[tiles] //= 6
-    objects = {
-        "orange": (disc(22, 30, 12), (250, 140, 20)),  # in the watched quadrant
-        "blue towel": (disc(90, 120, 16), (30, 60, 220)),
-        "spoon": (disc(20, 130, 9), (200, 200, 210)),
-    }
-    regions = [
-        Region(
-            "tiles", "background", tiles & ~np.logical_or.reduce([m for m, _ in objects.values()])
-        )
-    ]
-    for name, (mask, colour) in objects.items():
-        image[mask] = np.clip(np.asarray(colour) + rng.normal(0, 20, (mask.sum(), 3)), 0, 255)
-        regions.append(Region(name, "object", mask))
-    return image, regions
-
-
-def save_png(path: pathlib.Path, image: np.ndarray) -> None:
-    cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
-
-
-def run(output_dir: pathlib.Path, seed: int, selector: str, steps: int, num_samples: int) -> dict:
-    output_dir.mkdir(parents=True, exist_ok=True)
-    image, regions = synthetic_scene(seed)
-    policy = BoxStatisticPolicy("top_left", gain=1.0, noise_std=0.01)
-    config = ByovlaConfig(selector=selector, probe=ProbeConfig(num_samples=num_samples))
-    byovla = Byovla(policy, FixedLocalizer(regions), config=config)
-    save_png(output_dir / "original.png", image)
-    key = jax.random.key(seed)
-    frames = []
-    for step in range(steps):
-        actions, edited, report = byovla.act(
-            jax.random.fold_in(key, step), image, INSTRUCTION, num_samples
-        )
-        save_png(output_dir / f"edited_{step}.png", edited)
-        frames.append({"report": report.to_dict(), "actions": actions.tolist()})
-        print(f"step {step}: probed={report.probed} edited={report.edited_names}")
-    result = {"instruction": INSTRUCTION, "selector": selector, "seed": seed, "frames": frames}
-    (output_dir / "report.json").write_text(json.dumps(result, indent=1, default=float))
-    return result
+_OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/demo_byovla", "where results are written")
+_SEED = flags.DEFINE_integer("seed", 0, "PRNG seed (frame texture and BYOVLA's keys)")
+_SELECTOR = flags.DEFINE_string("selector", "probe", "'probe' (BYOVLA) or 'all' (BYOVLA\\Sens)")
+_STEPS = flags.DEFINE_integer("steps", 3, "frames to run (the probe runs on the first)")
+_NUM_SAMPLES = flags.DEFINE_integer("num_samples", 5, "K, action samples per image")
+_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 
 
 def main(argv):
-    del argv
-    run(
-        pathlib.Path(_FLAGS["output_dir"].value),
-        _FLAGS["seed"].value,
-        _FLAGS["selector"].value,
-        _FLAGS["steps"].value,
-        _FLAGS["num_samples"].value,
-    )
+    if len(argv) > 1:
+        raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    cli.force_platform(_PLATFORM.value)
+    run(pathlib.Path(_OUTPUT_DIR.value), _SEED.value, _SELECTOR.value, _STEPS.value,
+        _NUM_SAMPLES.value)
 
-
-_FLAGS: dict = {}
 
 if __name__ == "__main__":
-    _FLAGS.update(define_flags())
     app.run(main)

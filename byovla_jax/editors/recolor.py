@@ -101,7 +101,8 @@ def round_keys(key: jax.Array, i: int) -> tuple[jax.Array, jax.Array, jax.Array]
 
 
 @functools.partial(jax.jit, static_argnames=("fn", "recolor", "probe"))
-def _round_jit(fn, params, key, image, mask, recolor: RecolorConfig, probe: ProbeConfig):
+def colour_round(fn, params, key, image, mask, recolor: RecolorConfig, probe: ProbeConfig):
+    """One round of the colour search as one jit: M colours, 2M rows, (colours, Deltas)."""
     k_colour, k_noise, k_policy = key
     colours = draw_colours(k_colour, recolor.num_candidates, recolor)  # [M, 3]
     images = candidate_batch(k_noise, image, mask, colours, probe.noise_std)  # [2M, H, W, 3]
@@ -176,7 +177,7 @@ class NeutralRecolor:
         for i in range(cfg.max_rounds):
             keys = round_keys(key, i)
             if sampler is not None:
-                colours, deltas = _round_jit(
+                colours, deltas = colour_round(
                     sampler.fn, sampler.params, keys, image, mask, recolor=cfg, probe=probe
                 )
             else:

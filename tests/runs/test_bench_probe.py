@@ -1,11 +1,11 @@
 import json
 
 import numpy as np
-from test_demo_byovla import load_script
+
+from byovla_jax.runs import bench_probe as bench
 
 
 def test_benchmark_bookkeeping_in_a_tiny_configuration(tmp_path):
-    bench = load_script("bench_probe")
     cfg = bench.BenchConfig(
         models=("analytic",),
         regions=(7, 8),

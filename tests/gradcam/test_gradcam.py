@@ -477,14 +477,9 @@ def test_custom_selector_registration_and_safe_fallback():
 
 
 def test_figure_script_writes_reloadable_results(tiny_policy, tmp_path):
-    import importlib.util
     import json
-    import pathlib
 
-    path = pathlib.Path(__file__).resolve().parents[1] / "experiments" / "gradcam_figure.py"
-    spec = importlib.util.spec_from_file_location("gradcam_figure", path)
-    script = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(script)
+    from byovla_jax.runs import gradcam_figure as script
 
     frame = np.random.default_rng(1).integers(0, 256, (60, 70, 3), dtype=np.uint8)
     regions = [Region("cup", "object", _box((60, 70), 0, 30, 0, 35)),

@@ -1,21 +1,8 @@
-import importlib.util
 import json
-import pathlib
-import sys
-
-REPO = pathlib.Path(__file__).resolve().parents[1]
-
-
-def load_script(name):
-    spec = importlib.util.spec_from_file_location(name, REPO / "experiments" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # dataclasses resolve annotations through sys.modules
-    spec.loader.exec_module(module)
-    return module
 
 
 def test_demo_runs_end_to_end_and_writes_results(tmp_path):
-    demo = load_script("demo_byovla")
+    from byovla_jax.runs import demo
     demo.run(tmp_path, seed=0, selector="probe", steps=2, num_samples=2)
     saved = json.loads((tmp_path / "report.json").read_text())
     first, second = (f["report"] for f in saved["frames"])

@@ -1,0 +1,397 @@
+r"""Probe performance: the project's batched probe against the release's schedule and the limit.
+
+Measured in one run, on one machine, per model (Octo-Small / Octo-Base sized with random
+weights, window 1, primary camera only; or the analytic policy for a quick check):
+
+  limit      R + 1 plain forward passes of the model, one batch (Octo: the transformer on
+             the instruction's precomputed T5 output, as the probe feeds it: the encoder
+             depends only on the instruction and runs once per instruction, outside every
+             probe; analytic: its sampler with one sample)
+  limit_t5   Octo only: the same R + 1 passes with the T5 encoder run inside on every row
+             (the released model's plain forward pass on token ids)
+  probe      ``probe.run_probe``: perturbation + R + 1 rows x K samples + Eq. 1, one jit
+  release    the authors' schedule with the same model code: the original and then every
+             region as a separate call on a batch of K identical images (one sample per
+             row, each row its own noise), Delta on the host; token ids in, so T5 runs
+             inside every call on all K rows, as in the release
+  colours    background colour search: M candidates in one call of 2M rows (ours) against
+             the release's 2K batch-1 calls per colour; time per colour tried
+  step       a full BYOVLA step (probe + OpenCV inpainting + one colour-search round),
+             every region edited (thresholds 0: the worst case)
+
+Every figure is the median of ``--repeats`` runs after ``--warmup`` runs; the first call of
+each measurement is reported separately as ``first_s`` (compilation + one run). The probe
+also records how many new traces each measurement caused, to show that changing R within
+a padding bucket does not recompile. Results: ``results.json`` (reloadable), a printed ratio
+table, ``probe_times.png``.
+
+    python experiments/bench_probe.py --models octo-small --grid full \
+        --output_dir outputs/bench_small
+    python experiments/bench_probe.py --models octo-base --grid cross \
+        --output_dir outputs/bench_base
+    python experiments/bench_probe.py --models analytic --regions 1,3,5,8 --samples 1,5,10
+
+The command line is ``experiments/bench_probe.py``; the summary, table and figure are in
+``bench_probe_report.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import pathlib
+import platform
+import statistics
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+from byovla_jax import perturb, probe
+from byovla_jax.byovla import Byovla, ByovlaConfig
+from byovla_jax.editors.recolor import (
+    RecolorConfig,
+    colour_round,
+    draw_colours,
+    fill_colour,
+    round_keys,
+)
+from byovla_jax.localize import FixedLocalizer
+from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.policies.base import Policy
+from byovla_jax.runs.bench_probe_report import TARGET_K, TARGET_R, plot, print_table, summarise
+from byovla_jax.types import Region
+
+INSTRUCTION = "put the carrot on the plate"
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchConfig:
+    models: tuple[str, ...] = ("octo-small",)
+    regions: tuple[int, ...] = (1, 3, 5, 8)
+    samples: tuple[int, ...] = (1, 5, 10)
+    grid: str = "full"
+    release: str = "cross"
+    candidates: int = 8
+    repeats: int = 3
+    warmup: int = 1
+    image_size: int = 256
+    seed: int = 0
+
+
+# ----------------------------------------------------------------------------- models
+
+
+@dataclasses.dataclass
+class BenchModel:
+    """What the benchmark needs from a model.
+
+    policy: the project's policy (pure sampler, common random numbers across rows).
+    forward: images uint8[B, H, W, 3] -> a plain forward pass per row (the limit).
+    release_sample: (key, images[B]) -> f32[B, T, A], one sample per row with its own noise
+      (the released sampler's behaviour on a batch of identical images).
+    forward_t5: like ``forward`` with the language encoder run inside on every row (models
+      with one; None otherwise).
+    """
+
+    name: str
+    policy: Policy
+    forward: Callable[[jax.Array], jax.Array]
+    release_sample: Callable[[jax.Array, jax.Array], jax.Array]
+    params_m: float
+    forward_t5: Callable[[jax.Array], jax.Array] | None = None
+
+
+def analytic_model() -> BenchModel:
+    policy = BoxStatisticPolicy("top_left", gain=1.0, noise_std=0.01)
+    s1 = policy.pure_sampler(INSTRUCTION, 1)
+    key0 = jax.random.key(0)
+    forward = jax.jit(lambda x: s1.fn(s1.params, key0, x))
+    release = jax.jit(lambda k, x: s1.fn(s1.params, k, x)[:, 0])
+    return BenchModel("analytic", policy, forward, release, 0.0)
+
+
+def _fixed_tokens(text: str, length: int = 16):
+    """Stand-in tokenizer for random weights: every text becomes the same ids."""
+    return np.ones(length, np.int32), np.ones(length, np.int32)
+
+
+def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
+    """An Octo-sized ``OctoPolicy`` with random weights (window 1, primary camera only)."""
+    from byovla_jax.models.octo import OctoModel, get_config, make_example_batch, octo_noise
+    from byovla_jax.models.octo.octo_module import OctoModule
+    from byovla_jax.policies.octo import OctoPolicy
+
+    config = get_config(name)
+    example = make_example_batch(config, image_sizes={"image_primary": image_size}, window=1)
+    head = config.head
+    stats = {
+        "bench": {
+            "action": {
+                "mean": np.zeros(head.action_dim),
+                "std": np.ones(head.action_dim),
+                "mask": np.ones(head.action_dim, bool),
+            }
+        }
+    }
+    model = OctoModel.from_config(config, example, jax.random.key(seed), dataset_statistics=stats)
+    # Device arrays once: on an accelerator numpy weights would be transferred on every call.
+    model.params = jax.tree.map(jnp.asarray, model.params)
+    policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench")
+
+    @functools.partial(jax.jit, static_argnums=0)
+    def _forward(encoded, params, images):  # the limit: the transformer on given inputs
+        # encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside)
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=encoded)
+        out = model.module.apply(
+            {"params": params}, obs, tasks, pad, method=OctoModule.run_transformer
+        )
+        return out[head.readout_key].tokens
+
+    @jax.jit
+    def _release(params, key, images):  # Octo's own key plumbing: every row its own noise
+        # Token ids, as the release passes them: T5 runs inside, on every row of every call.
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=False)
+        shape = (images.shape[0], 1, head.action_dim * head.action_horizon)
+        n0, ns = octo_noise(key, shape, head.diffusion_steps)
+        return model.module.apply(
+            {"params": params}, obs, tasks, pad, n0, ns, None, method=OctoModule.sample
+        )
+
+    def forward(images):
+        return _forward(True, model.params, images)
+
+    def forward_t5(images):
+        return _forward(False, model.params, images)
+
+    def release_sample(key, images):
+        return _release(model.params, key, images)
+
+    n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
+    return BenchModel(name, policy, forward, release_sample, n, forward_t5)
+
+
+def build_model(name: str, image_size: int, seed: int) -> BenchModel:
+    if name == "analytic":
+        return analytic_model()
+    if name.startswith("octo"):
+        return octo_model(name, image_size, seed)
+    raise ValueError(f"unknown model {name!r}: use analytic or an Octo config name")
+
+
+# ----------------------------------------------------------------------------- scene
+
+
+def bench_scene(num_regions: int, size: int, seed: int) -> tuple[np.ndarray, list[Region]]:
+    """A textured frame with R regions: objects (discs) and backgrounds (bands), alternating."""
+    rng = np.random.default_rng(seed)
+    image = rng.integers(0, 256, (size, size, 3), dtype=np.uint8)
+    yy, xx = np.mgrid[0:size, 0:size]
+    regions = []
+    for i in range(num_regions):
+        if i % 2 == 0:
+            cy, cx = rng.integers(size // 8, size - size // 8, 2)
+            mask = (yy - cy) ** 2 + (xx - cx) ** 2 <= (size // 10) ** 2
+            regions.append(Region(f"object{i}", "object", mask))
+        else:
+            top = int(rng.integers(0, size - size // 6))
+            mask = (yy >= top) & (yy < top + size // 6)
+            regions.append(Region(f"background{i}", "background", mask))
+    return image, regions
+
+
+# ----------------------------------------------------------------------------- timing
+
+
+def _block(x):
+    return jax.tree.map(lambda a: np.asarray(a) if isinstance(a, jax.Array) else a, x)
+
+
+def time_round_robin(
+    items: list[tuple[dict[str, Any], Callable[[], Any]]], warmup: int, repeats: int, desc: str
+) -> int:
+    """Times every item: the first call (compile + run) alone, then ``warmup`` untimed rounds
+    and ``repeats`` timed rounds over all items in turn, so that load changes on a shared
+    machine fall on every item alike. Fills first_s, times_s, median_s, min_s, new_traces
+    (probe traces during the item's first call). Returns the probe traces during the timed
+    rounds (0: nothing recompiled after the first calls)."""
+    for rec, fn in tqdm(items, desc=f"{desc}: first calls"):
+        before = probe.trace_counts().get("probe", 0)
+        t0 = time.perf_counter()
+        _block(fn())
+        rec["first_s"] = time.perf_counter() - t0
+        rec["new_traces"] = probe.trace_counts().get("probe", 0) - before
+        rec["times_s"] = []
+    for _ in range(warmup):
+        for _, fn in items:
+            _block(fn())
+    before = probe.trace_counts().get("probe", 0)
+    for _ in tqdm(range(repeats), desc=f"{desc}: timed rounds"):
+        for rec, fn in items:
+            t0 = time.perf_counter()
+            _block(fn())
+            rec["times_s"].append(time.perf_counter() - t0)
+    for rec, _ in items:
+        rec["median_s"] = statistics.median(rec["times_s"])
+        rec["min_s"] = min(rec["times_s"])
+    return probe.trace_counts().get("probe", 0) - before
+
+
+def release_probe(
+    model: BenchModel, key, image, regions: Sequence[Region], k: int, cfg: probe.ProbeConfig
+):
+    """The release's schedule: one call per image (original, then each region) on K copies."""
+    w = np.asarray(cfg.weights)
+
+    def delta(a, b):  # the release's numpy Eq. 1
+        return float(np.mean(np.sqrt(np.sum(w * (a - b) ** 2, axis=-1))))
+
+    tile = lambda x: jnp.broadcast_to(jnp.asarray(x), (k, *x.shape))  # noqa: E731
+    original = np.asarray(model.release_sample(key, tile(image)))  # [K, T, A]
+    deltas = []
+    for i, r in enumerate(regions):
+        ki = jax.random.fold_in(key, i)
+        if r.kind == "object":
+            pert = _blur_jit(ki, image, r.mask, cfg.blur_sigma_frac)
+        else:
+            pert = _noise_jit(ki, image, r.mask, cfg.noise_std)
+        deltas.append(delta(original, np.asarray(model.release_sample(key, tile(pert)))))
+    return deltas
+
+
+_blur_jit = jax.jit(perturb.blur_in_mask, static_argnums=3)
+_noise_jit = jax.jit(perturb.noise_in_mask, static_argnums=3)
+
+
+def release_colour(
+    model: BenchModel, key, image, mask, k: int, cfg: probe.ProbeConfig, rcfg: RecolorConfig
+):
+    """One colour tried by the release: recolour, K batch-1 calls, noise, K batch-1 calls."""
+    colour = np.asarray(draw_colours(key, 1, rcfg))[0]
+    recoloured = fill_colour(image, mask, colour)
+    noised = _noise_jit(key, recoloured, mask, cfg.noise_std)
+    a = [
+        np.asarray(model.release_sample(jax.random.PRNGKey(j), recoloured[None]))[0]
+        for j in range(k)
+    ]
+    b = [np.asarray(model.release_sample(jax.random.PRNGKey(j), noised[None]))[0] for j in range(k)]
+    w = np.asarray(cfg.weights)
+    return float(np.mean(np.sqrt(np.sum(w * (np.stack(a) - np.stack(b)) ** 2, axis=-1))))
+
+
+def _grid(cfg: BenchConfig, kind: str) -> list[tuple[int, int]]:
+    if kind == "target":
+        return [(TARGET_R, TARGET_K)]
+    if kind == "full":
+        return [(r, k) for k in cfg.samples for r in cfg.regions]
+    pairs = [(r, TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]) for r in cfg.regions]
+    r0 = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
+    return list(dict.fromkeys(pairs + [(r0, k) for k in cfg.samples]))
+
+
+def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
+    key = jax.random.key(cfg.seed)
+    max_r = max(cfg.regions)
+    image, all_regions = bench_scene(max_r, cfg.image_size, cfg.seed)
+    work = [("limit", r, None) for r in cfg.regions]
+    if model.forward_t5 is not None:
+        work += [("limit_t5", r, None) for r in cfg.regions]
+    work += [("probe", r, k) for r, k in _grid(cfg, cfg.grid)]
+    work += [("release", r, k) for r, k in _grid(cfg, cfg.release)]
+    k_col = TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]
+    r_step = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
+    work += [("colours", None, k_col), ("release_colours", None, k_col), ("step", r_step, k_col)]
+
+    def one(what: str, r: int | None, k: int | None) -> tuple[dict[str, Any], Callable[[], Any]]:
+        regions = all_regions[:r] if r else all_regions
+        rec: dict[str, Any] = {"model": model.name, "measure": what, "R": r, "K": k}
+        if what in ("limit", "limit_t5"):
+            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
+            forward = model.forward if what == "limit" else model.forward_t5
+            fn = lambda: forward(batch)  # noqa: E731
+        elif what == "probe":
+            pcfg = probe.ProbeConfig(num_samples=k)
+
+            def fn():
+                return probe.run_probe(model.policy, key, image, regions, INSTRUCTION, pcfg).deltas
+
+            rec["batch_rows"] = pcfg.rows(probe.bucket_size(r, pcfg.buckets))
+        elif what == "release":
+            pcfg = probe.ProbeConfig(num_samples=k)
+            fn = lambda: release_probe(model, key, image, regions, k, pcfg)  # noqa: E731
+            rec["batch_rows"] = (r + 1) * k
+        elif what in ("colours", "release_colours"):
+            pcfg, rcfg = (
+                probe.ProbeConfig(num_samples=k),
+                RecolorConfig(num_candidates=cfg.candidates),
+            )
+            mask = (
+                next(x.mask for x in all_regions if x.kind == "background")
+                if max_r > 1
+                else all_regions[0].mask
+            )
+            if what == "colours":
+                sampler = model.policy.pure_sampler(INSTRUCTION, k)
+                fn = lambda: _colour_round(sampler, key, image, mask, rcfg, pcfg)  # noqa: E731
+                rec["colours_per_call"] = cfg.candidates
+            else:
+                fn = lambda: release_colour(model, key, image, mask, k, pcfg, rcfg)  # noqa: E731
+                rec["colours_per_call"] = 1
+        elif what == "step":
+            bcfg = ByovlaConfig(
+                tau_object=0.0,
+                tau_background=0.0,
+                probe_every=1,
+                probe=probe.ProbeConfig(num_samples=k),
+                recolor=RecolorConfig(num_candidates=cfg.candidates, max_rounds=1),
+            )
+            byovla = Byovla(model.policy, FixedLocalizer(regions), config=bcfg)
+            fn = lambda: byovla.edit(key, image, INSTRUCTION)[0]  # noqa: E731
+        return rec, fn
+
+    items = [one(what, r, k) for what, r, k in work]
+    retraces = time_round_robin(items, cfg.warmup, cfg.repeats, model.name)
+    records = [rec for rec, _ in items]
+    for rec in records:
+        rec["retraces_in_timed_rounds"] = retraces
+        if "colours_per_call" in rec:
+            rec["per_colour_s"] = rec["median_s"] / rec["colours_per_call"]
+    return records
+
+
+def _colour_round(sampler, key, image, mask, rcfg: RecolorConfig, pcfg: probe.ProbeConfig):
+    return colour_round(
+        sampler.fn, sampler.params, round_keys(key, 0), image, mask, recolor=rcfg, probe=pcfg
+    )
+
+
+def run(cfg: BenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:
+    output_dir.mkdir(parents=True, exist_ok=True)
+    records = []
+    build = {}
+    for name in cfg.models:
+        t0 = time.perf_counter()
+        model = build_model(name, cfg.image_size, cfg.seed)
+        build[name] = {"build_s": time.perf_counter() - t0, "params_m": model.params_m}
+        records += bench_model(model, cfg)
+    summary = summarise(records)
+    result = {
+        "config": dataclasses.asdict(cfg),
+        "machine": {
+            "platform": platform.platform(),
+            "devices": [str(d) for d in jax.devices()],
+            "jax": jax.__version__,
+        },
+        "models": build,
+        "records": records,
+        "summary": summary,
+    }
+    (output_dir / "results.json").write_text(json.dumps(result, indent=1, default=float))
+    plot(records, output_dir / "probe_times.png")
+    print_table(summary)
+    return result
