@@ -30,7 +30,7 @@ from transformers import (  # noqa: E402
 )
 from transformers.models.clip.image_processing_pil_clip import CLIPImageProcessorPil  # noqa: E402
 
-from byovla_jax.policies import openvla_torch as ov  # noqa: E402
+from byovla_jax.policies import openvla as ov  # noqa: E402
 
 VOCAB = 32064  # OpenVLA's padded Llama vocabulary
 WORDS = (
