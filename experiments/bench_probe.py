@@ -1,35 +1,14 @@
-r"""Probe performance: the project's batched probe against the release's schedule and the limit.
+r"""Probe performance: the batched probe against the release's schedule and the limit.
 
-Measured in one run, on one machine, per model (Octo-Small / Octo-Base sized with random
-weights, window 1, primary camera only; or the analytic policy for a quick check):
+What is measured (limit, limit_t5, probe, release, colours, step) and how is described in
+``byovla_jax/runs/bench_probe.py``. Results: ``results.json`` (reloadable), a printed ratio
+table, ``probe_times.png`` in ``--output_dir``.
 
-  limit      R + 1 plain forward passes of the model, one batch (Octo: the transformer on
-             the instruction's precomputed T5 output, as the probe feeds it: the encoder
-             depends only on the instruction and runs once per instruction, outside every
-             probe; analytic: its sampler with one sample)
-  limit_t5   Octo only: the same R + 1 passes with the T5 encoder run inside on every row
-             (the released model's plain forward pass on token ids)
-  probe      ``probe.run_probe``: perturbation + R + 1 rows x K samples + Eq. 1, one jit
-  release    the authors' schedule with the same model code: the original and then every
-             region as a separate call on a batch of K identical images (one sample per
-             row, each row its own noise), Delta on the host; token ids in, so T5 runs
-             inside every call on all K rows, as in the release
-  colours    background colour search: M candidates in one call of 2M rows (ours) against
-             the release's 2K batch-1 calls per colour; time per colour tried
-  step       a full BYOVLA step (probe + OpenCV inpainting + one colour-search round),
-             every region edited (thresholds 0: the worst case)
-
-Every figure is the median of ``--repeats`` runs after ``--warmup`` runs; the first call of
-each measurement is reported separately as ``first_s`` (compilation + one run). The probe
-also records how many new traces each measurement caused, to show that changing R within
-a padding bucket does not recompile. Results: ``results.json`` (reloadable), a printed ratio
-table, ``probe_times.png``.
-
-    python experiments/bench_probe.py --models octo-small --grid full \
-        --output_dir outputs/bench_small
-    python experiments/bench_probe.py --models octo-base --grid cross \
-        --output_dir outputs/bench_base
-    python experiments/bench_probe.py --models analytic --regions 1,3,5,8 --samples 1,5,10
+    python experiments/bench_probe.py --models=octo-small --grid=full \
+        --output_dir=outputs/bench_small
+    python experiments/bench_probe.py --models=octo-base --grid=cross \
+        --output_dir=outputs/bench_base
+    python experiments/bench_probe.py --models=analytic --regions=1,3,5,8 --samples=1,5,10
 """
 
 from __future__ import annotations

@@ -118,7 +118,7 @@ def test_sim_is_only_the_simulator():
 
 def test_no_package_file_is_long():
     lines = {
-        str(p.relative_to(REPO)): len(p.read_text().splitlines()) 
+        str(p.relative_to(REPO)): len(p.read_text().splitlines())
         for p in PACKAGE.rglob("*.py")
     }
     assert {f: n for f, n in lines.items() if n > MAX_LINES} == {}
