@@ -1,0 +1,1 @@
+"""Training the policies this project ships (the kitchenette's small Octo)."""
