@@ -311,7 +311,7 @@ def test_command_line_prints_the_lists(tmp_path):
         args += ["--base_url", server.base_url, "--api_key_env", "MY_VLM_KEY"]
         args += ["--cache_dir", str(tmp_path)]
         run = subprocess.run(
-            [sys.executable, "-m", "byovla_jax.localize.vlm", *args],
+            [sys.executable, str(repo / "experiments" / "query_vlm.py"), *args],
             env=env,
             capture_output=True,
             text=True,
