@@ -135,7 +135,7 @@ def test_rows_equal_the_probe_per_frame(full_sweep, policy):
             probe_config(config),
         )
         got = [
-            by_key[(f.dataset, f.episode, 0, r.name, rows[0]["config_hash"])]["delta"]
+            by_key[(f.dataset, f.episode, 0, r.name, r.kind, rows[0]["config_hash"])]["delta"]
             for r in regions
         ]
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-9)
