@@ -3,7 +3,8 @@
 Every object kind owns one fixed *slot* in the simulator state (slot = index in
 ``OBJECTS``), so scenes differ only in which slots are present; array shapes never
 change and the simulator stays vmappable. Slots 0-3 are the task objects and goals of
-the two tasks; slots 4.. are the distractor catalogue (kinds named in the paper).
+the two tasks; slots 4-13 are the paper's distractor kinds (held out for testing) and slots 14.. the
+training clutter; ``byovla_jax.sim.protocol`` says which a scene may hold.
 
 Geometry is in metres on the counter plane: x lateral (right positive), y depth (away
 from the camera), z up. A kind is an extruded footprint (ellipse or box, semi-axes
@@ -169,10 +170,101 @@ OBJECTS: tuple[ObjectKind, ...] = (
         graspable=False,
     ),
 )
+# Training clutter (never rendered by the evaluation's distraction conditions).
+TRAIN_CLUTTER: tuple[ObjectKind, ...] = (
+    ObjectKind(
+        "red apple",
+        ELLIPSE,
+        0.032,
+        0.032,
+        0.060,
+        (0.74, 0.10, 0.10),
+        pattern=0.05,
+        pattern_freq=70.0,
+    ),
+    ObjectKind(
+        "banana",
+        ELLIPSE,
+        0.065,
+        0.016,
+        0.030,
+        (0.95, 0.83, 0.25),
+        rgb2=(0.35, 0.25, 0.10),
+        part_frac=0.85,
+    ),
+    ObjectKind(
+        "wooden spoon",
+        BOX,
+        0.075,
+        0.012,
+        0.012,
+        (0.72, 0.52, 0.30),
+        rgb2=(0.80, 0.60, 0.38),
+        part_frac=0.3,
+    ),
+    ObjectKind(
+        "white mug",
+        ELLIPSE,
+        0.034,
+        0.034,
+        0.075,
+        (0.92, 0.92, 0.90),
+        rgb3=(0.35, 0.25, 0.18),
+        inner_frac=0.80,
+    ),
+    ObjectKind(
+        "sponge",
+        BOX,
+        0.040,
+        0.028,
+        0.025,
+        (0.92, 0.85, 0.20),
+        rgb3=(0.20, 0.55, 0.25),
+        inner_frac=0.9,
+    ),
+    ObjectKind(
+        "tomato can",
+        ELLIPSE,
+        0.033,
+        0.033,
+        0.100,
+        (0.80, 0.15, 0.10),
+        rgb3=(0.75, 0.75, 0.78),
+        inner_frac=0.95,
+    ),
+    ObjectKind(
+        "purple cloth",
+        BOX,
+        0.065,
+        0.050,
+        0.006,
+        (0.50, 0.30, 0.62),
+        pattern=0.15,
+        pattern_freq=110.0,
+    ),
+    ObjectKind(
+        "white bowl",
+        ELLIPSE,
+        0.052,
+        0.052,
+        0.040,
+        (0.90, 0.90, 0.92),
+        rgb3=(0.80, 0.80, 0.82),
+        inner_frac=0.85,
+        graspable=False,
+    ),
+)
+OBJECTS = OBJECTS + TRAIN_CLUTTER
 OBJECT_NAMES: tuple[str, ...] = tuple(k.name for k in OBJECTS)
 NUM_OBJECTS = len(OBJECTS)
 NUM_TASK_SLOTS = 4
+# Every non-task slot can be present in a scene; which ones a scene may hold is the protocol's
+# business (``byovla_jax.sim.protocol``): the paper's kinds for testing, the clutter for training.
 DISTRACTOR_SLOTS: tuple[int, ...] = tuple(range(NUM_TASK_SLOTS, NUM_OBJECTS))
+PAPER_DISTRACTOR_SLOTS: tuple[int, ...] = tuple(
+    range(NUM_TASK_SLOTS, NUM_OBJECTS - len(TRAIN_CLUTTER))
+)
+TRAIN_CLUTTER_SLOTS: tuple[int, ...] = tuple(range(NUM_OBJECTS - len(TRAIN_CLUTTER), NUM_OBJECTS))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -194,20 +286,48 @@ NUM_BACKGROUNDS = len(BACKGROUNDS)
 WALL, COUNTER, SINK, STOVE = range(NUM_BACKGROUNDS)
 GRIPPER_LABEL = NUM_BACKGROUNDS + NUM_OBJECTS
 
-# Wall variants: (name, tile rgb, grout rgb, brick pattern?, tile size m)
-WALL_VARIANTS: tuple[tuple[str, tuple, tuple, bool, float], ...] = (
-    ("white tiled wall", (0.86, 0.87, 0.88), (0.62, 0.62, 0.62), False, 0.05),
-    ("yellow tiles", (0.93, 0.80, 0.20), (0.55, 0.48, 0.20), False, 0.05),
-    ("brown bricks", (0.52, 0.28, 0.16), (0.70, 0.66, 0.60), True, 0.04),
+# Surface styles of the renderer (walls: tiles, bricks, plain paint, vertical planks, stone;
+# counters: wood grain, plain, speckled stone, marble veins).
+TILES, BRICKS, PLAIN, PLANKS, STONE = range(5)
+WOOD, MARBLE = 5, 6
+
+
+@dataclasses.dataclass(frozen=True)
+class Surface:
+    """A wall or counter look: base colour, second colour (grout, grain, veins), style."""
+
+    name: str
+    rgb: tuple[float, float, float]
+    rgb2: tuple[float, float, float]
+    style: int
+    scale: float = 0.05  # tile / brick / plank / stone cell size in metres
+
+
+WALL_VARIANTS: tuple[Surface, ...] = (
+    Surface("white tiled wall", (0.86, 0.87, 0.88), (0.62, 0.62, 0.62), TILES, 0.05),
+    Surface("yellow tiles", (0.93, 0.80, 0.20), (0.55, 0.48, 0.20), TILES, 0.05),
+    Surface("brown bricks", (0.52, 0.28, 0.16), (0.70, 0.66, 0.60), BRICKS, 0.04),
+    Surface("plain white wall", (0.90, 0.90, 0.88), (0.90, 0.90, 0.88), PLAIN),
+    Surface("light grey wall", (0.70, 0.71, 0.72), (0.70, 0.71, 0.72), PLAIN),
+    Surface("cream wall", (0.90, 0.85, 0.72), (0.90, 0.85, 0.72), PLAIN),
+    Surface("pale blue wall", (0.66, 0.76, 0.86), (0.66, 0.76, 0.86), PLAIN),
+    Surface("pale green wall", (0.70, 0.82, 0.68), (0.70, 0.82, 0.68), PLAIN),
+    Surface("grey tiled wall", (0.62, 0.63, 0.65), (0.84, 0.84, 0.84), TILES, 0.07),
+    Surface("wood panelled wall", (0.80, 0.66, 0.48), (0.62, 0.48, 0.32), PLANKS, 0.06),
+    Surface("grey stone wall", (0.62, 0.60, 0.57), (0.46, 0.44, 0.41), STONE, 0.025),
 )
-# Counter variants: (name, rgb)
-COUNTER_VARIANTS: tuple[tuple[str, tuple], ...] = (
-    ("wooden counter", (0.76, 0.64, 0.48)),
-    ("dark grey counter", (0.30, 0.31, 0.33)),
-    ("blue counter", (0.32, 0.48, 0.70)),
+COUNTER_VARIANTS: tuple[Surface, ...] = (
+    Surface("wooden counter", (0.76, 0.64, 0.48), (0.76, 0.64, 0.48), WOOD),
+    Surface("blue counter", (0.32, 0.48, 0.70), (0.32, 0.48, 0.70), PLAIN),
+    Surface("black granite counter", (0.13, 0.13, 0.14), (0.38, 0.38, 0.40), STONE, 0.006),
+    Surface("light oak counter", (0.86, 0.75, 0.57), (0.86, 0.75, 0.57), WOOD),
+    Surface("walnut counter", (0.56, 0.41, 0.29), (0.56, 0.41, 0.29), WOOD),
+    Surface("white counter", (0.88, 0.88, 0.86), (0.88, 0.88, 0.86), PLAIN),
+    Surface("grey stone counter", (0.66, 0.66, 0.64), (0.50, 0.50, 0.49), STONE, 0.006),
+    Surface("beige stone counter", (0.80, 0.74, 0.62), (0.66, 0.60, 0.50), STONE, 0.006),
+    Surface("white marble counter", (0.90, 0.90, 0.90), (0.62, 0.62, 0.65), MARBLE),
+    Surface("sage green counter", (0.56, 0.66, 0.52), (0.56, 0.66, 0.52), PLAIN),
 )
-# The "background" condition draws one of these (wall variant, counter variant) pairs.
-BACKGROUND_CONDITION_VARIANTS: tuple[tuple[int, int], ...] = ((1, 0), (2, 0), (0, 1), (0, 2))
 
 
 def kind_table() -> dict[str, np.ndarray]:
@@ -236,8 +356,8 @@ def kind_table() -> dict[str, np.ndarray]:
 def background_names(wall_variant: int, counter_variant: int) -> tuple[str, ...]:
     """Names of the background surfaces (label ids 0..3) for a scene's variants."""
     return (
-        WALL_VARIANTS[int(wall_variant)][0],
-        COUNTER_VARIANTS[int(counter_variant)][0],
+        WALL_VARIANTS[int(wall_variant)].name,
+        COUNTER_VARIANTS[int(counter_variant)].name,
         "sink",
         "stove",
     )

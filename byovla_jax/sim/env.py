@@ -1,9 +1,11 @@
 """Kinematic dynamics of the kitchenette: reset, step, success (pure JAX, vmappable).
 
 A ``Scene`` says *what* is in an episode (task, which distractor slots are present,
-background variants); ``reset(key, scene)`` decides *where* (task object jittered
-1-3 cm around its nominal spot, distractors placed off the robot's path, lighting
-jitter) and returns a ``State``. ``step(state, action)`` applies one Bridge action
+background variants; ``byovla_jax.sim.protocol`` samples them); ``reset(key, scene)``
+decides *where* (task object jittered 1-3 cm around its nominal spot, distractors placed
+off the robot's path, lighting jitter; every draw from its own named stream of ``key``, so
+one key gives one base scene whatever distractions the scene adds) and returns a
+``State``. ``step(state, action)`` applies one Bridge action
 ``(dx, dy, dz, droll, dpitch, dyaw, gripper)``: translations in metres (clipped to
 ``MAX_STEP`` per axis), rotations ignored (the gripper stays vertical), gripper open
 when ``action[6] >= GRIPPER_OPEN_THRESHOLD``. Closing the fingers next to a graspable
@@ -24,6 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
+from byovla_jax.rng import named_keys
 from byovla_jax.sim import catalogue as cat
 
 # Shape aliases (N = NUM_OBJECTS slots, T = steps).
@@ -117,36 +120,6 @@ def make_scene(task: int, distractors=(), wall_variant: int = 0, counter_variant
     )
 
 
-def sample_scene(key: jax.Array, task, condition: str, num_distractors=(5, 7)) -> Scene:
-    """A random Scene for an evaluation condition ("nominal", "objects", "background").
-
-    ``objects`` draws between ``num_distractors[0]`` and ``num_distractors[1]`` distinct
-    catalogue kinds; ``background`` draws one of ``BACKGROUND_CONDITION_VARIANTS``.
-    Vmappable over ``key`` (the condition is static).
-    """
-    k_num, k_perm, k_bg = jax.random.split(key, 3)
-    task = jnp.asarray(task, jnp.int32)
-    no = jnp.zeros(cat.NUM_OBJECTS, bool)
-    wall = counter = jnp.int32(0)
-    if condition == "nominal":
-        distractors = no
-    elif condition == "objects":
-        lo, hi = num_distractors
-        n = jax.random.randint(k_num, (), lo, hi + 1)
-        nd = len(cat.DISTRACTOR_SLOTS)
-        ranks = jnp.argsort(jax.random.uniform(k_perm, (nd,)))  # random permutation ranks
-        chosen = ranks < n
-        distractors = no.at[cat.NUM_TASK_SLOTS :].set(chosen)
-    elif condition == "background":
-        distractors = no
-        variants = jnp.asarray(cat.BACKGROUND_CONDITION_VARIANTS, jnp.int32)
-        v = variants[jax.random.randint(k_bg, (), 0, len(cat.BACKGROUND_CONDITION_VARIANTS))]
-        wall, counter = v[0], v[1]
-    else:
-        raise ValueError(f"unknown condition {condition!r}; known: nominal, objects, background")
-    return Scene(task, distractors, wall, counter)
-
-
 def _segment_distance(p, a, b):
     """Distance from points p [..., 2] to the segment a-b."""
     ab = b - a
@@ -156,7 +129,9 @@ def _segment_distance(p, a, b):
 
 def reset(key: jax.Array, scene: Scene) -> State:
     """Initial state of an episode: positions, orientations, lighting (vmappable)."""
-    k_obj, k_goal, k_yaw, k_place, k_light, k_ep = jax.random.split(key, 6)
+    k_obj, k_goal, k_yaw, k_task_yaw, k_place, k_light, k_ep = named_keys(
+        key, "task_pose", "goal_pose", "yaw", "task_yaw", "placement", "lighting", "camera_noise"
+    )
     kt = cat.kind_table()
     radius = jnp.asarray(kt["radius"])
     task = scene.task
@@ -165,7 +140,7 @@ def reset(key: jax.Array, scene: Scene) -> State:
     slots = jnp.arange(cat.NUM_OBJECTS)
 
     # Task object: 1-3 cm from its nominal spot in a random direction; goal: +-5 mm.
-    k_r, k_a = jax.random.split(k_obj)
+    k_r, k_a = named_keys(k_obj, "radius", "angle")
     r = jax.random.uniform(k_r, (), minval=OBJECT_JITTER[0], maxval=OBJECT_JITTER[1])
     ang = jax.random.uniform(k_a, (), maxval=2 * jnp.pi)
     obj_xy = jnp.asarray(NOMINAL_OBJECT_XY)[task] + r * jnp.stack([jnp.cos(ang), jnp.sin(ang)])
@@ -204,15 +179,15 @@ def reset(key: jax.Array, scene: Scene) -> State:
         return (xy, present.at[slot].set(placed)), None
 
     (xy, present), _ = jax.lax.scan(
-        place, (xy, present), (order, jax.random.split(k_place, len(cat.DISTRACTOR_SLOTS)))
+        place, (xy, present), (order, jax.vmap(lambda s: jax.random.fold_in(k_place, s))(order))
     )
 
     yaw = jax.random.uniform(k_yaw, (cat.NUM_OBJECTS,), minval=-jnp.pi, maxval=jnp.pi)
     # The task object lies roughly across the gripper's path (graspable side-on).
-    yaw = yaw.at[obj_slot].set(jax.random.uniform(k_yaw, (), minval=-0.5, maxval=0.5))
+    yaw = yaw.at[obj_slot].set(jax.random.uniform(k_task_yaw, (), minval=-0.5, maxval=0.5))
     obj_pos = jnp.concatenate([xy, jnp.zeros((cat.NUM_OBJECTS, 1))], -1)
 
-    kl = jax.random.split(k_light, 4)
+    kl = named_keys(k_light, "brightness", "tint", "azimuth", "texture")
     light = jnp.concatenate(
         [
             jax.random.uniform(kl[0], (1,), minval=0.82, maxval=1.15),  # brightness

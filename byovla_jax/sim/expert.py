@@ -6,6 +6,9 @@ gripper above it?), so the expert needs no memory and is vmappable:
   approach at hover height -> descend to grasp height -> close -> lift and carry to
   above the goal -> descend -> open -> rise and wait.
 
+Both descents are hysteretic (``_descend``): near its target the expert never climbs back,
+so demonstrations recorded under execution noise carry no up/down label reversals.
+
 Translations move straight toward the phase's target at up to ``speed`` per axis per
 step (Bridge magnitudes, about 1 cm); ``noise_std`` adds Gaussian noise to the
 translations (demonstrations for behaviour cloning are noisy, as teleoperation is).
@@ -21,8 +24,28 @@ from byovla_jax.sim import env
 
 HOVER_Z = 0.09
 CARRY_Z = 0.10
-ALIGN_TOL = 0.008
+ALIGN_TOL = 0.008  # horizontal offset under which a descent step is taken
+COMMIT_RADIUS = 0.03  # within this of the target the expert never rises (descent zone)
+GRASP_TOL = 0.015  # close the fingers when this well aligned and low enough
+RELEASE_TOL = 0.02  # open over the goal when this well aligned and low enough
 RELEASE_ABOVE_GOAL = 0.035
+
+
+def _descend(grip, target_xy, target_z, ceiling_z):
+    """Target of a hysteretic descent onto ``target_xy`` at ``target_z``.
+
+    Far from the target (> ``COMMIT_RADIUS``) the expert travels at ``ceiling_z``. Inside
+    that radius it never rises: it steps down while aligned within ``ALIGN_TOL`` and holds
+    its height (never climbing back to the ceiling, nor up to ``target_z`` when noise took
+    it lower) while it corrects a larger offset. The
+    4 mm execution noise of the demonstrations moves the offset by about 4 mm per step, far
+    less than ``COMMIT_RADIUS``, so a descent's labels never reverse.
+    """
+    dist = jnp.linalg.norm(target_xy - grip[:2])
+    inside = dist < COMMIT_RADIUS
+    down_z = jnp.minimum(jnp.where(dist < ALIGN_TOL, target_z, ceiling_z), grip[2])
+    z = jnp.where(inside, down_z, ceiling_z)
+    return jnp.concatenate([target_xy, z[None]]), dist
 
 
 def expert_action(
@@ -40,37 +63,25 @@ def expert_action(
 
     # Not holding: approach, descend, close (re-open first after a missed grasp).
     grasp_z = obj[2] + 0.4 * height[o]
-    off = obj[:2] - grip[:2]
-    aligned = jnp.linalg.norm(off) < ALIGN_TOL
+    approach_target, off = _descend(grip, obj[:2], grasp_z, jnp.float32(HOVER_Z))
     low_enough = grip[2] <= grasp_z + 0.004
     missed = ~state.gripper_open & (state.held < 0)
-    approach_target = jnp.where(
-        aligned,
-        jnp.concatenate([obj[:2], grasp_z[None]]),
-        jnp.concatenate([obj[:2], jnp.float32(HOVER_Z)[None]]),
-    )
     # A missed grasp rises to hover height with open fingers before trying again.
     approach_target = jnp.where(
         missed, jnp.concatenate([grip[:2], jnp.float32(HOVER_Z)[None]]), approach_target
     )
-    approach_open = jnp.where(aligned & low_enough & ~missed, 0.0, 1.0)
+    approach_open = jnp.where((off < GRASP_TOL) & low_enough & ~missed, 0.0, 1.0)
 
     # Holding: lift, carry over the goal, descend, open.
     over = goal[:2] - state.hold_offset
-    off_goal = over - grip[:2]
-    above = jnp.linalg.norm(off_goal) < ALIGN_TOL
     release_z = goal[2] + height[g_slot] + RELEASE_ABOVE_GOAL
-    carry_target = jnp.where(
-        above,
-        jnp.concatenate([over, release_z[None]]),
-        jnp.concatenate([over, jnp.float32(CARRY_Z)[None]]),
-    )
+    carry_target, off_goal = _descend(grip, over, release_z, jnp.float32(CARRY_Z))
     # Rise before moving sideways so a lifted object clears its neighbours.
-    lifting = grip[2] < 0.05
+    lifting = (grip[2] < 0.05) & (off_goal >= COMMIT_RADIUS)
     carry_target = jnp.where(
-        lifting & ~above, carry_target.at[:2].set(grip[:2] + 0.3 * off_goal), carry_target
+        lifting, carry_target.at[:2].set(grip[:2] + 0.3 * (over - grip[:2])), carry_target
     )
-    carry_open = jnp.where(above & (grip[2] <= release_z + 0.004), 1.0, 0.0)
+    carry_open = jnp.where((off_goal < RELEASE_TOL) & (grip[2] <= release_z + 0.004), 1.0, 0.0)
 
     # Done: rise and wait with open fingers.
     done_target = jnp.concatenate([grip[:2], jnp.float32(CARRY_Z)[None]])

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import json
 import pathlib
 import time
 
@@ -39,8 +40,9 @@ from byovla_jax.models.octo.configs import (
     OctoConfig,
     T5Config,
 )
+from byovla_jax.rng import named_keys
 from byovla_jax.sim import catalogue as cat
-from byovla_jax.sim import env, expert, render
+from byovla_jax.sim import env, expert, protocol, render
 
 DATASET_NAME = "kitchenette"
 SHIPPED_CHECKPOINT = pathlib.Path(__file__).resolve().parent / "assets" / "kitchenette_octo"
@@ -66,19 +68,22 @@ def policy_config() -> ml_collections.ConfigDict:
     c.t5_d_model = 32
     c.t5_layers = 2
     # Demonstrations.
-    c.num_episodes = 200
+    c.num_episodes = 1000
     c.episode_steps = 52
     c.expert_noise = 0.004
-    c.clutter_fraction = 0.2  # share of demos with 1-3 catalogue distractors (Bridge has clutter)
-    c.clutter_range = (1, 3)
+    # Scenes: the protocol's training distribution (``byovla_jax.sim.protocol``).
     # Optimisation.
     c.batch_size = 64
-    c.num_steps = 2400
+    c.num_steps = 14000
     c.learning_rate = 1e-3
     c.warmup_steps = 100
     c.weight_decay = 0.01
     c.grad_clip = 1.0
     c.log_every = 100
+    # Interruptions: the training state is saved to --workdir (outside the repository).
+    c.checkpoint_every = 500
+    c.checkpoint_minutes = 5.0
+    c.milestone_every = 2000  # these steps are kept for screening
     return c
 
 
@@ -120,25 +125,16 @@ def build_tokenizer():
 # Demonstrations
 
 
-def _demo_scene(key, task, clutter_fraction, clutter_range):
-    k_c, k_n, k_p = jax.random.split(key, 3)
-    clutter = jax.random.uniform(k_c) < clutter_fraction
-    n = jax.random.randint(k_n, (), clutter_range[0], clutter_range[1] + 1)
-    ranks = jnp.argsort(jax.random.uniform(k_p, (len(cat.DISTRACTOR_SLOTS),)))
-    d = jnp.zeros(cat.NUM_OBJECTS, bool).at[cat.NUM_TASK_SLOTS :].set(clutter & (ranks < n))
-    return env.Scene(jnp.int32(task), d, jnp.int32(0), jnp.int32(0))
-
-
 @functools.partial(jax.jit, static_argnames=("steps", "horizon", "size", "noise_std"))
-def _demo_batch(
-    keys, tasks, clutter_fraction, steps, horizon, size, noise_std, clutter_range=(1, 3)
-):
-    """Expert episodes: frames [B, T, H, W, 3], label chunks [B, T, h, 7], masks, success."""
+def _demo_batch(keys, tasks, steps, horizon, size, noise_std):
+    """Expert episodes: frames [B, T, H, W, 3], label chunks [B, T, h, 7], masks, success.
+
+    Each episode's scene comes from the protocol's training distribution.
+    """
 
     def one(key, task):
-        k_scene, k_reset, k_noise = jax.random.split(key, 3)
-        scene = _demo_scene(k_scene, task, clutter_fraction, clutter_range)
-        state = env.reset(k_reset, scene)
+        k_scene, k_reset, k_noise = named_keys(key, "scene", "reset", "execution_noise")
+        state = env.reset(k_reset, protocol.training_scene(k_scene, task))
 
         def body(s, k):
             label = expert.expert_action(k, s, 0.0)
@@ -158,8 +154,11 @@ def _demo_batch(
     return jax.vmap(one)(keys, tasks)
 
 
-def collect_demos(key: jax.Array, config: ml_collections.ConfigDict, batch: int = 32) -> dict:
+def collect_demos(config: ml_collections.ConfigDict, batch: int = 32) -> dict:
     """Rolls out ``config.num_episodes`` noisy expert episodes (both tasks, alternating).
+
+    Episode i uses the protocol's training seed ``episode_seed("train", i, config.seed)``,
+    so the data is a function of the config alone (a resumed run sees the same data).
 
     Returns numpy arrays: ``images`` uint8[N, H, W, 3], ``actions`` f32[N, h, 7] (label
     chunks), ``action_mask`` bool[N, h], ``task`` int32[N], plus ``episode_success``.
@@ -169,18 +168,17 @@ def collect_demos(key: jax.Array, config: ml_collections.ConfigDict, batch: int 
     n = config.num_episodes
     for start in tqdm(range(0, n, batch), desc="expert demos"):
         b = min(batch, n - start)
-        keys = jax.random.split(jax.random.fold_in(key, start), batch)
-        tasks = (jnp.arange(start, start + batch) % len(cat.TASKS)).astype(jnp.int32)
+        idx = [min(i, n - 1) for i in range(start, start + batch)]  # pad the last batch
+        keys = protocol.episode_keys("train", idx, config.seed)
+        tasks = (jnp.asarray(idx) % len(cat.TASKS)).astype(jnp.int32)
         frames, chunks, cmask, valid, ok = jax.device_get(
             _demo_batch(
                 keys,
                 tasks,
-                config.clutter_fraction,
                 config.episode_steps,
                 config.action_horizon,
                 config.image_size,
                 config.expert_noise,
-                tuple(config.clutter_range),
             )
         )
         for i in range(b):
@@ -278,8 +276,46 @@ def _frozen(path) -> bool:
 class TrainResult:
     model: OctoModel
     params: dict
-    losses: list[float]
-    seconds: float
+    losses: list[float]  # one per ``log_every`` steps, from step 0 (resumed runs included)
+    seconds: float  # wall time of this run (a resumed run counts only its own part)
+    log: list[dict]  # {"step", "loss", "elapsed_s"} rows of the whole run
+
+
+def _optimizer(model: OctoModel, config: ml_collections.ConfigDict):
+    schedule = optax.warmup_cosine_decay_schedule(
+        0.0,
+        config.learning_rate,
+        config.warmup_steps,
+        max(config.num_steps, config.warmup_steps + 1),
+    )
+    labels = jax.tree_util.tree_map_with_path(
+        lambda p, _: "frozen" if _frozen(p) else "train", model.params
+    )
+    return optax.multi_transform(
+        {
+            "train": optax.chain(
+                optax.clip_by_global_norm(config.grad_clip),
+                optax.adamw(schedule, weight_decay=config.weight_decay),
+            ),
+            "frozen": optax.set_to_zero(),
+        },
+        labels,
+    )
+
+
+def batch_indices(seed: int, step: int, n: int, batch_size: int) -> np.ndarray:
+    """The demonstration frames of training step ``step``: a function of (seed, step) only,
+    so a resumed run draws exactly the batches an uninterrupted one would."""
+    return np.random.default_rng([seed, step]).integers(0, n, batch_size)
+
+
+def _checkpoint_manager(workdir, config):
+    import orbax.checkpoint as ocp
+
+    options = ocp.CheckpointManagerOptions(
+        max_to_keep=2, keep_period=config.milestone_every, create=True
+    )
+    return ocp.CheckpointManager(pathlib.Path(workdir).absolute() / "state", options=options)
 
 
 def train(
@@ -288,8 +324,18 @@ def train(
     data: dict,
     config: ml_collections.ConfigDict,
     progress: bool = True,
+    workdir=None,
+    resume: bool = False,
 ) -> TrainResult:
-    """Behaviour cloning with Octo's diffusion loss; returns the trained params."""
+    """Behaviour cloning with Octo's diffusion loss; returns the trained params.
+
+    With ``workdir``, the training state (params, optimiser state, step) is saved there
+    with orbax every ``checkpoint_every`` steps and every ``checkpoint_minutes`` minutes
+    (the last two kept, plus every ``milestone_every``-th step for screening), and the loss
+    log is written to ``workdir/train_log.json``. ``resume=True`` continues from the latest
+    saved step; batches and diffusion noise depend on (seed, step) only, so a resumed run
+    follows the uninterrupted one.
+    """
     stats = model.dataset_statistics[DATASET_NAME]["action"]
     actions = normalize_actions(data["actions"], stats)  # [N, h, 7]
     images, amask, task_ids = data["images"], data["action_mask"], data["task"]
@@ -300,27 +346,25 @@ def train(
     if n < config.batch_size:
         raise ValueError(f"only {n} demonstration frames for batch size {config.batch_size}")
 
-    schedule = optax.warmup_cosine_decay_schedule(
-        0.0,
-        config.learning_rate,
-        config.warmup_steps,
-        max(config.num_steps, config.warmup_steps + 1),
-    )
-    labels = jax.tree_util.tree_map_with_path(
-        lambda p, _: "frozen" if _frozen(p) else "train", model.params
-    )
-    tx = optax.multi_transform(
-        {
-            "train": optax.chain(
-                optax.clip_by_global_norm(config.grad_clip),
-                optax.adamw(schedule, weight_decay=config.weight_decay),
-            ),
-            "frozen": optax.set_to_zero(),
-        },
-        labels,
-    )
-    params = jax.tree.map(jnp.asarray, model.params)
-    opt_state = tx.init(params)
+    tx = _optimizer(model, config)
+    state = {"params": jax.tree.map(jnp.asarray, model.params)}
+    state["opt_state"] = tx.init(state["params"])
+    manager = _checkpoint_manager(workdir, config) if workdir is not None else None
+    log_path = pathlib.Path(workdir) / "train_log.json" if workdir is not None else None
+    start, log = 0, []
+    if resume:
+        if manager is None:
+            raise ValueError("resume=True needs a workdir holding a saved training state")
+        latest = manager.latest_step()
+        if latest is None:
+            raise FileNotFoundError(f"no saved training state under {workdir}/state to resume")
+        import orbax.checkpoint as ocp
+
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state)
+        state = manager.restore(latest, args=ocp.args.StandardRestore(abstract))
+        start = latest
+        if log_path.exists():
+            log = [r for r in json.loads(log_path.read_text()) if r["step"] < start]
 
     def batch_tasks(tid):
         return jax.tree.map(lambda x: x[tid], lang)
@@ -343,25 +387,61 @@ def train(
         updates, opt_state = tx.update(grads, opt_state, params)
         return optax.apply_updates(params, updates), opt_state, loss
 
-    rng = np.random.default_rng(config.seed)
-    losses, t0 = [], time.time()
-    bar = tqdm(range(config.num_steps), desc="train", disable=not progress)
+    def save_state(step):
+        import orbax.checkpoint as ocp
+
+        manager.save(step, args=ocp.args.StandardSave(state), force=True)
+        manager.wait_until_finished()
+        log_path.write_text(json.dumps(log))
+
+    t0 = last_save = time.time()
+    elapsed0 = log[-1]["elapsed_s"] if log else 0.0
+    bar = tqdm(
+        range(start, config.num_steps),
+        desc="train",
+        disable=not progress,
+        initial=start,
+        total=config.num_steps,
+    )
     for i in bar:
-        idx = rng.integers(0, n, config.batch_size)
+        idx = batch_indices(config.seed, i, n, config.batch_size)
         params, opt_state, loss = update(
-            params,
-            opt_state,
+            state["params"],
+            state["opt_state"],
             jax.random.fold_in(key, i),
             images[idx],
             actions[idx],
             amask[idx],
             task_ids[idx],
         )
+        state = {"params": params, "opt_state": opt_state}
         if i % config.log_every == 0 or i == config.num_steps - 1:
-            losses.append(float(loss))
-            bar.set_postfix(loss=f"{losses[-1]:.4f}")
-    model.params = jax.device_get(params)
-    return TrainResult(model, model.params, losses, time.time() - t0)
+            log.append({"step": i, "loss": float(loss), "elapsed_s": elapsed0 + time.time() - t0})
+            bar.set_postfix(loss=f"{log[-1]['loss']:.4f}")
+        done = i + 1
+        if manager is not None and (
+            done % config.checkpoint_every == 0
+            or done % config.milestone_every == 0
+            or time.time() - last_save > 60 * config.checkpoint_minutes
+            or done == config.num_steps
+        ):
+            save_state(done)
+            last_save = time.time()
+    model.params = jax.device_get(state["params"])
+    return TrainResult(model, model.params, [r["loss"] for r in log], time.time() - t0, log)
+
+
+def milestone_params(workdir, model: OctoModel, step: int) -> dict:
+    """The params saved at ``step`` of a training run in ``workdir`` (for screening)."""
+    import orbax.checkpoint as ocp
+
+    manager = ocp.CheckpointManager(pathlib.Path(workdir).absolute() / "state")
+    if step not in manager.all_steps():
+        raise FileNotFoundError(
+            f"no training state at step {step} under {workdir}/state; saved: {manager.all_steps()}"
+        )
+    restored = manager.restore(step, args=ocp.args.StandardRestore(None))
+    return jax.device_get(restored["params"])
 
 
 def save(model: OctoModel, directory, tokenizer) -> pathlib.Path:

@@ -41,11 +41,13 @@ LabelMasks = Bool[Array, "L H W"]
 
 
 CAMERA_POS = np.array([0.0, -0.08, 0.60], np.float32)
-CAMERA_LOOK_AT = np.array([0.0, 0.18, 0.0], np.float32)
+CAMERA_LOOK_AT = np.array([0.0, 0.22, 0.0], np.float32)
 CAMERA_VFOV_DEG = 46.0
 DEFAULT_SIZE = 64
 OPEN_TOP = np.zeros(cat.NUM_OBJECTS, bool)
-OPEN_TOP[[cat.OBJECT_NAMES.index("pot"), cat.OBJECT_NAMES.index("green cup")]] = True
+OPEN_TOP[[cat.OBJECT_NAMES.index(n) for n in ("pot", "green cup", "white mug", "white bowl")]] = (
+    True
+)
 FINGER_GAP_OPEN, FINGER_GAP_CLOSED = 0.056, 0.022
 _EPS = 1e-6
 NUM_PARTS = 4  # gripper: two fingers, palm, wrist
@@ -128,6 +130,40 @@ def _hash_noise(p: Points2, seed) -> Float[Array, ...]:
     return h - jnp.floor(h) - 0.5
 
 
+def _surface(variants, index, u, v, seed) -> Float[Array, "H W 3"]:
+    """Albedo of a wall or counter look at surface coordinates (u, v) in metres.
+
+    ``u`` runs along the surface (x), ``v`` up the wall (z) or into the room (y). Styles are
+    the catalogue's: tiles and bricks (cells with grout lines), plain paint, vertical
+    planks, stone (per-cell colour between the two colours), wood grain, marble veins.
+    """
+    tbl = lambda f: jnp.asarray([getattr(s, f) for s in variants], jnp.float32)[index]  # noqa: E731
+    rgb, rgb2, scale = tbl("rgb"), tbl("rgb2"), tbl("scale")
+    style = jnp.asarray([s.style for s in variants], jnp.int32)[index]
+    row = jnp.floor(v / scale)
+    brick = style == cat.BRICKS
+    width = jnp.where(brick, 2.0 * scale, scale)
+    cu = u / width + jnp.where(brick, 0.5 * row, 0.0)
+    grout = (cu - jnp.floor(cu) < 0.07) | (v / scale - row < 0.09)
+    cell_jit = 0.05 * _hash_noise(jnp.stack([jnp.floor(cu), row], -1) * 0.004, seed)
+    tiles = jnp.where(grout[..., None], rgb2, rgb * (1 + cell_jit[..., None]))
+    plank = u / scale
+    seam = plank - jnp.floor(plank) < 0.05
+    plank_jit = 0.06 * _hash_noise(jnp.stack([jnp.floor(plank), 0 * plank], -1) * 0.004, seed)
+    planks = jnp.where(seam[..., None], rgb2, rgb * (1 + plank_jit[..., None]))
+    cell = _hash_noise(jnp.stack([u, v], -1) * (0.004 / scale), seed) + 0.5  # [0, 1)
+    stone = rgb + (rgb2 - rgb) * cell[..., None] ** 2
+    grain = rgb * (1 + 0.06 * jnp.sin(v * 260.0 + 3.0 * jnp.sin(u * 40.0)))[..., None]
+    vein = jnp.abs(jnp.sin(u * 35.0 + 4.0 * jnp.sin(v * 23.0) + 2.0 * jnp.sin(u * 9.0 + v * 7.0)))
+    marble = rgb + (rgb2 - rgb) * jnp.clip(1.0 - vein / 0.12, 0.0, 1.0)[..., None]
+    plain = jnp.broadcast_to(rgb, tiles.shape)
+    return jnp.select(
+        [(style == k) for k in (cat.TILES, cat.BRICKS, cat.PLAIN, cat.PLANKS, cat.STONE, cat.WOOD)],
+        [tiles, tiles, plain, planks, stone, grain],
+        marble,
+    )
+
+
 def _shapes(state: env.State):
     """Per-shape arrays for the objects plus the gripper's parts (fingers, palm, arm)."""
     kt = cat.kind_table()
@@ -186,22 +222,8 @@ def _trace(state: env.State, size: int):
         on_wall, cat.WALL, jnp.where(in_sink, cat.SINK, jnp.where(in_stove, cat.STOVE, cat.COUNTER))
     )
     seed = state.light[5]
-    wall_tbl = jnp.asarray([v[1] for v in cat.WALL_VARIANTS], jnp.float32)
-    grout_tbl = jnp.asarray([v[2] for v in cat.WALL_VARIANTS], jnp.float32)
-    brick_tbl = jnp.asarray([v[3] for v in cat.WALL_VARIANTS])
-    tile_tbl = jnp.asarray([v[4] for v in cat.WALL_VARIANTS], jnp.float32)
-    wv = state.scene.wall_variant
-    tile = tile_tbl[wv]
-    wz = p_bg[..., 2]
-    row = jnp.floor(wz / tile)
-    width = jnp.where(brick_tbl[wv], 2.0 * tile, tile)
-    wu = x / width + jnp.where(brick_tbl[wv], 0.5 * row, 0.0)
-    grout = (wu - jnp.floor(wu) < 0.07) | (wz / tile - row < 0.09)
-    tile_jit = 0.05 * _hash_noise(jnp.stack([jnp.floor(wu), row], -1) * 0.004, seed)
-    wall_rgb = jnp.where(grout[..., None], grout_tbl[wv], wall_tbl[wv] * (1 + tile_jit[..., None]))
-    counter_tbl = jnp.asarray([v[1] for v in cat.COUNTER_VARIANTS], jnp.float32)
-    grain = 0.06 * jnp.sin(y * 260.0 + 3.0 * jnp.sin(x * 40.0))
-    counter_rgb = counter_tbl[state.scene.counter_variant] * (1 + grain[..., None])
+    wall_rgb = _surface(cat.WALL_VARIANTS, state.scene.wall_variant, x, p_bg[..., 2], seed)
+    counter_rgb = _surface(cat.COUNTER_VARIANTS, state.scene.counter_variant, x, y, seed)
     counter_rgb = jnp.where((y < 0.0)[..., None], counter_rgb * 0.75, counter_rgb)  # front edge
     rim = (x < sx0 + 0.015) | (x > sx1 - 0.015) | (y < sy0 + 0.015) | (y > sy1 - 0.015)
     basin = 0.8 + 0.2 * jnp.clip((y - sy0) / (sy1 - sy0), 0, 1)
