@@ -107,7 +107,7 @@ def kitchenette_frames(
     """
     from byovla_jax.localize.oracle import oracle_regions
     from byovla_jax.sim import catalogue as cat
-    from byovla_jax.sim import env, render
+    from byovla_jax.sim import env, protocol, render
 
     k = config.kitchenette
     n = int(k.num_episodes)
@@ -119,7 +119,7 @@ def kitchenette_frames(
         for e in range(shard_index, n, num_shards):
             k_scene, k_reset = jax.random.split(jax.random.fold_in(jax.random.key(int(k.seed)), e))
             task = e % len(cat.TASKS)
-            state = env.reset(k_reset, env.sample_scene(k_scene, task, k.condition))
+            state = env.reset(k_reset, protocol.sample_scene(k_scene, task, k.condition))
             image, labels = render.render_with_labels(state, int(k.size))
             state = jax.device_get(state)
             regions = oracle_regions(state, int(k.size), label_map=np.asarray(labels))

@@ -41,11 +41,11 @@ from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
 from byovla_jax.localize.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.sim import catalogue as cat
-from byovla_jax.sim import env, render
+from byovla_jax.sim import env, protocol, render
 from byovla_jax.sim import policy as sim_policy
 from byovla_jax.stats import wilson_interval
 
-CONDITIONS = ("nominal", "objects", "background")
+CONDITIONS = protocol.CONDITIONS
 BASE_METHODS = ("vla", "byovla", "byovla_nosens", "byovla_full")
 METHOD_LABELS = {
     "vla": "Octo (raw)",
@@ -158,7 +158,7 @@ _render_batch = jax.jit(jax.vmap(render.render_with_labels, in_axes=(0, None)), 
 @functools.partial(jax.jit, static_argnums=(1, 2, 3))
 def _scenes(key, task: int, condition: str, n: int):
     keys = jax.random.split(key, n)
-    return keys, jax.vmap(lambda k: env.sample_scene(k, task, condition))(keys)
+    return keys, jax.vmap(lambda k: protocol.sample_scene(k, task, condition))(keys)
 
 
 class Actor:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from byovla_jax.sim import catalogue as cat
-from byovla_jax.sim import env, expert
+from byovla_jax.sim import env, expert, protocol
 
 OPEN, CLOSE = 1.0, 0.0
 step = jax.jit(env.step)
@@ -121,7 +121,7 @@ def test_task_object_jitter_is_1_to_3_cm():
 @pytest.mark.parametrize("task", [0, 1])
 def test_objects_condition_places_5_to_7_distractors_off_the_path(task):
     keys = jax.random.split(jax.random.key(task), 64)
-    scenes = jax.jit(jax.vmap(lambda k: env.sample_scene(k, task, "objects")))(keys)
+    scenes = jax.jit(jax.vmap(lambda k: protocol.sample_scene(k, task, "objects")))(keys)
     states = reset_batch(keys, scenes)
     placed = np.asarray(states.present).sum(1) - 2
     np.testing.assert_array_equal(placed, np.asarray(scenes.distractors).sum(1))
@@ -141,10 +141,10 @@ def test_objects_condition_places_5_to_7_distractors_off_the_path(task):
 
 
 @pytest.mark.parametrize("task", [0, 1])
-@pytest.mark.parametrize("condition", ["nominal", "objects", "background"])
+@pytest.mark.parametrize("condition", protocol.CONDITIONS)
 def test_expert_succeeds_batched(task, condition):
     keys = jax.random.split(jax.random.key(7), 16)
-    scenes = jax.jit(jax.vmap(lambda k: env.sample_scene(k, task, condition)))(keys)
+    scenes = jax.jit(jax.vmap(lambda k: protocol.sample_scene(k, task, condition)))(keys)
     states = reset_batch(keys, scenes)
     final, _, actions = expert_batch(keys, states)
     assert np.asarray(jax.vmap(env.success)(final)).all()
@@ -159,7 +159,7 @@ def _seg_dist(p, a, b):
 
 def test_batched_step_matches_single():
     keys = jax.random.split(jax.random.key(2), 3)
-    scenes = jax.vmap(lambda k: env.sample_scene(k, 1, "objects"))(keys)
+    scenes = jax.vmap(lambda k: protocol.sample_scene(k, 1, "objects"))(keys)
     states = reset_batch(keys, scenes)
     a = jnp.array(
         [[0.01, 0, -0.01, 0, 0, 0, 1], [0, 0.01, 0, 0, 0, 0, 0], [0, 0, 0.01, 0, 0, 0, 1]]
@@ -178,4 +178,4 @@ def test_bad_scene_arguments():
     with pytest.raises(ValueError, match="unknown distractor"):
         env.make_scene(0, ["carrot"])  # a task object is not a distractor
     with pytest.raises(ValueError, match="unknown condition"):
-        env.sample_scene(jax.random.key(0), 0, "fog")
+        protocol.sample_scene(jax.random.key(0), 0, "fog")

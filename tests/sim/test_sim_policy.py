@@ -56,7 +56,7 @@ def test_tokenizer_covers_the_instructions():
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory):
     c = tiny_config()
-    data = policy.collect_demos(jax.random.key(0), c, batch=2)
+    data = policy.collect_demos(c, batch=2)
     tok = policy.build_tokenizer()
     stats = policy.action_stats(data["actions"], data["action_mask"])
     model = policy.build_model(jax.random.key(1), c, tok, stats)
@@ -104,3 +104,59 @@ def test_saved_checkpoint_reloads_with_tokenizer_and_stats(tiny_run):
 def test_missing_checkpoint_says_how_to_train(tmp_path):
     with pytest.raises(FileNotFoundError, match="train_kitchenette_policy"):
         policy.load_policy(tmp_path / "nothing")
+
+
+def test_demos_depend_on_the_config_alone():
+    c = tiny_config()
+    c.num_episodes = 1
+    c.episode_steps = 12
+    a, b = policy.collect_demos(c, batch=1), policy.collect_demos(c, batch=2)
+    for k in ("images", "actions", "action_mask", "task"):
+        np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_interrupted_training_resumes_to_the_same_params(tmp_path):
+    c = tiny_config()
+    c.num_episodes = 2
+    c.episode_steps = 12
+    c.num_steps = 4
+    c.checkpoint_every = 2
+    c.milestone_every = 2
+    data = policy.collect_demos(c, batch=2)
+    tok = policy.build_tokenizer()
+    stats = policy.action_stats(data["actions"], data["action_mask"])
+
+    def fresh():
+        return policy.build_model(jax.random.key(1), c, tok, stats)
+
+    full = policy.train(jax.random.key(2), fresh(), data, c, progress=False)
+    # The same run stopped after 2 steps (its state saved), then resumed to the end.
+    c.num_steps = 2
+    policy.train(jax.random.key(2), fresh(), data, c, progress=False, workdir=tmp_path)
+    c.num_steps = 4
+    resumed = policy.train(
+        jax.random.key(2), fresh(), data, c, progress=False, workdir=tmp_path, resume=True
+    )
+    jax.tree.map(
+        lambda x, y: np.testing.assert_allclose(x, y, rtol=1e-5, atol=1e-6),
+        full.params,
+        resumed.params,
+    )
+    assert [r["step"] for r in resumed.log] == [r["step"] for r in full.log]
+    saved = policy.milestone_params(tmp_path, fresh(), 2)
+    assert jax.tree.structure(saved) == jax.tree.structure(full.params)
+    with pytest.raises(FileNotFoundError, match="saved"):
+        policy.milestone_params(tmp_path, fresh(), 3)
+
+
+def test_resume_without_saved_state_is_a_clear_error(tmp_path):
+    c = tiny_config()
+    c.num_episodes = 1
+    c.episode_steps = 12
+    data = policy.collect_demos(c, batch=1)
+    tok = policy.build_tokenizer()
+    model = policy.build_model(
+        jax.random.key(1), c, tok, policy.action_stats(data["actions"], data["action_mask"])
+    )
+    with pytest.raises(FileNotFoundError, match="no saved training state"):
+        policy.train(jax.random.key(2), model, data, c, workdir=tmp_path, resume=True)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from byovla_jax.sim import catalogue as cat
-from byovla_jax.sim import env, render
+from byovla_jax.sim import env, protocol, render
 
 SIZE = 48  # odd-ish small size: shapes must not assume 64
 render_jit = jax.jit(render.render_with_labels, static_argnames="size")
@@ -114,7 +114,7 @@ def test_lighting_jitter_and_background_variants_change_the_image():
 
 def test_render_is_deterministic_and_vmappable():
     keys = jax.random.split(jax.random.key(4), 3)
-    scenes = jax.vmap(lambda k: env.sample_scene(k, 1, "objects"))(keys)
+    scenes = jax.vmap(lambda k: protocol.sample_scene(k, 1, "objects"))(keys)
     states = jax.jit(jax.vmap(env.reset))(keys, scenes)
     batched = np.asarray(jax.jit(jax.vmap(lambda s: render.render(s, SIZE)))(states))
     for i in range(3):
