@@ -74,7 +74,7 @@ def policy_config() -> ml_collections.ConfigDict:
     # Scenes: the protocol's training distribution (``byovla_jax.sim.protocol``).
     # Optimisation.
     c.batch_size = 64
-    c.num_steps = 8000
+    c.num_steps = 12000
     c.learning_rate = 1e-3
     c.warmup_steps = 100
     c.weight_decay = 0.01
