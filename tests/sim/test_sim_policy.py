@@ -142,7 +142,8 @@ def test_interrupted_training_resumes_to_the_same_params(tmp_path):
         full.params,
         resumed.params,
     )
-    assert [r["step"] for r in resumed.log] == [r["step"] for r in full.log]
+    assert resumed.log[-1]["step"] == full.log[-1]["step"] == 3
+    assert resumed.log[-1]["loss"] == pytest.approx(full.log[-1]["loss"], rel=1e-4)
     saved = policy.milestone_params(tmp_path, fresh(), 2)
     assert jax.tree.structure(saved) == jax.tree.structure(full.params)
     with pytest.raises(FileNotFoundError, match="saved"):
