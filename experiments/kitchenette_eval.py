@@ -8,7 +8,9 @@
 Settings: ``experiments/configs/kitchenette_eval.py`` (``--config=<file>[:smoke]``, fields
 overridden with ``--config.<field>=``). ``--smoke`` is short for ``--config=<that
 file>:smoke``; ``--methods``, ``--conditions``, ``--trials`` and ``--seed`` are short for
-``--config.<same name>=`` (giving both for one field is an error). Writes results.json,
+``--config.<same name>=`` (giving both for one field is an error), as are ``--split``
+(``screening`` runs the protocol's screening seeds) and ``--trial_indices=3,17`` (re-runs
+those trials of every cell, with the same per-episode outcome as in the full run). Writes results.json,
 results.md, success_rates.png and example_frames.png to ``--output_dir``. JAX picks the
 device; ``--platform=cpu`` forces the CPU. The logic lives in
 ``byovla_jax.runs.kitchenette_eval.run``.
@@ -30,10 +32,16 @@ _OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/kitchenette", "results 
 _SMOKE = flags.DEFINE_bool("smoke", False, f"short for --config={CONFIG_FILE}:smoke")
 _METHODS = flags.DEFINE_string("methods", None, "comma-separated methods (default: all)")
 _CONDITIONS = flags.DEFINE_string(
-    "conditions", None, "comma-separated conditions (nominal, objects, background; default: all)"
+    "conditions", None, "comma-separated conditions (nominal, objects, background, support; default: all)"
 )
 _TRIALS = flags.DEFINE_integer("trials", None, "episodes per method x condition")
 _SEED = flags.DEFINE_integer("seed", None, "seed of scenes and policy noise")
+_SPLIT = flags.DEFINE_string(
+    "split", None, "episode seeds: evaluation (default) or screening (raw-policy screening)"
+)
+_TRIAL_INDICES = flags.DEFINE_string(
+    "trial_indices", None, "re-run only these trials of every cell, e.g. 3,17"
+)
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 
 
@@ -45,7 +53,14 @@ def main(argv):
         if flags.FLAGS["config"].present:
             raise app.UsageError("--smoke and --config both choose the config; give one")
         config = cli.with_overrides(cli.load_config(CONFIG_FILE, "smoke"))
-    aliases = dict(methods=_METHODS, conditions=_CONDITIONS, trials=_TRIALS, seed=_SEED)
+    aliases = dict(
+        methods=_METHODS,
+        conditions=_CONDITIONS,
+        trials=_TRIALS,
+        seed=_SEED,
+        split=_SPLIT,
+        trial_indices=_TRIAL_INDICES,
+    )
     config = cli.apply_aliases(config, aliases)
     cli.force_platform(_PLATFORM.value)
     try:

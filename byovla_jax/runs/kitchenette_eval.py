@@ -40,6 +40,7 @@ from tqdm.auto import tqdm
 
 from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
 from byovla_jax.probe import ProbeConfig
+from byovla_jax.rng import named_key
 from byovla_jax.runs.kitchenette_report import (
     METHOD_LABELS,
     example_record,
@@ -48,7 +49,7 @@ from byovla_jax.runs.kitchenette_report import (
     plot_example,
 )
 from byovla_jax.sim import catalogue as cat
-from byovla_jax.sim import env, render
+from byovla_jax.sim import env, protocol, render
 from byovla_jax.sim.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.stats import wilson_interval
 from byovla_jax.training import kitchenette as sim_policy
@@ -65,7 +66,8 @@ __all__ = [
     "wilson_interval",
 ]
 
-CONDITIONS = ("nominal", "objects", "background")
+CONDITIONS = protocol.CONDITIONS
+SPLITS = ("evaluation", "screening")
 BASE_METHODS = ("vla", "byovla", "byovla_nosens", "byovla_full")
 
 
@@ -97,6 +99,9 @@ def validate(config) -> tuple[list[str], list[str]]:
     conditions = parse_list(config.conditions, CONDITIONS, "condition")
     if not isinstance(config.trials, int) or config.trials < 1:
         raise ValueError(f"trials must be a positive int, got {config.trials!r}")
+    if config.split not in SPLITS:
+        raise ValueError(f"unknown split {config.split!r}; known: {', '.join(SPLITS)}")
+    trial_indices(config)
     if config.max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {config.max_steps}")
     if config.full_probe_every < 1:
@@ -133,10 +138,15 @@ def _execute(states, chunks, done):
 _render_batch = jax.jit(jax.vmap(render.render_with_labels, in_axes=(0, None)), static_argnums=1)
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2, 3))
-def _scenes(key, task: int, condition: str, n: int):
-    keys = jax.random.split(key, n)
-    return keys, jax.vmap(lambda k: env.sample_scene(k, task, condition))(keys)
+@functools.partial(jax.jit, static_argnums=(2,))
+def _scenes(keys, tasks, condition: str):
+    """Scenes of ``condition`` for the trials' root keys (paired: the base scene is the key's)."""
+    return jax.vmap(lambda k, t: protocol.sample_scene(k, t, condition))(keys, tasks)
+
+
+def trial_keys(split: str, indices, seed: int) -> jax.Array:
+    """Root keys of trials ``indices``: the protocol's episode seeds of ``split``."""
+    return protocol.episode_keys(split, indices, seed)
 
 
 class Actor:
@@ -147,8 +157,8 @@ class Actor:
         self.params = sampler.params
         self._fn = _vmapped_sampler(sampler.fn)
 
-    def __call__(self, key, images: np.ndarray) -> np.ndarray:
-        keys = jax.random.split(key, images.shape[0])
+    def __call__(self, keys, images: np.ndarray) -> np.ndarray:
+        """keys [B]: one per episode (its outcome never depends on its batch)."""
         return np.asarray(self._fn(self.params, keys, jnp.asarray(images)))  # [B, T, A]
 
 
@@ -174,22 +184,37 @@ def _byovla_config(method: str, config) -> ByovlaConfig:
     )
 
 
+def trial_indices(config) -> list[int]:
+    """The trials a run covers: ``config.trial_indices`` ("3,17") when given, else 0..trials-1."""
+    chosen = config.get("trial_indices") or ""
+    if isinstance(chosen, str):
+        chosen = [c for c in (v.strip() for v in chosen.split(",")) if c]
+    try:
+        idx = [int(i) for i in chosen] if chosen else list(range(config.trials))
+    except ValueError:
+        raise ValueError(f"trial_indices must be comma-separated ints, got {chosen!r}") from None
+    if len(set(idx)) != len(idx) or min(idx) < 0:
+        raise ValueError(f"trial_indices must be distinct non-negative ints, got {idx}")
+    return idx
+
+
 def run_cell(
     octo_policy, method: str, condition: str, config, progress=None, example: dict | None = None
 ) -> tuple[int, int, list[dict]]:
-    """Runs ``config.trials`` episodes of one method x condition.
+    """Runs the trials of one method x condition (``trial_indices(config)``).
 
-    Returns (successes, trials, per-episode records: task, success, final distance of the
-    task object from its goal in cm, and ``fallback_frames``: frames on which a BYOVLA stage
-    failed and the policy acted on the unedited regions: ``ProbeReport.fallback``).
+    Trial i is task ``i % 2`` with root key ``protocol.episode_keys(config.split, [i],
+    config.seed)``: the same base scene in every condition and for every method, and its own
+    policy and edit noise (streams of that key), so a trial's outcome does not depend on
+    which other trials run beside it. Returns (successes, trials, per-episode records: trial,
+    task, success, final distance of the task object from its goal in cm, and
+    ``fallback_frames``: frames on which a BYOVLA stage failed and the policy acted on the
+    unedited regions: ``ProbeReport.fallback``).
     """
     size = octo_policy.image_size[0] if hasattr(octo_policy, "image_size") else render.DEFAULT_SIZE
     horizon = octo_policy.model.octo_config.head.action_horizon
     n_calls = math.ceil(config.max_steps / horizon)
-    per_task = [
-        config.trials // len(cat.TASKS) + (t < config.trials % len(cat.TASKS))
-        for t in range(len(cat.TASKS))
-    ]
+    indices = trial_indices(config)
     oracle_cfg = OracleConfig(
         miss_prob=config.oracle_miss_prob,
         dilate_px=config.oracle_dilate_px,
@@ -197,15 +222,16 @@ def run_cell(
         seed=config.seed,
     )
     successes, episodes = 0, []
-    root = jax.random.fold_in(jax.random.key(config.seed), CONDITIONS.index(condition))
-    for task, n in enumerate(per_task):
+    for task in range(len(cat.TASKS)):
+        idx = [i for i in indices if i % len(cat.TASKS) == task]
+        n = len(idx)
         if n == 0:
             continue
         instruction = cat.INSTRUCTIONS[task]
-        k_task = jax.random.fold_in(root, task)
-        k_scene, k_act, k_edit = jax.random.split(k_task, 3)
-        keys, scenes = _scenes(k_scene, task, condition, n)
-        states = _reset_batch(keys, scenes)
+        keys = trial_keys(config.split, idx, config.seed)
+        states = _reset_batch(keys, _scenes(keys, jnp.full(n, task, jnp.int32), condition))
+        policy_keys = jax.vmap(lambda k: named_key(k, "policy"))(keys)
+        edit_keys = [named_key(k, "edit") for k in keys]
         actor = Actor(octo_policy, instruction)
         wrappers = None
         if method != "vla":
@@ -236,7 +262,7 @@ def run_cell(
                         labels[b],
                     )
                     frames[b], report = w.edit(
-                        jax.random.fold_in(jax.random.fold_in(k_edit, b), q), images[b], instruction
+                        jax.random.fold_in(edit_keys[b], q), images[b], instruction
                     )
                     fallbacks[b] += report.fallback is not None
                     if example is not None and not example and report.probed and q == 0:
@@ -251,7 +277,8 @@ def run_cell(
                                 instruction,
                             )
                         )
-            chunks = actor(jax.random.fold_in(k_act, q), frames)
+            call_keys = jax.vmap(lambda k: jax.random.fold_in(k, q))(policy_keys)  # noqa: B023
+            chunks = actor(call_keys, frames)
             states, done = _execute(states, jnp.asarray(chunks), done)
             if progress is not None:
                 progress.update(n)
@@ -265,14 +292,16 @@ def run_cell(
         dist = np.linalg.norm(final.obj_pos[:, o, :2] - final.obj_pos[:, g, :2], axis=-1)
         episodes += [
             {
+                "trial": i,
                 "task": task,
                 "success": bool(d),
                 "object_goal_cm": round(float(x) * 100, 3),
                 "fallback_frames": int(f),
             }
-            for d, x, f in zip(np.asarray(done), dist, fallbacks, strict=True)
+            for i, d, x, f in zip(idx, np.asarray(done), dist, fallbacks, strict=True)
         ]
-    return successes, config.trials, episodes
+    episodes.sort(key=lambda e: e["trial"])
+    return successes, len(indices), episodes
 
 
 def load_policy(checkpoint: str):

@@ -13,6 +13,7 @@ import ml_collections
 
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.runs import kitchenette_eval
+from byovla_jax.sim import protocol
 from byovla_jax.sim.oracle import OracleConfig
 from byovla_jax.training.kitchenette import SHIPPED_CHECKPOINT
 
@@ -28,7 +29,9 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.conditions = ",".join(kitchenette_eval.CONDITIONS)
     c.trials = 50  # per cell, split evenly over the two tasks
     c.seed = 0
-    c.max_steps = 60
+    c.split = "evaluation"  # or "screening" (the raw policy's screening seeds, protocol.py)
+    c.trial_indices = ""  # e.g. "3,17": re-run only these trials of every cell
+    c.max_steps = protocol.HORIZON
     c.checkpoint = str(SHIPPED_CHECKPOINT)
     c.tau_object = byovla.tau_object
     c.tau_background = byovla.tau_background

@@ -33,17 +33,20 @@ def policy_config() -> ml_collections.ConfigDict:
     c.t5_d_model = 32
     c.t5_layers = 2
     # Demonstrations.
-    c.num_episodes = 200
+    c.num_episodes = 1000
     c.episode_steps = 52
     c.expert_noise = 0.004
-    c.clutter_fraction = 0.2  # share of demos with 1-3 catalogue distractors (Bridge has clutter)
-    c.clutter_range = (1, 3)
+    # Scenes: the protocol's training distribution (``byovla_jax.sim.protocol``).
     # Optimisation.
     c.batch_size = 64
-    c.num_steps = 2400
+    c.num_steps = 12000
     c.learning_rate = 1e-3
     c.warmup_steps = 100
     c.weight_decay = 0.01
     c.grad_clip = 1.0
     c.log_every = 100
+    # Interruptions: the training state is saved to --workdir (outside the repository).
+    c.checkpoint_every = 500
+    c.checkpoint_minutes = 5.0
+    c.milestone_every = 2000  # these steps are kept for screening
     return c
