@@ -17,9 +17,10 @@ selected backgrounds are painted the colour found at the probe. A region that wa
 present at the last probe is left alone until the next one. Several regions with the same
 name get unique names in order of appearance ("cup", "cup#2").
 
-Safe fallback: invalid input (not a uint8 [H, W, 3] image) raises ValueError. A failure
-inside a stage (localizer, probe, editor) or a non-finite Delta does not stop the robot:
-the affected regions stay unedited and the report says why (``fallback_on_error=False``
+Safe fallback: invalid input (not a uint8 [H, W, 3] image, an empty instruction) raises
+ValueError. A failure inside a stage (localizer, probe, editor) or a non-finite Delta does
+not stop the robot: the affected regions stay unedited, the report says why, and
+``report.fallback`` names the first stage that failed (``fallback_on_error=False``
 re-raises instead).
 
 Keys: ``edit`` splits its key into ``k_select`` (probe) and ``k_background`` (colour
@@ -30,9 +31,8 @@ one episode key for every frame.
 
 from __future__ import annotations
 
-import collections
 import dataclasses
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -40,11 +40,18 @@ import numpy as np
 
 from byovla_jax.editors.base import OBJECT_EDITORS, ObjectEditor
 from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig, fill_colour
-from byovla_jax.localize.base import Localizer, check_regions
-from byovla_jax.policies.base import Policy, check_images, check_num_samples
+from byovla_jax.localize.base import Localizer
+from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig, run_probe
 from byovla_jax.registry import Registry
 from byovla_jax.types import ProbeReport, Region, RegionResult
+from byovla_jax.validate import (
+    check_images,
+    check_instruction,
+    check_num_samples,
+    check_regions,
+    unique_region_names,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -93,7 +100,11 @@ Selector = Callable[
 SELECTORS: Registry[list[RegionResult]] = Registry("selector")
 
 
-@SELECTORS.register("probe")
+def not_edited(region: Region, tau: float, why: str, extra: dict | None = None) -> RegionResult:
+    """The decision "leave this region as it is" (not probed or no usable Delta)."""
+    return RegionResult(region.name, region.kind, None, tau, False, False, why, dict(extra or {}))
+
+
 def probe_selector(
     key, policy, image, regions, instruction, config: ByovlaConfig
 ) -> list[RegionResult]:
@@ -105,7 +116,7 @@ def probe_selector(
         extra = {"batch_rows": result.batch_rows, "jitted": result.jitted}
         if not np.isfinite(delta):
             why = "the policy returned non-finite actions during the probe; not edited"
-            out.append(RegionResult(region.name, region.kind, None, tau, False, False, why, extra))
+            out.append(not_edited(region, tau, why, extra))
             continue
         sensitive = delta >= tau
         why = f"Delta {delta:.3g} {'>=' if sensitive else '<'} tau {tau:g}"
@@ -113,7 +124,6 @@ def probe_selector(
     return out
 
 
-@SELECTORS.register("all")
 def all_selector(
     key, policy, image, regions, instruction, config: ByovlaConfig
 ) -> list[RegionResult]:
@@ -123,17 +133,6 @@ def all_selector(
     return [
         RegionResult(r.name, r.kind, None, config.tau(r.kind), True, False, why) for r in regions
     ]
-
-
-def unique_names(regions: Sequence[Region]) -> list[Region]:
-    """Renames repeated names in order ("cup", "cup#2", ...), so each region keeps its decision."""
-    seen: collections.Counter[tuple[str, str]] = collections.Counter()
-    out = []
-    for r in regions:
-        seen[(r.name, r.kind)] += 1
-        n = seen[(r.name, r.kind)]
-        out.append(r if n == 1 else Region(f"{r.name}#{n}", r.kind, r.mask))
-    return out
 
 
 @dataclasses.dataclass
@@ -209,6 +208,7 @@ class Byovla(Policy):
     def edit(self, key: jax.Array, image, instruction: str) -> tuple[np.ndarray, ProbeReport]:
         """rho(o_t): the edited frame and the report of this frame (advances the frame index)."""
         image = np.asarray(check_images(image, name="image", batched=False))
+        check_instruction(instruction)
         edited, report = self._edit(key, image, instruction, allow_probe=True)
         self._step += 1
         return edited, report
@@ -235,6 +235,7 @@ class Byovla(Policy):
         in ``last_reports``.
         """
         images = np.asarray(check_images(images))
+        check_instruction(instruction)
         num_samples = check_num_samples(num_samples)
         k_edit, k_act = jax.random.split(key)
         edited, reports = [], []
@@ -253,6 +254,8 @@ class Byovla(Policy):
     def _fail(self, report: ProbeReport, stage: str, err: Exception) -> None:
         if not self.config.fallback_on_error:
             raise err
+        if report.fallback is None:
+            report.fallback = stage
         report.notes.append(
             f"{stage} failed ({type(err).__name__}: {err}); acting on the unedited regions"
         )
@@ -266,7 +269,7 @@ class Byovla(Policy):
         k_select, k_background = jax.random.split(key)
         report = ProbeReport(step=self._step, probed=False)
         try:
-            regions = unique_names(
+            regions = unique_region_names(
                 check_regions(self.localizer.localize(image, instruction), image.shape)
             )
         except Exception as err:  # noqa: BLE001 - documented robot fallback
@@ -278,15 +281,8 @@ class Byovla(Policy):
         results: dict[str, RegionResult] = {}
         for r in regions:
             if r.area == 0:
-                results[r.name] = RegionResult(
-                    r.name,
-                    r.kind,
-                    None,
-                    cfg.tau(r.kind),
-                    False,
-                    False,
-                    "mask is empty in this frame; nothing to perturb or edit",
-                )
+                why = "mask is empty in this frame; nothing to perturb or edit"
+                results[r.name] = not_edited(r, cfg.tau(r.kind), why)
         probing = allow_probe and self._probe_due() and bool(present)
         if probing:
             report.probed = True
@@ -298,18 +294,8 @@ class Byovla(Policy):
                     )
             except Exception as err:  # noqa: BLE001 - documented robot fallback
                 self._fail(report, f"selector {cfg.selector!r}", err)
-                chosen = [
-                    RegionResult(
-                        r.name,
-                        r.kind,
-                        None,
-                        cfg.tau(r.kind),
-                        False,
-                        False,
-                        "not edited: the selector failed (see notes)",
-                    )
-                    for r in present
-                ]
+                why = "not edited: the selector failed (see notes)"
+                chosen = [not_edited(r, cfg.tau(r.kind), why) for r in present]
             else:
                 self._decisions = {
                     (r.name, r.kind): _Decision(c, self._step)
@@ -329,15 +315,8 @@ class Byovla(Policy):
                         if self._probed_at is None
                         else f"the last probe, step {self._probed_at}"
                     )
-                    results[r.name] = RegionResult(
-                        r.name,
-                        r.kind,
-                        None,
-                        cfg.tau(r.kind),
-                        False,
-                        False,
-                        f"not present at {last}; not edited until the next probe",
-                    )
+                    why = f"not present at {last}; not edited until the next probe"
+                    results[r.name] = not_edited(r, cfg.tau(r.kind), why)
                 else:
                     results[r.name] = dataclasses.replace(
                         d.result,

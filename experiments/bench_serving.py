@@ -14,27 +14,27 @@ scene's number of regions).
 
 from __future__ import annotations
 
+import json
 import os
+import pathlib
+import platform
+import time
 
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+import jax
+import numpy as np
+from absl import app, flags
 
-import json  # noqa: E402
-import pathlib  # noqa: E402
-import platform  # noqa: E402
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-from absl import app, flags  # noqa: E402
-
-from byovla_jax.serving import kitchenette, protocol  # noqa: E402
-from byovla_jax.serving.policies import build_served, byovla_spec  # noqa: E402
-from byovla_jax.serving.server import PolicyServer  # noqa: E402
-from byovla_jax.serving.session import ServedPolicy  # noqa: E402
+from byovla_jax.runs import cli
+from byovla_jax.serving import kitchenette, protocol
+from byovla_jax.serving.policies import build_served, byovla_spec
+from byovla_jax.serving.server import PolicyServer
+from byovla_jax.serving.session import ServedPolicy
 
 _EPISODES = flags.DEFINE_integer("episodes", 4, "timed episodes per mode (after one warm-up)")
 _MAX_STEPS = flags.DEFINE_integer("max_steps", 24, "environment steps per episode")
 _CONDITION = flags.DEFINE_enum("condition", "objects", kitchenette.CONDITIONS, "scene condition")
 _NUM_SAMPLES = flags.DEFINE_integer("num_samples", None, "probe K (default: the kitchenette's)")
+_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 _OUT = flags.DEFINE_string("out", "outputs/bench_serving/results.json", "JSON output")
 
 
@@ -143,6 +143,7 @@ def bench_mode(served: ServedPolicy, episodes: int, max_steps: int, condition: s
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    cli.force_platform(_PLATFORM.value)
     spec = byovla_spec("kitchenette", num_samples=_NUM_SAMPLES.value)
     byovla = build_served("kitchenette", byovla=spec)
     raw = ServedPolicy(byovla.policy, "kitchenette")
@@ -150,7 +151,7 @@ def main(argv):
         "machine": {
             "platform": platform.platform(),
             "cpus": os.cpu_count(),
-            "jax_platforms": os.environ.get("JAX_PLATFORMS"),
+            "jax_backend": jax.default_backend(),
         },
         "settings": {
             "episodes": _EPISODES.value,

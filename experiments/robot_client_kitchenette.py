@@ -16,15 +16,13 @@ identical. The last line printed is the outcome.
 from __future__ import annotations
 
 import os
+import time
 
-os.environ.setdefault("JAX_PLATFORMS", "cpu")
+import numpy as np
+from absl import app, flags
 
-import time  # noqa: E402
-
-import numpy as np  # noqa: E402
-from absl import app, flags  # noqa: E402
-
-from byovla_jax.serving import kitchenette  # noqa: E402
+from byovla_jax.runs import cli
+from byovla_jax.serving import kitchenette
 
 _HOST = flags.DEFINE_string("host", "127.0.0.1", "policy server host")
 _PORT = flags.DEFINE_integer("port", 8000, "policy server port")
@@ -34,6 +32,7 @@ _TASK = flags.DEFINE_integer("task", 0, "kitchenette task index")
 _CONDITION = flags.DEFINE_enum("condition", "objects", kitchenette.CONDITIONS, "scene condition")
 _MAX_STEPS = flags.DEFINE_integer("max_steps", 60, "environment steps before giving up")
 _CONNECT_TIMEOUT = flags.DEFINE_float("connect_timeout", 60.0, "seconds to wait for the server")
+_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 _COMPARE = flags.DEFINE_bool(
     "compare_in_process", False, "also run the episode in this process and compare actions"
 )
@@ -56,6 +55,7 @@ def connect(host: str, port: int, api_key: str | None, timeout: float):
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    cli.force_platform(_PLATFORM.value)
     api_key = _API_KEY.value or os.environ.get("BYOVLA_SERVER_API_KEY")
     client = connect(_HOST.value, _PORT.value, api_key, _CONNECT_TIMEOUT.value)
     meta = client.get_server_metadata()

@@ -19,6 +19,7 @@ import os
 
 from absl import app, flags
 
+from byovla_jax.runs import cli
 from byovla_jax.serving import policies
 from byovla_jax.serving.server import DEFAULT_MAX_FRAME_BYTES, PolicyServer
 
@@ -48,6 +49,7 @@ _API_KEY = flags.DEFINE_string(
 )
 _SEED = flags.DEFINE_integer("seed", 0, "seed of episodes whose start sends none")
 _IMAGE_KEY = flags.DEFINE_string("image_key", "observation/image", "observation key of the image")
+_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 _MAX_FRAME = flags.DEFINE_integer("max_frame_bytes", DEFAULT_MAX_FRAME_BYTES, "frame size limit")
 
 
@@ -64,6 +66,7 @@ def _json(flag) -> dict:
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    cli.force_platform(_PLATFORM.value)
     logging.basicConfig(level=logging.WARNING, format="%(asctime)s %(levelname)s %(message)s")
     logging.getLogger("byovla_jax.serving").setLevel(logging.INFO)
     name = _POLICY.value
@@ -81,8 +84,6 @@ def main(argv):
             num_samples=_NUM_SAMPLES.value,
             object_editor=_OBJECT_EDITOR.value,
         )
-    if _SELECTOR.value == "gradcam":
-        import byovla_jax.gradcam  # noqa: F401 - registers the selector
     options = _json(_POLICY_OPTIONS)
     if name == "octo" and _DATASET.value:
         options["dataset"] = _DATASET.value

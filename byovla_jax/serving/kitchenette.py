@@ -14,8 +14,10 @@ between them is where the policy runs:
                                      kitchenette evaluation's wiring), step keys
                                      ``session.step_key(seed, t)`` as the server uses them
 
-The scene of (seed, task, condition) is ``env.sample_scene(k, task, condition)`` and
-``env.reset(k, scene)`` with ``k = fold_in(fold_in(key(seed), task), condition index)``.
+The scene of (seed, task, condition) is the evaluation's: root key ``k = key(seed)``,
+``sim.protocol.sample_scene(k, task, condition)`` and ``env.reset(k, scene)``, so seed
+``protocol.episode_seed("evaluation", i)`` with task ``i % 2`` gives evaluation trial i's
+scene (the policy's keys are the server's ``step_key``, not the evaluation's).
 """
 
 from __future__ import annotations
@@ -26,19 +28,19 @@ import functools
 import jax
 import numpy as np
 
-from byovla_jax.localize.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.serving import protocol
 from byovla_jax.serving.session import ByovlaSpec, step_key
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.sim import env, render
+from byovla_jax.sim import protocol as kitchen
+from byovla_jax.sim.oracle import OracleConfig, OracleLocalizer
 
-CONDITIONS = ("nominal", "objects", "background")
+CONDITIONS = kitchen.CONDITIONS
 
 
 @functools.partial(jax.jit, static_argnums=(1, 2))
 def _scene(key, task: int, condition: str):
-    scene = env.sample_scene(key, task, condition)
-    return env.reset(key, scene)
+    return env.reset(key, kitchen.sample_scene(key, task, condition))
 
 
 _render = jax.jit(render.render_with_labels, static_argnums=1)
@@ -65,10 +67,7 @@ class KitchenetteRobot:
             raise ValueError(f"task must be in [0, {len(cat.TASKS)}), got {task}")
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-        key = jax.random.fold_in(
-            jax.random.fold_in(jax.random.key(seed), task), CONDITIONS.index(condition)
-        )
-        self.state = _scene(key, task, condition)
+        self.state = _scene(jax.random.key(seed), task, condition)
         self.task, self.condition, self.size, self.max_steps = task, condition, size, max_steps
         self.instruction = cat.INSTRUCTIONS[task]
         self.oracle = OracleLocalizer(

@@ -1,14 +1,14 @@
 """Policies to serve, by name, and the BYOVLA wrapping the server applies to them.
 
-    kitchenette  the shipped kitchenette Octo (``path``: another kitchenette checkpoint);
-                 BYOVLA defaults are the kitchenette evaluation's (tau, K, editor)
+    kitchenette  the shipped kitchenette Octo (``path``: another kitchenette checkpoint)
     octo         an Octo checkpoint folder or ``hf://`` path; ``dataset`` picks the action
                  statistics
     openvla      a local openvla-7b folder (torch; ``unnorm_key`` picks the statistics)
     analytic     ``BoxStatisticPolicy`` (no weights: demos and tests)
 
-Localizers: ``client_regions`` (the default: regions sent by the robot with each
-observation) or any name ``data.components.build_localizer`` knows (``grid``,
+BYOVLA's defaults are the library's (``ByovlaConfig``, the OpenCV inpainter), which the
+kitchenette evaluation uses too. Localizers: ``client_regions`` (the default: regions sent
+by the robot with each observation) or any other name in ``LOCALIZERS`` (``grid``,
 ``vlm_grounded``, ...), built once per connection.
 """
 
@@ -18,9 +18,10 @@ import functools
 from typing import Any
 
 from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.localize.base import LOCALIZERS
+from byovla_jax.localize.client_regions import ClientRegionsLocalizer
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig
-from byovla_jax.serving.regions import ClientRegionsLocalizer
 from byovla_jax.serving.session import ByovlaSpec, ServedPolicy
 
 POLICY_NAMES = ("kitchenette", "octo", "openvla", "analytic")
@@ -31,10 +32,11 @@ def load_policy(
 ) -> tuple[Policy, dict[str, Any]]:
     """(policy, metadata info) for a name in ``POLICY_NAMES``."""
     if name == "kitchenette":
-        from byovla_jax.sim import evaluate
+        from byovla_jax.runs.kitchenette_eval import load_policy as load_kitchenette
+        from byovla_jax.training.kitchenette import SHIPPED_CHECKPOINT
 
-        checkpoint = path or evaluate.get_config().checkpoint
-        return evaluate.load_policy(checkpoint), {"checkpoint": str(checkpoint)}
+        checkpoint = path or str(SHIPPED_CHECKPOINT)
+        return load_kitchenette(checkpoint), {"checkpoint": checkpoint}
     if name == "octo":
         if not path:
             raise ValueError("--policy=octo needs --checkpoint (a folder or hf:// path)")
@@ -58,40 +60,26 @@ def load_policy(
     raise ValueError(f"unknown policy {name!r}; choose from {', '.join(POLICY_NAMES)}")
 
 
-def default_byovla_settings(name: str) -> dict[str, Any]:
-    """tau_object, tau_background, num_samples, object_editor for a policy name."""
+def default_byovla_settings() -> dict[str, Any]:
+    """tau_object, tau_background, num_samples, object_editor: the library's defaults."""
     base = ByovlaConfig()
-    out = {
+    return {
         "tau_object": base.tau_object,
         "tau_background": base.tau_background,
         "num_samples": base.probe.num_samples,
         "object_editor": "opencv_telea",
     }
-    if name == "kitchenette":
-        from byovla_jax.sim import evaluate
-
-        c = evaluate.get_config()
-        out.update(
-            tau_object=c.tau_object,
-            tau_background=c.tau_background,
-            num_samples=c.num_samples,
-            object_editor=c.object_editor,
-        )
-    return out
 
 
 def localizer_factory(name: str, options: dict[str, Any] | None = None):
     """A zero-argument factory of fresh localizers (one per connection)."""
-    if name == ClientRegionsLocalizer.name:
-        return ClientRegionsLocalizer
     if name == "oracle":
         raise ValueError(
             "the oracle reads the simulator's state, which the server does not have: let the "
             "robot send the oracle's regions (the default localizer, client_regions)"
         )
-    from byovla_jax.data.components import build_localizer
-
-    return functools.partial(build_localizer, name, dict(options or {}))
+    LOCALIZERS.get(name)  # an unknown name fails now, with the known ones
+    return functools.partial(LOCALIZERS.create, name, **dict(options or {}))
 
 
 def byovla_spec(
@@ -104,12 +92,13 @@ def byovla_spec(
     background_editor: str = "neutral_search",
     **settings: Any,
 ) -> ByovlaSpec:
-    """BYOVLA settings for policy ``name``: its defaults, overridden by ``settings``
+    """BYOVLA settings for policy ``name``: the defaults, overridden by ``settings``
     (``tau_object``, ``tau_background``, ``num_samples``, ``object_editor``; None keeps
     the default)."""
-    s = default_byovla_settings(name)
+    del name  # every policy starts from the library's defaults
+    s = default_byovla_settings()
     s.update({k: v for k, v in settings.items() if v is not None})
-    unknown = set(s) - set(default_byovla_settings(name))
+    unknown = set(s) - set(default_byovla_settings())
     if unknown:
         raise ValueError(f"unknown BYOVLA settings {sorted(unknown)}")
     config = ByovlaConfig(

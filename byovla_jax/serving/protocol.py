@@ -40,8 +40,8 @@ from typing import Any
 import msgpack
 import numpy as np
 
-from byovla_jax.policies.base import check_images
 from byovla_jax.types import REGION_KINDS, Region
+from byovla_jax.validate import check_images
 
 PROTOCOL_VERSION = 1
 OBS_IMAGE = "observation/image"

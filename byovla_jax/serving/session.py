@@ -35,11 +35,11 @@ import numpy as np
 
 from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.localize.base import Localizer
+from byovla_jax.localize.client_regions import ClientRegionsLocalizer
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.serving import protocol
 from byovla_jax.serving.protocol import Observation, ProtocolError
-from byovla_jax.serving.regions import ClientRegionsLocalizer
 
 
 def step_key(seed: int, step: int) -> jax.Array:

@@ -6,14 +6,15 @@ import numpy as np
 import pytest
 from serving_utils import observation
 
+from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.serving import policies, protocol
 from byovla_jax.serving.session import ServedPolicy, spec_from_metadata
-from byovla_jax.sim import evaluate
+from byovla_jax.training.kitchenette import SHIPPED_CHECKPOINT
 
 
 def test_octo_checkpoint_folder_by_name():
     served = policies.build_served(
-        "octo", evaluate.get_config().checkpoint, policy_options={"dataset": "kitchenette"}
+        "octo", str(SHIPPED_CHECKPOINT), policy_options={"dataset": "kitchenette"}
     )
     meta = served.metadata()
     assert meta["policy"]["class"] == "OctoPolicy" and meta["policy"]["dataset"] == "kitchenette"
@@ -22,9 +23,9 @@ def test_octo_checkpoint_folder_by_name():
 
 def test_byovla_settings_defaults_overrides_and_metadata_round_trip():
     spec = policies.byovla_spec("kitchenette", num_samples=3, tau_object=None)
-    c = evaluate.get_config()
-    assert spec.config.tau_object == c.tau_object and spec.config.probe.num_samples == 3
-    assert spec.object_editor == c.object_editor and spec.localizer == "client_regions"
+    assert spec.config.tau_object == ByovlaConfig().tau_object
+    assert spec.config.probe.num_samples == 3
+    assert spec.object_editor == "opencv_telea" and spec.localizer == "client_regions"
     back = spec_from_metadata(spec.metadata())
     assert back.config == spec.config and back.object_editor == spec.object_editor
     assert spec_from_metadata({"enabled": False}) is None
