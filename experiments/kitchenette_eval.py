@@ -10,7 +10,8 @@ overridden with ``--config.<field>=``). ``--smoke`` is short for ``--config=<tha
 file>:smoke``; ``--methods``, ``--conditions``, ``--trials`` and ``--seed`` are short for
 ``--config.<same name>=`` (giving both for one field is an error), as are ``--split``
 (``screening`` runs the protocol's screening seeds) and ``--trial_indices=3,17`` (re-runs
-those trials of every cell, with the same per-episode outcome as in the full run). Writes results.json,
+those trials of every cell, with the same per-episode outcome as in the full run).
+Writes results.json,
 results.md, success_rates.png and example_frames.png to ``--output_dir``. JAX picks the
 device; ``--platform=cpu`` forces the CPU. The logic lives in
 ``byovla_jax.runs.kitchenette_eval.run``.
@@ -32,7 +33,9 @@ _OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/kitchenette", "results 
 _SMOKE = flags.DEFINE_bool("smoke", False, f"short for --config={CONFIG_FILE}:smoke")
 _METHODS = flags.DEFINE_string("methods", None, "comma-separated methods (default: all)")
 _CONDITIONS = flags.DEFINE_string(
-    "conditions", None, "comma-separated conditions (nominal, objects, background, support; default: all)"
+    "conditions",
+    None,
+    "comma-separated conditions (nominal, objects, background, support; default: all)",
 )
 _TRIALS = flags.DEFINE_integer("trials", None, "episodes per method x condition")
 _SEED = flags.DEFINE_integer("seed", None, "seed of scenes and policy noise")

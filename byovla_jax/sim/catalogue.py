@@ -315,6 +315,8 @@ WALL_VARIANTS: tuple[Surface, ...] = (
     Surface("grey tiled wall", (0.62, 0.63, 0.65), (0.84, 0.84, 0.84), TILES, 0.07),
     Surface("wood panelled wall", (0.80, 0.66, 0.48), (0.62, 0.48, 0.32), PLANKS, 0.06),
     Surface("grey stone wall", (0.62, 0.60, 0.57), (0.46, 0.44, 0.41), STONE, 0.025),
+    Surface("black painted wall", (0.05, 0.05, 0.05), (0.05, 0.05, 0.05), PLAIN),
+    Surface("dark slate tiles", (0.13, 0.14, 0.16), (0.32, 0.32, 0.33), TILES, 0.05),
 )
 COUNTER_VARIANTS: tuple[Surface, ...] = (
     Surface("wooden counter", (0.76, 0.64, 0.48), (0.76, 0.64, 0.48), WOOD),

@@ -60,7 +60,7 @@ NOMINAL_OBJECT_XY = np.array([[-0.09, 0.10], [-0.09, 0.10]], np.float32)
 NOMINAL_GOAL_XY = np.array([[0.05, 0.20], [0.05, 0.20]], np.float32)
 OBJECT_JITTER = (0.01, 0.03)  # task-object offset radius range (paper: 1-3 cm)
 PLACE_CANDIDATES = 160
-PATH_MARGIN = 0.03  # distractors keep at least this far (plus their radius) off the path
+PATH_MARGIN = 0.03  # default ``Scene.path_margin`` (metres off the robot's path, + radius)
 PLACE_AREA = (-0.27, 0.27, 0.02, 0.33)  # x0, x1, y0, y1: counter, stove and sink
 
 
@@ -71,6 +71,8 @@ class Scene(NamedTuple):
     distractors: BoolSlots  # requested distractor slots (False for slots 0-3)
     wall_variant: IntScalar
     counter_variant: IntScalar
+    # Distractors keep at least this far (plus their radius) off the robot's path.
+    path_margin: Float[Array, ""] | float = PATH_MARGIN
 
 
 class State(NamedTuple):
@@ -116,7 +118,11 @@ def make_scene(task: int, distractors=(), wall_variant: int = 0, counter_variant
             )
         mask[int(slot)] = True
     return Scene(
-        jnp.int32(task), jnp.asarray(mask), jnp.int32(wall_variant), jnp.int32(counter_variant)
+        jnp.int32(task),
+        jnp.asarray(mask),
+        jnp.int32(wall_variant),
+        jnp.int32(counter_variant),
+        jnp.float32(PATH_MARGIN),
     )
 
 
@@ -173,7 +179,7 @@ def reset(key: jax.Array, scene: Scene) -> State:
             & (cand[:, 1] - rad > COUNTER_Y[0])
             & (cand[:, 1] + rad < COUNTER_Y[1])
         )
-        valid = (path > rad + PATH_MARGIN) & clear & inside
+        valid = (path > rad + scene.path_margin) & clear & inside
         placed = scene.distractors[slot] & jnp.any(valid)
         xy = xy.at[slot].set(jnp.where(placed, cand[jnp.argmax(valid)], xy[slot]))
         return (xy, present.at[slot].set(placed)), None

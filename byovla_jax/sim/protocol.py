@@ -48,15 +48,33 @@ def _variant_ids(variants, names) -> tuple[int, ...]:
 
 
 # Held-out test distractions (the paper's): never produced by ``training_scene``.
+# (Screening changed the first protocol's 5-7 objects off the path and its yellow tiles /
+# brown bricks walls: see ``CHANGES``.)
 TEST_OBJECT_SLOTS: tuple[int, ...] = cat.PAPER_DISTRACTOR_SLOTS
-TEST_OBJECT_COUNT = (5, 7)  # inclusive range of distractors per ``objects`` scene
-TEST_WALLS = _variant_ids(cat.WALL_VARIANTS, ("yellow tiles", "brown bricks"))
+TEST_OBJECT_COUNT = (9, 10)  # inclusive range of distractors per ``objects`` scene
+TEST_PATH_MARGIN = 0.005  # test distractors may stand this close (+ radius) to the path
+TEST_WALLS = _variant_ids(cat.WALL_VARIANTS, ("black painted wall", "dark slate tiles"))
 TEST_SUPPORTS = _variant_ids(cat.COUNTER_VARIANTS, ("blue counter", "black granite counter"))
+# Held out of training as well, though no test condition uses them any more.
+SCREENED_OUT_WALLS = _variant_ids(cat.WALL_VARIANTS, ("yellow tiles", "brown bricks"))
 
 # Training distribution.
 TRAIN_CLUTTER_SLOTS: tuple[int, ...] = cat.TRAIN_CLUTTER_SLOTS
 TRAIN_CLUTTER_COUNT = (0, 3)
-TRAIN_WALLS = tuple(i for i in range(len(cat.WALL_VARIANTS)) if i not in TEST_WALLS)
+TRAIN_WALLS = _variant_ids(
+    cat.WALL_VARIANTS,
+    (
+        "white tiled wall",
+        "plain white wall",
+        "light grey wall",
+        "cream wall",
+        "pale blue wall",
+        "pale green wall",
+        "grey tiled wall",
+        "wood panelled wall",
+        "grey stone wall",
+    ),
+)
 TRAIN_COUNTERS = tuple(i for i in range(len(cat.COUNTER_VARIANTS)) if i not in TEST_SUPPORTS)
 TRAIN_NOMINAL_LOOK_PROB = 0.3  # per surface: the nominal wall / counter, else a uniform other
 
@@ -71,7 +89,23 @@ RUN_STRIDE = 10_000  # episode seeds of one ``--seed`` value: start + seed * str
 
 # Screening changes: (condition, change, reason), appended only from raw-policy screening
 # results, before the protocol is frozen (see docs/kitchenette.md).
-CHANGES: tuple[tuple[str, str, str], ...] = ()
+CHANGES: tuple[tuple[str, str, str], ...] = (
+    (
+        "objects",
+        "5-7 of the paper's kinds placed >= 3 cm (+ radius) off the robot's path -> 9-10 kinds "
+        "placed >= 0.5 cm off it",
+        "screening (100 episodes, seed 0): raw nominal 98%, objects 92% (drop 6 < 20 points); "
+        "7-9 kinds at 3 cm: 86%; 5-7 at 0.5 cm: 92%; 7-9 at 0.5 cm: 80%; 9-10 at 0.5 cm: 74%; "
+        "with the change: objects 75% (drop 23)",
+    ),
+    (
+        "background",
+        "yellow tiles / brown bricks -> black painted wall / dark slate tiles (wall only)",
+        "screening (100 episodes, seed 0): raw background 99% with the paper's walls (drop 0 "
+        "< 20); red tiles 96%; black painted wall 63%; with the change (both dark walls): "
+        "background 74% (drop 24)",
+    ),
+)
 
 
 def episode_seed(split: str, index: int, seed: int = 0) -> int:
@@ -127,7 +161,11 @@ def training_scene(key: jax.Array, task) -> env.Scene:
     )
     clutter = _subset(k_n, k_o, TRAIN_CLUTTER_SLOTS, TRAIN_CLUTTER_COUNT)
     return env.Scene(
-        jnp.asarray(task, jnp.int32), clutter, wall.astype(jnp.int32), counter.astype(jnp.int32)
+        jnp.asarray(task, jnp.int32),
+        clutter,
+        wall.astype(jnp.int32),
+        counter.astype(jnp.int32),
+        jnp.float32(env.PATH_MARGIN),
     )
 
 
@@ -146,20 +184,19 @@ def sample_scene(key: jax.Array, task, condition: str) -> env.Scene:
     wall, counter = jnp.int32(NOMINAL_WALL), jnp.int32(NOMINAL_COUNTER)
     if condition == "objects":
         k_n, k_o = named_keys(k, "count", "order")
-        return env.Scene(
-            task, _subset(k_n, k_o, TEST_OBJECT_SLOTS, TEST_OBJECT_COUNT), wall, counter
-        )
+        distractors = _subset(k_n, k_o, TEST_OBJECT_SLOTS, TEST_OBJECT_COUNT)
+        return env.Scene(task, distractors, wall, counter, jnp.float32(TEST_PATH_MARGIN))
     if condition == "background":
         wall = _pick(named_key(k, "wall"), TEST_WALLS)
     elif condition == "support":
         counter = _pick(named_key(k, "counter"), TEST_SUPPORTS)
-    return env.Scene(task, none, wall, counter)
+    return env.Scene(task, none, wall, counter, jnp.float32(env.PATH_MARGIN))
 
 
 def check_disjoint() -> None:
     """Raises if any held-out distraction is part of the training distribution."""
     clash = set(TEST_OBJECT_SLOTS) & set(TRAIN_CLUTTER_SLOTS)
-    clash_w = set(TEST_WALLS) & set(TRAIN_WALLS)
+    clash_w = (set(TEST_WALLS) | set(SCREENED_OUT_WALLS)) & set(TRAIN_WALLS)
     clash_c = set(TEST_SUPPORTS) & set(TRAIN_COUNTERS)
     if clash or clash_w or clash_c:
         raise AssertionError(f"held-out distractions in training: {clash, clash_w, clash_c}")

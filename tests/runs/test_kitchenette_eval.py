@@ -128,3 +128,27 @@ def test_identical_seeds_identical_results(smoke_run, tmp_path):
     assert set(eps_b) == {"vla/objects", "byovla/objects"}
     for k, v in eps_b.items():
         assert v == eps_a[k] and len(v) == c.trials
+
+
+def test_chosen_trial_indices_reproduce_the_full_runs_episodes(shipped_policy):
+    c = eval_configs.get_config("smoke")
+    c.trials, c.max_steps = 4, 12
+    _, _, full = evaluate.run_cell(shipped_policy, "vla", "objects", c)
+    assert [e["trial"] for e in full] == [0, 1, 2, 3]
+    c.trial_indices = "3,1"
+    _, n, some = evaluate.run_cell(shipped_policy, "vla", "objects", c)
+    assert n == 2
+    assert some == [full[1], full[3]]
+
+
+@pytest.mark.parametrize(
+    "value,match", [("1,x", "comma-separated ints"), ("2,2", "distinct"), ("-1", "non-negative")]
+)
+def test_bad_trial_indices_are_a_clear_error(value, match):
+    c = eval_configs.get_config("smoke")
+    c.trial_indices = value
+    with pytest.raises(ValueError, match=match):
+        evaluate.validate(c)
+    c.trial_indices, c.split = "", "training"
+    with pytest.raises(ValueError, match="unknown split"):
+        evaluate.validate(c)

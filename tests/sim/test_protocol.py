@@ -23,6 +23,7 @@ def test_training_generator_never_produces_a_held_out_distraction(training_scene
     present = np.asarray(s.distractors)
     assert not present[:, list(protocol.TEST_OBJECT_SLOTS)].any()
     assert not np.isin(s.wall_variant, protocol.TEST_WALLS).any()
+    assert not np.isin(s.wall_variant, protocol.SCREENED_OUT_WALLS).any()
     assert not np.isin(s.counter_variant, protocol.TEST_SUPPORTS).any()
     # ... while covering the whole training distribution.
     assert set(np.unique(s.wall_variant)) == set(protocol.TRAIN_WALLS)
@@ -42,7 +43,8 @@ def test_test_conditions_use_only_their_held_out_distraction():
         walls, counters = set(np.unique(s.wall_variant)), set(np.unique(s.counter_variant))
         if cond == "objects":
             assert not d[:, list(protocol.TRAIN_CLUTTER_SLOTS)].any()
-            assert d.sum(1).min() == 5 and d.sum(1).max() == 7
+            lo, hi = protocol.TEST_OBJECT_COUNT
+            assert d.sum(1).min() == lo and d.sum(1).max() == hi
         else:
             assert not d.any()
         assert walls == (set(protocol.TEST_WALLS) if cond == "background" else {0})
@@ -103,7 +105,7 @@ def test_conditions_are_paired_frame_for_frame():
         states[cond] = env.reset(key, protocol.sample_scene(key, 1, cond))
         frames[cond], labels[cond] = map(np.asarray, render.render_with_labels(states[cond]))
     base = states["nominal"]
-    for cond, s in states.items():  # same base scene: poses, lighting, camera noise
+    for s in states.values():  # same base scene: poses, lighting, camera noise
         for slot in (cat.TASKS[1].object_slot, cat.TASKS[1].goal_slot):
             np.testing.assert_array_equal(s.obj_pos[slot], base.obj_pos[slot])
         np.testing.assert_array_equal(s.light, base.light)

@@ -119,13 +119,14 @@ def test_task_object_jitter_is_1_to_3_cm():
 
 
 @pytest.mark.parametrize("task", [0, 1])
-def test_objects_condition_places_5_to_7_distractors_off_the_path(task):
+def test_objects_condition_places_its_distractors_off_the_path(task):
     keys = jax.random.split(jax.random.key(task), 64)
     scenes = jax.jit(jax.vmap(lambda k: protocol.sample_scene(k, task, "objects")))(keys)
     states = reset_batch(keys, scenes)
     placed = np.asarray(states.present).sum(1) - 2
     np.testing.assert_array_equal(placed, np.asarray(scenes.distractors).sum(1))
-    assert placed.min() >= 5 and placed.max() <= 7
+    lo, hi = protocol.TEST_OBJECT_COUNT
+    assert placed.min() >= lo and placed.max() <= hi
     radius = cat.kind_table()["radius"]
     o, g = cat.TASKS[task].object_slot, cat.TASKS[task].goal_slot
     for b in range(len(keys)):
@@ -137,7 +138,7 @@ def test_objects_condition_places_5_to_7_distractors_off_the_path(task):
                 _seg_dist(pos[slot], env.GRIPPER_START[:2], pos[o]),
                 _seg_dist(pos[slot], pos[o], pos[g]),
             )
-            assert d > radius[slot] + env.PATH_MARGIN - 1e-6
+            assert d > radius[slot] + protocol.TEST_PATH_MARGIN - 1e-6
 
 
 @pytest.mark.parametrize("task", [0, 1])
