@@ -87,6 +87,23 @@ SEED_RANGES = {
 }
 RUN_STRIDE = 10_000  # episode seeds of one ``--seed`` value: start + seed * stride + index
 
+# Methods and declared variants of the evaluation (declared before any BYOVLA, BYOVLA\Sens or
+# GradCAM result on this policy; a variant not implemented yet is run only as declared here).
+METHODS = ("vla", "byovla", "byovla_nosens", "byovla_full", "gradcam")
+VARIANTS = {
+    "byovla_tau_cal": "BYOVLA with tau calibrated by the paper's procedure for this policy: the "
+    "third quartile of Delta per region kind over the first frames of 60 scenes of the "
+    "calibration split (experiments/calibrate_threshold.py); the values are written here "
+    "(TAU_CAL) before the variant's first evaluation episode",
+    "byovla_support_relevant": "BYOVLA with the counter (the task's support surface) treated as "
+    "task-relevant by the localizer (ablation)",
+    "byovla_shade": "BYOVLA whose background editor keeps the region's shading: the neutral "
+    "colour multiplied by the local luminance ratio, so shadows (the gripper's) survive",
+}
+TAU_CAL: dict[str, float] | None = None  # {"object": ..., "background": ...}, set once
+CALIBRATION_SCENES = 60
+DEFAULT_TRIALS = 100  # paired trials per cell of the final table
+
 # Screening changes: (condition, change, reason), appended only from raw-policy screening
 # results, before the protocol is frozen (see docs/kitchenette.md).
 CHANGES: tuple[tuple[str, str, str], ...] = (
