@@ -46,11 +46,21 @@ _TRIAL_INDICES = flags.DEFINE_string(
     "trial_indices", None, "re-run only these trials of every cell, e.g. 3,17"
 )
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
+_REPLOT = flags.DEFINE_bool(
+    "replot", False, "redraw results.md and the figures in --output_dir from its results.json"
+)
 
 
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    if _REPLOT.value:
+        try:
+            print(kitchenette_eval.replot(_OUTPUT_DIR.value))
+        except FileNotFoundError as e:
+            raise app.UsageError(str(e)) from None
+        print(f"redrew results.md, success_rates.png and example_frames.png in {_OUTPUT_DIR.value}")
+        return
     config = _CONFIG.value
     if _SMOKE.value:
         if flags.FLAGS["config"].present:

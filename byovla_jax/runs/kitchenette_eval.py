@@ -43,8 +43,12 @@ from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
 from byovla_jax.runs.kitchenette_report import (
     METHOD_LABELS,
+    checkpoint_hash,
     example_record,
     format_table,
+    format_tests,
+    git_commit,
+    paired_tests,
     plot_bars,
     plot_example,
 )
@@ -304,6 +308,42 @@ def run_cell(
     return successes, len(indices), episodes
 
 
+def write_outputs(results: dict, output_dir, example: dict | None = None) -> str:
+    """results.md and the figures from a results dict (what ``replot`` reads back)."""
+    out = pathlib.Path(output_dir)
+    cells, methods, conditions = results["results"], results["methods"], results["conditions"]
+    table = format_table(cells, methods, conditions)
+    tests = results.get("paired_tests") or []
+    md = table + "\n"
+    if tests:
+        md += "\nPaired comparisons (same trials):\n\n" + format_tests(tests) + "\n"
+    (out / "results.md").write_text(md)
+    plot_bars(cells, methods, conditions, out / "success_rates.png")
+    plot_example(example or {}, out / "example_frames.png")
+    return table
+
+
+def replot(output_dir) -> str:
+    """Redraws results.md and the figures of a finished run from its saved results."""
+    out = pathlib.Path(output_dir)
+    f = out / "results.json"
+    if not f.is_file():
+        raise FileNotFoundError(f"no results.json in {out}; run the evaluation first")
+    results = json.loads(f.read_text())
+    example = {}
+    if (out / "example.npz").is_file() and results.get("example_regions"):
+        first = next(iter(results["episodes"]), "byovla/objects").split("/")
+        with np.load(out / "example.npz") as z:
+            example = {k: z[k] for k in ("image", "edited", "delta")}
+        example.update(
+            regions=results["example_regions"],
+            method=results.get("example_method", first[0]),
+            condition=results.get("example_condition", first[1]),
+            instruction=results.get("example_instruction", ""),
+        )
+    return write_outputs(results, out, example)
+
+
 def load_policy(checkpoint: str):
     """The kitchenette Octo through the project's policy adapter."""
     from byovla_jax.policies.octo import OctoPolicy
@@ -348,22 +388,29 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
                 )
                 episodes[f"{method}/{condition}"] = eps
     seconds = time.time() - t0
-    table = format_table(cells, methods, conditions)
-    (workdir / "results.md").write_text(table + "\n")
-    (workdir / "results.json").write_text(
-        json.dumps(
-            {
-                "results": cells,
-                "config": config.to_dict(),
-                "seconds": seconds,
-                "example_regions": example.get("regions", []),
-                "episodes": episodes,
-            },
-            indent=1,
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    results = {
+        "results": cells,
+        "paired_tests": paired_tests(episodes, methods, conditions),
+        "config": config.to_dict(),
+        "methods": methods,
+        "conditions": conditions,
+        "seconds": seconds,
+        "code_commit": git_commit(repo),
+        "protocol_commit": git_commit(repo, "byovla_jax/sim/protocol.py"),
+        "checkpoint_sha256": checkpoint_hash(config.checkpoint),
+        "example_regions": example.get("regions", []),
+        "example_method": example.get("method"),
+        "example_condition": example.get("condition"),
+        "example_instruction": example.get("instruction"),
+        "episodes": episodes,
+    }
+    (workdir / "results.json").write_text(json.dumps(results, indent=1))
+    if example:
+        np.savez_compressed(
+            workdir / "example.npz", **{k: example[k] for k in ("image", "edited", "delta")}
         )
-    )
-    plot_bars(cells, methods, conditions, workdir / "success_rates.png")
-    plot_example(example, workdir / "example_frames.png")
+    table = write_outputs(results, workdir, example)
     print(table)
     for c in cells:
         if c["fallback_episodes"]:

@@ -2,7 +2,13 @@
 
 from __future__ import annotations
 
+import hashlib
+import pathlib
+import subprocess
+
 import numpy as np
+
+from byovla_jax.stats import mcnemar_exact
 
 METHOD_LABELS = {
     "vla": "Octo (raw)",
@@ -32,6 +38,76 @@ def example_record(method, condition, image, edited, report, localizer, instruct
         "regions": items,
         "instruction": instruction,
     }
+
+
+# --------------------------------------------------------------------------------------
+# Statistics and provenance
+
+
+def paired_tests(episodes: dict, methods, conditions) -> list[dict]:
+    """Exact McNemar tests on trial-paired outcomes.
+
+    BYOVLA against the raw policy, BYOVLA\\Sens and GradCAM in every condition, and the raw
+    policy's nominal run against each distraction (the drop). ``episodes`` maps
+    ``"method/condition"`` to per-episode records with a ``trial`` index.
+    """
+
+    def outcomes(m, c):
+        return {e["trial"]: e["success"] for e in episodes.get(f"{m}/{c}", [])}
+
+    pairs = [(("vla", "nominal"), ("vla", c)) for c in conditions if c != "nominal"]
+    pairs += [
+        (("byovla", c), (other, c))
+        for c in conditions
+        for other in ("vla", "byovla_nosens", "gradcam")
+    ]
+    tests = []
+    for (ma, ca), (mb, cb) in pairs:
+        a, b = outcomes(ma, ca), outcomes(mb, cb)
+        common = sorted(set(a) & set(b))
+        if ma not in methods or mb not in methods or not common:
+            continue
+        r = mcnemar_exact([a[i] for i in common], [b[i] for i in common])
+        tests.append({"a": f"{ma}/{ca}", "b": f"{mb}/{cb}", "pairs": len(common), **r})
+    return tests
+
+
+def format_tests(tests: list[dict]) -> str:
+    lines = [
+        "| comparison | pairs | only first succeeded | only second succeeded | exact McNemar p |",
+        "|---|---|---|---|---|",
+    ]
+    for t in tests:
+        lines.append(
+            f"| {label(t['a'])} vs {label(t['b'])} | {t['pairs']} | {t['a_only']} | "
+            f"{t['b_only']} | {t['p_value']:.3g} |"
+        )
+    return "\n".join(lines)
+
+
+def label(cell: str) -> str:
+    m, c = cell.split("/")
+    return f"{METHOD_LABELS.get(m, m)} ({c})"
+
+
+def checkpoint_hash(path) -> str:
+    """SHA-256 over a checkpoint folder's files (relative names and bytes, sorted)."""
+    root = pathlib.Path(path)
+    h = hashlib.sha256()
+    for f in sorted(p for p in root.rglob("*") if p.is_file()):
+        h.update(str(f.relative_to(root)).encode())
+        h.update(f.read_bytes())
+    return h.hexdigest()
+
+
+def git_commit(repo, path: str | None = None) -> str | None:
+    """The checkout's commit (or the last commit that touched ``path``); None outside git."""
+    cmd = ["git", "-C", str(repo), "log", "-1", "--format=%H"] + (["--", path] if path else [])
+    try:
+        out = subprocess.run(cmd, capture_output=True, text=True, timeout=10, check=True)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return out.stdout.strip() or None
 
 
 # --------------------------------------------------------------------------------------
@@ -71,11 +147,11 @@ def plot_bars(cells, methods, conditions, path):
     for i, m in enumerate(methods):
         x = np.arange(len(conditions)) + (i - (len(methods) - 1) / 2) * width
         rate = np.array([by[m, c]["rate"] for c in conditions]) * 100
-        lo = rate - np.array([by[m, c]["ci_low"] for c in conditions]) * 100
-        hi = np.array([by[m, c]["ci_high"] for c in conditions]) * 100 - rate
+        lo = np.maximum(rate - np.array([by[m, c]["ci_low"] for c in conditions]) * 100, 0)
+        hi = np.maximum(np.array([by[m, c]["ci_high"] for c in conditions]) * 100 - rate, 0)
         ax.bar(
             x,
-            rate,
+            np.maximum(rate, 0.8),  # a 0% bar stays visible as a sliver
             width * 0.95,
             yerr=[lo, hi],
             capsize=2,
@@ -84,10 +160,12 @@ def plot_bars(cells, methods, conditions, path):
             edgecolor="black",
             linewidth=0.5,
         )
+        for xi, r, h in zip(x, rate, hi, strict=True):
+            ax.text(xi, r + h + 1.5, f"{r:.0f}", ha="center", va="bottom", fontsize=5.5)
     ax.set_xticks(np.arange(len(conditions)))
     ax.set_xticklabels([c.capitalize() for c in conditions])
     ax.set_ylabel("Success rate (%)")
-    ax.set_ylim(0, 105)
+    ax.set_ylim(0, 112)
     n = sorted({c["trials"] for c in cells})
     ax.set_title(f"Kitchenette, {'/'.join(map(str, n))} trials per bar (95% Wilson CI)", fontsize=9)
     ax.spines[["top", "right"]].set_visible(False)
@@ -119,9 +197,19 @@ def plot_example(example: dict, path):
         return
     axes[0].imshow(example["image"])
     axes[0].set_title("original", fontsize=9)
-    im = axes[1].imshow(example["delta"] * 1000, cmap="magma")
+    from matplotlib.patches import Patch
+
+    cmap = plt.get_cmap("magma").with_extremes(bad="#7fbf7f")  # pixels in no region
+    im = axes[1].imshow(np.ma.masked_invalid(example["delta"] * 1000), cmap=cmap)
     axes[1].set_title("per-region Delta (mm)", fontsize=9)
-    fig.colorbar(im, ax=axes[1], fraction=0.046)
+    bar = fig.colorbar(im, ax=axes[1], fraction=0.046)
+    for r in example["regions"]:  # the threshold of each kind on the colour scale
+        if r.get("tau") is not None:
+            bar.ax.axhline(r["tau"] * 1000, color="cyan", linewidth=1.2)
+    taus = sorted({(r["kind"], r["tau"]) for r in example["regions"] if r.get("tau") is not None})
+    handles = [Patch(color="#7fbf7f", label="not a region")]
+    handles += [Patch(color="cyan", label=f"tau {k}: {t * 1000:g} mm") for k, t in taus]
+    axes[1].legend(handles=handles, fontsize=6, loc="lower center", bbox_to_anchor=(0.5, -0.32))
     axes[2].imshow(example["edited"])
     edited = [r["name"] for r in example["regions"] if r["edited"]]
     axes[2].set_title(f"edited ({', '.join(edited) or 'nothing'})", fontsize=7)

@@ -1,6 +1,6 @@
 r"""Kitchenette benchmark settings (``byovla_jax.runs.kitchenette_eval.run``).
 
-    python experiments/kitchenette_eval.py                      # this file: 50 trials per cell
+    python experiments/kitchenette_eval.py                      # this file: 100 paired trials per cell
     python experiments/kitchenette_eval.py --config=experiments/configs/kitchenette_eval.py:smoke
     python experiments/kitchenette_eval.py --methods=vla,byovla --conditions=objects \
         --config.max_steps=80 --output_dir=outputs/kitchenette_objects
@@ -21,13 +21,13 @@ ARGS = ("smoke",)
 
 
 def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
-    """The default evaluation (50 trials per cell), or ``"smoke"``: a few short episodes per
+    """The default evaluation (100 paired trials per cell), or ``"smoke"``: a few short episodes per
     cell that exercise every method and output (the test suite)."""
     byovla, oracle = ByovlaConfig(), OracleConfig()
     c = ml_collections.ConfigDict()
     c.methods = ",".join(kitchenette_eval.available_methods())
     c.conditions = ",".join(kitchenette_eval.CONDITIONS)
-    c.trials = 50  # per cell, split evenly over the two tasks
+    c.trials = protocol.DEFAULT_TRIALS  # paired trials per cell, alternating the two tasks
     c.seed = 0
     c.split = "evaluation"  # or "screening" (the raw policy's screening seeds, protocol.py)
     c.trial_indices = ""  # e.g. "3,17": re-run only these trials of every cell

@@ -152,3 +152,32 @@ def test_bad_trial_indices_are_a_clear_error(value, match):
     c.trial_indices, c.split = "", "training"
     with pytest.raises(ValueError, match="unknown split"):
         evaluate.validate(c)
+
+
+def test_results_record_paired_tests_and_provenance(smoke_run):
+    out, _ = smoke_run
+    saved = json.loads((out / "results.json").read_text())
+    tests = {(t["a"], t["b"]): t for t in saved["paired_tests"]}
+    assert ("byovla/objects", "vla/objects") in tests
+    assert ("vla/nominal", "vla/support") in tests
+    for t in tests.values():
+        assert t["pairs"] == saved["config"]["trials"] and 0 <= t["p_value"] <= 1
+    assert len(saved["checkpoint_sha256"]) == 64
+    assert "exact McNemar p" in (out / "results.md").read_text()
+
+
+def test_replot_redraws_from_saved_results(smoke_run, tmp_path):
+    import shutil
+
+    out, _ = smoke_run
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    for f in ("results.md", "success_rates.png", "example_frames.png"):
+        (copy / f).unlink()
+    table = evaluate.replot(copy)
+    assert table in (copy / "results.md").read_text()
+    assert (copy / "results.md").read_text() == (out / "results.md").read_text()
+    for png in ("success_rates.png", "example_frames.png"):
+        assert (copy / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(FileNotFoundError, match="no results.json"):
+        evaluate.replot(tmp_path / "empty")
