@@ -1,6 +1,6 @@
 r"""Kitchenette benchmark settings (``byovla_jax.runs.kitchenette_eval.run``).
 
-    python experiments/kitchenette_eval.py                      # this file: 100 paired trials per cell
+    python experiments/kitchenette_eval.py    # this file: 100 paired trials per cell
     python experiments/kitchenette_eval.py --config=experiments/configs/kitchenette_eval.py:smoke
     python experiments/kitchenette_eval.py --methods=vla,byovla --conditions=objects \
         --config.max_steps=80 --output_dir=outputs/kitchenette_objects
