@@ -19,12 +19,13 @@ device; ``--platform=cpu`` forces the CPU. The logic lives in
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 from absl import app, flags
 from ml_collections import config_flags
 
-from byovla_jax.runs import cli, kitchenette_eval
+from byovla_jax.runs import cli, kitchenette_eval, kitchenette_report
 
 CONFIG_FILE = pathlib.Path(__file__).parent / "configs" / "kitchenette_eval.py"
 
@@ -46,6 +47,9 @@ _TRIAL_INDICES = flags.DEFINE_string(
     "trial_indices", None, "re-run only these trials of every cell, e.g. 3,17"
 )
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
+_README = flags.DEFINE_string(
+    "update_readme", None, "with --replot: rewrite this README's generated results block"
+)
 _REPLOT = flags.DEFINE_bool(
     "replot", False, "redraw results.md and the figures in --output_dir from its results.json"
 )
@@ -57,7 +61,13 @@ def main(argv):
     if _REPLOT.value:
         try:
             print(kitchenette_eval.replot(_OUTPUT_DIR.value))
-        except FileNotFoundError as e:
+            if _README.value:
+                results = json.loads(
+                    (pathlib.Path(_OUTPUT_DIR.value) / "results.json").read_text()
+                )
+                kitchenette_report.update_readme(_README.value, results)
+                print(f"rewrote the results block of {_README.value}")
+        except (FileNotFoundError, ValueError) as e:
             raise app.UsageError(str(e)) from None
         print(f"redrew results.md, success_rates.png and example_frames.png in {_OUTPUT_DIR.value}")
         return

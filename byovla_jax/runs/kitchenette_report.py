@@ -223,3 +223,34 @@ def plot_example(example: dict, path):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+README_START = "<!-- kitchenette-table:start (generated from experiments/results/kitchenette) -->"
+README_END = "<!-- kitchenette-table:end -->"
+
+
+def update_readme(readme, results: dict) -> None:
+    """Replaces the README's generated block (between the two markers) with the run's table
+    (rates, Wilson CIs) and its paired McNemar tests."""
+    path = pathlib.Path(readme)
+    text = path.read_text()
+    if README_START not in text or README_END not in text:
+        raise ValueError(f"{path} has no generated-table markers ({README_START} ... {README_END})")
+    cells, methods, conditions = results["results"], results["methods"], results["conditions"]
+    block = "\n".join(
+        [
+            README_START,
+            "",
+            format_table(cells, methods, conditions),
+            "",
+            format_tests(results.get("paired_tests") or []),
+            "",
+            f"(code {str(results.get('code_commit'))[:10]}, protocol "
+            f"{str(results.get('protocol_commit'))[:10]}, policy sha256 "
+            f"{str(results.get('checkpoint_sha256'))[:12]}, {results['seconds'] / 60:.1f} min)",
+            "",
+            README_END,
+        ]
+    )
+    head, rest = text.split(README_START, 1)
+    path.write_text(head + block + rest.split(README_END, 1)[1])

@@ -181,3 +181,19 @@ def test_replot_redraws_from_saved_results(smoke_run, tmp_path):
         assert (copy / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(FileNotFoundError, match="no results.json"):
         evaluate.replot(tmp_path / "empty")
+
+
+def test_readme_block_is_generated_from_results(smoke_run, tmp_path):
+    from byovla_jax.runs import kitchenette_report as report
+
+    out, _ = smoke_run
+    saved = json.loads((out / "results.json").read_text())
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\n{report.README_START}\nold\n{report.README_END}\n\ntail\n")
+    report.update_readme(readme, saved)
+    text = readme.read_text()
+    assert "old" not in text and text.startswith("# title") and text.endswith("tail\n")
+    assert "exact McNemar p" in text and "Octo (raw)" in text
+    readme.write_text("no markers")
+    with pytest.raises(ValueError, match="markers"):
+        report.update_readme(readme, saved)
