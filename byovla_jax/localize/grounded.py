@@ -171,9 +171,13 @@ def assign_detections(
     out = []
     for i, (name, kind) in enumerate(queried):
         for k, det in enumerate(per_name.get(i, [])):
-            region_name = name if k == 0 else f"{name} #{k + 1}"
-            out.append(Assignment(region_name, name, kind, det))
+            out.append(Assignment(instance_name(name, k + 1), name, kind, det))
     return out
+
+
+def instance_name(name: str, k: int) -> str:
+    """The region name of the k-th instance (k >= 1) of a VLM name: "cup", "cup #2", ..."""
+    return name if k == 1 else f"{name} #{k}"
 
 
 def box_mask(box: Sequence[float], shape: tuple[int, int]) -> np.ndarray:
@@ -206,6 +210,34 @@ def select_device(device: str | None = None) -> str:
     if getattr(torch.backends, "mps", None) is not None and torch.backends.mps.is_available():
         return "mps"
     return "cpu"
+
+
+def square_pixels(image: Image, size: int, mean: Sequence[float], std: Sequence[float]):
+    """f32[1, 3, size, size] torch model input: antialiased bilinear resize of the whole frame
+    to the model's square input (no padding), scaled to [0, 1], then (x - mean) / std.
+
+    The SAM2 and SAM3 image processors do this (their torchvision path, which this project
+    cannot install beside its CPU torch).
+    """
+    import torch
+
+    x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None].float()
+    x = torch.nn.functional.interpolate(
+        x, size=(size, size), mode="bilinear", align_corners=False, antialias=True
+    )
+    mean_t = torch.tensor(tuple(mean), dtype=torch.float32).view(1, 3, 1, 1)
+    std_t = torch.tensor(tuple(std), dtype=torch.float32).view(1, 3, 1, 1)
+    return (x / 255.0 - mean_t) / std_t
+
+
+def upsample(maps, shape: tuple[int, int]):
+    """f32[N, h, w] torch maps -> f32[N, H, W], bilinear with align_corners=False (the rule of
+    the SAM2/SAM3 processors' mask post-processing)."""
+    import torch
+
+    return torch.nn.functional.interpolate(
+        maps.float()[:, None], size=tuple(shape), mode="bilinear", align_corners=False
+    )[:, 0]
 
 
 def _image_processor_settings(path_or_id: str, **hub_kwargs) -> dict[str, Any]:
@@ -408,20 +440,11 @@ class GroundedSegmenter:
             return np.zeros((0, h, w), bool)
         s = self.sam_size
         dtype = next(self.sam_model.parameters()).dtype
-        x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None].float()
-        x = torch.nn.functional.interpolate(
-            x, size=(s, s), mode="bilinear", align_corners=False, antialias=True
-        )  # [1, 3, S, S]
-        mean = torch.tensor(self.sam_mean).view(1, 3, 1, 1)
-        std = torch.tensor(self.sam_std).view(1, 3, 1, 1)
-        x = ((x / 255.0 - mean) / std).to(self.device, dtype)
+        x = square_pixels(image, s, self.sam_mean, self.sam_std).to(self.device, dtype)
         prompts = torch.from_numpy(scale_boxes(boxes, (h, w), s))[None].to(self.device, dtype)
         with torch.no_grad():
             out = self.sam_model(pixel_values=x, input_boxes=prompts, multimask_output=False)
-        logits = out.pred_masks[0, :, 0].float()  # [N, h', w']
-        logits = torch.nn.functional.interpolate(
-            logits[:, None], size=(h, w), mode="bilinear", align_corners=False
-        )[:, 0]  # [N, H, W]
+        logits = upsample(out.pred_masks[0, :, 0], (h, w))  # [N, H, W]
         return (logits > self.mask_threshold).cpu().numpy()
 
     # -- names -> regions ----------------------------------------------------------------
