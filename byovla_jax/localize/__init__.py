@@ -11,4 +11,12 @@ def _vlm_grounded(*args, **kwargs) -> Localizer:
     return VlmGroundedLocalizer(*args, **kwargs)
 
 
+@LOCALIZERS.register("vlm_sam3")
+def _vlm_sam3(*args, **kwargs) -> Localizer:
+    """VLM names + SAM3 masks tracked through the episode (``sam3.VlmSam3Localizer``), lazily."""
+    from byovla_jax.localize.sam3 import VlmSam3Localizer
+
+    return VlmSam3Localizer(*args, **kwargs)
+
+
 __all__ = ["LOCALIZERS", "FixedLocalizer", "Localizer", "check_regions"]

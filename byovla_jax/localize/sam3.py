@@ -1,0 +1,606 @@
+"""Step 1b with SAM3: the VLM's names as text prompts, instance masks tracked through the episode.
+
+One model instead of Grounding DINO + SAM2 (``grounded.py``): SAM3 segments every instance of
+a short noun phrase directly, and its tracker carries the masks from frame to frame.
+
+Data flow, per frame of an episode (``Sam3Segmenter``):
+
+  image uint8[H, W, 3], names (objects + backgrounds, from ``vlm.Proposal``)
+    -> ``square_pixels``: the whole frame resized to the model's square input (1008 for
+       facebook/sam3), mean/std 0.5, as ``Sam3ImageProcessor`` does
+    -> the shared ViT, once per frame
+  on a detect frame (the first, every ``redetect_every``-th, any frame a track is lost on):
+    -> the detector with every name as its own text prompt, ALL names in ONE batched call
+       (the frame's vision features broadcast over the N prompts; the text embeddings are
+       computed once per episode); score = sigmoid(logit) * sigmoid(presence), kept above
+       ``score_threshold``; masks of one prompt overlapping by IoU > ``nms_iou`` are one
+       instance; mask = sigmoid, bilinear to [H, W], > ``mask_threshold``
+       (``post_process_instance_segmentation``'s rule); boxes, where wanted, are the
+       normalised xyxy times (W, H, W, H)
+    -> each instance keeps the name of the prompt it answered (no string matching);
+       ``assign_instances`` continues the episode's tracks by mask IoU, so "cup" stays "cup";
+       new instances are "cup #2", "cup #3" (``grounded.instance_name``)
+    -> the tracker is re-seeded with these masks
+  on a track frame (all others):
+    -> the SAM3 tracker (SAM2-style memory attention) propagates every tracked instance by
+       one frame, streaming: no frames are stored beyond the memory window
+       (``num_maskmem`` / ``max_object_pointers_in_encoder``), so memory stays bounded
+    -> mask = bilinear on the logits to [H, W], > logit(``mask_threshold``)
+       (``Sam3VideoProcessor.postprocess_outputs``' rule)
+    -> a track whose object score or mask says "gone" is lost: the frame is re-detected at
+       once (its vision features are reused); a track that detection does not find either
+       stays in the output with an EMPTY mask and a note, until a later detection finds it.
+
+``redetect_every=1`` detects on every frame (a SAM3 image checkpoint suffices; identities are
+still carried by mask IoU); any other value needs a SAM3 video checkpoint (facebook/sam3 is
+one: detector and tracker share its ViT).
+
+``VlmSam3Localizer`` (registered as "vlm_sam3") is the localizer protocol on top, exactly as
+``VlmGroundedLocalizer``: the VLM once per episode, segmentation on every frame.
+
+Torch and transformers are imported lazily. The official SAM3 image processor imports
+torchvision, which cannot sit beside the pinned CPU torch, so pre/post-processing is done
+here (``tests/localize/test_sam3.py`` checks it against the processor's own code).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import math
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from byovla_jax.localize.grounded import (
+    VlmGroundedLocalizer,
+    _image_processor_settings,
+    instance_name,
+    query_names,
+    select_device,
+    square_pixels,
+    upsample,
+)
+from byovla_jax.localize.vlm import VlmClient
+from byovla_jax.policies.base import check_images
+from byovla_jax.types import Image, Region, RegionKind
+
+log = logging.getLogger(__name__)
+
+DEFAULT_MODEL = "facebook/sam3"
+# SAM3's documented defaults (transformers 5):
+SCORE_THRESHOLD = 0.5  # SAM3 docs examples; Sam3VideoConfig.score_threshold_detection
+MASK_THRESHOLD = 0.5  # post_process_instance_segmentation(mask_threshold=0.5), on the probability
+NMS_IOU = 0.1  # Sam3VideoConfig.det_nms_thresh: same-prompt masks overlapping more are one
+MATCH_IOU = 0.1  # Sam3VideoConfig.assoc_iou_thresh: a detection continues a track above this
+REDETECT_EVERY = 16  # Sam3VideoConfig.recondition_every_nth_frame
+TEXT_LENGTH = 32  # Sam3Processor pads every prompt to 32 tokens
+SAM3_MEAN = (0.5, 0.5, 0.5)  # Sam3ImageProcessor: IMAGENET_STANDARD_MEAN / _STD
+SAM3_STD = (0.5, 0.5, 0.5)
+
+
+# --------------------------------------------------------------------------------------
+# Masks and identities (numpy)
+
+
+def mask_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """f32[N, M] IoU between bool[N, H, W] and bool[M, H, W] masks (0 where both are empty)."""
+    a2 = np.asarray(a, bool).reshape(len(a), -1).astype(np.float32)
+    b2 = np.asarray(b, bool).reshape(len(b), -1).astype(np.float32)
+    inter = a2 @ b2.T
+    union = a2.sum(1)[:, None] + b2.sum(1)[None, :] - inter
+    return np.where(union > 0, inter / np.maximum(union, 1.0), 0.0).astype(np.float32)
+
+
+def nms_masks(scores: Sequence[float], masks: np.ndarray, iou: float) -> list[int]:
+    """Indices kept by greedy mask NMS, best score first: a mask overlapping a kept one by
+    IoU > ``iou`` is the same instance and dropped (``iou >= 1`` keeps every mask)."""
+    order = sorted(range(len(scores)), key=lambda i: -float(scores[i]))
+    if iou >= 1.0 or len(order) < 2:
+        return order
+    ious = mask_iou(masks, masks)
+    kept: list[int] = []
+    for i in order:
+        if all(ious[i, k] <= iou for k in kept):
+            kept.append(i)
+    return kept
+
+
+def assign_instances(
+    track_prompts: Sequence[int],
+    track_masks: np.ndarray,
+    track_lost: Sequence[bool],
+    det_prompts: Sequence[int],
+    det_masks: np.ndarray,
+    min_iou: float = MATCH_IOU,
+) -> list[int | None]:
+    """Which track each detection continues (None: a new instance).
+
+    Only a track of the same prompt can be continued. Pairs go by descending mask IoU
+    (>= ``min_iou``) against the tracks' last-seen masks; then every lost track still free
+    takes the best remaining detection of its prompt (an object found again after it had
+    moved while out of sight). Each track continues at most one detection.
+    """
+    n_det = len(det_prompts)
+    out: list[int | None] = [None] * n_det
+    if n_det == 0 or len(track_prompts) == 0:
+        return out
+    ious = mask_iou(det_masks, track_masks)
+    pairs = sorted(
+        (
+            (-float(ious[d, t]), d, t)
+            for d in range(n_det)
+            for t in range(len(track_prompts))
+            if det_prompts[d] == track_prompts[t] and ious[d, t] >= min_iou
+        ),
+    )
+    used: set[int] = set()
+    for _, d, t in pairs:
+        if out[d] is None and t not in used:
+            out[d] = t
+            used.add(t)
+    for t, lost in enumerate(track_lost):
+        if not lost or t in used:
+            continue
+        free = [d for d in range(n_det) if out[d] is None and det_prompts[d] == track_prompts[t]]
+        if free:
+            best = max(free, key=lambda d: (float(ious[d, t]), -d))  # noqa: B023
+            out[best] = t
+            used.add(t)
+    return out
+
+
+@dataclasses.dataclass
+class Track:
+    """One instance through the episode.
+
+    Attributes:
+      name: its region name ("cup", "cup #2"); never changes.
+      prompt: index of the queried name it answers.
+      kind: "object" or "background".
+      mask: bool[H, W], the last mask it was seen with.
+      score: detection score when it was last detected.
+      lost: True while it is out of sight (reported with an empty mask).
+    """
+
+    name: str
+    prompt: int
+    kind: RegionKind
+    mask: np.ndarray
+    score: float
+    lost: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class Sam3Detection:
+    prompt: int  # index into the queried names (the batch row it came from)
+    score: float  # sigmoid(logit) * sigmoid(presence)
+    mask: np.ndarray  # bool[H, W]
+    box: tuple[float, float, float, float]  # (x0, y0, x1, y1) pixels of the frame
+    low_res: Any  # bool torch [h', w'], the model-resolution mask (seeds the tracker)
+
+
+def instances(
+    outputs,
+    shape: tuple[int, int],
+    score_threshold: float = SCORE_THRESHOLD,
+    mask_threshold: float = MASK_THRESHOLD,
+    nms_iou: float = NMS_IOU,
+    names: Sequence[Any] | None = None,
+) -> list[Sam3Detection]:
+    """Detections from one batched ``Sam3Model`` output, row p answering prompt p.
+
+    The rules of ``Sam3ImageProcessor.post_process_instance_segmentation``: score =
+    sigmoid(pred_logits) * sigmoid(presence_logits), kept above ``score_threshold``; masks:
+    sigmoid, bilinear (align_corners=False) from the model's square mask grid to the frame's
+    [H, W], then > ``mask_threshold``; boxes: normalised xyxy times (W, H, W, H). Then, per
+    prompt, greedy mask NMS (``nms_masks``) at model resolution, and empty masks dropped.
+    By prompt, then by score.
+    """
+    import torch
+
+    h, w = shape
+    scores = outputs.pred_logits.float().sigmoid() * outputs.presence_logits.float().sigmoid()
+    probs = outputs.pred_masks.float().sigmoid()  # [N, Q, h', w']
+    boxes = outputs.pred_boxes.float() * torch.tensor([w, h, w, h], dtype=torch.float32)
+    found: list[Sam3Detection] = []
+    for p in range(scores.shape[0]):
+        idx = torch.nonzero(scores[p] > score_threshold).flatten().tolist()
+        if not idx:
+            continue
+        low = (probs[p, idx] > mask_threshold).cpu().numpy()
+        keep = [idx[k] for k in nms_masks(scores[p, idx].tolist(), low, nms_iou)]
+        full = (upsample(probs[p, keep], shape) > mask_threshold).cpu().numpy()
+        for q, mask in zip(keep, full, strict=True):
+            if not mask.any():
+                log.info("dropping an empty mask of prompt %r", names[p] if names else p)
+                continue
+            box = tuple(float(v) for v in boxes[p, q].cpu())
+            low_res = probs[p, q] > mask_threshold
+            found.append(Sam3Detection(p, float(scores[p, q]), mask, box, low_res))
+    return found
+
+
+# --------------------------------------------------------------------------------------
+# The model (torch, lazily)
+
+
+class Sam3Segmenter:
+    """SAM3 instance masks for names, tracked through an episode.
+
+    Args:
+      model: SAM3 checkpoint, hub id or local folder: a video checkpoint (model_type
+        "sam3_video", e.g. facebook/sam3: detector + tracker) or, with ``redetect_every=1``,
+        an image one ("sam3").
+      device: torch device; None picks CUDA, then MPS, then CPU.
+      dtype: torch dtype name for the weights ("float32", "bfloat16", ...).
+      score_threshold: keep detections with sigmoid(logit) * sigmoid(presence) above this.
+      mask_threshold: mask probability threshold.
+      nms_iou: same-prompt detections whose masks overlap by more are one instance
+        (1 disables).
+      match_iou: a detection continues a track of its name when their masks overlap by at
+        least this.
+      redetect_every: detect on every N-th frame of the episode and track in between;
+        1: detect on every frame (no tracker); 0: detect only on the first frame and when a
+        track is lost.
+      redetect_on_loss: re-detect on the frame a track is lost (else it is reported lost
+        until the next scheduled detection).
+      local_files_only: never contact the hub.
+    """
+
+    def __init__(
+        self,
+        model: str = DEFAULT_MODEL,
+        *,
+        device: str | None = None,
+        dtype: str = "float32",
+        score_threshold: float = SCORE_THRESHOLD,
+        mask_threshold: float = MASK_THRESHOLD,
+        nms_iou: float = NMS_IOU,
+        match_iou: float = MATCH_IOU,
+        redetect_every: int = REDETECT_EVERY,
+        redetect_on_loss: bool = True,
+        local_files_only: bool = False,
+    ):
+        if not 0.0 <= score_threshold <= 1.0:
+            raise ValueError(f"score_threshold must be in [0, 1], got {score_threshold}")
+        if not 0.0 < mask_threshold < 1.0:
+            raise ValueError(f"mask_threshold must be in (0, 1), got {mask_threshold}")
+        for what, v in (("nms_iou", nms_iou), ("match_iou", match_iou)):
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"{what} must be in [0, 1], got {v}")
+        if isinstance(redetect_every, bool) or not isinstance(redetect_every, int):
+            raise ValueError(f"redetect_every must be an int >= 0, got {redetect_every!r}")
+        if redetect_every < 0:
+            raise ValueError(f"redetect_every must be >= 0, got {redetect_every}")
+        import torch
+        from transformers import AutoConfig, AutoTokenizer, Sam3Model, Sam3VideoModel
+
+        self._torch = torch
+        self.device = select_device(device)
+        self.dtype = getattr(torch, dtype, None)
+        if not isinstance(self.dtype, torch.dtype):
+            raise ValueError(f"dtype must name a torch dtype, got {dtype!r}")
+        self.score_threshold = float(score_threshold)
+        self.mask_threshold = float(mask_threshold)
+        self.nms_iou = float(nms_iou)
+        self.match_iou = float(match_iou)
+        self.redetect_every = int(redetect_every)
+        self.redetect_on_loss = bool(redetect_on_loss)
+        hub = {"local_files_only": local_files_only}
+
+        model_type = AutoConfig.from_pretrained(model, **hub).model_type
+        if model_type not in ("sam3", "sam3_video"):
+            raise ValueError(f"{model!r} is not a SAM3 checkpoint (model_type {model_type!r})")
+        self.tracks_video = self.redetect_every != 1
+        if self.tracks_video and model_type != "sam3_video":
+            raise ValueError(
+                f"{model!r} is a SAM3 image checkpoint; tracking needs a SAM3 video checkpoint "
+                "(model_type 'sam3_video', e.g. facebook/sam3), or pass redetect_every=1"
+            )
+        if self.tracks_video:
+            video = Sam3VideoModel.from_pretrained(model, dtype=self.dtype, **hub)
+            video.to(self.device).eval()
+            self.video_model = video
+            self.detector = video.detector_model
+            self.tracker = video.tracker_model
+            cfg = self.tracker.config
+            self.memory_frames = max(cfg.num_maskmem, cfg.max_object_pointers_in_encoder)
+        else:
+            self.video_model = self.tracker = None
+            self.detector = Sam3Model.from_pretrained(model, dtype=self.dtype, **hub)
+            self.detector.to(self.device).eval()
+            self.memory_frames = 0
+        self.tokenizer = AutoTokenizer.from_pretrained(model, **hub)
+
+        settings = _image_processor_settings(model, **hub)
+        size = (settings.get("size") or {}).get("height") or settings.get("target_size")
+        model_size = int(self.detector.config.vision_config.image_size)
+        self.image_size = int(size or model_size)
+        if self.image_size != model_size:
+            raise ValueError(
+                f"{model!r}: processor size {self.image_size} != model image size {model_size}"
+            )
+        self.mean = tuple(settings.get("image_mean") or SAM3_MEAN)
+        self.std = tuple(settings.get("image_std") or SAM3_STD)
+        self.reset()
+
+    # -- episode state -------------------------------------------------------------------
+
+    def reset(self) -> None:
+        """Forgets the episode: the next frame is detected afresh."""
+        self.names: list[tuple[str, RegionKind]] = []
+        self.tracks: list[Track] = []
+        self.notes: list[str] = []
+        self.frame_index = -1  # frames seen this episode, minus one
+        self.last_step = ""  # "detect", "track" or "track+detect" for the last frame
+        self._shape: tuple[int, int] | None = None
+        self._text = None  # (text embeddings, attention mask) of ``names``
+        self._since_detect = 0
+        self._session = None  # the tracker's streaming session
+        self._session_ids: list[int] = []  # track index of each session object
+        self._session_frame = -1
+
+    def drain_notes(self) -> list[str]:
+        notes, self.notes = self.notes, []
+        return notes
+
+    # -- one frame -----------------------------------------------------------------------
+
+    def __call__(
+        self, image: Image, objects: Sequence[str], backgrounds: Sequence[str]
+    ) -> list[Region]:
+        """Regions for the VLM's names on the next frame of the episode.
+
+        Every track of the episode is returned, in the order it was first found; a lost one
+        with an empty mask. A change of names or of frame size starts a new episode.
+        """
+        check_images(image, name="image", batched=False)
+        queried = query_names(objects, backgrounds)
+        if not queried:
+            raise ValueError(
+                f"no names to segment: objects={list(objects)!r}, backgrounds={list(backgrounds)!r}"
+            )
+        if queried != self.names or image.shape[:2] != self._shape:
+            notes = self.notes
+            self.reset()
+            self.notes = notes
+            self.names, self._shape = queried, image.shape[:2]
+        self.frame_index += 1
+        torch = self._torch
+        with torch.no_grad():
+            pixels = self.pixels(image)
+            vision = self.detector.get_vision_features(pixel_values=pixels)
+            # Nothing left to track (none found yet, or every track lost): look again.
+            due = not self.tracks_video or all(t.lost for t in self.tracks)
+            if self.redetect_every > 0 and self._since_detect >= self.redetect_every:
+                due = True
+            step = "detect"
+            if not due:
+                step = "track"
+                newly_lost = self._track(vision, pixels)
+                if newly_lost and self.redetect_on_loss:
+                    due, step = True, "track+detect"
+            if due:
+                self._detect_and_assign(vision, pixels)
+        self.last_step = step
+        self._since_detect += 1
+        h, w = self._shape
+        return [
+            Region(t.name, t.kind, np.zeros((h, w), bool) if t.lost else t.mask)
+            for t in self.tracks
+        ]
+
+    def pixels(self, image: Image):
+        """The model input f32[1, 3, S, S] for one frame, on the device."""
+        x = square_pixels(image, self.image_size, self.mean, self.std)
+        return x.to(self.device, self.dtype)
+
+    # -- detection -----------------------------------------------------------------------
+
+    def _text_embeddings(self):
+        if self._text is None:
+            prompts = [n for n, _ in self.names]
+            tokens = self.tokenizer(
+                prompts,
+                padding="max_length",
+                max_length=TEXT_LENGTH,
+                truncation=True,
+                return_tensors="pt",
+            ).to(self.device)
+            embeds = self.detector.get_text_features(
+                input_ids=tokens["input_ids"], attention_mask=tokens["attention_mask"]
+            )
+            self._text = (embeds, tokens["attention_mask"])
+        return self._text
+
+    def detect(self, vision, shape: tuple[int, int]) -> list[Sam3Detection]:
+        """Every queried name as a text prompt, all in one batched detector call.
+
+        Args:
+          vision: the frame's ``get_vision_features`` output (batch 1).
+          shape: the frame's (H, W).
+        Returns:
+          Detections above the score threshold, after per-prompt NMS, with non-empty masks;
+          by prompt, then by score.
+        """
+        embeds, attention = self._text_embeddings()
+        n = attention.shape[0]
+        broadcast = type(vision)(
+            last_hidden_state=vision.last_hidden_state.expand(n, -1, -1),
+            fpn_hidden_states=tuple(f.expand(n, -1, -1, -1) for f in vision.fpn_hidden_states),
+            fpn_position_encoding=tuple(
+                p.expand(n, -1, -1, -1) for p in vision.fpn_position_encoding
+            ),
+        )
+        out = self.detector(vision_embeds=broadcast, text_embeds=embeds, attention_mask=attention)
+        return instances(
+            out, shape, self.score_threshold, self.mask_threshold, self.nms_iou, self.names
+        )
+
+    def _detect_and_assign(self, vision, pixels) -> None:
+        dets = self.detect(vision, self._shape)
+        t = self.frame_index
+        owner = assign_instances(
+            [tr.prompt for tr in self.tracks],
+            np.stack([tr.mask for tr in self.tracks]) if self.tracks else np.zeros((0, 1, 1)),
+            [tr.lost for tr in self.tracks],
+            [d.prompt for d in dets],
+            np.stack([d.mask for d in dets]) if dets else np.zeros((0, 1, 1)),
+            self.match_iou,
+        )
+        seen: dict[int, Sam3Detection] = {}
+        for d, k in zip(dets, owner, strict=True):
+            if k is None:
+                name, kind = self.names[d.prompt]
+                count = sum(tr.prompt == d.prompt for tr in self.tracks)
+                self.tracks.append(
+                    Track(instance_name(name, count + 1), d.prompt, kind, d.mask, d.score)
+                )
+                k = len(self.tracks) - 1
+            else:
+                tr = self.tracks[k]
+                if tr.lost:
+                    self.notes.append(f"frame {t}: {tr.name!r} found again")
+                tr.mask, tr.score, tr.lost = d.mask, d.score, False
+            seen[k] = d
+        for k, tr in enumerate(self.tracks):
+            if k not in seen and not tr.lost:
+                tr.lost = True
+                self.notes.append(
+                    f"frame {t}: {tr.name!r} lost (detection did not find it); "
+                    "reported with an empty mask"
+                )
+        if not dets:
+            names = ", ".join(repr(n) for n, _ in self.names)
+            self.notes.append(f"frame {t}: SAM3 found none of {names}")
+        self._since_detect = 0
+        if self.tracks_video:
+            self._seed(vision, pixels, seen)
+
+    # -- tracking ------------------------------------------------------------------------
+
+    def _seed(self, vision, pixels, seen: dict[int, Sam3Detection]) -> None:
+        """A fresh streaming session whose objects are this frame's detections."""
+        from transformers.models.sam3_tracker_video.modeling_sam3_tracker_video import (
+            Sam3TrackerVideoInferenceSession,
+        )
+
+        self._session, self._session_ids, self._session_frame = None, [], -1
+        if not seen:
+            return
+        session = Sam3TrackerVideoInferenceSession(
+            inference_device=self.device,
+            inference_state_device=self.device,
+            video_storage_device=self.device,
+            dtype=self.dtype,
+        )
+        self._cache_features(session, 0, vision)
+        for k in sorted(seen):
+            obj_idx = session.obj_id_to_idx(k)
+            session.add_mask_inputs(obj_idx, 0, seen[k].low_res[None, None])
+        session.obj_with_new_inputs = sorted(seen)
+        self.tracker(inference_session=session, frame_idx=0, frame=pixels[0], run_mem_encoder=True)
+        self._session, self._session_ids, self._session_frame = session, sorted(seen), 0
+
+    def _cache_features(self, session, frame: int, vision) -> None:
+        feats, pos = self.video_model.get_vision_features_for_tracker(vision_embeds=vision)
+        session.cache.cache_vision_features(
+            frame, {"vision_feats": feats, "vision_pos_embeds": pos}
+        )
+
+    def _track(self, vision, pixels) -> list[int]:
+        """Propagates the session's objects by one frame; returns the newly lost tracks."""
+        if self._session is None:  # nothing tracked (none found, or all lost)
+            return []
+        session = self._session
+        s = self._session_frame + 1
+        self._cache_features(session, s, vision)
+        out = self.tracker(
+            inference_session=session, frame_idx=s, frame=pixels[0], run_mem_encoder=True
+        )
+        self._session_frame = s
+        self._prune(session, s)
+        logits = out.pred_masks.float().reshape(len(self._session_ids), *out.pred_masks.shape[-2:])
+        present = (out.object_score_logits.float().reshape(-1) > 0).tolist()
+        cut = math.log(self.mask_threshold / (1.0 - self.mask_threshold))
+        masks = (upsample(logits, self._shape) > cut).cpu().numpy()
+        newly_lost = []
+        for k, mask, here in zip(self._session_ids, masks, present, strict=True):
+            tr = self.tracks[k]
+            if tr.lost:
+                continue
+            if here and mask.any():
+                tr.mask = mask
+            else:
+                tr.lost = True
+                newly_lost.append(k)
+                self.notes.append(
+                    f"frame {self.frame_index}: {tr.name!r} lost by the tracker; "
+                    "reported with an empty mask until it is detected again"
+                )
+        return newly_lost
+
+    def _prune(self, session, frame: int) -> None:
+        """Drops what the tracker will not read again, so a long episode needs bounded memory:
+        stored frames before ``frame`` and outputs older than the memory window."""
+        oldest = frame - self.memory_frames
+        for f in [f for f in session.processed_frames if f < frame]:
+            del session.processed_frames[f]
+        for per_obj in (session.output_dict_per_obj, session.frames_tracked_per_obj):
+            for store in per_obj.values():
+                tables = store.values() if "cond_frame_outputs" in store else [store]
+                for table in tables:
+                    for f in [f for f in table if 0 < f < oldest]:
+                        del table[f]
+
+    def stored_frames(self) -> int:
+        """How many per-frame entries the tracker session holds (memory check)."""
+        if self._session is None:
+            return 0
+        s = self._session
+        n = len(s.processed_frames)
+        for store in s.output_dict_per_obj.values():
+            n += sum(len(t) for t in store.values())
+        return n
+
+
+# --------------------------------------------------------------------------------------
+# The localizer
+
+
+class VlmSam3Localizer(VlmGroundedLocalizer):
+    """VLM names once per episode, SAM3 masks tracked through it.
+
+    Registered in ``LOCALIZERS`` as "vlm_sam3". Arguments as ``VlmGroundedLocalizer``; the
+    default segmenter is ``Sam3Segmenter(**segmenter_kwargs)``. ``reset()`` also starts a new
+    tracking episode; the segmenter's notes (lost and re-found regions, frames where
+    nothing was found) are added to ``notes``.
+    """
+
+    def __init__(
+        self,
+        vlm: VlmClient | None = None,
+        segmenter: Sam3Segmenter | None = None,
+        *,
+        on_vlm_error: str = "empty",
+        vlm_kwargs: dict[str, Any] | None = None,
+        segmenter_kwargs: dict[str, Any] | None = None,
+    ):
+        if on_vlm_error not in ("empty", "raise"):
+            raise ValueError(f"on_vlm_error must be 'empty' or 'raise', got {on_vlm_error!r}")
+        if segmenter is None:
+            segmenter = Sam3Segmenter(**(segmenter_kwargs or {}))
+        super().__init__(vlm, segmenter, on_vlm_error=on_vlm_error, vlm_kwargs=vlm_kwargs)
+
+    def reset(self) -> None:
+        super().reset()
+        if hasattr(self.segmenter, "reset"):
+            self.segmenter.reset()
+
+    def localize(self, image: Image, instruction: str) -> list[Region]:
+        regions = super().localize(image, instruction)
+        if hasattr(self.segmenter, "drain_notes"):
+            self.notes.extend(self.segmenter.drain_notes())
+        return regions

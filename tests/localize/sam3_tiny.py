@@ -1,0 +1,159 @@
+"""Tiny random SAM3 checkpoints (image and video) built offline from their configs.
+
+``save_tiny_sam3(folder, video=...)`` writes a folder that loads like a real checkpoint:
+weights (``save_pretrained``), a character-level CLIP tokenizer and the processor settings
+a real SAM3 checkpoint carries. ``base=True`` gives facebook/sam3's sizes with a short ViT
+(benchmarks only).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+
+WORDS = ["cup", "plate", "towel", "wall", "blue", "red", "disc", "sink", "carrot", "table"]
+
+
+def tiny_tokenizer():
+    import transformers as tf
+
+    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
+    for c in sorted(set("".join(WORDS))):
+        vocab[c] = len(vocab)
+        vocab[c + "</w>"] = len(vocab)
+    for w in WORDS:
+        vocab[w + "</w>"] = len(vocab)
+    return tf.CLIPTokenizer(vocab=vocab, merges=[], unk_token="<|endoftext|>")
+
+
+def sam3_configs(image_size: int = 56, base: bool = False, vit_layers: int = 2) -> dict:
+    """Keyword arguments of ``Sam3Config`` (``detector``) and ``Sam3TrackerVideoConfig``
+    (``tracker``): tiny, or facebook/sam3's widths with ``vit_layers`` ViT layers."""
+    patch = 14
+    tokens = image_size // patch
+    fpn = [[4 * tokens] * 2, [2 * tokens] * 2, [tokens] * 2]
+    if base:
+        d, heads, ffn, vit, vit_ffn, text, text_ffn = 256, 8, 2048, 1024, 4736, 1024, 4096
+        layers, queries = 6, 200
+    else:
+        # The tracker needs its width a multiple (> 1) of its hard-coded 64-wide memory.
+        d, heads, ffn, vit, vit_ffn, text, text_ffn = 128, 2, 64, 32, 64, 32, 64
+        layers, queries = 1, 8
+    vision = {
+        "model_type": "sam3_vision_model",
+        "backbone_config": {
+            "model_type": "sam3_vit_model",
+            "hidden_size": vit,
+            "intermediate_size": vit_ffn,
+            "num_hidden_layers": vit_layers,
+            "num_attention_heads": 16 if base else 2,
+            "image_size": image_size,
+            "patch_size": patch,
+            "window_size": 24 if base else 2,
+            "global_attn_indexes": [vit_layers - 1],
+            "pretrain_image_size": 336 if base else 28,
+        },
+        "fpn_hidden_size": d,
+        "backbone_feature_sizes": fpn,
+    }
+    small = {"hidden_size": d, "num_attention_heads": heads, "intermediate_size": ffn}
+    detector = {
+        "vision_config": vision,
+        "text_config": {
+            "model_type": "clip_text_model",
+            "vocab_size": 49408 if base else 64,
+            "hidden_size": text,
+            "intermediate_size": text_ffn,
+            "projection_dim": 512 if base else 32,
+            "num_hidden_layers": 24 if base else 1,
+            "num_attention_heads": 16 if base else 2,
+            "max_position_embeddings": 32,
+            "bos_token_id": 0,
+            "eos_token_id": 1,
+            "pad_token_id": 1,
+        },
+        "geometry_encoder_config": {"num_layers": 3 if base else 1, **small},
+        "detr_encoder_config": {"num_layers": layers, **small},
+        "detr_decoder_config": {"num_layers": layers, "num_queries": queries, **small},
+        "mask_decoder_config": {"hidden_size": d, "num_attention_heads": heads},
+    }
+    tracker = {
+        "vision_config": vision,
+        "prompt_encoder_config": {"hidden_size": d, "image_size": image_size, "patch_size": patch},
+        "mask_decoder_config": {"hidden_size": d, "num_attention_heads": heads},
+        "image_size": image_size,
+    }
+    if not base:
+        tracker["prompt_encoder_config"]["mask_input_channels"] = 4
+        tracker["mask_decoder_config"].update(
+            mlp_dim=64, num_hidden_layers=1, iou_head_hidden_dim=16
+        )
+        tracker.update(
+            memory_attention_hidden_size=d,
+            memory_attention_num_layers=1,
+            memory_attention_feed_forward_hidden_size=64,
+            memory_encoder_hidden_size=d,
+            memory_encoder_output_channels=64,  # the memory attention hard-codes 64
+            mask_downsampler_embed_dim=d,
+            memory_fuser_embed_dim=d,
+            memory_fuser_intermediate_dim=64,
+        )
+    tracker["memory_attention_rope_feat_sizes"] = [tokens, tokens]
+    if not base:  # a short memory window keeps the bounded-memory test short
+        tracker.update(num_maskmem=3, max_object_pointers_in_encoder=4)
+    return {"detector": detector, "tracker": tracker, "low_res_mask_size": 4 * tokens}
+
+
+def set_tracker_presence(video_model, logit: float) -> None:
+    """Makes the tracker's object-score head answer ``logit`` for every object and frame
+    (> 0: "still there", < 0: "gone"), so random weights track, or lose, on demand."""
+    import torch
+
+    head = video_model.tracker_model.mask_decoder.pred_obj_score_head.proj_out
+    with torch.no_grad():
+        head.weight.zero_()
+        head.bias.fill_(logit)
+
+
+def save_tiny_sam3(
+    folder,
+    video: bool = True,
+    image_size: int = 56,
+    base: bool = False,
+    vit_layers: int = 2,
+    presence_logit: float | None = 10.0,
+) -> pathlib.Path:
+    """Builds a random SAM3 (``Sam3VideoModel`` or ``Sam3Model``) and saves it to ``folder``.
+
+    ``presence_logit``: see ``set_tracker_presence`` (None leaves the random head)."""
+    import torch
+    import transformers as tf
+
+    torch.manual_seed(0)
+    folder = pathlib.Path(folder)
+    c = sam3_configs(image_size, base, vit_layers)
+    if video:
+        model = tf.Sam3VideoModel(
+            tf.Sam3VideoConfig(
+                detector_config=c["detector"],
+                tracker_config=c["tracker"],
+                low_res_mask_size=c["low_res_mask_size"],
+            )
+        )
+        if presence_logit is not None:
+            set_tracker_presence(model, presence_logit)
+    else:
+        model = tf.Sam3Model(tf.Sam3Config(**c["detector"]))
+    model.save_pretrained(folder)
+    tiny_tokenizer().save_pretrained(folder)
+    settings = {
+        "image_processor": {
+            "size": {"height": image_size, "width": image_size},
+            "image_mean": [0.5] * 3,
+            "image_std": [0.5] * 3,
+            "mask_size": {"height": 4 * (image_size // 14), "width": 4 * (image_size // 14)},
+        },
+        "target_size": image_size,
+    }
+    (folder / "processor_config.json").write_text(json.dumps(settings))
+    return folder
