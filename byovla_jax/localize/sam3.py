@@ -46,6 +46,7 @@ here (``tests/localize/test_sam3.py`` checks it against the processor's own code
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import math
 from collections.abc import Sequence
@@ -226,6 +227,20 @@ def instances(
 # The model (torch, lazily)
 
 
+@functools.cache
+def _load(model: str, video: bool, device: str, dtype: str, local_files_only: bool):
+    """``Sam3VideoModel`` (video) or ``Sam3Model``, on ``device`` in eval mode; loaded once
+    per process, so the per-episode segmenters of a batched evaluation share the weights."""
+    import torch
+    from transformers import Sam3Model, Sam3VideoModel
+
+    cls = Sam3VideoModel if video else Sam3Model
+    loaded = cls.from_pretrained(
+        model, dtype=getattr(torch, dtype), local_files_only=local_files_only
+    )
+    return loaded.to(device).eval()
+
+
 class Sam3Segmenter:
     """SAM3 instance masks for names, tracked through an episode.
 
@@ -275,7 +290,7 @@ class Sam3Segmenter:
         if redetect_every < 0:
             raise ValueError(f"redetect_every must be >= 0, got {redetect_every}")
         import torch
-        from transformers import AutoConfig, AutoTokenizer, Sam3Model, Sam3VideoModel
+        from transformers import AutoConfig, AutoTokenizer
 
         self._torch = torch
         self.device = select_device(device)
@@ -299,19 +314,14 @@ class Sam3Segmenter:
                 f"{model!r} is a SAM3 image checkpoint; tracking needs a SAM3 video checkpoint "
                 "(model_type 'sam3_video', e.g. facebook/sam3), or pass redetect_every=1"
             )
-        if self.tracks_video:
-            video = Sam3VideoModel.from_pretrained(model, dtype=self.dtype, **hub)
-            video.to(self.device).eval()
-            self.video_model = video
-            self.detector = video.detector_model
-            self.tracker = video.tracker_model
+        loaded = _load(model, self.tracks_video, self.device, dtype, local_files_only)
+        self.video_model = loaded if self.tracks_video else None
+        self.detector = loaded.detector_model if self.tracks_video else loaded
+        self.tracker = loaded.tracker_model if self.tracks_video else None
+        self.memory_frames = 0
+        if self.tracker is not None:
             cfg = self.tracker.config
             self.memory_frames = max(cfg.num_maskmem, cfg.max_object_pointers_in_encoder)
-        else:
-            self.video_model = self.tracker = None
-            self.detector = Sam3Model.from_pretrained(model, dtype=self.dtype, **hub)
-            self.detector.to(self.device).eval()
-            self.memory_frames = 0
         self.tokenizer = AutoTokenizer.from_pretrained(model, **hub)
 
         settings = _image_processor_settings(model, **hub)

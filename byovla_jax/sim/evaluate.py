@@ -38,6 +38,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+from byovla_jax.data.components import build_localizer
+from byovla_jax.localize import LOCALIZERS
 from byovla_jax.localize.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.sim import catalogue as cat
@@ -79,6 +81,11 @@ def get_config() -> ml_collections.ConfigDict:
     c.num_samples = 5  # K of the probe
     c.full_probe_every = 4  # policy calls between probes of byovla_full
     c.object_editor = "opencv_telea"
+    # "oracle" (the simulator's labels), or any localizer registered in LOCALIZERS by name,
+    # e.g. "vlm_sam3" or "vlm_grounded" on the rendered frames, built per episode from
+    # ``localizer_options`` (a VLM server and checkpoints needed; see byovla_jax/localize/).
+    c.localizer = "oracle"
+    c.localizer_options = ml_collections.ConfigDict()
     c.oracle_miss_prob = 0.0
     c.oracle_dilate_px = 0
     c.oracle_erode_px = 0
@@ -123,6 +130,10 @@ def validate(config) -> tuple[list[str], list[str]]:
         raise ValueError(f"max_steps must be >= 1, got {config.max_steps}")
     if config.full_probe_every < 1:
         raise ValueError(f"full_probe_every must be >= 1, got {config.full_probe_every}")
+    localizer = config.get("localizer", "oracle")
+    if localizer != "grid" and localizer not in LOCALIZERS:
+        known = ", ".join(sorted({"grid", *LOCALIZERS.names()}))
+        raise ValueError(f"unknown localizer {localizer!r}; known: {known}")
     return methods, conditions
 
 
@@ -237,7 +248,7 @@ def run_cell(
         if method != "vla":
             wrappers = []
             for _ in range(n):
-                loc = OracleLocalizer(oracle_cfg, size=size)
+                loc = _episode_localizer(config, oracle_cfg, size)
                 wrappers.append(
                     Byovla(
                         octo_policy,
@@ -257,10 +268,11 @@ def run_cell(
                 for b, w in enumerate(wrappers):
                     if bool(done[b]):
                         continue
-                    w.localizer.observe(
-                        jax.tree.map(lambda x: x[b], host_states),  # noqa: B023
-                        labels[b],
-                    )
+                    if isinstance(w.localizer, OracleLocalizer):
+                        w.localizer.observe(
+                            jax.tree.map(lambda x: x[b], host_states),  # noqa: B023
+                            labels[b],
+                        )
                     frames[b], report = w.edit(
                         jax.random.fold_in(jax.random.fold_in(k_edit, b), q), images[b], instruction
                     )
@@ -299,6 +311,15 @@ def run_cell(
             for d, x, f in zip(np.asarray(done), dist, fallbacks, strict=True)
         ]
     return successes, config.trials, episodes
+
+
+def _episode_localizer(config, oracle_cfg: OracleConfig, size: int):
+    """One episode's localizer: the oracle, or ``config.localizer`` built by name."""
+    name = config.get("localizer", "oracle")
+    if name == "oracle":
+        return OracleLocalizer(oracle_cfg, size=size)
+    options = config.get("localizer_options", None)
+    return build_localizer(name, options.to_dict() if options is not None else {})
 
 
 def _example(method, condition, image, edited, report, localizer, instruction) -> dict:

@@ -410,6 +410,75 @@ def test_localizer_vlm_failure_and_chat_server(video_seg):
     loc.reset()
 
 
+def test_scripts_accept_the_localizer_by_name(checkpoints):
+    """``run_byovla`` (``build_localizer``) and the kitchenette evaluation build "vlm_sam3"
+    from config options, like any registered localizer."""
+    from byovla_jax.data.components import build_localizer
+    from byovla_jax.sim import evaluate
+
+    options = {
+        "vlm_kwargs": {"model": "m", "base_url": "http://127.0.0.1:9/v1", "api_key": "sk-x"},
+        "segmenter_kwargs": {
+            "model": str(checkpoints[0]),
+            "device": "cpu",
+            "local_files_only": True,
+        },
+    }
+    loc = build_localizer("vlm_sam3", options)
+    assert isinstance(loc, VlmSam3Localizer) and loc.segmenter.redetect_every == 16
+    config = evaluate.smoke_config()
+    config.localizer = "vlm_sam3"
+    config.localizer_options = options
+    evaluate.validate(config)
+    episode = evaluate._episode_localizer(config, evaluate.OracleConfig(), 64)
+    assert isinstance(episode, VlmSam3Localizer)
+    assert episode.segmenter.detector is loc.segmenter.detector  # weights loaded once
+    config.localizer = "sam4"
+    with pytest.raises(ValueError, match="unknown localizer 'sam4'"):
+        evaluate.validate(config)
+
+
+@pytest.mark.slow  # a subprocess importing JAX and torch: about a minute on 2 busy cores
+def test_run_byovla_cli_with_vlm_sam3(checkpoints, tmp_path):
+    import subprocess
+
+    from chat_server import ChatServer, Reply
+
+    cv2.imwrite(str(tmp_path / "frame.png"), cv2.cvtColor(disc_clip(1)[0], cv2.COLOR_RGB2BGR))
+    answer = json.dumps({"not_relevant_objects": ["red disc"], "not_relevant_backgrounds": []})
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    with ChatServer([Reply(answer)]) as server:
+        options = {
+            "vlm_kwargs": {"model": "m", "base_url": server.base_url, "api_key": "sk-x"},
+            "segmenter_kwargs": {
+                "model": str(checkpoints[0]),
+                "device": "cpu",
+                "score_threshold": 0.0,
+                "local_files_only": True,
+            },
+        }
+        proc = subprocess.run(
+            [
+                sys.executable,
+                str(repo / "experiments" / "run_byovla.py"),
+                f"--image={tmp_path / 'frame.png'}",
+                "--instruction=put the carrot on the plate",
+                f"--out={tmp_path / 'out'}",
+                "--config.localizer.name=vlm_sam3",
+                f"--localizer_options={json.dumps(options)}",
+                "--config.byovla.selector=all",  # no probe compilation
+            ],
+            capture_output=True,
+            text=True,
+            timeout=240,
+            cwd=repo,
+            env={**os.environ, "PYTHONPATH": str(repo), "JAX_PLATFORMS": "cpu"},
+        )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    regions = json.loads((tmp_path / "out" / "report.json").read_text())["regions"]
+    assert [r["name"] for r in regions] == ["red disc"] and regions[0]["edited"]
+
+
 # -- real checkpoints ----------------------------------------------------------------------
 
 
