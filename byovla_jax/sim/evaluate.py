@@ -82,10 +82,11 @@ def get_config() -> ml_collections.ConfigDict:
     c.full_probe_every = 4  # policy calls between probes of byovla_full
     c.object_editor = "opencv_telea"
     # "oracle" (the simulator's labels), or any localizer registered in LOCALIZERS by name,
-    # e.g. "vlm_sam3" or "vlm_grounded" on the rendered frames, built per episode from
-    # ``localizer_options`` (a VLM server and checkpoints needed; see byovla_jax/localize/).
+    # e.g. "vlm_sam3" or "vlm_grounded" on the rendered frames, built per episode with
+    # ``localizer_options``, a JSON object of constructor arguments (a VLM server and
+    # checkpoints needed; see byovla_jax/localize/).
     c.localizer = "oracle"
-    c.localizer_options = ml_collections.ConfigDict()
+    c.localizer_options = ""
     c.oracle_miss_prob = 0.0
     c.oracle_dilate_px = 0
     c.oracle_erode_px = 0
@@ -134,7 +135,19 @@ def validate(config) -> tuple[list[str], list[str]]:
     if localizer != "grid" and localizer not in LOCALIZERS:
         known = ", ".join(sorted({"grid", *LOCALIZERS.names()}))
         raise ValueError(f"unknown localizer {localizer!r}; known: {known}")
+    _localizer_options(config)
     return methods, conditions
+
+
+def _localizer_options(config) -> dict:
+    text = config.get("localizer_options", "") or "{}"
+    try:
+        options = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"localizer_options is not JSON ({e}): {text!r}") from None
+    if not isinstance(options, dict):
+        raise ValueError(f"localizer_options must be a JSON object, got {text!r}")
+    return options
 
 
 # --------------------------------------------------------------------------------------
@@ -318,8 +331,7 @@ def _episode_localizer(config, oracle_cfg: OracleConfig, size: int):
     name = config.get("localizer", "oracle")
     if name == "oracle":
         return OracleLocalizer(oracle_cfg, size=size)
-    options = config.get("localizer_options", None)
-    return build_localizer(name, options.to_dict() if options is not None else {})
+    return build_localizer(name, _localizer_options(config))
 
 
 def _example(method, condition, image, edited, report, localizer, instruction) -> dict:

@@ -428,11 +428,14 @@ def test_scripts_accept_the_localizer_by_name(checkpoints):
     assert isinstance(loc, VlmSam3Localizer) and loc.segmenter.redetect_every == 16
     config = evaluate.smoke_config()
     config.localizer = "vlm_sam3"
-    config.localizer_options = options
+    config.localizer_options = json.dumps(options)
     evaluate.validate(config)
     episode = evaluate._episode_localizer(config, evaluate.OracleConfig(), 64)
     assert isinstance(episode, VlmSam3Localizer)
     assert episode.segmenter.detector is loc.segmenter.detector  # weights loaded once
+    config.localizer_options = "[1]"
+    with pytest.raises(ValueError, match="JSON object"):
+        evaluate.validate(config)
     config.localizer = "sam4"
     with pytest.raises(ValueError, match="unknown localizer 'sam4'"):
         evaluate.validate(config)
