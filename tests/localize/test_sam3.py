@@ -24,11 +24,9 @@ from byovla_jax.localize.sam3 import (
     mask_iou,
     nms_masks,
 )
+from byovla_jax.localize.sam3_random import save_random_sam3, set_tracker_presence
 from byovla_jax.localize.vlm import Proposal, VlmClient, VlmTimeoutError
 from byovla_jax.types import Region
-
-sys.path.insert(0, str(pathlib.Path(__file__).parent))
-from sam3_tiny import save_tiny_sam3, set_tracker_presence  # noqa: E402
 
 H, W = 37, 53  # frames are neither square nor the model's size
 
@@ -170,7 +168,7 @@ def test_masks_come_back_where_they_were_on_the_square_input():
 def checkpoints(tmp_path_factory):
     pytest.importorskip("torch")
     root = tmp_path_factory.mktemp("sam3")
-    return save_tiny_sam3(root / "video", video=True), save_tiny_sam3(root / "image", video=False)
+    return save_random_sam3(root / "video", video=True), save_random_sam3(root / "image", video=False)
 
 
 def segmenter(path, **kwargs) -> Sam3Segmenter:

@@ -1,9 +1,10 @@
-"""Tiny random SAM3 checkpoints (image and video) built offline from their configs.
+"""Random SAM3 checkpoints (image and video) built offline from their configs, for tests and
+benchmarks (no download, no real weights).
 
-``save_tiny_sam3(folder, video=...)`` writes a folder that loads like a real checkpoint:
+``save_random_sam3(folder, video=...)`` writes a folder that loads like a real checkpoint:
 weights (``save_pretrained``), a character-level CLIP tokenizer and the processor settings
-a real SAM3 checkpoint carries. ``base=True`` gives facebook/sam3's sizes with a short ViT
-(benchmarks only).
+a real SAM3 checkpoint carries. ``base=True`` gives facebook/sam3's sizes (the default
+``Sam3VideoConfig``: 1008 input, 32-layer ViT-L, 200 queries; ``vit_layers`` to shorten it).
 """
 
 from __future__ import annotations
@@ -28,79 +29,88 @@ def tiny_tokenizer():
 
 def sam3_configs(image_size: int = 56, base: bool = False, vit_layers: int = 2) -> dict:
     """Keyword arguments of ``Sam3Config`` (``detector``) and ``Sam3TrackerVideoConfig``
-    (``tracker``): tiny, or facebook/sam3's widths with ``vit_layers`` ViT layers."""
+    (``tracker``): tiny at ``image_size``, or (``base``) the library defaults, which are
+    facebook/sam3's sizes, with ``vit_layers`` of its 32 ViT layers."""
+    if base:
+        globals_ = [i for i in (7, 15, 23, 31) if i < vit_layers] or [vit_layers - 1]
+        backbone = {
+            "model_type": "sam3_vit_model",
+            "num_hidden_layers": vit_layers,
+            "global_attn_indexes": globals_,
+        }
+        vision = {"model_type": "sam3_vision_model", "backbone_config": backbone}
+        return {"detector": {"vision_config": vision}, "tracker": {}, "low_res_mask_size": 288}
     patch = 14
     tokens = image_size // patch
-    fpn = [[4 * tokens] * 2, [2 * tokens] * 2, [tokens] * 2]
-    if base:
-        d, heads, ffn, vit, vit_ffn, text, text_ffn = 256, 8, 2048, 1024, 4736, 1024, 4096
-        layers, queries = 6, 200
-    else:
-        # The tracker needs its width a multiple (> 1) of its hard-coded 64-wide memory.
-        d, heads, ffn, vit, vit_ffn, text, text_ffn = 128, 2, 64, 32, 64, 32, 64
-        layers, queries = 1, 8
+    # The tracker needs its width a multiple (> 1) of its hard-coded 64-wide memory.
+    d, heads = 128, 2
     vision = {
         "model_type": "sam3_vision_model",
         "backbone_config": {
             "model_type": "sam3_vit_model",
-            "hidden_size": vit,
-            "intermediate_size": vit_ffn,
+            "hidden_size": 32,
+            "intermediate_size": 64,
             "num_hidden_layers": vit_layers,
-            "num_attention_heads": 16 if base else 2,
+            "num_attention_heads": 2,
             "image_size": image_size,
             "patch_size": patch,
-            "window_size": 24 if base else 2,
+            "window_size": 2,
             "global_attn_indexes": [vit_layers - 1],
-            "pretrain_image_size": 336 if base else 28,
+            "pretrain_image_size": 28,
         },
         "fpn_hidden_size": d,
-        "backbone_feature_sizes": fpn,
+        "backbone_feature_sizes": [[4 * tokens] * 2, [2 * tokens] * 2, [tokens] * 2],
     }
-    small = {"hidden_size": d, "num_attention_heads": heads, "intermediate_size": ffn}
+    small = {"hidden_size": d, "num_attention_heads": heads, "intermediate_size": 64}
     detector = {
         "vision_config": vision,
         "text_config": {
             "model_type": "clip_text_model",
-            "vocab_size": 49408 if base else 64,
-            "hidden_size": text,
-            "intermediate_size": text_ffn,
-            "projection_dim": 512 if base else 32,
-            "num_hidden_layers": 24 if base else 1,
-            "num_attention_heads": 16 if base else 2,
+            "vocab_size": 64,
+            "hidden_size": 32,
+            "intermediate_size": 64,
+            "projection_dim": 32,
+            "num_hidden_layers": 1,
+            "num_attention_heads": 2,
             "max_position_embeddings": 32,
             "bos_token_id": 0,
             "eos_token_id": 1,
             "pad_token_id": 1,
         },
-        "geometry_encoder_config": {"num_layers": 3 if base else 1, **small},
-        "detr_encoder_config": {"num_layers": layers, **small},
-        "detr_decoder_config": {"num_layers": layers, "num_queries": queries, **small},
+        "geometry_encoder_config": {"num_layers": 1, **small},
+        "detr_encoder_config": {"num_layers": 1, **small},
+        "detr_decoder_config": {"num_layers": 1, "num_queries": 8, **small},
         "mask_decoder_config": {"hidden_size": d, "num_attention_heads": heads},
     }
     tracker = {
         "vision_config": vision,
-        "prompt_encoder_config": {"hidden_size": d, "image_size": image_size, "patch_size": patch},
-        "mask_decoder_config": {"hidden_size": d, "num_attention_heads": heads},
+        "prompt_encoder_config": {
+            "hidden_size": d,
+            "image_size": image_size,
+            "patch_size": patch,
+            "mask_input_channels": 4,
+        },
+        "mask_decoder_config": {
+            "hidden_size": d,
+            "num_attention_heads": heads,
+            "mlp_dim": 64,
+            "num_hidden_layers": 1,
+            "iou_head_hidden_dim": 16,
+        },
         "image_size": image_size,
+        "memory_attention_hidden_size": d,
+        "memory_attention_num_layers": 1,
+        "memory_attention_feed_forward_hidden_size": 64,
+        "memory_attention_rope_feat_sizes": [tokens, tokens],
+        "memory_encoder_hidden_size": d,
+        "memory_encoder_output_channels": 64,  # the memory attention hard-codes 64
+        "mask_downsampler_embed_dim": d,
+        "memory_fuser_embed_dim": d,
+        "memory_fuser_intermediate_dim": 64,
+        # a short memory window keeps the bounded-memory test short
+        "num_maskmem": 3,
+        "max_object_pointers_in_encoder": 4,
     }
-    if not base:
-        tracker["prompt_encoder_config"]["mask_input_channels"] = 4
-        tracker["mask_decoder_config"].update(
-            mlp_dim=64, num_hidden_layers=1, iou_head_hidden_dim=16
-        )
-        tracker.update(
-            memory_attention_hidden_size=d,
-            memory_attention_num_layers=1,
-            memory_attention_feed_forward_hidden_size=64,
-            memory_encoder_hidden_size=d,
-            memory_encoder_output_channels=64,  # the memory attention hard-codes 64
-            mask_downsampler_embed_dim=d,
-            memory_fuser_embed_dim=d,
-            memory_fuser_intermediate_dim=64,
-        )
-    tracker["memory_attention_rope_feat_sizes"] = [tokens, tokens]
-    if not base:  # a short memory window keeps the bounded-memory test short
-        tracker.update(num_maskmem=3, max_object_pointers_in_encoder=4)
     return {"detector": detector, "tracker": tracker, "low_res_mask_size": 4 * tokens}
 
 
@@ -115,7 +125,7 @@ def set_tracker_presence(video_model, logit: float) -> None:
         head.bias.fill_(logit)
 
 
-def save_tiny_sam3(
+def save_random_sam3(
     folder,
     video: bool = True,
     image_size: int = 56,
@@ -146,6 +156,8 @@ def save_tiny_sam3(
         model = tf.Sam3Model(tf.Sam3Config(**c["detector"]))
     model.save_pretrained(folder)
     tiny_tokenizer().save_pretrained(folder)
+    if base:
+        image_size = 1008
     settings = {
         "image_processor": {
             "size": {"height": image_size, "width": image_size},
