@@ -492,7 +492,10 @@ class VlmGroundedLocalizer:
       vlm_kwargs, segmenter_kwargs: arguments for the defaults (configs name them by string).
 
     The VLM is asked again when ``reset()`` starts a new episode or the instruction changes.
+    Subclasses swap the segmentation stage by setting ``default_segmenter``.
     """
+
+    default_segmenter: Callable[..., Segmenter] = GroundedSegmenter
 
     def __init__(
         self,
@@ -507,7 +510,9 @@ class VlmGroundedLocalizer:
             raise ValueError(f"on_vlm_error must be 'empty' or 'raise', got {on_vlm_error!r}")
         self.vlm = vlm if vlm is not None else VlmClient(**(vlm_kwargs or {}))
         self.segmenter = (
-            segmenter if segmenter is not None else GroundedSegmenter(**(segmenter_kwargs or {}))
+            segmenter
+            if segmenter is not None
+            else self.default_segmenter(**(segmenter_kwargs or {}))
         )
         self.on_vlm_error = on_vlm_error
         self.proposal: Proposal | None = None

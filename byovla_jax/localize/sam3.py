@@ -63,7 +63,6 @@ from byovla_jax.localize.grounded import (
     square_pixels,
     upsample,
 )
-from byovla_jax.localize.vlm import VlmClient
 from byovla_jax.policies.base import check_images
 from byovla_jax.types import Image, Region, RegionKind
 
@@ -589,20 +588,7 @@ class VlmSam3Localizer(VlmGroundedLocalizer):
     nothing was found) are added to ``notes``.
     """
 
-    def __init__(
-        self,
-        vlm: VlmClient | None = None,
-        segmenter: Sam3Segmenter | None = None,
-        *,
-        on_vlm_error: str = "empty",
-        vlm_kwargs: dict[str, Any] | None = None,
-        segmenter_kwargs: dict[str, Any] | None = None,
-    ):
-        if on_vlm_error not in ("empty", "raise"):
-            raise ValueError(f"on_vlm_error must be 'empty' or 'raise', got {on_vlm_error!r}")
-        if segmenter is None:
-            segmenter = Sam3Segmenter(**(segmenter_kwargs or {}))
-        super().__init__(vlm, segmenter, on_vlm_error=on_vlm_error, vlm_kwargs=vlm_kwargs)
+    default_segmenter = Sam3Segmenter
 
     def reset(self) -> None:
         super().reset()

@@ -1,4 +1,5 @@
-"""A scripted chat-completions server on 127.0.0.1 for tests (stdlib only).
+"""Stand-in VLMs for tests (stdlib only): a scripted chat-completions server on 127.0.0.1,
+and ``CountingVlm``, a client with a fixed answer.
 
 Each POST to ``/v1/chat/completions`` pops the next scripted ``Reply`` (the last one repeats)
 and records the JSON request body, so tests can check what the client sent.
@@ -97,3 +98,16 @@ class ChatServer:
 
 def error_body(message: str, code: int) -> str:
     return json.dumps({"error": {"message": message, "type": "test", "code": code}})
+
+
+class CountingVlm:
+    """A stand-in VLM with a fixed answer (the localizer, not the VLM, is under test)."""
+
+    def __init__(self, proposal=None, error=None):
+        self.proposal, self.error, self.calls = proposal, error, 0
+
+    def propose(self, image, instruction):
+        self.calls += 1
+        if self.error is not None:
+            raise self.error
+        return self.proposal

@@ -11,6 +11,7 @@ import pathlib
 import cv2
 import numpy as np
 import pytest
+from chat_server import CountingVlm
 
 from byovla_jax.localize import LOCALIZERS, grounded
 from byovla_jax.localize.grounded import (
@@ -333,19 +334,6 @@ def test_device_selection(tiny_checkpoints, frame):
 # -- the localizer's episode logic --------------------------------------------------------
 
 
-class CountingVlm:
-    """A stand-in VLM with a fixed answer (the localizer, not the VLM, is under test)."""
-
-    def __init__(self, proposal=None, error=None):
-        self.proposal, self.error, self.calls = proposal, error, 0
-
-    def propose(self, image, instruction):
-        self.calls += 1
-        if self.error is not None:
-            raise self.error
-        return self.proposal
-
-
 def test_localizer_asks_vlm_once_per_episode(tiny_segmenter, frame):
     vlm = CountingVlm(Proposal(("blue cup",), ("wall",)))
     loc = LOCALIZERS.create("vlm_grounded", vlm=vlm, segmenter=tiny_segmenter)
@@ -424,8 +412,8 @@ def test_modules_import_without_torch_transformers_or_openai():
     code = (
         "import sys\n"
         "for m in ('torch', 'transformers', 'openai'): sys.modules[m] = None\n"
-        "from byovla_jax.localize import LOCALIZERS, grounded, vlm\n"
-        "assert 'vlm_grounded' in LOCALIZERS\n"
+        "from byovla_jax.localize import LOCALIZERS, grounded, sam3, sam3_random, vlm\n"
+        "assert 'vlm_grounded' in LOCALIZERS and 'vlm_sam3' in LOCALIZERS\n"
     )
     repo = pathlib.Path(__file__).resolve().parents[2]
     env = {**os.environ, "PYTHONPATH": str(repo)}

@@ -14,6 +14,7 @@ import types
 import cv2
 import numpy as np
 import pytest
+from chat_server import CountingVlm
 
 from byovla_jax.localize import LOCALIZERS
 from byovla_jax.localize.sam3 import (
@@ -168,7 +169,8 @@ def test_masks_come_back_where_they_were_on_the_square_input():
 def checkpoints(tmp_path_factory):
     pytest.importorskip("torch")
     root = tmp_path_factory.mktemp("sam3")
-    return save_random_sam3(root / "video", video=True), save_random_sam3(root / "image", video=False)
+    video = save_random_sam3(root / "video", video=True)
+    return video, save_random_sam3(root / "image", video=False)
 
 
 def segmenter(path, **kwargs) -> Sam3Segmenter:
@@ -354,17 +356,6 @@ def test_a_new_frame_size_or_new_names_start_a_new_episode(image_seg):
 # -- the localizer -----------------------------------------------------------------------
 
 
-class CountingVlm:
-    def __init__(self, proposal=None, error=None):
-        self.proposal, self.error, self.calls = proposal, error, 0
-
-    def propose(self, image, instruction):
-        self.calls += 1
-        if self.error is not None:
-            raise self.error
-        return self.proposal
-
-
 def test_localizer_is_registered_and_tracks_one_episode(video_seg):
     vlm = CountingVlm(Proposal(("red disc",), ("table",)))
     loc = LOCALIZERS.create("vlm_sam3", vlm=vlm, segmenter=video_seg)
@@ -502,17 +493,3 @@ def test_real_sam3_on_a_bridge_frame():
     assert [r.name for r in second] == [r.name for r in first]
     for r in first + second:
         assert r.mask.shape == (256, 256) and r.area < 256 * 256
-
-
-def test_module_imports_without_torch_or_transformers():
-    import subprocess
-
-    code = (
-        "import sys\n"
-        "for m in ('torch', 'transformers', 'openai'): sys.modules[m] = None\n"
-        "from byovla_jax.localize import LOCALIZERS, sam3\n"
-        "assert 'vlm_sam3' in LOCALIZERS\n"
-    )
-    repo = pathlib.Path(__file__).resolve().parents[2]
-    env = {**os.environ, "PYTHONPATH": str(repo)}
-    subprocess.run([sys.executable, "-c", code], check=True, cwd=repo, env=env, timeout=60)
