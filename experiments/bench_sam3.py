@@ -12,8 +12,8 @@ short clip (a disc moving over a table, 256x256) runs with ``--prompts`` names:
 
 Random weights score at random, so the score threshold is 0 and mask NMS at IoU 0 keeps
 about one instance per prompt (``regions_per_frame`` says how many were tracked).
-Reports medians and minima (after one warm-up frame; the minimum is the least disturbed by
-other load) to a JSON file.
+Reports wall-clock medians and minima (after one warm-up frame; the minimum is the least
+disturbed by other load) and the median CPU time of this process, to a JSON file.
 
     python experiments/bench_sam3.py --out=bench_sam3.json
     python experiments/bench_sam3.py --sizes=base --base_vit_layers=32 --frames=4
@@ -73,24 +73,28 @@ def bench_size(name: str, folder: pathlib.Path) -> dict:
     loaded_s = time.perf_counter() - t0 - built_s
     params = sum(p.numel() for p in seg.video_model.parameters())
     times: dict[str, list[float]] = {"detect": [], "track": [], "vision": []}
+    cpu: dict[str, list[float]] = {"detect": [], "track": [], "vision": []}
     frames = clip(FLAGS.frames)
     objects = FLAGS.prompts[:1]
     backgrounds = FLAGS.prompts[1:]
     counts = []
     for i, frame in enumerate(frames):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         regions = seg(frame, objects, backgrounds)
-        dt = time.perf_counter() - t
+        dt, dc = time.perf_counter() - t, time.process_time() - c
         counts.append(len(regions))
         if i > 0:
-            times["detect" if seg.last_step == "detect" else "track"].append(dt)
+            step = "detect" if seg.last_step == "detect" else "track"
+            times[step].append(dt)
+            cpu[step].append(dc)
         print(f"{name} frame {i}: {seg.last_step} {dt * 1000:.0f} ms, {len(regions)} regions")
     with torch.no_grad():
         pixels = seg.pixels(frames[0])
         for _ in range(2):
-            t = time.perf_counter()
+            t, c = time.perf_counter(), time.process_time()
             seg.detector.get_vision_features(pixel_values=pixels)
             times["vision"].append(time.perf_counter() - t)
+            cpu["vision"].append(time.process_time() - c)
     out = {
         "size": name,
         "params": params,
@@ -104,11 +108,14 @@ def bench_size(name: str, folder: pathlib.Path) -> dict:
     for k, v in times.items():
         out[f"{k}_ms_median"] = round(1000 * statistics.median(v), 1) if v else None
         out[f"{k}_ms_min"] = round(1000 * min(v), 1) if v else None  # least disturbed
+        c = cpu[k]  # CPU seconds of this process (all threads): less sensitive to other load
+        out[f"{k}_cpu_ms_median"] = round(1000 * statistics.median(c), 1) if c else None
         out[f"{k}_ms_all"] = [round(1000 * x, 1) for x in v]
-    if out["detect_ms_median"] and out["vision_ms_median"]:
+    for unit in ("ms", "cpu_ms"):
+        vision = out[f"vision_{unit}_median"]
         for k in ("detect", "track"):
-            if out[f"{k}_ms_median"]:
-                out[f"{k}_heads_ms"] = round(out[f"{k}_ms_median"] - out["vision_ms_median"], 1)
+            if vision and out[f"{k}_{unit}_median"]:  # the part that is not the shared ViT
+                out[f"{k}_heads_{unit}"] = round(out[f"{k}_{unit}_median"] - vision, 1)
     return out
 
 
