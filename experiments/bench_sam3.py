@@ -37,6 +37,7 @@ flags.DEFINE_list("prompts", ["red disc", "cup", "towel"], "Names queried (one b
 flags.DEFINE_integer("frames", 7, "Frames per size (the first is a warm-up).")
 flags.DEFINE_integer("redetect_every", 3, "Detect every N-th frame, track in between.")
 flags.DEFINE_integer("base_vit_layers", 32, "ViT layers of the base-sized model (32 real).")
+flags.DEFINE_integer("tracker_memory", -1, "Past frames the tracker attends to (-1: the model's).")
 flags.DEFINE_integer("threads", 0, "torch threads (0: torch's default).")
 flags.DEFINE_string("device", "cpu", "torch device.")
 flags.DEFINE_string("out", "bench_sam3.json", "JSON output path.")
@@ -68,6 +69,7 @@ def bench_size(name: str, folder: pathlib.Path) -> dict:
         score_threshold=0.0,
         nms_iou=0.0,
         redetect_every=FLAGS.redetect_every,
+        tracker_memory=None if FLAGS.tracker_memory < 0 else FLAGS.tracker_memory,
         local_files_only=True,
     )
     loaded_s = time.perf_counter() - t0 - built_s
@@ -139,6 +141,7 @@ def main(argv):
         "frames": FLAGS.frames,
         "redetect_every": FLAGS.redetect_every,
         "base_vit_layers": FLAGS.base_vit_layers,
+        "tracker_memory": FLAGS.tracker_memory,
         "results": results,
     }
     pathlib.Path(FLAGS.out).parent.mkdir(parents=True, exist_ok=True)

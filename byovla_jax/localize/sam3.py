@@ -260,7 +260,13 @@ class Sam3Segmenter:
         track is lost.
       redetect_on_loss: re-detect on the frame a track is lost (else it is reported lost
         until the next scheduled detection).
+      tracker_memory: how many past frames the tracker attends to besides the detection it
+        was seeded with (None: the model's ``num_maskmem - 1``, 6 for facebook/sam3). Each is
+        another frame of tokens in every object's memory attention, the bulk of a track
+        frame's cost on a CPU.
       local_files_only: never contact the hub.
+
+    Segmenters of one checkpoint, device and dtype share the loaded weights.
     """
 
     def __init__(
@@ -275,6 +281,7 @@ class Sam3Segmenter:
         match_iou: float = MATCH_IOU,
         redetect_every: int = REDETECT_EVERY,
         redetect_on_loss: bool = True,
+        tracker_memory: int | None = None,
         local_files_only: bool = False,
     ):
         if not 0.0 <= score_threshold <= 1.0:
@@ -317,10 +324,17 @@ class Sam3Segmenter:
         self.video_model = loaded if self.tracks_video else None
         self.detector = loaded.detector_model if self.tracks_video else loaded
         self.tracker = loaded.tracker_model if self.tracks_video else None
-        self.memory_frames = 0
+        self.memory_frames = 0  # past frames a session keeps after each track frame, minus 1
         if self.tracker is not None:
             cfg = self.tracker.config
             self.memory_frames = max(cfg.num_maskmem, cfg.max_object_pointers_in_encoder)
+            if tracker_memory is not None:
+                if not 0 <= tracker_memory < cfg.num_maskmem:
+                    raise ValueError(
+                        f"tracker_memory must be in [0, {cfg.num_maskmem - 1}], "
+                        f"got {tracker_memory}"
+                    )
+                self.memory_frames = int(tracker_memory) - 1
         self.tokenizer = AutoTokenizer.from_pretrained(model, **hub)
 
         settings = _image_processor_settings(model, **hub)

@@ -322,6 +322,12 @@ def test_tracker_memory_stays_bounded(checkpoints):
     assert seg.last_step == "track"
     # window of 4 frames + the seed frame + the current frame, for one object
     assert max(sizes[6:]) == sizes[-1] <= 1 + 4 + 1 + 1
+    short = segmenter(checkpoints[0], redetect_every=0, tracker_memory=1)
+    for t in range(4):
+        short(np.roll(disc_clip(1)[0], t, axis=1), ["red disc"], [])
+    assert short.last_step == "track" and short.stored_frames() == 3  # frame, seed, last
+    with pytest.raises(ValueError, match="tracker_memory"):
+        segmenter(checkpoints[0], tracker_memory=3)
 
 
 def test_bad_input_gives_clear_errors(checkpoints, image_seg):
