@@ -45,181 +45,55 @@ here (``tests/localize/test_sam3.py`` checks it against the processor's own code
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import logging
 import math
 from collections.abc import Sequence
-from typing import Any
 
 import numpy as np
 
+from byovla_jax.localize.detections import instance_name, query_names
 from byovla_jax.localize.grounded import (
     VlmGroundedLocalizer,
     _image_processor_settings,
-    instance_name,
-    query_names,
     select_device,
-    square_pixels,
-    upsample,
 )
-from byovla_jax.policies.base import check_images
+from byovla_jax.localize.sam3_instances import (  # re-exported
+    MASK_THRESHOLD,
+    MATCH_IOU,
+    NMS_IOU,
+    SCORE_THRESHOLD,
+    Sam3Detection,
+    Track,
+    assign_instances,
+    instances,
+    mask_iou,
+    nms_masks,
+)
+from byovla_jax.localize.sam3_tracker import TrackerStream
+from byovla_jax.localize.sam_processing import square_pixels, upsample
 from byovla_jax.types import Image, Region, RegionKind
+from byovla_jax.validate import check_images
+
+__all__ = [
+    "Sam3Detection",
+    "Sam3Segmenter",
+    "Track",
+    "VlmSam3Localizer",
+    "assign_instances",
+    "instances",
+    "mask_iou",
+    "nms_masks",
+]
 
 log = logging.getLogger(__name__)
 
 DEFAULT_MODEL = "facebook/sam3"
-# SAM3's documented defaults (transformers 5):
-SCORE_THRESHOLD = 0.5  # SAM3 docs examples; Sam3VideoConfig.score_threshold_detection
-MASK_THRESHOLD = 0.5  # post_process_instance_segmentation(mask_threshold=0.5), on the probability
-NMS_IOU = 0.1  # Sam3VideoConfig.det_nms_thresh: same-prompt masks overlapping more are one
-MATCH_IOU = 0.1  # Sam3VideoConfig.assoc_iou_thresh: a detection continues a track above this
+# SAM3's documented defaults (transformers 5); the thresholds are in ``sam3_instances``.
 REDETECT_EVERY = 16  # Sam3VideoConfig.recondition_every_nth_frame
 TEXT_LENGTH = 32  # Sam3Processor pads every prompt to 32 tokens
 SAM3_MEAN = (0.5, 0.5, 0.5)  # Sam3ImageProcessor: IMAGENET_STANDARD_MEAN / _STD
 SAM3_STD = (0.5, 0.5, 0.5)
-
-
-# --------------------------------------------------------------------------------------
-# Masks and identities (numpy)
-
-
-def mask_iou(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """f32[N, M] IoU between bool[N, H, W] and bool[M, H, W] masks (0 where both are empty)."""
-    a2 = np.asarray(a, bool).reshape(len(a), -1).astype(np.float32)
-    b2 = np.asarray(b, bool).reshape(len(b), -1).astype(np.float32)
-    inter = a2 @ b2.T
-    union = a2.sum(1)[:, None] + b2.sum(1)[None, :] - inter
-    return np.where(union > 0, inter / np.maximum(union, 1.0), 0.0).astype(np.float32)
-
-
-def nms_masks(scores: Sequence[float], masks: np.ndarray, iou: float) -> list[int]:
-    """Indices kept by greedy mask NMS, best score first: a mask overlapping a kept one by
-    IoU > ``iou`` is the same instance and dropped (``iou >= 1`` keeps every mask)."""
-    order = sorted(range(len(scores)), key=lambda i: -float(scores[i]))
-    if iou >= 1.0 or len(order) < 2:
-        return order
-    ious = mask_iou(masks, masks)
-    kept: list[int] = []
-    for i in order:
-        if all(ious[i, k] <= iou for k in kept):
-            kept.append(i)
-    return kept
-
-
-def assign_instances(
-    track_prompts: Sequence[int],
-    track_masks: np.ndarray,
-    track_lost: Sequence[bool],
-    det_prompts: Sequence[int],
-    det_masks: np.ndarray,
-    min_iou: float = MATCH_IOU,
-) -> list[int | None]:
-    """Which track each detection continues (None: a new instance).
-
-    Only a track of the same prompt can be continued. Pairs go by descending mask IoU
-    (>= ``min_iou``) against the tracks' last-seen masks; then every lost track still free
-    takes the best remaining detection of its prompt (an object found again after it had
-    moved while out of sight). Each track continues at most one detection.
-    """
-    n_det = len(det_prompts)
-    out: list[int | None] = [None] * n_det
-    if n_det == 0 or len(track_prompts) == 0:
-        return out
-    ious = mask_iou(det_masks, track_masks)
-    pairs = sorted(
-        (
-            (-float(ious[d, t]), d, t)
-            for d in range(n_det)
-            for t in range(len(track_prompts))
-            if det_prompts[d] == track_prompts[t] and ious[d, t] >= min_iou
-        ),
-    )
-    used: set[int] = set()
-    for _, d, t in pairs:
-        if out[d] is None and t not in used:
-            out[d] = t
-            used.add(t)
-    for t, lost in enumerate(track_lost):
-        if not lost or t in used:
-            continue
-        free = [d for d in range(n_det) if out[d] is None and det_prompts[d] == track_prompts[t]]
-        if free:
-            best = max(free, key=lambda d: (float(ious[d, t]), -d))  # noqa: B023
-            out[best] = t
-            used.add(t)
-    return out
-
-
-@dataclasses.dataclass
-class Track:
-    """One instance through the episode.
-
-    Attributes:
-      name: its region name ("cup", "cup #2"); never changes.
-      prompt: index of the queried name it answers.
-      kind: "object" or "background".
-      mask: bool[H, W], the last mask it was seen with.
-      score: detection score when it was last detected.
-      lost: True while it is out of sight (reported with an empty mask).
-    """
-
-    name: str
-    prompt: int
-    kind: RegionKind
-    mask: np.ndarray
-    score: float
-    lost: bool = False
-
-
-@dataclasses.dataclass(frozen=True)
-class Sam3Detection:
-    prompt: int  # index into the queried names (the batch row it came from)
-    score: float  # sigmoid(logit) * sigmoid(presence)
-    mask: np.ndarray  # bool[H, W]
-    box: tuple[float, float, float, float]  # (x0, y0, x1, y1) pixels of the frame
-    low_res: Any  # bool torch [h', w'], the model-resolution mask (seeds the tracker)
-
-
-def instances(
-    outputs,
-    shape: tuple[int, int],
-    score_threshold: float = SCORE_THRESHOLD,
-    mask_threshold: float = MASK_THRESHOLD,
-    nms_iou: float = NMS_IOU,
-    names: Sequence[Any] | None = None,
-) -> list[Sam3Detection]:
-    """Detections from one batched ``Sam3Model`` output, row p answering prompt p.
-
-    The rules of ``Sam3ImageProcessor.post_process_instance_segmentation``: score =
-    sigmoid(pred_logits) * sigmoid(presence_logits), kept above ``score_threshold``; masks:
-    sigmoid, bilinear (align_corners=False) from the model's square mask grid to the frame's
-    [H, W], then > ``mask_threshold``; boxes: normalised xyxy times (W, H, W, H). Then, per
-    prompt, greedy mask NMS (``nms_masks``) at model resolution, and empty masks dropped.
-    By prompt, then by score.
-    """
-    import torch
-
-    h, w = shape
-    scores = outputs.pred_logits.float().sigmoid() * outputs.presence_logits.float().sigmoid()
-    probs = outputs.pred_masks.float().sigmoid()  # [N, Q, h', w']
-    boxes = outputs.pred_boxes.float() * torch.tensor([w, h, w, h], dtype=torch.float32)
-    found: list[Sam3Detection] = []
-    for p in range(scores.shape[0]):
-        idx = torch.nonzero(scores[p] > score_threshold).flatten().tolist()
-        if not idx:
-            continue
-        low = (probs[p, idx] > mask_threshold).cpu().numpy()
-        keep = [idx[k] for k in nms_masks(scores[p, idx].tolist(), low, nms_iou)]
-        full = (upsample(probs[p, keep], shape) > mask_threshold).cpu().numpy()
-        for q, mask in zip(keep, full, strict=True):
-            if not mask.any():
-                log.info("dropping an empty mask of prompt %r", names[p] if names else p)
-                continue
-            box = tuple(float(v) for v in boxes[p, q].cpu())
-            low_res = probs[p, q] > mask_threshold
-            found.append(Sam3Detection(p, float(scores[p, q]), mask, box, low_res))
-    return found
 
 
 # --------------------------------------------------------------------------------------
@@ -361,9 +235,11 @@ class Sam3Segmenter:
         self._shape: tuple[int, int] | None = None
         self._text = None  # (text embeddings, attention mask) of ``names``
         self._since_detect = 0
-        self._session = None  # the tracker's streaming session
-        self._session_ids: list[int] = []  # track index of each session object
-        self._session_frame = -1
+        self._stream = (  # the tracker between two detections
+            TrackerStream(self.video_model, self.device, self.dtype, self.memory_frames)
+            if self.tracks_video
+            else None
+        )
 
     def drain_notes(self) -> list[str]:
         notes, self.notes = self.notes, []
@@ -499,58 +375,21 @@ class Sam3Segmenter:
             names = ", ".join(repr(n) for n, _ in self.names)
             self.notes.append(f"frame {t}: SAM3 found none of {names}")
         self._since_detect = 0
-        if self.tracks_video:
-            self._seed(vision, pixels, seen)
+        if self._stream is not None:
+            self._stream.seed(vision, pixels, {k: d.low_res for k, d in seen.items()})
 
     # -- tracking ------------------------------------------------------------------------
 
-    def _seed(self, vision, pixels, seen: dict[int, Sam3Detection]) -> None:
-        """A fresh streaming session whose objects are this frame's detections."""
-        from transformers.models.sam3_tracker_video.modeling_sam3_tracker_video import (
-            Sam3TrackerVideoInferenceSession,
-        )
-
-        self._session, self._session_ids, self._session_frame = None, [], -1
-        if not seen:
-            return
-        session = Sam3TrackerVideoInferenceSession(
-            inference_device=self.device,
-            inference_state_device=self.device,
-            video_storage_device=self.device,
-            dtype=self.dtype,
-        )
-        self._cache_features(session, 0, vision)
-        for k in sorted(seen):
-            obj_idx = session.obj_id_to_idx(k)
-            session.add_mask_inputs(obj_idx, 0, seen[k].low_res[None, None])
-        session.obj_with_new_inputs = sorted(seen)
-        self.tracker(inference_session=session, frame_idx=0, frame=pixels[0], run_mem_encoder=True)
-        self._session, self._session_ids, self._session_frame = session, sorted(seen), 0
-
-    def _cache_features(self, session, frame: int, vision) -> None:
-        feats, pos = self.video_model.get_vision_features_for_tracker(vision_embeds=vision)
-        session.cache.cache_vision_features(
-            frame, {"vision_feats": feats, "vision_pos_embeds": pos}
-        )
-
     def _track(self, vision, pixels) -> list[int]:
-        """Propagates the session's objects by one frame; returns the newly lost tracks."""
-        if self._session is None:  # nothing tracked (none found, or all lost)
+        """Propagates the tracked instances by one frame; returns the newly lost tracks."""
+        stepped = self._stream.step(vision, pixels) if self._stream is not None else None
+        if stepped is None:  # nothing tracked (none found, or all lost)
             return []
-        session = self._session
-        s = self._session_frame + 1
-        self._cache_features(session, s, vision)
-        out = self.tracker(
-            inference_session=session, frame_idx=s, frame=pixels[0], run_mem_encoder=True
-        )
-        self._session_frame = s
-        self._prune(session, s)
-        logits = out.pred_masks.float().reshape(len(self._session_ids), *out.pred_masks.shape[-2:])
-        present = (out.object_score_logits.float().reshape(-1) > 0).tolist()
+        logits, present = stepped
         cut = math.log(self.mask_threshold / (1.0 - self.mask_threshold))
         masks = (upsample(logits, self._shape) > cut).cpu().numpy()
         newly_lost = []
-        for k, mask, here in zip(self._session_ids, masks, present, strict=True):
+        for k, mask, here in zip(self._stream.ids, masks, present, strict=True):
             tr = self.tracks[k]
             if tr.lost:
                 continue
@@ -565,28 +404,9 @@ class Sam3Segmenter:
                 )
         return newly_lost
 
-    def _prune(self, session, frame: int) -> None:
-        """Drops what the tracker will not read again, so a long episode needs bounded memory:
-        stored frames before ``frame`` and outputs older than the memory window."""
-        oldest = frame - self.memory_frames
-        for f in [f for f in session.processed_frames if f < frame]:
-            del session.processed_frames[f]
-        for per_obj in (session.output_dict_per_obj, session.frames_tracked_per_obj):
-            for store in per_obj.values():
-                tables = store.values() if "cond_frame_outputs" in store else [store]
-                for table in tables:
-                    for f in [f for f in table if 0 < f < oldest]:
-                        del table[f]
-
     def stored_frames(self) -> int:
-        """How many per-frame entries the tracker session holds (memory check)."""
-        if self._session is None:
-            return 0
-        s = self._session
-        n = len(s.processed_frames)
-        for store in s.output_dict_per_obj.values():
-            n += sum(len(t) for t in store.values())
-        return n
+        """How many per-frame entries the tracker holds (the memory check)."""
+        return self._stream.stored_frames() if self._stream is not None else 0
 
 
 # --------------------------------------------------------------------------------------

@@ -408,8 +408,10 @@ def test_localizer_vlm_failure_and_chat_server(video_seg):
 def test_scripts_accept_the_localizer_by_name(checkpoints):
     """``run_byovla`` (``build_localizer``) and the kitchenette evaluation build "vlm_sam3"
     from config options, like any registered localizer."""
-    from byovla_jax.data.components import build_localizer
-    from byovla_jax.sim import evaluate
+    from byovla_jax.runs import kitchenette_eval
+    from byovla_jax.runs.components import build_localizer
+    from byovla_jax.sim.oracle import OracleConfig
+    from experiments.configs import kitchenette_eval as eval_config
 
     options = {
         "vlm_kwargs": {"model": "m", "base_url": "http://127.0.0.1:9/v1", "api_key": "sk-x"},
@@ -421,19 +423,19 @@ def test_scripts_accept_the_localizer_by_name(checkpoints):
     }
     loc = build_localizer("vlm_sam3", options)
     assert isinstance(loc, VlmSam3Localizer) and loc.segmenter.redetect_every == 16
-    config = evaluate.smoke_config()
+    config = eval_config.get_config("smoke")
     config.localizer = "vlm_sam3"
     config.localizer_options = json.dumps(options)
-    evaluate.validate(config)
-    episode = evaluate._episode_localizer(config, evaluate.OracleConfig(), 64)
+    kitchenette_eval.validate(config)
+    episode = kitchenette_eval._episode_localizer(config, OracleConfig(), 64)
     assert isinstance(episode, VlmSam3Localizer)
     assert episode.segmenter.detector is loc.segmenter.detector  # weights loaded once
     config.localizer_options = "[1]"
     with pytest.raises(ValueError, match="JSON object"):
-        evaluate.validate(config)
+        kitchenette_eval.validate(config)
     config.localizer = "sam4"
     with pytest.raises(ValueError, match="unknown localizer 'sam4'"):
-        evaluate.validate(config)
+        kitchenette_eval.validate(config)
 
 
 @pytest.mark.slow  # a subprocess importing JAX and torch: about a minute on 2 busy cores
@@ -446,14 +448,10 @@ def test_run_byovla_cli_with_vlm_sam3(checkpoints, tmp_path):
     answer = json.dumps({"not_relevant_objects": ["red disc"], "not_relevant_backgrounds": []})
     repo = pathlib.Path(__file__).resolve().parents[2]
     with ChatServer([Reply(answer)]) as server:
-        options = {
-            "vlm_kwargs": {"model": "m", "base_url": server.base_url, "api_key": "sk-x"},
-            "segmenter_kwargs": {
-                "model": str(checkpoints[0]),
-                "device": "cpu",
-                "score_threshold": 0.0,
-                "local_files_only": True,
-            },
+        vlm_env = {
+            "BYOVLA_VLM_BASE_URL": server.base_url,
+            "BYOVLA_VLM_MODEL": "m",
+            "BYOVLA_VLM_API_KEY": "sk-x",
         }
         proc = subprocess.run(
             [
@@ -461,16 +459,19 @@ def test_run_byovla_cli_with_vlm_sam3(checkpoints, tmp_path):
                 str(repo / "experiments" / "run_byovla.py"),
                 f"--image={tmp_path / 'frame.png'}",
                 "--instruction=put the carrot on the plate",
-                f"--out={tmp_path / 'out'}",
-                "--config.localizer.name=vlm_sam3",
-                f"--localizer_options={json.dumps(options)}",
+                f"--output_dir={tmp_path / 'out'}",
+                f"--config={repo / 'experiments' / 'configs' / 'run_byovla.py'}:vlm_sam3",
+                f"--config.localizer.options.segmenter_kwargs.model={checkpoints[0]}",
+                "--config.localizer.options.segmenter_kwargs.score_threshold=0.0",
+                "--config.localizer.options.segmenter_kwargs.local_files_only=True",
                 "--config.byovla.selector=all",  # no probe compilation
+                "--platform=cpu",
             ],
             capture_output=True,
             text=True,
             timeout=240,
             cwd=repo,
-            env={**os.environ, "PYTHONPATH": str(repo), "JAX_PLATFORMS": "cpu"},
+            env={**os.environ, **vlm_env, "PYTHONPATH": str(repo), "JAX_PLATFORMS": "cpu"},
         )
     assert proc.returncode == 0, proc.stderr[-3000:]
     regions = json.loads((tmp_path / "out" / "report.json").read_text())["regions"]
