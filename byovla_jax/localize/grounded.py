@@ -18,9 +18,9 @@ Data flow for one frame:
 (``reset()`` starts a new one), segmentation on every frame it is asked about.
 
 Torch and transformers are imported lazily, inside the model wrapper, so this module imports
-without them. SAM2 pre/post-processing is done here (resize to the model's square input,
-ImageNet normalisation, box rescaling, bilinear upsampling of the logits) so torchvision is
-not required.
+without them. SAM2 pre/post-processing is done in the project (``sam_processing``: resize to
+the model's square input, bilinear upsampling of the logits; here: ImageNet normalisation,
+box rescaling) so torchvision is not required.
 """
 
 from __future__ import annotations

@@ -6,7 +6,7 @@ a short noun phrase directly, and its tracker carries the masks from frame to fr
 Data flow, per frame of an episode (``Sam3Segmenter``):
 
   image uint8[H, W, 3], names (objects + backgrounds, from ``vlm.Proposal``)
-    -> ``square_pixels``: the whole frame resized to the model's square input (1008 for
+    -> ``sam_processing.square_pixels``: the whole frame resized to the model's square input (1008 for
        facebook/sam3), mean/std 0.5, as ``Sam3ImageProcessor`` does
     -> the shared ViT, once per frame
   on a detect frame (the first, every ``redetect_every``-th, any frame a track is lost on):
@@ -16,15 +16,16 @@ Data flow, per frame of an episode (``Sam3Segmenter``):
        ``score_threshold``; masks of one prompt overlapping by IoU > ``nms_iou`` are one
        instance; mask = sigmoid, bilinear to [H, W], > ``mask_threshold``
        (``post_process_instance_segmentation``'s rule); boxes, where wanted, are the
-       normalised xyxy times (W, H, W, H)
+       normalised xyxy times (W, H, W, H) (``sam3_instances.instances``)
     -> each instance keeps the name of the prompt it answered (no string matching);
        ``assign_instances`` continues the episode's tracks by mask IoU, so "cup" stays "cup";
-       new instances are "cup #2", "cup #3" (``grounded.instance_name``)
+       new instances are "cup #2", "cup #3" (``detections.instance_name``)
     -> the tracker is re-seeded with these masks
   on a track frame (all others):
     -> the SAM3 tracker (SAM2-style memory attention) propagates every tracked instance by
-       one frame, streaming: no frames are stored beyond the memory window
-       (``num_maskmem`` / ``max_object_pointers_in_encoder``), so memory stays bounded
+       one frame (``sam3_tracker.TrackerStream``), streaming: nothing is stored beyond the
+       memory window (``num_maskmem`` / ``max_object_pointers_in_encoder``, or
+       ``tracker_memory``), so memory stays bounded
     -> mask = bilinear on the logits to [H, W], > logit(``mask_threshold``)
        (``Sam3VideoProcessor.postprocess_outputs``' rule)
     -> a track whose object score or mask says "gone" is lost: the frame is re-detected at
@@ -40,7 +41,7 @@ one: detector and tracker share its ViT).
 
 Torch and transformers are imported lazily. The official SAM3 image processor imports
 torchvision, which cannot sit beside the pinned CPU torch, so pre/post-processing is done
-here (``tests/localize/test_sam3.py`` checks it against the processor's own code).
+in the project (``tests/localize/test_sam3.py`` checks it against the processor's own code).
 """
 
 from __future__ import annotations
