@@ -6,8 +6,8 @@ a short noun phrase directly, and its tracker carries the masks from frame to fr
 Data flow, per frame of an episode (``Sam3Segmenter``):
 
   image uint8[H, W, 3], names (objects + backgrounds, from ``vlm.Proposal``)
-    -> ``sam_processing.square_pixels``: the whole frame resized to the model's square input (1008 for
-       facebook/sam3), mean/std 0.5, as ``Sam3ImageProcessor`` does
+    -> ``sam_processing.square_pixels``: the whole frame resized to the model's square
+       input (1008 for facebook/sam3), mean/std 0.5, as ``Sam3ImageProcessor`` does
     -> the shared ViT, once per frame
   on a detect frame (the first, every ``redetect_every``-th, any frame a track is lost on):
     -> the detector with every name as its own text prompt, ALL names in ONE batched call
