@@ -137,8 +137,8 @@ class Sam3Segmenter:
         until the next scheduled detection).
       tracker_memory: how many past frames the tracker attends to besides the detection it
         was seeded with (None: the model's ``num_maskmem - 1``, 6 for facebook/sam3). Each is
-        another frame of tokens in every object's memory attention, the bulk of a track
-        frame's cost on a CPU.
+        another frame of tokens in every object's memory attention: the part of a track
+        frame's cost that grows with the episode (the ViT is the larger, fixed part).
       local_files_only: never contact the hub.
 
     Segmenters of one checkpoint, device and dtype share the loaded weights.
