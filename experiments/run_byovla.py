@@ -4,6 +4,9 @@ r"""BYOVLA on one image: writes the edited image, the per-region report and a he
         --output_dir=outputs/run_byovla \
         --config.policy.name=octo --config.policy.path=/path/to/octo-small \
         --config.localizer.name=grid --config.byovla.tau_object=0.004
+    python experiments/run_byovla.py --image=frame.png --instruction="put carrot on plate" \
+        --config=experiments/configs/run_byovla.py:vlm_sam3 \
+        --config.localizer.options.segmenter_kwargs.model=/path/to/sam3   # VLM + SAM3
 
 Settings: ``experiments/configs/run_byovla.py``. Outputs: <output_dir>/edited.png,
 <output_dir>/report.json (one entry per region: Delta, tau, sensitive, edited, why),

@@ -138,9 +138,13 @@ def assign_detections(
     out = []
     for i, (name, kind) in enumerate(queried):
         for k, det in enumerate(per_name.get(i, [])):
-            region_name = name if k == 0 else f"{name} #{k + 1}"
-            out.append(Assignment(region_name, name, kind, det))
+            out.append(Assignment(instance_name(name, k + 1), name, kind, det))
     return out
+
+
+def instance_name(name: str, k: int) -> str:
+    """The region name of the k-th instance (k >= 1) of a VLM name: "cup", "cup #2", ..."""
+    return name if k == 1 else f"{name} #{k}"
 
 
 def box_mask(box: Sequence[float], shape: tuple[int, int]) -> np.ndarray:

@@ -39,8 +39,10 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+from byovla_jax.localize.base import LOCALIZERS
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
+from byovla_jax.runs.components import build_localizer
 from byovla_jax.runs.kitchenette_report import (
     METHOD_LABELS,
     checkpoint_hash,
@@ -110,7 +112,30 @@ def validate(config) -> tuple[list[str], list[str]]:
         raise ValueError(f"max_steps must be >= 1, got {config.max_steps}")
     if config.full_probe_every < 1:
         raise ValueError(f"full_probe_every must be >= 1, got {config.full_probe_every}")
+    localizer = config.get("localizer", "oracle")
+    if localizer not in LOCALIZERS:
+        raise ValueError(f"unknown localizer {localizer!r}; known: {', '.join(LOCALIZERS.names())}")
+    _localizer_options(config)
     return methods, conditions
+
+
+def _localizer_options(config) -> dict:
+    text = config.get("localizer_options", "") or "{}"
+    try:
+        options = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"localizer_options is not JSON ({e}): {text!r}") from None
+    if not isinstance(options, dict):
+        raise ValueError(f"localizer_options must be a JSON object, got {text!r}")
+    return options
+
+
+def _episode_localizer(config, oracle_cfg: OracleConfig, size: int):
+    """One episode's localizer: the oracle, or ``config.localizer`` built by name."""
+    name = config.get("localizer", "oracle")
+    if name == "oracle":
+        return OracleLocalizer(oracle_cfg, size=size)
+    return build_localizer(name, _localizer_options(config))
 
 
 # --------------------------------------------------------------------------------------
@@ -241,7 +266,7 @@ def run_cell(
         if method != "vla":
             wrappers = []
             for _ in range(n):
-                loc = OracleLocalizer(oracle_cfg, size=size)
+                loc = _episode_localizer(config, oracle_cfg, size)
                 wrappers.append(
                     Byovla(
                         octo_policy,
@@ -261,10 +286,11 @@ def run_cell(
                 for b, w in enumerate(wrappers):
                     if bool(done[b]):
                         continue
-                    w.localizer.observe(
-                        jax.tree.map(lambda x: x[b], host_states),  # noqa: B023
-                        labels[b],
-                    )
+                    if isinstance(w.localizer, OracleLocalizer):
+                        w.localizer.observe(
+                            jax.tree.map(lambda x: x[b], host_states),  # noqa: B023
+                            labels[b],
+                        )
                     frames[b], report = w.edit(
                         jax.random.fold_in(edit_keys[b], q), images[b], instruction
                     )

@@ -38,6 +38,12 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.num_samples = byovla.probe.num_samples  # K of the probe
     c.full_probe_every = 4  # policy calls between probes of byovla_full
     c.object_editor = "opencv_telea"
+    # "oracle" (the simulator's labels), or a localizer of LOCALIZERS by name, e.g.
+    # "vlm_sam3" or "vlm_grounded" on the rendered frames, one per episode, built with
+    # ``localizer_options``: a JSON object of its constructor arguments (a VLM server and
+    # checkpoints needed; see byovla_jax/localize/).
+    c.localizer = "oracle"
+    c.localizer_options = ""
     c.oracle_miss_prob = oracle.miss_prob
     c.oracle_dilate_px = oracle.dilate_px
     c.oracle_erode_px = oracle.erode_px

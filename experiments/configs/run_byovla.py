@@ -3,21 +3,43 @@ r"""BYOVLA on one image (``byovla_jax.runs.single_image.run_on_image``).
     python experiments/run_byovla.py --image=frame.png --instruction="put carrot on plate" \
         --config=experiments/configs/run_byovla.py --config.byovla.tau_object=0.004 \
         --config.policy.name=octo --config.policy.path=/path/to/octo-small
+
+``:vlm_sam3`` localizes with the VLM (``VlmClient`` from $BYOVLA_VLM_*) and SAM3:
+
+    python experiments/run_byovla.py --image=frame.png --instruction="put carrot on plate" \
+        --config=experiments/configs/run_byovla.py:vlm_sam3 \
+        --config.localizer.options.segmenter_kwargs.model=/path/to/sam3
 """
 
 import ml_collections
 
 from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.localize import sam3
 from byovla_jax.runs.components import component_config
+
+ARGS = ("vlm_sam3",)
 
 
 def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
-    if arg:
-        raise ValueError(f"run_byovla takes no config argument, got {arg!r}")
+    if arg and arg not in ARGS:
+        raise ValueError(f"unknown run_byovla config {arg!r}; known: {', '.join(ARGS)}")
     defaults = ByovlaConfig()
     c = ml_collections.ConfigDict()
     c.policy = component_config("analytic", box="top_left", noise_std=0.01)
     c.localizer = component_config("grid", rows=3, cols=3, kind="object")
+    if arg == "vlm_sam3":
+        c.localizer = component_config(
+            "vlm_sam3",
+            vlm_kwargs=ml_collections.ConfigDict(),  # VlmClient's: model, base_url, api_key
+            segmenter_kwargs=ml_collections.ConfigDict(
+                {
+                    "model": sam3.DEFAULT_MODEL,  # hub id or local folder
+                    "score_threshold": sam3.SCORE_THRESHOLD,
+                    "redetect_every": sam3.REDETECT_EVERY,
+                    "local_files_only": False,
+                }
+            ),
+        )
     c.byovla = ml_collections.ConfigDict()
     c.byovla.tau_object = defaults.tau_object
     c.byovla.tau_background = defaults.tau_background
