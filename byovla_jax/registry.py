@@ -37,6 +37,7 @@ BUILTINS: Mapping[str, Mapping[str, str]] = {
         "client_regions": "byovla_jax.localize.client_regions:ClientRegionsLocalizer",
         "grid": "byovla_jax.localize.grid:GridLocalizer",
         "vlm_grounded": "byovla_jax.localize.grounded:VlmGroundedLocalizer",
+        "vlm_sam3": "byovla_jax.localize.sam3:VlmSam3Localizer",
         "oracle": "byovla_jax.sim.oracle:OracleLocalizer",
     },
     "policy": {

@@ -10,7 +10,8 @@ overridden with ``--config.<field>=``). ``--smoke`` is short for ``--config=<tha
 file>:smoke``; ``--methods``, ``--conditions``, ``--trials`` and ``--seed`` are short for
 ``--config.<same name>=`` (giving both for one field is an error), as are ``--split``
 (``screening`` runs the protocol's screening seeds) and ``--trial_indices=3,17`` (re-runs
-those trials of every cell, with the same per-episode outcome as in the full run). Writes results.json,
+those trials of every cell, with the same per-episode outcome as in the full run).
+Writes results.json,
 results.md, success_rates.png and example_frames.png to ``--output_dir``. JAX picks the
 device; ``--platform=cpu`` forces the CPU. The logic lives in
 ``byovla_jax.runs.kitchenette_eval.run``.
@@ -18,12 +19,13 @@ device; ``--platform=cpu`` forces the CPU. The logic lives in
 
 from __future__ import annotations
 
+import json
 import pathlib
 
 from absl import app, flags
 from ml_collections import config_flags
 
-from byovla_jax.runs import cli, kitchenette_eval
+from byovla_jax.runs import cli, kitchenette_eval, kitchenette_report
 
 CONFIG_FILE = pathlib.Path(__file__).parent / "configs" / "kitchenette_eval.py"
 
@@ -32,7 +34,9 @@ _OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/kitchenette", "results 
 _SMOKE = flags.DEFINE_bool("smoke", False, f"short for --config={CONFIG_FILE}:smoke")
 _METHODS = flags.DEFINE_string("methods", None, "comma-separated methods (default: all)")
 _CONDITIONS = flags.DEFINE_string(
-    "conditions", None, "comma-separated conditions (nominal, objects, background, support; default: all)"
+    "conditions",
+    None,
+    "comma-separated conditions (nominal, objects, background, support; default: all)",
 )
 _TRIALS = flags.DEFINE_integer("trials", None, "episodes per method x condition")
 _SEED = flags.DEFINE_integer("seed", None, "seed of scenes and policy noise")
@@ -43,11 +47,30 @@ _TRIAL_INDICES = flags.DEFINE_string(
     "trial_indices", None, "re-run only these trials of every cell, e.g. 3,17"
 )
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
+_README = flags.DEFINE_string(
+    "update_readme", None, "with --replot: rewrite this README's generated results block"
+)
+_REPLOT = flags.DEFINE_bool(
+    "replot", False, "redraw results.md and the figures in --output_dir from its results.json"
+)
 
 
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    if _REPLOT.value:
+        try:
+            print(kitchenette_eval.replot(_OUTPUT_DIR.value))
+            if _README.value:
+                results = json.loads(
+                    (pathlib.Path(_OUTPUT_DIR.value) / "results.json").read_text()
+                )
+                kitchenette_report.update_readme(_README.value, results)
+                print(f"rewrote the results block of {_README.value}")
+        except (FileNotFoundError, ValueError) as e:
+            raise app.UsageError(str(e)) from None
+        print(f"redrew results.md, success_rates.png and example_frames.png in {_OUTPUT_DIR.value}")
+        return
     config = _CONFIG.value
     if _SMOKE.value:
         if flags.FLAGS["config"].present:

@@ -18,9 +18,9 @@ Data flow for one frame:
 (``reset()`` starts a new one), segmentation on every frame it is asked about.
 
 Torch and transformers are imported lazily, inside the model wrapper, so this module imports
-without them. SAM2 pre/post-processing is done here (resize to the model's square input,
-ImageNet normalisation, box rescaling, bilinear upsampling of the logits) so torchvision is
-not required.
+without them. SAM2 pre/post-processing is done in the project (``sam_processing``: resize to
+the model's square input, bilinear upsampling of the logits; here: ImageNet normalisation,
+box rescaling) so torchvision is not required.
 """
 
 from __future__ import annotations
@@ -42,6 +42,7 @@ from byovla_jax.localize.detections import (  # re-exported
     query_names,
     scale_boxes,
 )
+from byovla_jax.localize.sam_processing import square_pixels, upsample
 from byovla_jax.localize.vlm import Proposal, VlmClient, VlmError
 from byovla_jax.types import Image, Region
 from byovla_jax.validate import check_images, check_regions
@@ -287,20 +288,11 @@ class GroundedSegmenter:
             return np.zeros((0, h, w), bool)
         s = self.sam_size
         dtype = next(self.sam_model.parameters()).dtype
-        x = torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)[None].float()
-        x = torch.nn.functional.interpolate(
-            x, size=(s, s), mode="bilinear", align_corners=False, antialias=True
-        )  # [1, 3, S, S]
-        mean = torch.tensor(self.sam_mean).view(1, 3, 1, 1)
-        std = torch.tensor(self.sam_std).view(1, 3, 1, 1)
-        x = ((x / 255.0 - mean) / std).to(self.device, dtype)
+        x = square_pixels(image, s, self.sam_mean, self.sam_std).to(self.device, dtype)
         prompts = torch.from_numpy(scale_boxes(boxes, (h, w), s))[None].to(self.device, dtype)
         with torch.no_grad():
             out = self.sam_model(pixel_values=x, input_boxes=prompts, multimask_output=False)
-        logits = out.pred_masks[0, :, 0].float()  # [N, h', w']
-        logits = torch.nn.functional.interpolate(
-            logits[:, None], size=(h, w), mode="bilinear", align_corners=False
-        )[:, 0]  # [N, H, W]
+        logits = upsample(out.pred_masks[0, :, 0], (h, w))  # [N, H, W]
         return (logits > self.mask_threshold).cpu().numpy()
 
     # -- names -> regions ----------------------------------------------------------------
@@ -348,7 +340,10 @@ class VlmGroundedLocalizer:
       vlm_kwargs, segmenter_kwargs: arguments for the defaults (configs name them by string).
 
     The VLM is asked again when ``reset()`` starts a new episode or the instruction changes.
+    Subclasses swap the segmentation stage by setting ``default_segmenter``.
     """
+
+    default_segmenter: Callable[..., Segmenter] = GroundedSegmenter
 
     def __init__(
         self,
@@ -363,7 +358,9 @@ class VlmGroundedLocalizer:
             raise ValueError(f"on_vlm_error must be 'empty' or 'raise', got {on_vlm_error!r}")
         self.vlm = vlm if vlm is not None else VlmClient(**(vlm_kwargs or {}))
         self.segmenter = (
-            segmenter if segmenter is not None else GroundedSegmenter(**(segmenter_kwargs or {}))
+            segmenter
+            if segmenter is not None
+            else self.default_segmenter(**(segmenter_kwargs or {}))
         )
         self.on_vlm_error = on_vlm_error
         self.proposal: Proposal | None = None

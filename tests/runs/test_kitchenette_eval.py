@@ -128,3 +128,72 @@ def test_identical_seeds_identical_results(smoke_run, tmp_path):
     assert set(eps_b) == {"vla/objects", "byovla/objects"}
     for k, v in eps_b.items():
         assert v == eps_a[k] and len(v) == c.trials
+
+
+def test_chosen_trial_indices_reproduce_the_full_runs_episodes(shipped_policy):
+    c = eval_configs.get_config("smoke")
+    c.trials, c.max_steps = 4, 12
+    _, _, full = evaluate.run_cell(shipped_policy, "vla", "objects", c)
+    assert [e["trial"] for e in full] == [0, 1, 2, 3]
+    c.trial_indices = "3,1"
+    _, n, some = evaluate.run_cell(shipped_policy, "vla", "objects", c)
+    assert n == 2
+    assert some == [full[1], full[3]]
+
+
+@pytest.mark.parametrize(
+    "value,match", [("1,x", "comma-separated ints"), ("2,2", "distinct"), ("-1", "non-negative")]
+)
+def test_bad_trial_indices_are_a_clear_error(value, match):
+    c = eval_configs.get_config("smoke")
+    c.trial_indices = value
+    with pytest.raises(ValueError, match=match):
+        evaluate.validate(c)
+    c.trial_indices, c.split = "", "training"
+    with pytest.raises(ValueError, match="unknown split"):
+        evaluate.validate(c)
+
+
+def test_results_record_paired_tests_and_provenance(smoke_run):
+    out, _ = smoke_run
+    saved = json.loads((out / "results.json").read_text())
+    tests = {(t["a"], t["b"]): t for t in saved["paired_tests"]}
+    assert ("byovla/objects", "vla/objects") in tests
+    assert ("vla/nominal", "vla/support") in tests
+    for t in tests.values():
+        assert t["pairs"] == saved["config"]["trials"] and 0 <= t["p_value"] <= 1
+    assert len(saved["checkpoint_sha256"]) == 64
+    assert "exact McNemar p" in (out / "results.md").read_text()
+
+
+def test_replot_redraws_from_saved_results(smoke_run, tmp_path):
+    import shutil
+
+    out, _ = smoke_run
+    copy = tmp_path / "copy"
+    shutil.copytree(out, copy)
+    for f in ("results.md", "success_rates.png", "example_frames.png"):
+        (copy / f).unlink()
+    table = evaluate.replot(copy)
+    assert table in (copy / "results.md").read_text()
+    assert (copy / "results.md").read_text() == (out / "results.md").read_text()
+    for png in ("success_rates.png", "example_frames.png"):
+        assert (copy / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(FileNotFoundError, match="no results.json"):
+        evaluate.replot(tmp_path / "empty")
+
+
+def test_readme_block_is_generated_from_results(smoke_run, tmp_path):
+    from byovla_jax.runs import kitchenette_report as report
+
+    out, _ = smoke_run
+    saved = json.loads((out / "results.json").read_text())
+    readme = tmp_path / "README.md"
+    readme.write_text(f"# title\n\n{report.README_START}\nold\n{report.README_END}\n\ntail\n")
+    report.update_readme(readme, saved)
+    text = readme.read_text()
+    assert "old" not in text and text.startswith("# title") and text.endswith("tail\n")
+    assert "exact McNemar p" in text and "Octo (raw)" in text
+    readme.write_text("no markers")
+    with pytest.raises(ValueError, match="markers"):
+        report.update_readme(readme, saved)
