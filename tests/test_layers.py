@@ -2,7 +2,7 @@
 
 Bottom to top (see docs/architecture.md):
 
-    types, registry, validate, stats           shared types and checks
+    types, registry, validate, paths, stats    shared types, checks and paths
     data                                        reading datasets only
     perturb, probe, models, policies,
     localize, editors                           the pieces of Algorithm 1
@@ -62,7 +62,7 @@ def _violations(below: tuple[str, ...], forbidden: tuple[str, ...]) -> list[str]
 CORE = tuple(
     f"byovla_jax.{m}"
     for m in (
-        "types", "registry", "validate", "stats", "data", "perturb", "probe", "models",
+        "types", "registry", "validate", "paths", "stats", "data", "perturb", "probe", "models",
         "policies", "localize", "editors", "byovla",
     )
 )
@@ -99,11 +99,12 @@ def test_data_imports_nothing_above_itself():
     assert bad == []
 
 
-@pytest.mark.parametrize(
-    "bottom", ["byovla_jax.types", "byovla_jax.registry", "byovla_jax.validate"]
-)
+BOTTOM = ("byovla_jax.types", "byovla_jax.registry", "byovla_jax.validate", "byovla_jax.paths")
+
+
+@pytest.mark.parametrize("bottom", BOTTOM)
 def test_bottom_layer_imports_only_the_bottom(bottom):
-    allowed = ("byovla_jax.types", "byovla_jax.registry", "byovla_jax.validate")
+    allowed = BOTTOM
     assert sorted(i for i in MODULES[bottom] if not _in(i, *allowed)) == []
 
 
