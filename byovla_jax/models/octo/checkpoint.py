@@ -26,7 +26,10 @@ import flax.serialization
 import jax
 import numpy as np
 
+from byovla_jax import paths
+
 REQUIRED_FILES = ("config.json", "dataset_statistics.json", "example_batch.msgpack")
+WHAT = "Octo checkpoint folder"
 
 
 def _path_str(path) -> str:
@@ -74,15 +77,32 @@ def check_params(params, abstract, where: str = "checkpoint"):
 
 def find_step(directory: pathlib.Path, step: int | None = None) -> pathlib.Path:
     """The ``<step>/default`` folder: the given step, else the largest numeric one."""
-    steps = sorted(int(p.name) for p in directory.iterdir() if p.is_dir() and p.name.isdigit())
+    steps = paths.step_folders(directory)
     if step is None:
         if not steps:
-            raise FileNotFoundError(f"no <step>/default parameter folder in {directory}")
+            raise paths.WrongFolderError(
+                f"no <step>/default parameter folder in the Octo checkpoint folder {directory}"
+            )
         step = steps[-1]
     d = directory / str(step) / "default"
     if not d.is_dir():
-        raise FileNotFoundError(f"no parameter folder {d} (steps present: {steps})")
+        raise paths.MissingPathError(
+            f"no parameter folder {d} (steps present: {steps}); pick one with "
+            f"load_octo({str(directory)!r}, step=N)"
+        )
     return d
+
+
+def _read(f: pathlib.Path, parse, what: str):
+    """``parse(bytes)`` of the file ``f``; an unreadable or malformed file names itself."""
+    try:
+        return parse(f.read_bytes())
+    except OSError as e:
+        raise paths.UnreadableError(f"cannot read the {what} {f}: {e.strerror or e}") from e
+    except Exception as e:
+        raise paths.UnreadableError(
+            f"cannot read the {what} {f}: not valid {what.split()[0]} ({type(e).__name__}: {e})"
+        ) from e
 
 
 def _is_aggregated_msgpack(f: pathlib.Path) -> bool:
@@ -97,15 +117,21 @@ def read_params(default_dir: pathlib.Path):
     """Reads the raw parameter tree (numpy) of a ``<step>/default`` folder."""
     agg = default_dir / "checkpoint"
     if _is_aggregated_msgpack(agg):
-        return flax.serialization.msgpack_restore(agg.read_bytes())
+        return _read(agg, flax.serialization.msgpack_restore, "msgpack parameter file")
     import orbax.checkpoint as ocp
 
+    default_dir = paths.local_path(default_dir)  # orbax reads relative paths wrongly
     ckptr = ocp.PyTreeCheckpointer()
-    meta = ckptr.metadata(default_dir)
-    tree = getattr(meta, "item_metadata", None)
-    tree = tree.tree if hasattr(tree, "tree") else (tree if tree is not None else meta)
-    restore_args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), tree)
-    return ckptr.restore(default_dir, args=ocp.args.PyTreeRestore(restore_args=restore_args))
+    try:
+        meta = ckptr.metadata(default_dir)
+        tree = getattr(meta, "item_metadata", None)
+        tree = tree.tree if hasattr(tree, "tree") else (tree if tree is not None else meta)
+        restore_args = jax.tree.map(lambda _: ocp.RestoreArgs(restore_type=np.ndarray), tree)
+        return ckptr.restore(default_dir, args=ocp.args.PyTreeRestore(restore_args=restore_args))
+    except Exception as e:
+        raise paths.UnreadableError(
+            f"cannot read the orbax parameters in {default_dir} ({type(e).__name__}: {e})"
+        ) from e
 
 
 def write_params(default_dir: pathlib.Path, params) -> None:
@@ -114,13 +140,13 @@ def write_params(default_dir: pathlib.Path, params) -> None:
 
     params = jax.tree.map(np.asarray, params)
     ckptr = ocp.PyTreeCheckpointer()
-    ckptr.save(default_dir.absolute(), params)
+    ckptr.save(paths.local_path(default_dir), params)
     if hasattr(ckptr, "wait_until_finished"):
         ckptr.wait_until_finished()
 
 
 def read_example_batch(f: pathlib.Path) -> dict:
-    eb = flax.serialization.msgpack_restore(f.read_bytes())
+    eb = _read(f, flax.serialization.msgpack_restore, "msgpack example batch")
     if "tasks" in eb and "task" not in eb:  # old name
         eb["task"] = eb.pop("tasks")
     obs = eb.get("observation", {})
@@ -137,13 +163,16 @@ def read_statistics(f: pathlib.Path) -> dict:
             return {k: conv(v) for k, v in x.items()}
         return np.asarray(x)
 
-    return conv(json.loads(f.read_text()))
+    return conv(_read(f, json.loads, "JSON dataset statistics"))
 
 
 def read_config(f: pathlib.Path) -> dict:
-    config = json.loads(f.read_text())
-    if "model" not in config:
-        raise ValueError(f"{f} has no 'model' section (keys: {sorted(config)})")
+    config = _read(f, json.loads, "JSON checkpoint config")
+    if not isinstance(config, dict) or "model" not in config:
+        raise paths.WrongFolderError(
+            f"{f} is not an Octo checkpoint config: it has no 'model' section "
+            f"(keys: {sorted(config) if isinstance(config, dict) else type(config).__name__})"
+        )
     hk = config["model"].get("heads", {}).get("action", {}).get("kwargs", {})
     if "pred_horizon" in hk:  # v1.0 name
         hk["action_horizon"] = hk.pop("pred_horizon")
@@ -151,31 +180,64 @@ def read_config(f: pathlib.Path) -> dict:
 
 
 def resolve_path(path: str | os.PathLike) -> pathlib.Path:
-    """A local checkpoint folder; ``hf://owner/name`` goes through huggingface_hub."""
-    s = str(path)
-    if s.startswith("hf://"):
-        repo = s[len("hf://") :].strip("/")
-        try:
-            from huggingface_hub import snapshot_download
-        except ImportError as e:  # pragma: no cover - installed with transformers
-            raise ImportError("huggingface_hub is needed for hf:// paths") from e
-        try:
-            return pathlib.Path(snapshot_download(repo, local_files_only=True))
-        except Exception:  # not cached: try the network (bounded by the hub's timeouts)
-            pass
-        try:
-            return pathlib.Path(snapshot_download(repo, etag_timeout=30))
-        except Exception as e:
-            raise FileNotFoundError(
-                f"could not download {s} ({type(e).__name__}: {e}). Without network, download "
-                f"the repository {repo!r} once elsewhere (files {list(REQUIRED_FILES)} and the "
-                f"'<step>/default/' folder) and pass its local folder to load_octo, or place it "
-                f"in the Hugging Face cache (HF_HOME, default ~/.cache/huggingface)."
-            ) from e
-    p = pathlib.Path(s).expanduser()
-    if not p.is_dir():
-        raise FileNotFoundError(f"Octo checkpoint folder {p} does not exist")
-    missing = [f for f in REQUIRED_FILES if not (p / f).is_file()]
-    if missing:
-        raise FileNotFoundError(f"Octo checkpoint folder {p} lacks {missing}")
-    return p
+    """A local checkpoint folder, absolute (``paths.local_path``: ``~``, relative to the CWD,
+    trailing slashes); ``hf://owner/name`` goes through huggingface_hub."""
+    s = os.fspath(path) if isinstance(path, os.PathLike) else path
+    if isinstance(s, str) and s.startswith("hf://"):
+        return _hub_snapshot(s)
+    p = paths.local_path(path)
+    if p.is_dir() and not (p / "config.json").exists():
+        _explain_step_folders(path, p)
+    hint = ""
+    if not p.exists() and isinstance(s, str) and paths.is_hub_id(s) and "/" in s:
+        hint = f"If you meant the Hugging Face Hub repository, write hf://{s}"
+    return paths.checked_folder(path, WHAT, REQUIRED_FILES, hint=hint)
+
+
+def _explain_step_folders(path, p: pathlib.Path) -> None:
+    """Raises ``StepFoldersError`` when ``p`` is a step folder, or holds step folders,
+    rather than being an Octo checkpoint folder itself."""
+    up = p.parent if p.name == "default" else p
+    if up.name.isdigit() and (up.parent / "config.json").exists():
+        raise paths.StepFoldersError(
+            f"{p} is the step-{up.name} parameter folder of the Octo checkpoint {up.parent}, "
+            f"not the checkpoint folder: pass load_octo({str(up.parent)!r}, step={up.name})"
+        )
+    steps = paths.step_folders(p)
+    if not steps:
+        return
+    whole = [n for n in steps if (p / str(n) / "config.json").exists()]
+    if whole:
+        pick = f"{p / str(whole[-1])}"
+        raise paths.StepFoldersError(
+            f"{p} is not an Octo checkpoint folder but holds {len(whole)} of them, one per "
+            f"step ({', '.join(map(str, whole))}): pass one step's folder, e.g. "
+            f"load_octo({pick!r})"
+        )
+    raise paths.StepFoldersError(
+        f"{p} holds step folders {', '.join(map(str, steps))} but no {', '.join(REQUIRED_FILES)}: "
+        "it looks like a training state (orbax CheckpointManager), not an Octo checkpoint "
+        "folder. Pass the folder the checkpoint was exported to (the one with config.json and "
+        "<step>/default/), and pick a step in it with load_octo(path, step=N)"
+    )
+
+
+def _hub_snapshot(s: str) -> pathlib.Path:
+    repo = s[len("hf://") :].strip("/")
+    try:
+        from huggingface_hub import snapshot_download
+    except ImportError as e:  # pragma: no cover - installed with transformers
+        raise ImportError("huggingface_hub is needed for hf:// paths") from e
+    try:
+        return pathlib.Path(snapshot_download(repo, local_files_only=True))
+    except Exception:  # not cached: try the network (bounded by the hub's timeouts)
+        pass
+    try:
+        return pathlib.Path(snapshot_download(repo, etag_timeout=30))
+    except Exception as e:
+        raise FileNotFoundError(
+            f"could not download {s} ({type(e).__name__}: {e}). Without network, download "
+            f"the repository {repo!r} once elsewhere (files {list(REQUIRED_FILES)} and the "
+            f"'<step>/default/' folder) and pass its local folder to load_octo, or place it "
+            f"in the Hugging Face cache (HF_HOME, default ~/.cache/huggingface)."
+        ) from e

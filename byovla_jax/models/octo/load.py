@@ -15,6 +15,7 @@ import flax.serialization
 import jax
 import numpy as np
 
+from byovla_jax import paths
 from byovla_jax.models.octo import checkpoint as ckpt
 from byovla_jax.models.octo.configs import T5_BASE, OctoConfig
 from byovla_jax.models.octo.inputs import init_args
@@ -43,8 +44,14 @@ def save_octo(
     Writes config.json, dataset_statistics.json, example_batch.msgpack, ``<step>/default``
     (orbax), the T5 config as ``t5_config/config.json`` when the encoder is not t5-base, and
     ``tokenizer/`` when ``tokenizer`` has ``save_pretrained`` (an HF tokenizer).
+    ``directory`` may be relative (to the current directory), ``~``-prefixed or a ``Path``;
+    the absolute folder is returned.
     """
-    d = pathlib.Path(directory)
+    d = paths.local_path(directory)
+    if d.exists() and not d.is_dir():
+        raise paths.NotAFolderError(
+            f"cannot save an Octo checkpoint to {d}: it is a file, expected a folder"
+        )
     step_dir = d / str(step) / "default"
     if step_dir.exists():
         raise FileExistsError(f"{step_dir} already exists")
@@ -80,6 +87,12 @@ def save_octo(
 
 def load_octo(path, step: int | None = None, *, tokenizer: Any = None) -> OctoModel:
     """Loads an Octo checkpoint directory (or ``hf://owner/name``).
+
+    ``path`` is a str or ``Path``, absolute, relative to the current directory or
+    ``~``-prefixed; ``step`` picks a ``<step>/default`` folder (default: the largest).
+    A wrong target raises a ``byovla_jax.paths.PathError`` naming the path and what was
+    expected (missing, a file, a step folder or a folder of step folders, not an Octo
+    checkpoint, unreadable).
 
     Restores the params against ``jax.eval_shape`` of init on the stored example batch and
     raises listing missing/extra/mis-shaped keys. The text processor is built when one is

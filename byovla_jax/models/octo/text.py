@@ -19,6 +19,8 @@ from typing import Any
 
 import numpy as np
 
+from byovla_jax.paths import local_path
+
 TextProcessor = Callable[[Sequence[str]], dict[str, np.ndarray]]
 
 
@@ -79,8 +81,8 @@ def make_text_processor(
         return from_callable(tokenizer, length)
     tried = []
     if tokenizer is not None:
-        p = pathlib.Path(tokenizer).expanduser()
         try:
+            p = local_path(tokenizer)  # a folder (relative, ~) or else a hub name
             return from_hf(_load_hf(str(p) if p.exists() else str(tokenizer)), length)
         except Exception as e:
             raise FileNotFoundError(
