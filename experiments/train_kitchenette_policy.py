@@ -25,6 +25,7 @@ import jax
 from absl import app, flags
 from ml_collections import config_flags
 
+from byovla_jax import paths
 from byovla_jax.rng import named_keys
 from byovla_jax.training import kitchenette
 
@@ -45,18 +46,38 @@ _RESUME = flags.DEFINE_bool("resume", False, "continue the run saved in --workdi
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 
 
+def check_paths(output_dir: str, workdir: str | None, overwrite: bool, resume: bool):
+    """``(output_dir, workdir)`` as absolute paths (relative to the CWD, ``~``), or a
+    UsageError naming the flag, the path and what was expected; checked before any work."""
+    try:
+        out = paths.local_path(output_dir)
+        work = paths.local_path(workdir) if workdir else None
+    except ValueError as e:
+        raise app.UsageError(f"--output_dir/--workdir: {e}") from e
+    if out.exists() and not out.is_dir():
+        raise app.UsageError(f"--output_dir {out} is a file, expected a checkpoint folder")
+    if out.exists() and not overwrite:
+        raise app.UsageError(f"--output_dir {out} exists; pass --overwrite to replace it")
+    if work is not None and work.exists() and not work.is_dir():
+        raise app.UsageError(f"--workdir {work} is a file, expected a folder")
+    if resume:
+        if work is None:
+            raise app.UsageError("--resume needs --workdir (the folder of the run to continue)")
+        if not paths.step_folders(work / "state"):
+            raise app.UsageError(
+                f"--resume: no saved training state in {work / 'state'} (expected step folders "
+                "written by an earlier run with this --workdir)"
+            )
+    return out, work
+
+
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
     if _PLATFORM.value:
         jax.config.update("jax_platforms", _PLATFORM.value)
     config = _CONFIG.value
-    out = pathlib.Path(_OUTPUT_DIR.value).expanduser().absolute()
-    if out.exists() and not _OVERWRITE.value:
-        raise app.UsageError(f"{out} exists; pass --overwrite to replace it")
-    workdir = pathlib.Path(_WORKDIR.value).expanduser().absolute() if _WORKDIR.value else None
-    if _RESUME.value and workdir is None:
-        raise app.UsageError("--resume needs --workdir (the folder of the run to continue)")
+    out, workdir = check_paths(_OUTPUT_DIR.value, _WORKDIR.value, _OVERWRITE.value, _RESUME.value)
     k_init, k_train = named_keys(jax.random.key(config.seed), "init", "train")
     tokenizer = kitchenette.build_tokenizer()
     data = kitchenette.cached_demos(config, workdir)

@@ -32,6 +32,7 @@ import numpy as np
 import optax
 from tqdm.auto import tqdm
 
+from byovla_jax import paths
 from byovla_jax.models.octo import OctoModel, load_octo, make_example_batch
 from byovla_jax.models.octo.configs import (
     DiffusionHeadConfig,
@@ -162,7 +163,7 @@ def cached_demos(config: ml_collections.ConfigDict, workdir=None) -> dict:
     keys = ("images", "actions", "action_mask", "task", "episode_success")
     fields = ("seed", "num_episodes", "episode_steps", "expert_noise", "image_size")
     meta = json.dumps({k: config[k] for k in (*fields, "action_horizon")})
-    cache = pathlib.Path(workdir) / "demos.npz" if workdir is not None else None
+    cache = paths.local_path(workdir) / "demos.npz" if workdir is not None else None
     if cache is not None and cache.exists():
         with np.load(cache) as z:
             if str(z["meta"]) == meta:
@@ -298,7 +299,7 @@ def _checkpoint_manager(workdir, config):
     options = ocp.CheckpointManagerOptions(
         max_to_keep=2, keep_period=config.milestone_every, create=True
     )
-    return ocp.CheckpointManager(pathlib.Path(workdir).absolute() / "state", options=options)
+    return ocp.CheckpointManager(paths.local_path(workdir) / "state", options=options)
 
 
 def train(
@@ -317,8 +318,9 @@ def train(
     (the last two kept, plus every ``milestone_every``-th step for screening), and the loss
     log is written to ``workdir/train_log.json``. ``resume=True`` continues from the latest
     saved step; batches and diffusion noise depend on (seed, step) only, so a resumed run
-    follows the uninterrupted one.
+    follows the uninterrupted one. ``workdir`` may be relative, ``~`` or a ``Path``.
     """
+    workdir = paths.local_path(workdir) if workdir is not None else None
     stats = model.dataset_statistics[DATASET_NAME]["action"]
     actions = normalize_actions(data["actions"], stats)  # [N, h, 7]
     images, amask, task_ids = data["images"], data["action_mask"], data["task"]
@@ -333,7 +335,7 @@ def train(
     state = {"params": jax.tree.map(jnp.asarray, model.params)}
     state["opt_state"] = tx.init(state["params"])
     manager = _checkpoint_manager(workdir, config) if workdir is not None else None
-    log_path = pathlib.Path(workdir) / "train_log.json" if workdir is not None else None
+    log_path = workdir / "train_log.json" if workdir is not None else None
     start, log = 0, []
     if resume:
         if manager is None:
@@ -418,10 +420,12 @@ def milestone_params(workdir, model: OctoModel, step: int) -> dict:
     """The params saved at ``step`` of a training run in ``workdir`` (for screening)."""
     import orbax.checkpoint as ocp
 
-    manager = ocp.CheckpointManager(pathlib.Path(workdir).absolute() / "state")
+    state = paths.checked_folder(workdir, "training workdir") / "state"
+    manager = ocp.CheckpointManager(state)
     if step not in manager.all_steps():
-        raise FileNotFoundError(
-            f"no training state at step {step} under {workdir}/state; saved: {manager.all_steps()}"
+        raise paths.MissingPathError(
+            f"no training state at step {step} under {state}; saved: {manager.all_steps()}; "
+            "pick one of them as step="
         )
     restored = manager.restore(step, args=ocp.args.StandardRestore(None))
     return jax.device_get(restored["params"])
@@ -433,11 +437,9 @@ def save(model: OctoModel, directory, tokenizer) -> pathlib.Path:
 
 
 def load_policy(path=SHIPPED_CHECKPOINT) -> OctoModel:
-    """Loads a kitchenette checkpoint with the project's Octo loader."""
-    path = pathlib.Path(path)
-    if not (path / "config.json").is_file():
-        raise FileNotFoundError(
-            f"no kitchenette checkpoint at {path}; train one with "
-            "`python experiments/train_kitchenette_policy.py --output_dir <dir>`"
-        )
-    return load_octo(path)
+    """Loads a kitchenette checkpoint (str or Path; relative, ``~``) with the Octo loader."""
+    try:
+        return load_octo(path)
+    except (paths.MissingPathError, paths.WrongFolderError) as e:
+        how = "train one with `python experiments/train_kitchenette_policy.py --output_dir <dir>`"
+        raise type(e)(f"no kitchenette checkpoint: {e}; {how}") from e
