@@ -25,16 +25,17 @@ fill the registry, does not import torch.
 from __future__ import annotations
 
 import os
-import pathlib
 import warnings
 from typing import Any
 
 import numpy as np
 
+from byovla_jax import paths
 from byovla_jax.editors.inpaint import check_mask, dilate
 from byovla_jax.validate import check_images
 
 LAMA_PATH_ENV = "BYOVLA_LAMA_PATH"
+_GET_LAMA = "The weights are not shipped: export big-lama with torch.jit.trace/script"
 PAD_MULTIPLE = 8
 
 
@@ -52,7 +53,8 @@ class LamaEditor:
     """An ``ObjectEditor`` running a big-lama TorchScript module.
 
     Args:
-      path: the TorchScript file (``torch.jit.save`` / ``torch.jit.trace`` export).
+      path: the TorchScript file (``torch.jit.save`` / ``torch.jit.trace`` export); str or
+        Path, absolute, relative to the current directory or ``~``.
       device: torch device; default CUDA when available, else CPU.
       dilation: pixels the mask is grown by before filling (10, as the OpenCV editor).
     """
@@ -62,9 +64,7 @@ class LamaEditor:
 
         if dilation < 0:
             raise ValueError(f"dilation must be >= 0, got {dilation}")
-        self.path = pathlib.Path(path).expanduser()
-        if not self.path.is_file():
-            raise FileNotFoundError(f"LaMa TorchScript file not found: {self.path}")
+        self.path = paths.checked_file(path, "LaMa TorchScript file", hint=_GET_LAMA)
         if device is None:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)

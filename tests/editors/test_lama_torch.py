@@ -102,6 +102,16 @@ def test_path_from_environment(column_file, monkeypatch):
     assert str(editor.path) == column_file
 
 
+def test_relative_and_home_paths(column_file, monkeypatch):
+    folder = pathlib.Path(column_file).parent
+    monkeypatch.chdir(folder.parent)
+    editor = lama_torch.LamaEditor(f"{folder.name}/column.pt", device="cpu")
+    assert editor.path == folder / "column.pt"
+    monkeypatch.setenv("HOME", str(folder))
+    monkeypatch.setenv(lama_torch.LAMA_PATH_ENV, "~/column.pt")
+    assert OBJECT_EDITORS.create("lama", device="cpu").path == folder / "column.pt"
+
+
 def test_registry_import_does_not_import_torch():
     code = (
         "import sys, byovla_jax.editors as e; "
@@ -125,8 +135,10 @@ def test_bad_input(tmp_path, column_file, monkeypatch):
     monkeypatch.delenv(lama_torch.LAMA_PATH_ENV, raising=False)
     with pytest.raises(ValueError, match=lama_torch.LAMA_PATH_ENV):
         OBJECT_EDITORS.create("lama")
-    with pytest.raises(FileNotFoundError, match="LaMa TorchScript file not found"):
+    with pytest.raises(FileNotFoundError, match=r"LaMa TorchScript file .*lama.pt does not exist"):
         lama_torch.LamaEditor(tmp_path / "big-lama.pt")
+    with pytest.raises(IsADirectoryError, match=r"LaMa TorchScript file .* is a folder"):
+        lama_torch.LamaEditor(tmp_path)
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a model")
     with pytest.raises(ValueError, match="not a loadable TorchScript file"):

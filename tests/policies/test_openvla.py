@@ -491,7 +491,7 @@ def tiny_checkpoint(tmp_path_factory):
     return root, reference
 
 
-def test_load_local_checkpoint_with_remote_code(tiny_checkpoint, key):
+def test_load_local_checkpoint_with_remote_code(tiny_checkpoint, key, monkeypatch):
     root, reference = tiny_checkpoint
     policy = ov.load_openvla(
         root, device="cpu", dtype=torch.float32, unnorm_key="toy", image_size=SIZE, self_check=True
@@ -510,8 +510,9 @@ def test_load_local_checkpoint_with_remote_code(tiny_checkpoint, key):
     np.testing.assert_allclose(got, want, atol=1e-6)
     # the checkpoint's own statistics were used: [-2, 2] range, gripper left normalised
     assert np.all(np.abs(got[..., :6]) <= 2.0) and np.all(np.abs(got[..., 6]) <= 1.0)
+    monkeypatch.chdir(root.parent)  # a relative folder with a trailing slash loads too
     with pytest.raises(ValueError, match="known keys: bridge_orig, toy"):
-        ov.load_openvla(root, device="cpu", dtype=torch.float32, unnorm_key="bridge")
+        ov.load_openvla(f"{root.name}/", device="cpu", dtype=torch.float32, unnorm_key="bridge")
 
 
 @pytest.mark.weights
@@ -551,9 +552,15 @@ def test_bad_instruction_and_num_samples(prismatic_policy, key):
 
 
 def test_load_missing_directory_and_bad_config(tmp_path):
-    with pytest.raises(FileNotFoundError, match="OpenVLA model directory not found"):
+    with pytest.raises(FileNotFoundError, match=r"OpenVLA model folder .*-7b does not exist"):
         ov.load_openvla(tmp_path / "openvla-7b")
     with pytest.raises(FileNotFoundError, match="no config.json"):
+        ov.load_openvla(tmp_path)
+    (tmp_path / "weights.safetensors").write_bytes(b"")
+    with pytest.raises(NotADirectoryError, match=r"weights.safetensors is a file, expected a"):
+        ov.load_openvla(tmp_path / "weights.safetensors")
+    (tmp_path / "config.json").write_text("{not json")
+    with pytest.raises(PermissionError, match=r"cannot read .*config.json: not valid JSON"):
         ov.load_openvla(tmp_path)
     (tmp_path / "config.json").write_text(json.dumps({"model_type": "openvla"}))
     with pytest.raises(ValueError, match="AutoModelForVision2Seq"):

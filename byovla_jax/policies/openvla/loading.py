@@ -4,10 +4,11 @@ from __future__ import annotations
 
 import json
 import logging
-import pathlib
+import os
 
 import torch
 
+from byovla_jax import paths
 from byovla_jax.policies.openvla.policy import OpenVLAPolicy
 from byovla_jax.policies.openvla.preprocessing import Normalization
 
@@ -47,7 +48,7 @@ def default_device() -> torch.device:
 
 
 def load_openvla(
-    path: str | pathlib.Path,
+    path: str | os.PathLike,
     *,
     device: str | torch.device | None = None,
     dtype: torch.dtype = torch.bfloat16,
@@ -59,7 +60,8 @@ def load_openvla(
     """Load a local openvla-7b directory (remote code + safetensors) as an ``OpenVLAPolicy``.
 
     Args:
-      path: a directory with ``config.json`` (``auto_map`` to the remote classes), the
+      path: a directory (str or Path; absolute, relative to the CWD or ``~``) with
+        ``config.json`` (``auto_map`` to the remote classes), the
         remote ``*.py`` files, weights and tokenizer files.
       device: default CUDA when available, else CPU.
       dtype: weights dtype (bf16 as released; about 15 GB).
@@ -75,13 +77,12 @@ def load_openvla(
     import transformers
     from transformers.dynamic_module_utils import get_class_from_dynamic_module
 
-    root = pathlib.Path(path).expanduser()
-    if not root.is_dir():
-        raise FileNotFoundError(f"OpenVLA model directory not found: {root}")
+    root = paths.checked_folder(path, "OpenVLA model folder", ("config.json",))
     cfg_file = root / "config.json"
-    if not cfg_file.is_file():
-        raise FileNotFoundError(f"{root} has no config.json; is it an OpenVLA checkpoint?")
-    cfg = json.loads(cfg_file.read_text())
+    try:
+        cfg = json.loads(cfg_file.read_text())
+    except ValueError as e:
+        raise paths.UnreadableError(f"cannot read {cfg_file}: not valid JSON ({e})") from e
     auto_map = cfg.get("auto_map", {})
     ref = next((auto_map[k] for k in _MODEL_AUTO_KEYS if k in auto_map), None)
     if ref is None:
