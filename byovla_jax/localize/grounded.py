@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import json
 import logging
+import os
 from collections.abc import Callable, Sequence
 from typing import Any
 
@@ -43,6 +44,7 @@ from byovla_jax.localize.detections import (  # re-exported
     scale_boxes,
 )
 from byovla_jax.localize.vlm import Proposal, VlmClient, VlmError
+from byovla_jax.paths import hub_id_or_folder
 from byovla_jax.types import Image, Region
 from byovla_jax.validate import check_images, check_regions
 
@@ -113,9 +115,11 @@ class GroundedSegmenter:
     """Grounding DINO boxes for names, SAM2 masks for boxes.
 
     Args:
-      detector: Grounding DINO checkpoint (hub id or local folder) loadable with
+      detector: Grounding DINO checkpoint (hub id ``owner/name``, or a local folder as str
+        or Path: absolute, relative to the current directory or ``~``) loadable with
         ``AutoModelForZeroShotObjectDetection`` and ``AutoProcessor``.
-      segmenter: SAM2 checkpoint (hub id or local folder) loadable with ``Sam2Model``.
+      segmenter: SAM2 checkpoint (hub id or local folder, as ``detector``) loadable with
+        ``Sam2Model``.
       device: torch device; None picks CUDA, then MPS, then CPU.
       box_threshold, text_threshold: Grounding DINO thresholds (paper: 0.4 and 0.4).
       nms_iou: boxes of one name overlapping at least this much are one instance.
@@ -127,8 +131,8 @@ class GroundedSegmenter:
 
     def __init__(
         self,
-        detector: str = DEFAULT_DETECTOR,
-        segmenter: str = DEFAULT_SEGMENTER,
+        detector: str | os.PathLike = DEFAULT_DETECTOR,
+        segmenter: str | os.PathLike = DEFAULT_SEGMENTER,
         *,
         device: str | None = None,
         box_threshold: float = BOX_THRESHOLD,
@@ -152,6 +156,8 @@ class GroundedSegmenter:
         self.mask_threshold = float(mask_threshold)
         self.empty_mask_fallback = bool(empty_mask_fallback)
         hub = {"local_files_only": local_files_only}
+        detector = hub_id_or_folder(detector, "Grounding DINO model folder")
+        segmenter = hub_id_or_folder(segmenter, "SAM2 model folder")
 
         self.det_processor = AutoProcessor.from_pretrained(detector, **hub)
         self.det_model = AutoModelForZeroShotObjectDetection.from_pretrained(detector, **hub)

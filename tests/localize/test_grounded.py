@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import pathlib
+import re
 
 import cv2
 import numpy as np
@@ -214,6 +215,31 @@ def tiny_segmenter(tiny_checkpoints):
         text_threshold=0.0,
         local_files_only=True,
     )
+
+
+def test_model_folders_by_relative_and_home_paths(tiny_checkpoints, monkeypatch):
+    gdino, sam2 = tiny_checkpoints
+    monkeypatch.chdir(gdino.parent)
+    monkeypatch.setenv("HOME", str(sam2.parent))
+    seg = grounded.GroundedSegmenter(
+        pathlib.Path("gdino"), "~/sam2/", device="cpu", local_files_only=True
+    )
+    assert seg.sam_size == 64 and seg.sam_mean == (0.5, 0.5, 0.5)  # sam2's settings were read
+    # Wrong local targets fail before any model loads, naming the folder.
+    with pytest.raises(
+        FileNotFoundError, match=r"SAM2 model folder .*sam2-large \(given as './sam2-large'\)"
+    ):
+        grounded.GroundedSegmenter("gdino", "./sam2-large", local_files_only=True)
+    with pytest.raises(
+        NotADirectoryError, match=r"gdino/config.json'\) is a file, expected a folder; did you"
+    ):
+        grounded.GroundedSegmenter("gdino/config.json", "sam2", local_files_only=True)
+    with pytest.raises(
+        FileNotFoundError,
+        match=rf"{re.escape(str(gdino.parent))} \(given as './'\) is not a Grounding DINO "
+        "model folder: it has no config.json",
+    ):
+        grounded.GroundedSegmenter("./", "sam2", local_files_only=True)
 
 
 @pytest.fixture
