@@ -17,6 +17,7 @@ from typing import Any
 import ml_collections
 
 from byovla_jax.localize.base import LOCALIZERS, Localizer
+from byovla_jax.paths import PathError
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.registry import Registry, resolve
@@ -37,7 +38,11 @@ def octo_policy(path: str = "", **options: Any) -> Policy:
     if not path:
         raise ValueError("the octo policy needs a checkpoint path (policy.path)")
     load_octo = resolve("byovla_jax.models.octo:load_octo")
-    return resolve("byovla_jax.policies.octo:OctoPolicy")(load_octo(path), **options)
+    try:
+        model = load_octo(path)  # relative (to the current directory), ~, hf://owner/name
+    except PathError as e:
+        raise type(e)(f"policy.path: {e}") from e
+    return resolve("byovla_jax.policies.octo:OctoPolicy")(model, **options)
 
 
 def build_policy(name: str, path: str = "", options: Mapping[str, Any] | None = None) -> Policy:

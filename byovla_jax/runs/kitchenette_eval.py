@@ -39,6 +39,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+from byovla_jax.paths import PathError
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
 from byovla_jax.runs.kitchenette_report import (
@@ -321,7 +322,10 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
     methods, conditions = validate(config)
     workdir = pathlib.Path(output_dir)
     workdir.mkdir(parents=True, exist_ok=True)
-    octo_policy = load_policy(config.checkpoint)
+    try:
+        octo_policy = load_policy(config.checkpoint)  # relative to the CWD, ~, or absolute
+    except PathError as e:
+        raise type(e)(f"config.checkpoint: {e}") from e
     horizon = octo_policy.model.octo_config.head.action_horizon
     total = len(methods) * len(conditions) * config.trials * math.ceil(config.max_steps / horizon)
     cells, episodes, example, t0 = [], {}, {}, time.time()

@@ -45,6 +45,27 @@ def test_bad_config_is_a_clear_error(field, value, match):
         evaluate.validate(c)
 
 
+def test_checkpoint_field_takes_relative_paths_and_names_itself(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    c = eval_configs.get_config("smoke")
+    c.checkpoint = "checkpoints/kitchenette/"
+    with pytest.raises(
+        FileNotFoundError,
+        match=rf"config.checkpoint: no kitchenette checkpoint: Octo checkpoint folder "
+        rf"{tmp_path}/checkpoints/kitchenette \(given as 'checkpoints/kitchenette/'\) "
+        "does not exist",
+    ):
+        evaluate.run(c, "out")
+    from byovla_jax.runs.components import build_policy
+
+    with pytest.raises(FileNotFoundError, match=r"policy.path: Octo checkpoint folder .*octo-s"):
+        build_policy("octo", "~/octo-s")
+    shipped = sim_policy.SHIPPED_CHECKPOINT.resolve()
+    relative = os.path.relpath(shipped, tmp_path)
+    policy = build_policy("octo", relative, {"dataset": sim_policy.DATASET_NAME})
+    assert policy.model.directory == shipped
+
+
 def test_cli_rejects_bad_flags(tmp_path):
     for flags, msg in [
         (["--methods=vla,nope"], "unknown method"),
