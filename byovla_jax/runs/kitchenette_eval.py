@@ -48,12 +48,10 @@ from byovla_jax.runs.kitchenette_report import (
     METHOD_LABELS,
     checkpoint_hash,
     example_record,
-    format_table,
-    format_tests,
     git_commit,
     paired_tests,
-    plot_bars,
-    plot_example,
+    replot,
+    write_outputs,
 )
 from byovla_jax.sim import catalogue as cat
 from byovla_jax.sim import env, protocol, render
@@ -68,6 +66,7 @@ __all__ = [
     "available_methods",
     "load_policy",
     "run",
+    "replot",
     "run_cell",
     "validate",
     "wilson_interval",
@@ -333,42 +332,6 @@ def run_cell(
         ]
     episodes.sort(key=lambda e: e["trial"])
     return successes, len(indices), episodes
-
-
-def write_outputs(results: dict, output_dir, example: dict | None = None) -> str:
-    """results.md and the figures from a results dict (what ``replot`` reads back)."""
-    out = pathlib.Path(output_dir)
-    cells, methods, conditions = results["results"], results["methods"], results["conditions"]
-    table = format_table(cells, methods, conditions)
-    tests = results.get("paired_tests") or []
-    md = table + "\n"
-    if tests:
-        md += "\nPaired comparisons (same trials):\n\n" + format_tests(tests) + "\n"
-    (out / "results.md").write_text(md)
-    plot_bars(cells, methods, conditions, out / "success_rates.png")
-    plot_example(example or {}, out / "example_frames.png")
-    return table
-
-
-def replot(output_dir) -> str:
-    """Redraws results.md and the figures of a finished run from its saved results."""
-    out = pathlib.Path(output_dir)
-    f = out / "results.json"
-    if not f.is_file():
-        raise FileNotFoundError(f"no results.json in {out}; run the evaluation first")
-    results = json.loads(f.read_text())
-    example = {}
-    if (out / "example.npz").is_file() and results.get("example_regions"):
-        first = next(iter(results["episodes"]), "byovla/objects").split("/")
-        with np.load(out / "example.npz") as z:
-            example = {k: z[k] for k in ("image", "edited", "delta")}
-        example.update(
-            regions=results["example_regions"],
-            method=results.get("example_method", first[0]),
-            condition=results.get("example_condition", first[1]),
-            instruction=results.get("example_instruction", ""),
-        )
-    return write_outputs(results, out, example)
 
 
 def load_policy(checkpoint: str):

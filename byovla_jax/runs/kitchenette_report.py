@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import json
 import pathlib
 import subprocess
 
@@ -223,6 +224,42 @@ def plot_example(example: dict, path):
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def write_outputs(results: dict, output_dir, example: dict | None = None) -> str:
+    """results.md and the figures from a results dict (what ``replot`` reads back)."""
+    out = pathlib.Path(output_dir)
+    cells, methods, conditions = results["results"], results["methods"], results["conditions"]
+    table = format_table(cells, methods, conditions)
+    tests = results.get("paired_tests") or []
+    md = table + "\n"
+    if tests:
+        md += "\nPaired comparisons (same trials):\n\n" + format_tests(tests) + "\n"
+    (out / "results.md").write_text(md)
+    plot_bars(cells, methods, conditions, out / "success_rates.png")
+    plot_example(example or {}, out / "example_frames.png")
+    return table
+
+
+def replot(output_dir) -> str:
+    """Redraws results.md and the figures of a finished run from its saved results."""
+    out = pathlib.Path(output_dir)
+    f = out / "results.json"
+    if not f.is_file():
+        raise FileNotFoundError(f"no results.json in {out}; run the evaluation first")
+    results = json.loads(f.read_text())
+    example = {}
+    if (out / "example.npz").is_file() and results.get("example_regions"):
+        first = next(iter(results["episodes"]), "byovla/objects").split("/")
+        with np.load(out / "example.npz") as z:
+            example = {k: z[k] for k in ("image", "edited", "delta")}
+        example.update(
+            regions=results["example_regions"],
+            method=results.get("example_method", first[0]),
+            condition=results.get("example_condition", first[1]),
+            instruction=results.get("example_instruction", ""),
+        )
+    return write_outputs(results, out, example)
 
 
 README_START = "<!-- kitchenette-table:start (generated from experiments/results/kitchenette) -->"
