@@ -1,7 +1,7 @@
 r"""Offline sensitivity sweep: Delta for every selected frame x region of an RLDS dataset.
 
     python experiments/sensitivity_sweep.py \
-        --config.dataset.data_dir=../shared/data/bridge_debug/1.0.0 \
+        --config.dataset.data_dir=tests/fixtures/bridge_debug/1.0.0 \
         --config.localizer.name=grid --config.localizer.options.rows=4 \
         --config.policy.name=octo --config.policy.path=/path/to/octo-small \
         --output_dir=outputs/sweeps

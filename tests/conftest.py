@@ -15,7 +15,7 @@ import jax  # noqa: E402
 import pytest  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-SHARED = REPO.parent / "shared"
+FIXTURES = pathlib.Path(__file__).resolve().parent / "fixtures"
 
 
 def _has_accelerator() -> bool:
@@ -33,34 +33,54 @@ def pytest_collection_modifyitems(config, items):
                 item.add_marker(skip_gpu)
 
 
+# A skip that blames a missing file means the checkout is incomplete: fail instead.
+_MISSING_FILE_WORDS = ("not found", "no such file", "is absent", "missing fixture", "shared folder")
+
+
+def missing_file_skip(reason: str) -> bool:
+    r = reason.lower()
+    return any(w in r for w in _MISSING_FILE_WORDS)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item, call):
+    outcome = yield
+    report = outcome.get_result()
+    if report.skipped and isinstance(report.longrepr, tuple):
+        reason = str(report.longrepr[2])
+        if missing_file_skip(reason):
+            report.outcome = "failed"
+            report.longrepr = (
+                f"skipped for a missing file (fixtures belong in tests/fixtures): {reason}"
+            )
+
+
 @pytest.fixture
 def key():
     """A fresh PRNG key per test (typed key)."""
     return jax.random.key(0)
 
 
-@pytest.fixture(scope="session")
-def shared_dir() -> pathlib.Path:
-    """The ../shared folder beside the checkout (fixtures, data, paper)."""
-    if not SHARED.is_dir():
-        pytest.skip(f"shared folder not found at {SHARED}")
-    return SHARED
+def _fixture(*parts: str) -> pathlib.Path:
+    p = FIXTURES.joinpath(*parts)
+    if not p.exists():  # only an incomplete checkout gets here; the hook above fails it
+        pytest.skip(f"fixture not found at {p}")
+    return p
 
 
 @pytest.fixture(scope="session")
-def octo_fixture_dir(shared_dir) -> pathlib.Path:
-    return shared_dir / "fixtures" / "octo"
+def octo_fixture_dir() -> pathlib.Path:
+    """Octo golden data, tiny checkpoint, parameter trees and configs (tests/fixtures/octo)."""
+    return _fixture("octo")
 
 
 @pytest.fixture(scope="session")
-def bridge_debug_dir(shared_dir) -> pathlib.Path:
-    return shared_dir / "data" / "bridge_debug"
+def bridge_debug_dir() -> pathlib.Path:
+    """The 25-episode BridgeV2 RLDS slice (tests/fixtures/bridge_debug)."""
+    return _fixture("bridge_debug")
 
 
 @pytest.fixture(scope="session")
 def bridge_dir(bridge_debug_dir) -> pathlib.Path:
     """The BridgeV2 debug slice's version folder (features.json, TFRecord shard)."""
-    d = bridge_debug_dir / "1.0.0"
-    if not (d / "features.json").is_file():
-        pytest.skip(f"BridgeV2 slice not found at {d}")
-    return d
+    return _fixture("bridge_debug", "1.0.0", "features.json").parent

@@ -2,7 +2,7 @@ r"""Offline sensitivity sweep settings (``byovla_jax.runs.sweep.run_sweep``).
 
     python experiments/sensitivity_sweep.py \
         --config=experiments/configs/sensitivity_sweep.py \
-        --config.dataset.data_dir=../shared/data/bridge_debug/1.0.0 --config.frames=all \
+        --config.dataset.data_dir=tests/fixtures/bridge_debug/1.0.0 --config.frames=all \
         --output_dir=outputs/sweeps
 
 ``get_config("kitchenette")`` sweeps the simulator's first frames with the oracle's masks.

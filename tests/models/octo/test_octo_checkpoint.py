@@ -174,8 +174,8 @@ def test_tiny_parts_match_golden(tiny, golden):
     # GroupNorm of a constant image). Tolerance relative to each layer's scale (up to ~100).
     prefix = "intermediates/observation_tokenizers_wrist/SmallStem16_0/"
     for k in [f"{n}_{i}" for i in range(4) for n in ("StdConv", "GroupNorm")] + ["embedding"]:
-        want = golden[prefix + k]
-        got = np.asarray(state["intermediates"][k]["__call__"][0])[:2]
+        want = golden[prefix + k]  # the fixture keeps row 0 of these (tests/fixtures/octo)
+        got = np.asarray(state["intermediates"][k]["__call__"][0])[: len(want)]
         np.testing.assert_allclose(got, want, rtol=0, atol=1e-5 * np.abs(want).max(), err_msg=k)
     np.testing.assert_allclose(
         state["intermediates"]["__call__"][0][:2], golden[prefix + "__call__"][:2], **TOL
@@ -263,10 +263,11 @@ def test_tiny_attention_matches_golden_and_hook_is_inert(tiny, golden):
     np.testing.assert_array_equal(mask, golden["intermediates/attention_mask"])
     # Masked keys get exactly zero weight.
     assert float(np.abs(np.where(mask, 0, weights["encoderblock_0"])).max()) == 0.0
+    rows = golden["intermediates/attention_rows"]  # the fixture keeps these query rows
+    assert {352, 689} <= set(rows.tolist())  # both readouts among them
     for k in ("encoderblock_0", "encoderblock_1"):
-        np.testing.assert_allclose(
-            weights[k], golden[f"intermediates/{k}/attention_weights"], **TOL
-        )
+        want = golden[f"intermediates/{k}/attention_weights"]
+        np.testing.assert_allclose(np.asarray(weights[k])[:, :, rows], want, **TOL)
     np.testing.assert_array_equal(out["readout_action"].tokens, plain["readout_action"].tokens)
     with pytest.raises(ValueError, match="unknown layer"):
         model.attention_weights(obs, tasks, pad, layers="encoderblock_9")
