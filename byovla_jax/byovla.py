@@ -217,6 +217,7 @@ class Byovla(Policy):
         self, key: jax.Array, image, instruction: str, num_samples: int = 1
     ) -> tuple[np.ndarray, np.ndarray, ProbeReport]:
         """Edits the frame, then samples f32[K, T, A] actions from the policy on the edit."""
+        check_instruction(instruction)
         num_samples = check_num_samples(num_samples)
         k_edit, k_act = jax.random.split(key)
         edited, report = self.edit(k_edit, image, instruction)

@@ -52,7 +52,7 @@ from jaxtyping import Array, Bool, Float, UInt8
 from byovla_jax import perturb
 from byovla_jax.policies.base import Policy, PureSampler, SampleFn
 from byovla_jax.types import Region
-from byovla_jax.validate import check_images, check_regions
+from byovla_jax.validate import check_images, check_instruction, check_regions
 
 DEFAULT_WEIGHTS: tuple[float, ...] = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0)  # x, y, z translations
 DEFAULT_BUCKETS: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 24, 32)
@@ -364,7 +364,9 @@ def run_probe(
     instruction: str,
     config: ProbeConfig = ProbeConfig(),
 ) -> ProbeResult:
-    """Runs the probe; see the module docstring. Raises ValueError on malformed input."""
+    """Runs the probe; see the module docstring. Raises ValueError on malformed input
+    (including an instruction that is not a string with a non-blank character)."""
+    check_instruction(instruction)
     image, masks, is_object = prepare_masks(image, regions, config)
     num = len(regions)
     sampler: PureSampler | None = policy.pure_sampler(instruction, config.samples_per_row)

@@ -208,3 +208,18 @@ def test_deterministic_policy_probes_with_one_sample():
 
 def test_selectors_registry_has_probe_and_all():
     assert {"probe", "all"} <= set(SELECTORS.names())
+
+
+@pytest.mark.parametrize("bad", ["", "   ", "\n\t", None, 3, b"put the cup", ["put"]])
+def test_every_entry_rejects_a_missing_instruction(key, bad):
+    img = scene_image()
+    byovla = make(CountingPolicy(POLICY, host=True))
+    for call in (
+        lambda: byovla.edit(key, img, bad),
+        lambda: byovla.act(key, img, bad, 2),
+        lambda: byovla.sample_actions(key, img[None], bad, 2),
+    ):
+        with pytest.raises(ValueError, match="instruction must be a"):
+            call()
+    # Rejected before any work: no probe, no policy call, no frame counted.
+    assert byovla.policy.batches == [] and byovla._step == 0

@@ -183,3 +183,14 @@ def test_empty_mask_gives_zero_and_nan_actions_give_nan_without_raising(key):
     for policy in (nan_policy, CountingPolicy(nan_policy, host=True)):
         d = probe.sensitivity(policy, key, img, regions, INSTR, CFG)
         assert np.isnan(d).all()
+
+
+@pytest.mark.parametrize("bad", ["", "  \t", None, 0, b"put the carrot on the plate"])
+def test_probe_rejects_a_missing_instruction(key, bad):
+    policy = CountingPolicy(POLICY, host=True)
+    img, regions = textured_image(0), scene_regions()
+    with pytest.raises(ValueError, match="instruction must be a"):
+        probe.run_probe(policy, key, img, regions, bad, CFG)
+    with pytest.raises(ValueError, match="instruction must be a"):
+        probe.sensitivity(policy, key, img, regions, bad, CFG)
+    assert policy.batches == []  # the policy never ran
