@@ -13,9 +13,7 @@ os.environ.setdefault("TOKENIZERS_PARALLELISM", "false")
 
 import jax  # noqa: E402
 import pytest  # noqa: E402
-
-REPO = pathlib.Path(__file__).resolve().parents[1]
-FIXTURES = pathlib.Path(__file__).resolve().parent / "fixtures"
+from fixture_paths import FIXTURES, REPO, missing_file_skip  # noqa: E402,F401
 
 
 def _has_accelerator() -> bool:
@@ -31,15 +29,6 @@ def pytest_collection_modifyitems(config, items):
         for item in items:
             if "gpu" in item.keywords:
                 item.add_marker(skip_gpu)
-
-
-# A skip that blames a missing file means the checkout is incomplete: fail instead.
-_MISSING_FILE_WORDS = ("not found", "no such file", "is absent", "missing fixture", "shared folder")
-
-
-def missing_file_skip(reason: str) -> bool:
-    r = reason.lower()
-    return any(w in r for w in _MISSING_FILE_WORDS)
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -7,7 +7,7 @@ import pathlib
 import re
 
 import pytest
-from conftest import FIXTURES, REPO, missing_file_skip
+from fixture_paths import FIXTURES, REPO, missing_file_skip
 
 pytest_plugins = ("pytester",)
 
