@@ -14,8 +14,9 @@ from __future__ import annotations
 import json
 import os
 
-from absl import app, flags
+from absl import flags
 
+from byovla_jax.runs import cli
 from byovla_jax.runs.calibrate import run_calibration
 
 _RESULTS = flags.DEFINE_string("results", None, "Sweep results (JSONL).", required=True)
@@ -42,4 +43,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

@@ -26,6 +26,7 @@ from absl import app, flags
 from ml_collections import config_flags
 
 from byovla_jax.rng import named_keys
+from byovla_jax.runs import cli
 from byovla_jax.training import kitchenette
 
 _CONFIG = config_flags.DEFINE_config_file(
@@ -83,4 +84,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

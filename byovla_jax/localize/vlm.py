@@ -75,9 +75,11 @@ __all__ = [
     "BACKGROUNDS_KEY",
     "DEFAULT_EXEMPLAR_DIR",
     "DEFAULT_MODEL",
+    "DEFAULT_TOTAL_TIMEOUT_S",
     "ENV_API_KEY",
     "ENV_BASE_URL",
     "ENV_MODEL",
+    "ENV_TIMEOUT_S",
     "Exemplar",
     "MAX_ANSWER_CHARS",
     "MAX_NAMES_PER_LIST",
@@ -104,6 +106,10 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
+# A robot waits for this answer at the start of an episode: fail fast, and say what to set.
+DEFAULT_TOTAL_TIMEOUT_S = 20.0
+ENV_TIMEOUT_S = "BYOVLA_VLM_TIMEOUT_S"  # overrides the default overall limit, in seconds
+
 # --------------------------------------------------------------------------------------
 # The client
 
@@ -126,8 +132,9 @@ class VlmClient:
       api_key: else ``$BYOVLA_VLM_API_KEY``, else ``$OPENAI_API_KEY``; servers that need none
         (a local vLLM/Ollama) may go without. Never logged or written.
       exemplars: the few-shot set (default: ``load_exemplars()``); pass ``()`` for zero-shot.
-      request_timeout_s: limit for one HTTP request.
-      total_timeout_s: limit for the whole query, retries and back-off included.
+      request_timeout_s: limit for one HTTP request (default: half the overall limit).
+      total_timeout_s: limit for the whole query, retries and back-off included (default
+        ``$BYOVLA_VLM_TIMEOUT_S``, else 20 s: a robot waits for this at episode start).
       max_attempts: requests per query at most (1 = no retry).
       backoff_s, max_backoff_s: back-off doubles from ``backoff_s`` up to ``max_backoff_s``
         (a server's ``Retry-After`` is honoured within that cap).
@@ -143,9 +150,9 @@ class VlmClient:
         api_key: str | None = None,
         *,
         exemplars: Sequence[Exemplar] | str | os.PathLike | None = None,
-        request_timeout_s: float = 30.0,
-        total_timeout_s: float = 120.0,
-        max_attempts: int = 4,
+        request_timeout_s: float | None = None,
+        total_timeout_s: float | None = None,
+        max_attempts: int = 3,
         backoff_s: float = 1.0,
         max_backoff_s: float = 8.0,
         temperature: float = 0.0,
@@ -153,6 +160,16 @@ class VlmClient:
         json_mode: bool = True,
         cache_dir: str | os.PathLike | None = None,
     ):
+        if total_timeout_s is None:
+            env = _first_env(ENV_TIMEOUT_S)
+            try:
+                total_timeout_s = float(env) if env else DEFAULT_TOTAL_TIMEOUT_S
+            except ValueError:
+                raise ValueError(
+                    f"${ENV_TIMEOUT_S} must be a number of seconds, got {env!r}"
+                ) from None
+        if request_timeout_s is None:
+            request_timeout_s = total_timeout_s / 2
         if request_timeout_s <= 0 or total_timeout_s <= 0:
             raise ValueError("timeouts must be positive")
         if max_attempts < 1:
@@ -337,7 +354,10 @@ class VlmClient:
         oa = self._openai
         tries = f"after {attempts} attempt(s) within {self.total_timeout_s:g} s"
         if isinstance(last, oa.APITimeoutError) or last is None:
-            err: VlmError = VlmTimeoutError(f"{where} did not answer in time {tries}")
+            err: VlmError = VlmTimeoutError(
+                f"{where} did not answer in time {tries}; for a slower server raise the limit: "
+                f"VlmClient(total_timeout_s=..., request_timeout_s=...) or ${ENV_TIMEOUT_S}"
+            )
         elif isinstance(last, oa.APIConnectionError):
             err = VlmUnreachableError(f"cannot reach the VLM server at {where} {tries}: {last}")
         elif isinstance(last, VlmResponseError):

@@ -5,16 +5,25 @@ style) with ``--config.<field>=`` overrides. A few user-facing flags (``--trials
 documented aliases of config fields: ``apply_aliases`` writes them into the config and
 refuses an alias given together with the override of the same field, so nothing is
 silently dropped.
+
+``run(main)`` is ``app.run`` with the scripts' manners: WARNING and above only (orbax's and
+absl's INFO lines come back with ``--verbosity=0``), no transformers torch notice, no JAX
+TPU probe line, ``--help`` exiting 0, and a usage error as one line plus a pointer to
+``--help`` instead of the whole help text.
 """
 
 from __future__ import annotations
 
 import importlib.util
+import logging as py_logging
+import os
 import pathlib
-from collections.abc import Mapping
+import sys
+from collections.abc import Callable, Mapping
 
 import ml_collections
 from absl import app, flags
+from absl import logging as absl_logging
 
 
 def load_config(path: str | pathlib.Path, arg: str | None = None) -> ml_collections.ConfigDict:
@@ -81,3 +90,61 @@ def force_platform(platform: str | None) -> None:
         import jax
 
         jax.config.update("jax_platforms", platform)
+
+
+HELP_FLAGS = ("-h", "-?", "--help", "--helpshort", "--helpfull")
+
+
+class _DropBackendProbe(py_logging.Filter):
+    """Drops JAX's "Unable to initialize backend 'tpu'" (a probe, not a problem)."""
+
+    def filter(self, record: py_logging.LogRecord) -> bool:
+        return not str(record.msg).startswith("Unable to initialize backend")
+
+
+def quiet_logs() -> None:
+    """Silences the notices a newcomer reads as trouble; call before the heavy imports."""
+    # transformers says "PyTorch was not found" at import, though only tokenizers are used.
+    os.environ.setdefault("TRANSFORMERS_VERBOSITY", "error")
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    py_logging.getLogger("jax._src.xla_bridge").addFilter(_DropBackendProbe())
+
+
+def usage_error(message: object, exitcode: int = 1) -> None:
+    """Prints ``<script>: error: <message>`` and the pointer to ``--help``; exits."""
+    prog = os.path.basename(sys.argv[0]) if sys.argv and sys.argv[0] else "script"
+    text = " ".join(str(message).split())  # one line
+    print(f"{prog}: error: {text}", file=sys.stderr)
+    script = sys.argv[0] if sys.argv else prog
+    print(f"Run `python {script} --help` for the flags.", file=sys.stderr)
+    sys.exit(exitcode)
+
+
+def _parse_flags(argv: list[str]) -> list[str]:
+    try:
+        return flags.FLAGS(argv)
+    except flags.Error as e:
+        usage_error(e)
+        raise  # unreachable
+
+
+def run(main: Callable[[list[str]], object], argv: list[str] | None = None) -> None:
+    """``app.run(main)`` with quiet logs, ``--help`` exiting 0 and one-line usage errors."""
+    quiet_logs()
+    argv = list(sys.argv if argv is None else argv)
+    for a in argv[1:]:
+        if a == "--":
+            break
+        if a in HELP_FLAGS:
+            app.usage(shorthelp=a != "--helpfull", writeto_stdout=True)
+            sys.exit(0)
+
+    def wrapped(args: list[str]):
+        if not flags.FLAGS["verbosity"].present:
+            absl_logging.set_verbosity(absl_logging.WARNING)
+        try:
+            return main(args)
+        except app.UsageError as e:
+            usage_error(e, e.exitcode)
+
+    app.run(wrapped, argv=argv, flags_parser=_parse_flags)

@@ -339,3 +339,79 @@ def test_real_server_from_environment():
     proposal = client.propose(image, "put carrot on plate")
     assert proposal.objects or proposal.backgrounds
     assert "carrot" not in proposal.objects
+
+
+# ---------------------------------------------------------------------------------------
+# The deadline: a robot waits for this answer at episode start
+
+
+def _hanging_client(server, **kwargs):
+    return vlm.VlmClient("test-model", server.base_url, "sk-test", exemplars=(), **kwargs)
+
+
+def test_default_deadline_suits_a_robot(monkeypatch):
+    monkeypatch.delenv(vlm.ENV_TIMEOUT_S, raising=False)
+    client = vlm.VlmClient("m", "http://127.0.0.1:9/v1", "sk-test", exemplars=())
+    assert client.total_timeout_s == vlm.DEFAULT_TOTAL_TIMEOUT_S <= 30.0
+    assert client.request_timeout_s < client.total_timeout_s
+    monkeypatch.setenv(vlm.ENV_TIMEOUT_S, "7.5")
+    client = vlm.VlmClient("m", "http://127.0.0.1:9/v1", "sk-test", exemplars=())
+    assert client.total_timeout_s == 7.5
+    assert vlm.VlmClient(
+        "m", "http://127.0.0.1:9/v1", "sk-test", exemplars=(), total_timeout_s=3.0
+    ).total_timeout_s == 3.0  # the argument wins over the variable
+    monkeypatch.setenv(vlm.ENV_TIMEOUT_S, "soon")
+    with pytest.raises(ValueError, match=vlm.ENV_TIMEOUT_S):
+        vlm.VlmClient("m", "http://127.0.0.1:9/v1", "sk-test", exemplars=())
+
+
+def test_hanging_server_is_cut_off_at_the_configured_deadline(image, monkeypatch):
+    monkeypatch.setenv(vlm.ENV_TIMEOUT_S, "0.8")
+    with ChatServer([Reply(GOOD, delay_s=30.0)]) as server:  # hangs on 127.0.0.1
+        client = _hanging_client(server, backoff_s=0.01)
+        start = time.monotonic()
+        with pytest.raises(vlm.VlmTimeoutError) as info:
+            client.propose(image, "pick up the cup")
+        elapsed = time.monotonic() - start
+    assert elapsed < 5.0  # 0.8 s, plus slack for a loaded machine
+    msg = str(info.value)
+    assert "within 0.8 s" in msg and "total_timeout_s" in msg and vlm.ENV_TIMEOUT_S in msg
+
+
+@pytest.mark.slow
+def test_hanging_server_with_the_default_deadline(image, monkeypatch):
+    monkeypatch.delenv(vlm.ENV_TIMEOUT_S, raising=False)
+    with ChatServer([Reply(GOOD, delay_s=60.0)]) as server:
+        client = _hanging_client(server)
+        start = time.monotonic()
+        with pytest.raises(vlm.VlmTimeoutError, match=vlm.ENV_TIMEOUT_S):
+            client.propose(image, "pick up the cup")
+        elapsed = time.monotonic() - start
+    assert elapsed <= 30.0 + 2.0  # well before the old 120 s
+    assert len(server.requests) >= 1
+
+
+def test_command_line_errors_are_one_line(tmp_path):
+    import os
+    import pathlib
+    import subprocess
+    import sys
+
+    with socket.socket() as s:  # a port nobody listens on
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    repo = pathlib.Path(__file__).resolve().parents[2]
+    image = vlm.DEFAULT_EXEMPLAR_DIR / "bridge_ep00.jpg"
+    args = [sys.executable, str(repo / "experiments" / "query_vlm.py"), "--image", str(image)]
+    args += ["--instruction", "put cup in sink", "--model", "m", "--timeout_s", "2"]
+    args += ["--base_url", f"http://127.0.0.1:{port}/v1"]
+    env = {**os.environ, "PYTHONPATH": str(repo)}
+    plain = subprocess.run(args, env=env, capture_output=True, text=True, timeout=180)
+    assert plain.returncode == 1 and plain.stdout == ""
+    lines = plain.stderr.strip().splitlines()
+    assert len(lines) == 1 and "VlmUnreachableError" in lines[0] and f":{port}" in lines[0]
+    assert "--traceback" in lines[0]
+    full = subprocess.run(
+        [*args, "--traceback"], env=env, capture_output=True, text=True, timeout=180
+    )
+    assert full.returncode == 1 and "Traceback (most recent call last)" in full.stderr
