@@ -1,7 +1,7 @@
 """The kitchenette benchmark: closed-loop success of the raw policy and BYOVLA variants.
 
     python experiments/kitchenette_eval.py                       # default: 50 trials per cell
-    python experiments/kitchenette_eval.py --smoke               # seconds, every method
+    python experiments/kitchenette_eval.py --smoke               # into outputs/kitchenette_smoke
     python experiments/kitchenette_eval.py --methods=vla,byovla --conditions=objects \
         --trials=100 --config.max_steps=80 --output_dir=outputs/kitchenette_objects
 
@@ -10,9 +10,11 @@ overridden with ``--config.<field>=``). ``--smoke`` is short for ``--config=<tha
 file>:smoke``; ``--methods``, ``--conditions``, ``--trials`` and ``--seed`` are short for
 ``--config.<same name>=`` (giving both for one field is an error), as are ``--split``
 (``screening`` runs the protocol's screening seeds) and ``--trial_indices=3,17`` (re-runs
-those trials of every cell, with the same per-episode outcome as in the full run). Writes results.json,
-results.md, success_rates.png and example_frames.png to ``--output_dir``. JAX picks the
-device; ``--platform=cpu`` forces the CPU. The logic lives in
+those trials of every cell, with the same per-episode outcome as in the full run). Writes
+results.json, results.md, success_rates.png and example_frames.png to ``--output_dir``
+(default ``outputs/kitchenette``; ``outputs/kitchenette_smoke`` with ``--smoke``, which
+never writes into the main results folder). JAX picks the device; ``--platform=cpu``
+forces the CPU. The logic lives in
 ``byovla_jax.runs.kitchenette_eval.run``.
 """
 
@@ -28,11 +30,18 @@ from byovla_jax.runs import cli, kitchenette_eval
 CONFIG_FILE = pathlib.Path(__file__).parent / "configs" / "kitchenette_eval.py"
 
 _CONFIG = config_flags.DEFINE_config_file("config", str(CONFIG_FILE), "benchmark settings")
-_OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/kitchenette", "results and figures")
+_OUTPUT_DIR = flags.DEFINE_string(
+    "output_dir",
+    None,
+    f"results and figures (default {kitchenette_eval.MAIN_OUTPUT_DIR}; "
+    f"with --smoke {kitchenette_eval.SMOKE_OUTPUT_DIR})",
+)
 _SMOKE = flags.DEFINE_bool("smoke", False, f"short for --config={CONFIG_FILE}:smoke")
 _METHODS = flags.DEFINE_string("methods", None, "comma-separated methods (default: all)")
 _CONDITIONS = flags.DEFINE_string(
-    "conditions", None, "comma-separated conditions (nominal, objects, background, support; default: all)"
+    "conditions",
+    None,
+    "comma-separated conditions (nominal, objects, background, support; default: all)",
 )
 _TRIALS = flags.DEFINE_integer("trials", None, "episodes per method x condition")
 _SEED = flags.DEFINE_integer("seed", None, "seed of scenes and policy noise")
@@ -65,9 +74,10 @@ def main(argv):
     cli.force_platform(_PLATFORM.value)
     try:
         kitchenette_eval.validate(config)
+        output_dir = kitchenette_eval.choose_output_dir(_OUTPUT_DIR.value, _SMOKE.value)
     except ValueError as e:
         raise app.UsageError(str(e)) from None
-    kitchenette_eval.run(config, _OUTPUT_DIR.value)
+    kitchenette_eval.run(config, output_dir)
 
 
 if __name__ == "__main__":

@@ -70,6 +70,27 @@ CONDITIONS = protocol.CONDITIONS
 SPLITS = ("evaluation", "screening")
 BASE_METHODS = ("vla", "byovla", "byovla_nosens", "byovla_full")
 
+# The main job's results, and where a smoke run goes instead (never over the main results).
+MAIN_OUTPUT_DIR = "outputs/kitchenette"
+SMOKE_OUTPUT_DIR = "outputs/kitchenette_smoke"
+
+
+def choose_output_dir(output_dir: str | None, smoke: bool) -> pathlib.Path:
+    """The folder a run writes to: ``output_dir`` if given, else the main or smoke folder.
+
+    Raises:
+      ValueError: a smoke run was pointed at the main results folder.
+    """
+    if not output_dir:
+        return pathlib.Path(SMOKE_OUTPUT_DIR if smoke else MAIN_OUTPUT_DIR)
+    path = pathlib.Path(output_dir)
+    if smoke and path.resolve() == pathlib.Path(MAIN_OUTPUT_DIR).resolve():
+        raise ValueError(
+            f"--smoke would overwrite the main results in {MAIN_OUTPUT_DIR}; leave --output_dir "
+            f"out (smoke results go to {SMOKE_OUTPUT_DIR}) or give another folder"
+        )
+    return path
+
 
 def available_methods() -> tuple[str, ...]:
     """Every method: the base ones, plus ``gradcam`` (a selector ``SELECTORS`` resolves lazily)."""
@@ -371,5 +392,9 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
                 f"warning: {c['method']}/{c['condition']}: {c['fallback_episodes']} of "
                 f"{c['trials']} episodes fell back to unedited frames (see the reports' notes)"
             )
-    print(f"{len(methods) * len(conditions)} cells in {seconds:.0f} s; outputs in {workdir}")
+    print(
+        f"{len(methods) * len(conditions)} cells in {seconds:.0f} s; results in "
+        f"{workdir / 'results.md'} and results.json, figures in "
+        f"{workdir / 'success_rates.png'} and example_frames.png"
+    )
     return cells
