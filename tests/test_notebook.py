@@ -70,6 +70,7 @@ def _sweep_rows():
     return rows
 
 
+@pytest.mark.slow
 def test_notebook_runs_on_small_results(tmp_path, monkeypatch):
     sweep = tmp_path / "sweep.jsonl"
     ResultsFile(sweep).append(_sweep_rows())

@@ -54,6 +54,7 @@ def test_neutral_colours_follow_the_recipe(key):
     assert len({tuple(x) for x in c}) > 100
 
 
+@pytest.mark.slow
 def test_search_takes_the_first_passing_colour_in_one_batched_call_per_round(key):
     img = textured_image()
     mask = box_mask(0, 29, 0, 20)
@@ -68,6 +69,7 @@ def test_search_takes_the_first_passing_colour_in_one_batched_call_per_round(key
     np.testing.assert_array_equal(out[~mask], img[~mask])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("on_failure", ["keep_best", "leave"])
 def test_search_stops_after_max_rounds_and_says_so(key, on_failure):
     img = textured_image()

@@ -45,6 +45,7 @@ def test_bad_config_is_a_clear_error(field, value, match):
         evaluate.validate(c)
 
 
+@pytest.mark.slow
 def test_cli_rejects_bad_flags(tmp_path):
     for flags, msg in [
         (["--methods=vla,nope"], "unknown method"),
@@ -92,6 +93,7 @@ def smoke_run(shipped_policy, tmp_path_factory):
     return out, evaluate.run(eval_configs.get_config("smoke"), out)
 
 
+@pytest.mark.slow
 def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
     out, cells = smoke_run
     c = eval_configs.get_config("smoke")
@@ -115,6 +117,7 @@ def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
     assert saved["example_regions"] and all("delta" in r for r in saved["example_regions"])
 
 
+@pytest.mark.slow
 def test_identical_seeds_identical_results(smoke_run, tmp_path):
     _, cells = smoke_run
     c = eval_configs.get_config("smoke")

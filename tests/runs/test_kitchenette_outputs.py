@@ -52,6 +52,7 @@ def test_output_folder_choice():
         evaluate.choose_output_dir("outputs/kitchenette/", smoke=True)
 
 
+@pytest.mark.slow
 def test_smoke_leaves_existing_main_results_untouched(tmp_path):
     main = tmp_path / "outputs" / "kitchenette"
     main.mkdir(parents=True)

@@ -97,6 +97,7 @@ def _by_key(rows):
     return {row_key(r): r for r in rows}
 
 
+@pytest.mark.slow
 def test_one_row_per_frame_and_region(full_sweep):
     config, summary, rows = full_sweep
     assert summary["frames_computed"] == 25 and summary["rows_written"] == 100
@@ -114,6 +115,7 @@ def test_one_row_per_frame_and_region(full_sweep):
     assert all(r["delta"] > 0.0 for r in rows if r["region"] == "r0c0")
 
 
+@pytest.mark.slow
 def test_rows_equal_the_probe_per_frame(full_sweep, policy):
     """Batched, param-stacked sweep Deltas are the probe's Deltas of each frame alone."""
     config, _, rows = full_sweep
@@ -142,6 +144,7 @@ def test_rows_equal_the_probe_per_frame(full_sweep, policy):
     assert len(seen) >= 2  # frames of one batch had different params
 
 
+@pytest.mark.slow
 def test_interrupted_sweep_resumes_without_duplicates_or_gaps(
     full_sweep, bridge_dir, policy, tmp_path
 ):
@@ -235,6 +238,7 @@ print(json.dumps([len(jax.devices())] + summaries))
 """
 
 
+@pytest.mark.slow
 def test_sharded_and_unsharded_sweeps_give_the_same_rows(bridge_dir, tmp_path):
     env = dict(
         os.environ,

@@ -67,6 +67,7 @@ def tiny_run(tmp_path_factory):
     return c, data, before, result, out
 
 
+@pytest.mark.slow
 def test_demos_are_expert_episodes(tiny_run):
     c, data, *_ = tiny_run
     assert data["episode_success"].all()
@@ -81,6 +82,7 @@ def test_demos_are_expert_episodes(tiny_run):
     assert data["action_mask"][:, 0].all()
 
 
+@pytest.mark.slow
 def test_training_updates_all_but_the_frozen_t5(tiny_run):
     _, _, before, result, _ = tiny_run
     flat_b = jax.tree_util.tree_flatten_with_path(before)[0]
@@ -92,6 +94,7 @@ def test_training_updates_all_but_the_frozen_t5(tiny_run):
     assert np.isfinite(result.losses).all()
 
 
+@pytest.mark.slow
 def test_saved_checkpoint_reloads_with_tokenizer_and_stats(tiny_run):
     _, _, _, result, out = tiny_run
     model = load_octo(out)
@@ -116,6 +119,7 @@ def test_demos_depend_on_the_config_alone():
         np.testing.assert_array_equal(a[k], b[k])
 
 
+@pytest.mark.slow
 def test_interrupted_training_resumes_to_the_same_params(tmp_path):
     c = tiny_config()
     c.num_episodes = 2

@@ -32,6 +32,7 @@ def test_sampler_is_cached_and_carries_state(tiny_model, word_tokenizer):
     assert pol.image_size == (48, 48)  # the model's own size, from its example batch
 
 
+@pytest.mark.slow
 def test_efficient_sampler_equals_naive_loop(tiny_model, word_tokenizer, images):
     """Transformer once + K head samples == K full per-sample passes (window 2, history)."""
     pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer, window=2)
