@@ -83,6 +83,7 @@ def _t5_calls(fn, *args) -> int:
     return len(calls)
 
 
+@pytest.mark.slow
 def test_language_encoded_once_per_instruction(tiny_model, word_tokenizer, images):
     """The cached T5 output gives the token-id path's actions, and T5 runs once per
     instruction: never inside the sampler, not again for later calls or other K."""
