@@ -82,7 +82,7 @@ def test_saved_checkpoint_by_every_spelling(tiny_dir, monkeypatch, tmp_path):
 
 
 def test_fixture_checkpoint_by_relative_path(octo_fixture_dir, monkeypatch, tmp_path):
-    """The released-layout fixture (aggregated msgpack; only where ../shared exists)."""
+    """The released-layout fixture in tests/fixtures (aggregated msgpack)."""
     ref = load_octo(octo_fixture_dir / "tiny_checkpoint")
     monkeypatch.chdir(tmp_path)
     rel = os.path.relpath(octo_fixture_dir / "tiny_checkpoint", tmp_path)
