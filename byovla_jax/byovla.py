@@ -32,6 +32,7 @@ one episode key for every frame.
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 from typing import Any
 
@@ -351,7 +352,10 @@ class Byovla(Policy):
         ):
             res, decision = results[r.name], self._decisions.get((r.name, r.kind))
             if not probing and decision is not None and decision.colour is not None:
-                edited = fill_colour(edited, r.mask, decision.colour)
+                fill = getattr(self.background_editor, "fill", None) or functools.partial(
+                    fill_colour, shading=self.config.recolor.shading
+                )
+                edited = fill(edited, r.mask, decision.colour)
                 res.edited = True
                 res.why += f"; painted the colour {decision.colour} found at step {decision.step}"
                 continue

@@ -147,8 +147,48 @@ def noise_in_mask(
 
 
 def fill_in_mask(
-    image: UInt8[Array, "H W 3"], mask: Bool[Array, "H W"], colour: UInt8[Array, 3]
+    image: UInt8[Array, "H W 3"],
+    mask: Bool[Array, "H W"],
+    colour: UInt8[Array, 3],
+    shade: Float[Array, "H W"] | None = None,
 ) -> UInt8[Array, "H W 3"]:
-    """Paints ``mask`` with one RGB colour (the background editor's recolouring)."""
+    """Paints ``mask`` with one RGB colour (the background editor's recolouring).
+
+    With ``shade`` (``luminance_ratio`` of the original image) each pixel gets the colour
+    times its shade factor, so shadows and shading of the region survive the recolouring.
+    """
     _check(image, mask)
-    return jnp.where(mask[..., None], jnp.asarray(colour, jnp.uint8), image)
+    if shade is None:
+        return jnp.where(mask[..., None], jnp.asarray(colour, jnp.uint8), image)
+    shaded = to_uint8(jnp.asarray(colour, jnp.float32) * shade[..., None])
+    return jnp.where(mask[..., None], shaded, image)
+
+
+LUMA = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma weights
+DEFAULT_SHADE_SIGMA_FRAC = 0.015  # smoothing of the shading: removes texture, keeps shadows
+MAX_SHADE = 2.0
+
+
+def luminance_ratio(
+    image: UInt8[Array, "H W 3"],
+    mask: Bool[Array, "H W"],
+    sigma_frac: float = DEFAULT_SHADE_SIGMA_FRAC,
+) -> Float[Array, "H W"]:
+    """f32[H, W]: the region's local luminance over its median luminance (1 = typical).
+
+    Luminance (BT.601 luma) is smoothed inside the mask only (a normalised blur, so pixels
+    outside the region do not bleed into its edges) with a Gaussian of ``sigma_frac`` of
+    the image width, then divided by the median luminance of the region's pixels and
+    clipped to [0, ``MAX_SHADE``]. Outside the mask the ratio is 1. A shadow falling on a
+    wall gives ratios below 1 there; a uniformly lit wall gives about 1 everywhere.
+    """
+    _check(image, mask)
+    luma = image.astype(jnp.float32) @ jnp.asarray(LUMA, jnp.float32)  # [H, W]
+    m = mask.astype(jnp.float32)
+    radius = blur_radius(sigma_frac, image.shape[1])
+    sigma_px = jnp.float32(sigma_frac * image.shape[1])
+    both = gaussian_blur(jnp.stack([luma * m, m], axis=-1), sigma_px, radius)
+    local = both[..., 0] / jnp.maximum(both[..., 1], 1e-6)
+    median = jnp.nanmedian(jnp.where(mask, luma, jnp.nan))
+    ratio = jnp.clip(local / jnp.maximum(median, 1.0), 0.0, MAX_SHADE)
+    return jnp.where(mask, ratio, 1.0)

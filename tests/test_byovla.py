@@ -223,3 +223,23 @@ def test_every_entry_rejects_a_missing_instruction(key, bad):
             call()
     # Rejected before any work: no probe, no policy call, no frame counted.
     assert byovla.policy.batches == [] and byovla._step == 0
+
+
+def test_shading_option_reaches_cached_frames(key):
+    """Byovla re-applies a background decision with the editor's own fill (shading kept)."""
+    shaded = dataclasses.replace(
+        CONFIG, recolor=dataclasses.replace(CONFIG.recolor, shading="keep")
+    )
+    byovla = Byovla(POLICY, ShiftingLocalizer(), config=shaded)
+    img = scene_image()
+    _, first = byovla.edit(jax.random.fold_in(key, 0), img, INSTR)
+    later = img.copy()
+    tiles_now = np.roll(scene_regions()[2].mask, 1, axis=1)
+    rows, cols = np.nonzero(tiles_now)
+    later[rows[: len(rows) // 2], cols[: len(cols) // 2]] //= 2  # a shadow on half the tiles
+    edited, second = byovla.edit(jax.random.fold_in(key, 1), later, INSTR)
+    assert "tiles" in second.edited_names and not second.probed
+    colour = by_name(first)["tiles"].extra["recolor"]["colour"]
+    painted = edited[tiles_now].astype(int)
+    assert len({tuple(p) for p in painted}) > 1  # not one flat colour: shading kept
+    assert np.abs(painted.mean(0) - np.asarray(colour)).max() < 0.5 * max(colour)

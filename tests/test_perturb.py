@@ -91,3 +91,30 @@ def test_bad_inputs_raise_clear_errors(key):
         perturb.noise_in_mask(key, img, box_mask(0, 2, 0, 2).astype(np.uint8))
     with pytest.raises(ValueError, match="max_sigma_frac"):
         jax.jit(lambda s: perturb.blur_in_mask(key, img, box_mask(0, 2, 0, 2), s))(0.1)
+
+
+def _shadowed_wall():
+    """A 40x40 frame: a grey wall (rows 0-23) with a shadow square, a white counter below."""
+    img = np.full((40, 40, 3), 240, np.uint8)
+    wall = np.zeros((40, 40), bool)
+    wall[:24] = True
+    img[wall] = 160
+    shadow = np.zeros_like(wall)
+    shadow[4:16, 8:20] = True
+    img[shadow] = 80  # half the wall's luminance
+    return img, wall, shadow
+
+
+def test_luminance_ratio_keeps_shadows_and_ignores_pixels_outside_the_region():
+    img, wall, shadow = _shadowed_wall()
+    ratio = np.asarray(perturb.luminance_ratio(jnp.asarray(img), jnp.asarray(wall)))
+    np.testing.assert_allclose(ratio[7:13, 11:17], 0.5, atol=0.02)  # inside the shadow
+    np.testing.assert_allclose(ratio[18:24, 26:], 1.0, atol=0.02)  # lit wall, by the counter
+    np.testing.assert_array_equal(ratio[~wall], 1.0)
+    # The white counter does not brighten the wall's lower edge (normalised masked blur).
+    assert abs(ratio[23, 30] - 1.0) < 0.02
+    colour = np.array([100, 120, 140], np.uint8)
+    out = np.asarray(perturb.fill_in_mask(jnp.asarray(img), jnp.asarray(wall), colour, ratio))
+    np.testing.assert_array_equal(out[~wall], img[~wall])
+    np.testing.assert_allclose(out[10, 14], colour * 0.5, atol=3)
+    np.testing.assert_allclose(out[20, 34], colour, atol=3)

@@ -10,6 +10,12 @@ row, common random numbers), and takes the first colour, in draw order, below ta
 ``max_rounds`` rounds without success the search stops and says so; it then keeps the best
 colour tried or leaves the region unedited (``on_failure``).
 
+Shading (``shading="keep"``, the ``byovla_shade`` variant): instead of one flat colour, each
+pixel gets the colour times the region's local luminance ratio in the frame being edited
+(``perturb.luminance_ratio``), so shadows on the region (the gripper's, a height cue) and
+its shading survive while its colour and texture go. The search, the noise and Eq. 1 are
+unchanged; only the fill differs.
+
 Keys: round i uses ``fold_in(key, i)``, split into colour, noise and policy keys.
 """
 
@@ -41,6 +47,8 @@ class RecolorConfig:
       base_range: inclusive range of the base grey level (release: any level).
       jitter: each channel is the base plus an integer in [-jitter, jitter], clipped.
       on_failure: "keep_best" (use the lowest-Delta colour tried) or "leave" (no edit).
+      shading: "flat" (the paper: one colour) or "keep" (the colour times the region's
+        local luminance ratio, ``perturb.luminance_ratio``).
     """
 
     num_candidates: int = 8
@@ -48,6 +56,7 @@ class RecolorConfig:
     base_range: tuple[int, int] = (0, 254)
     jitter: int = 30
     on_failure: Literal["keep_best", "leave"] = "keep_best"
+    shading: Literal["flat", "keep"] = "flat"
 
     def __post_init__(self):
         if self.num_candidates < 1 or self.max_rounds < 1:
@@ -63,6 +72,8 @@ class RecolorConfig:
             )
         if self.on_failure not in ("keep_best", "leave"):
             raise ValueError(f"on_failure must be 'keep_best' or 'leave', got {self.on_failure!r}")
+        if self.shading not in ("flat", "keep"):
+            raise ValueError(f"shading must be 'flat' or 'keep', got {self.shading!r}")
 
 
 BACKGROUND_EDITORS: Registry[Any] = Registry("background editor")
@@ -78,9 +89,19 @@ def draw_colours(key: jax.Array, num: int, config: RecolorConfig) -> jax.Array:
     return jnp.clip(base + jitter, 0, 255).astype(jnp.uint8)
 
 
-def candidate_batch(key: jax.Array, image, mask, colours, noise_std: float) -> jax.Array:
+def shade_of(image, mask, shading: str):
+    """The fill's shade map: None for flat colours, else ``perturb.luminance_ratio``."""
+    return None if shading == "flat" else perturb.luminance_ratio(image, mask)
+
+
+def candidate_batch(
+    key: jax.Array, image, mask, colours, noise_std: float, shading: str = "flat"
+) -> jax.Array:
     """uint8[2M, H, W, 3]: M recoloured images, then the same M with noise inside the mask."""
-    recoloured = jax.vmap(perturb.fill_in_mask, in_axes=(None, None, 0))(image, mask, colours)
+    shade = shade_of(image, mask, shading)
+    recoloured = jax.vmap(perturb.fill_in_mask, in_axes=(None, None, 0, None))(
+        image, mask, colours, shade
+    )
     keys = jax.random.split(key, colours.shape[0])
     noised = jax.vmap(perturb.noise_in_mask, in_axes=(0, 0, None, None))(
         keys, recoloured, mask, noise_std
@@ -105,21 +126,26 @@ def colour_round(fn, params, key, image, mask, recolor: RecolorConfig, probe: Pr
     """One round of the colour search as one jit: M colours, 2M rows, (colours, Deltas)."""
     k_colour, k_noise, k_policy = key
     colours = draw_colours(k_colour, recolor.num_candidates, recolor)  # [M, 3]
-    images = candidate_batch(k_noise, image, mask, colours, probe.noise_std)  # [2M, H, W, 3]
+    images = candidate_batch(k_noise, image, mask, colours, probe.noise_std, recolor.shading)
     actions = fn(params, k_policy, images)  # [2M, K, T, A]
     check_actions(actions.shape, images.shape[0], probe.num_samples, "the pure sampler")
     return colours, candidate_deltas(actions, recolor.num_candidates, probe)
 
 
 _draw_jit = jax.jit(draw_colours, static_argnums=(1, 2))
-_batch_jit = jax.jit(candidate_batch, static_argnums=(4,))
+_batch_jit = jax.jit(candidate_batch, static_argnums=(4, 5))
+
+
+@functools.partial(jax.jit, static_argnums=(3,))
+def _shaded_fill(image, mask, colour, shading: str):
+    return perturb.fill_in_mask(image, mask, colour, shade_of(image, mask, shading))
 
 
 def _host_round(policy, instruction, keys, image, mask, recolor: RecolorConfig, probe: ProbeConfig):
     k_colour, k_noise, k_policy = keys
     m = recolor.num_candidates
     colours = _draw_jit(k_colour, m, recolor)
-    images = np.asarray(_batch_jit(k_noise, image, mask, colours, probe.noise_std))
+    images = np.asarray(_batch_jit(k_noise, image, mask, colours, probe.noise_std, recolor.shading))
     actions = np.asarray(policy.sample_actions(k_policy, images, instruction, probe.num_samples))
     check_actions(
         actions.shape, 2 * m, probe.num_samples, f"{type(policy).__name__}.sample_actions"
@@ -127,8 +153,13 @@ def _host_round(policy, instruction, keys, image, mask, recolor: RecolorConfig, 
     return colours, candidate_deltas(jnp.asarray(actions, jnp.float32), m, probe)
 
 
-def fill_colour(image: np.ndarray, mask: np.ndarray, colour) -> np.ndarray:
-    """A copy of ``image`` with ``mask`` painted ``colour`` (re-applying a cached decision)."""
+def fill_colour(image: np.ndarray, mask: np.ndarray, colour, shading: str = "flat") -> np.ndarray:
+    """A copy of ``image`` with ``mask`` painted ``colour`` (re-applying a cached decision).
+
+    ``shading="keep"`` multiplies the colour by the frame's local luminance ratio in the mask.
+    """
+    if shading != "flat":
+        return np.asarray(_shaded_fill(image, mask, np.asarray(colour, np.uint8), shading))
     out = np.array(image, copy=True)
     out[mask] = np.asarray(colour, np.uint8)
     return out
@@ -143,6 +174,10 @@ class NeutralRecolor:
 
     def __init__(self, config: RecolorConfig = RecolorConfig()):
         self.config = config
+
+    def fill(self, image: np.ndarray, mask: np.ndarray, colour) -> np.ndarray:
+        """Paints a colour found earlier into a new frame, as the search painted it."""
+        return fill_colour(image, mask, colour, self.config.shading)
 
     def __call__(
         self,
@@ -192,7 +227,7 @@ class NeutralRecolor:
                 info.update(colour=colours[j].tolist(), delta=float(deltas[j]))
                 why = f"colour {colours[j].tolist()} has Delta {deltas[j]:.3g} < tau {tau:g}"
                 why += f" (round {i + 1})"
-                return fill_colour(image, mask, colours[j]), {
+                return self.fill(image, mask, colours[j]), {
                     **info,
                     "outcome": "passed",
                     "edited": True,
@@ -208,7 +243,7 @@ class NeutralRecolor:
         if cfg.on_failure == "keep_best" and best_colour is not None:
             info.update(colour=best_colour.tolist(), delta=best_delta)
             why = f"{tried}; kept the best, {best_colour.tolist()} with Delta {best_delta:.3g}"
-            return fill_colour(image, mask, best_colour), {
+            return self.fill(image, mask, best_colour), {
                 **info,
                 "outcome": "kept_best",
                 "edited": True,

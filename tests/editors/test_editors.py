@@ -99,3 +99,32 @@ def test_search_with_nan_actions_leaves_the_region(key):
     out, info = search(key, policy, img, box_mask(0, 10, 0, 10), INSTR, tau=0.001, probe=PROBE)
     assert info["outcome"] == "left_unedited" and "non-finite" in info["why"]
     np.testing.assert_array_equal(out, img)
+
+
+def test_shading_search_keeps_the_regions_shadows_and_reapplies_them_per_frame(key):
+    img = np.full((40, 40, 3), 240, np.uint8)
+    wall = box_mask(0, 23, 0, 39, (40, 40))
+    img[wall] = 160
+    img[4:16, 8:20] = 80  # a shadow on the wall, half its luminance
+    policy = BoxStatisticPolicy("top_left", gain=0.01)
+    flat = NeutralRecolor(RecolorConfig(num_candidates=4, max_rounds=2))
+    keep = BACKGROUND_EDITORS.create(
+        "neutral_search", num_candidates=4, max_rounds=2, shading="keep"
+    )
+    out_flat, info_flat = flat(key, policy, img, wall, INSTR, tau=0.01, probe=PROBE)
+    out, info = keep(key, policy, img, wall, INSTR, tau=0.01, probe=PROBE)
+    assert info["edited"] and info_flat["colour"] == info["colour"]  # same draws, other fill
+    colour = np.asarray(info["colour"], float)
+    np.testing.assert_array_equal(out[~wall], img[~wall])
+    np.testing.assert_allclose(out[10, 14], colour * 0.5, atol=3)  # the shadow survives
+    np.testing.assert_allclose(out[20, 30], colour, atol=3)
+    assert len({tuple(p) for p in out_flat[wall]}) == 1  # flat: one colour, shadow gone
+    # A later frame: the shadow moved; the cached colour is painted with that frame's shading.
+    later = np.full_like(img, 240)
+    later[wall] = 160
+    later[4:16, 24:36] = 80
+    again = keep.fill(later, wall, info["colour"])
+    np.testing.assert_allclose(again[10, 30], colour * 0.5, atol=3)
+    np.testing.assert_allclose(again[10, 14], colour, atol=3)
+    with pytest.raises(ValueError, match="shading"):
+        RecolorConfig(shading="soft")
