@@ -219,8 +219,8 @@ def run_calibration(
     report = calibrate(rows, alpha=alpha, q=q, innocuous=innocuous, label_key=label_key)
     report.update(
         {
-            "results": os.path.abspath(results_path),
-            "labels": os.path.abspath(labels_path) if labels_path else None,
+            "results": os.fspath(results_path),
+            "labels": os.fspath(labels_path) if labels_path else None,
             "policy": rows[0]["policy"],
             "config_hash": rows[0]["config_hash"],
             "num_rows": len(rows),

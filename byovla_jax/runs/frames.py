@@ -100,8 +100,13 @@ def kitchenette_frames(
 ) -> tuple[str, int | None, Iterator[Frame]]:
     """First frames of simulated episodes with their oracle regions.
 
-    Episode e uses task ``e % len(TASKS)`` and key ``fold_in(key(kitchenette.seed), e)``
-    (split into scene and reset keys), so the frames are the same on every run.
+    Episode e uses task ``e % len(TASKS)``. With ``kitchenette.split`` empty its key is
+    ``fold_in(key(kitchenette.seed), e)`` (split into scene and reset keys) and its scene
+    is ``kitchenette.condition``'s. With a protocol split ("calibration", "screening", ...)
+    the frame is that of the protocol's episode e of run ``seed`` in that split, as the
+    evaluation resets it: the training distribution for "train" and "calibration"
+    (``protocol.training_scene``), else ``condition``'s test scene. The frames are the same
+    on every run.
     """
     from byovla_jax.sim import catalogue as cat
     from byovla_jax.sim import env, protocol, render
@@ -111,13 +116,31 @@ def kitchenette_frames(
     n = int(k.num_episodes)
     if n < 1:
         raise ValueError(f"kitchenette.num_episodes must be >= 1, got {n}")
-    name = f"kitchenette-{k.condition}"
+    split = str(k.get("split", "") or "")
+    if split and split not in protocol.SEED_RANGES:
+        raise ValueError(
+            f"unknown kitchenette.split {split!r}; known: '', {', '.join(protocol.SEED_RANGES)}"
+        )
+    training = split in ("train", "calibration")
+    name = f"kitchenette-{split}" if training else f"kitchenette-{k.condition}"
+    if split and not training:
+        name += f"-{split}"
+
+    def scene_and_reset_keys(e: int):
+        if split:
+            key = protocol.episode_keys(split, [e], int(k.seed))[0]
+            return key, key  # the base scene and the reset share the trial's root key
+        return jax.random.split(jax.random.fold_in(jax.random.key(int(k.seed)), e))
 
     def frames() -> Iterator[Frame]:
         for e in range(shard_index, n, num_shards):
-            k_scene, k_reset = jax.random.split(jax.random.fold_in(jax.random.key(int(k.seed)), e))
+            k_scene, k_reset = scene_and_reset_keys(e)
             task = e % len(cat.TASKS)
-            state = env.reset(k_reset, protocol.sample_scene(k_scene, task, k.condition))
+            if training:
+                scene = protocol.training_scene(k_scene, task)
+            else:
+                scene = protocol.sample_scene(k_scene, task, k.condition)
+            state = env.reset(k_reset, scene)
             image, labels = render.render_with_labels(state, int(k.size))
             state = jax.device_get(state)
             regions = oracle_regions(state, int(k.size), label_map=np.asarray(labels))

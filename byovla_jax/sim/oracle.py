@@ -10,7 +10,9 @@ listed.
 not name is missed for the whole episode (``miss_prob``), object masks are dilated or
 eroded by a few pixels (``dilate_px``/``erode_px``; a segmenter's loose or tight
 masks), and an object mask can be missed on a single frame (``frame_drop_prob``; a
-detector below threshold). Degradation is seeded and repeatable.
+detector below threshold). Degradation is seeded and repeatable. ``relevant_surfaces``
+names background surfaces (of ``catalogue.BACKGROUNDS``, e.g. "counter") the oracle treats
+as task-relevant: they are never listed (the ``byovla_support_relevant`` ablation).
 
 Use: ``loc.observe(state)`` before every ``localize(image, instruction)`` so the oracle
 knows the frame; or call :func:`oracle_regions` directly.
@@ -37,6 +39,7 @@ class OracleConfig:
     dilate_px: int = 0  # object masks grown by up to this many pixels (random per frame)
     erode_px: int = 0  # object masks shrunk by up to this many pixels (random per frame)
     include_backgrounds: bool = True
+    relevant_surfaces: tuple[str, ...] = ()  # e.g. ("counter",): treated as task-relevant
     seed: int = 0
 
     def __post_init__(self):
@@ -48,16 +51,31 @@ class OracleConfig:
             v = getattr(self, f)
             if not isinstance(v, (int, np.integer)) or v < 0:
                 raise ValueError(f"OracleConfig.{f} must be a non-negative int, got {v!r}")
+        unknown = set(self.relevant_surfaces) - set(cat.BACKGROUNDS)
+        if isinstance(self.relevant_surfaces, str) or unknown:
+            raise ValueError(
+                f"OracleConfig.relevant_surfaces must be a tuple of {cat.BACKGROUNDS}, "
+                f"got {self.relevant_surfaces!r}"
+            )
 
     @property
     def degraded(self) -> bool:
         return bool(self.miss_prob or self.frame_drop_prob or self.dilate_px or self.erode_px)
 
 
-def irrelevant_labels(state: env.State) -> list[tuple[int, str, str]]:
-    """(label id, name, kind) of every task-irrelevant region of one (unbatched) state."""
+def irrelevant_labels(
+    state: env.State, relevant_surfaces: tuple[str, ...] = ()
+) -> list[tuple[int, str, str]]:
+    """(label id, name, kind) of every task-irrelevant region of one (unbatched) state.
+
+    Background surfaces named in ``relevant_surfaces`` ("wall", "counter", ...) are left out.
+    """
     names = render.label_names(state.scene)
-    out = [(i, names[i], "background") for i in range(cat.NUM_BACKGROUNDS)]
+    out = [
+        (i, names[i], "background")
+        for i in range(cat.NUM_BACKGROUNDS)
+        if cat.BACKGROUNDS[i] not in relevant_surfaces
+    ]
     task = cat.TASKS[int(state.scene.task)]
     present = np.asarray(state.present)
     for slot in range(cat.NUM_OBJECTS):
@@ -95,7 +113,7 @@ def oracle_regions(
     lab = np.asarray(render.labels(state, size) if label_map is None else label_map)
     rng = rng if rng is not None else np.random.default_rng(config.seed)
     regions = []
-    for label, name, kind in irrelevant_labels(state):
+    for label, name, kind in irrelevant_labels(state, tuple(config.relevant_surfaces)):
         if name in missed or (kind == "background" and not config.include_backgrounds):
             continue
         mask = lab == label
@@ -145,7 +163,8 @@ class OracleLocalizer:
                 f"image is {image.shape[:2]}, the oracle renders {self.size}x{self.size}"
             )
         if self._missed is None:  # the episode's "VLM" names regions once
-            names = [n for _, n, _ in irrelevant_labels(self._state)]
+            listed = irrelevant_labels(self._state, tuple(self.config.relevant_surfaces))
+            names = [n for _, n, _ in listed]
             self._missed = frozenset(n for n in names if self._rng.random() < self.config.miss_prob)
         regions = oracle_regions(
             self._state,

@@ -100,7 +100,14 @@ VARIANTS = {
     "byovla_shade": "BYOVLA whose background editor keeps the region's shading: the neutral "
     "colour multiplied by the local luminance ratio, so shadows (the gripper's) survive",
 }
-TAU_CAL: dict[str, float] | None = None  # {"object": ..., "background": ...}, set once
+# Set once, from the calibration sweep (before any byovla_tau_cal episode): third quartile of
+# Delta over the first frames of the 60 calibration-split scenes, per region kind
+# (96 object and 240 background regions; K = 5, the evaluation's probe). Rows and
+# tau.json in experiments/results/kitchenette_tau/ (commands in docs/kitchenette.md).
+TAU_CAL: dict[str, float] | None = {
+    "object": 0.00011258217273280025,
+    "background": 0.00013745763499173336,
+}
 CALIBRATION_SCENES = 60
 DEFAULT_TRIALS = 100  # paired trials per cell of the final table
 

@@ -6,13 +6,24 @@ r"""Offline sensitivity sweep settings (``byovla_jax.runs.sweep.run_sweep``).
         --output_dir=outputs/sweeps
 
 ``get_config("kitchenette")`` sweeps the simulator's first frames with the oracle's masks.
+``get_config("kitchenette_calibration")`` is the kitchenette protocol's threshold calibration:
+the shipped kitchenette policy probed on the first frames of the 60 training-distribution
+scenes of the calibration split, as the evaluation probes (then
+``experiments/calibrate_threshold.py`` on the rows gives ``protocol.TAU_CAL``):
+
+    python experiments/sensitivity_sweep.py \
+        --config=experiments/configs/sensitivity_sweep.py:kitchenette_calibration \
+        --output_dir=experiments/results/kitchenette_tau
+    python experiments/calibrate_threshold.py \
+        --results=experiments/results/kitchenette_tau/sweep.jsonl \
+        --output_dir=experiments/results/kitchenette_tau
 """
 
 import ml_collections
 
 from byovla_jax.runs.components import component_config, probe_config_dict
 
-ARGS = ("kitchenette",)
+ARGS = ("kitchenette", "kitchenette_calibration")
 
 
 def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
@@ -33,6 +44,7 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.kitchenette.condition = "objects"  # "nominal" | "objects" | "background"
     c.kitchenette.size = 64
     c.kitchenette.seed = 0
+    c.kitchenette.split = ""  # "": legacy seeds; or a protocol split, e.g. "calibration"
 
     c.policy = component_config("analytic", box="top_left", noise_std=0.01)
     # "source": the regions the frame source provides (the simulator's oracle)
@@ -52,9 +64,19 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.distributed.num_processes = 1
     c.distributed.process_id = 0
 
-    if arg == "kitchenette":
+    if arg in ("kitchenette", "kitchenette_calibration"):
         c.source = "kitchenette"
         c.localizer = component_config("source")
+    if arg == "kitchenette_calibration":
+        from byovla_jax.sim import protocol, render
+        from byovla_jax.training import kitchenette
+
+        c.kitchenette.split = "calibration"
+        c.kitchenette.num_episodes = protocol.CALIBRATION_SCENES
+        c.kitchenette.size = render.DEFAULT_SIZE
+        c.policy = component_config(
+            "octo", str(kitchenette.SHIPPED_CHECKPOINT), dataset=kitchenette.DATASET_NAME
+        )
     elif arg:
         raise ValueError(f"unknown sweep config {arg!r}; known: {', '.join(ARGS)}")
     return c

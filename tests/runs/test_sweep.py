@@ -321,3 +321,21 @@ def test_split_params_shares_common_leaves_and_stacks_the_rest():
     assert is_stacked == (True, True, False) and stacked[0].shape == (3,)
     with pytest.raises(ValueError, match="structure"):
         _split_params([{"a": 1}, {"b": 1}])
+
+
+def test_kitchenette_calibration_split_gives_the_protocols_training_scenes():
+    from byovla_jax.runs.frames import kitchenette_frames
+    from byovla_jax.sim import env, protocol, render
+
+    config = default_config()
+    config.kitchenette.update(num_episodes=2, size=32, split="calibration", seed=0)
+    name, n, frames = kitchenette_frames(config)
+    frames = list(frames)
+    assert name == "kitchenette-calibration" and n == 2
+    for e, f in enumerate(frames):  # the calibration split's episode e, reset as evaluated
+        key = protocol.episode_keys("calibration", [e], 0)[0]
+        state = env.reset(key, protocol.training_scene(key, e % 2))
+        np.testing.assert_array_equal(f.image, np.asarray(render.render(state, 32)))
+    config.kitchenette.split = "tuning"
+    with pytest.raises(ValueError, match="unknown kitchenette.split 'tuning'"):
+        kitchenette_frames(config)

@@ -88,3 +88,17 @@ def test_bad_config():
         OracleConfig(miss_prob=1.5)
     with pytest.raises(ValueError, match="dilate_px"):
         OracleConfig(dilate_px=-1)
+
+
+def test_relevant_surfaces_are_never_listed(state):
+    cfg = OracleConfig(relevant_surfaces=("counter",))
+    names = {r.name for r in oracle_regions(state, SIZE, config=cfg)}
+    assert "wooden counter" not in names
+    assert {"yellow tiles", "sink", "stove", "orange"} <= names
+    loc = OracleLocalizer(cfg, size=SIZE)
+    loc.observe(state)
+    assert "wooden counter" not in {r.name for r in loc.localize(render.render(state, SIZE), "x")}
+    with pytest.raises(ValueError, match="relevant_surfaces"):
+        OracleConfig(relevant_surfaces=("table",))
+    with pytest.raises(ValueError, match="relevant_surfaces"):
+        OracleConfig(relevant_surfaces="counter")
