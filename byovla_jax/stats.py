@@ -44,3 +44,59 @@ def mcnemar_exact(a, b) -> dict:
         "n_discordant": n,
         "p_value": min(1.0, 2 * tail) if n else 1.0,
     }
+
+
+def _average_ranks(x) -> list[float]:
+    """1-based ranks of ``x``, ties sharing the mean of their ranks."""
+    order = sorted(range(len(x)), key=lambda i: x[i])
+    ranks = [0.0] * len(x)
+    i = 0
+    while i < len(order):
+        j = i
+        while j + 1 < len(order) and x[order[j + 1]] == x[order[i]]:
+            j += 1
+        for k in range(i, j + 1):
+            ranks[order[k]] = (i + j) / 2 + 1
+        i = j + 1
+    return ranks
+
+
+def spearman(x, y) -> float | None:
+    """Spearman's rank correlation (Pearson's r of the average ranks); None when undefined
+    (fewer than two pairs, or one side constant)."""
+    if len(x) != len(y):
+        raise ValueError(f"x and y differ in length: {len(x)} != {len(y)}")
+    if len(x) < 2:
+        return None
+    rx, ry = _average_ranks(list(x)), _average_ranks(list(y))
+    mx, my = sum(rx) / len(rx), sum(ry) / len(ry)
+    sxy = sum((a - mx) * (b - my) for a, b in zip(rx, ry, strict=True))
+    sxx = sum((a - mx) ** 2 for a in rx)
+    syy = sum((b - my) ** 2 for b in ry)
+    if sxx == 0 or syy == 0:
+        return None
+    return sxy / math.sqrt(sxx * syy)
+
+
+def selection_scores(selected, truth) -> dict:
+    """Precision, recall and agreement of boolean ``selected`` against boolean ``truth``.
+
+    Returns {"tp", "fp", "fn", "tn", "precision", "recall", "agreement"}; precision
+    (recall) is None when nothing was selected (nothing is true).
+    """
+    if len(selected) != len(truth):
+        raise ValueError(f"selected and truth differ in length: {len(selected)} != {len(truth)}")
+    pairs = [(bool(s), bool(t)) for s, t in zip(selected, truth, strict=True)]
+    tp = sum(s and t for s, t in pairs)
+    fp = sum(s and not t for s, t in pairs)
+    fn = sum(t and not s for s, t in pairs)
+    tn = len(pairs) - tp - fp - fn
+    return {
+        "tp": tp,
+        "fp": fp,
+        "fn": fn,
+        "tn": tn,
+        "precision": tp / (tp + fp) if tp + fp else None,
+        "recall": tp / (tp + fn) if tp + fn else None,
+        "agreement": (tp + tn) / len(pairs) if pairs else None,
+    }

@@ -13,9 +13,13 @@ in one call (independent diffusion noise per episode). The chunk is executed ope
 Every method sees the same scenes and the same policy noise (paired comparison): the
 episode keys depend on (seed, condition, task) only.
 
-Methods: ``vla`` (raw policy), ``byovla`` (probe once, edit Delta >= tau), ``byovla_nosens``
-(edit every irrelevant region), ``byovla_full`` (probe every ``full_probe_every`` policy
-calls), ``gradcam`` (the "gradcam" selector).
+Methods (``kitchenette_methods``): ``vla`` (raw policy), ``byovla`` (probe once, edit Delta >=
+tau), ``byovla_nosens`` (edit every irrelevant region), ``byovla_full`` (probe every
+``full_probe_every`` policy calls), ``gradcam`` (the "gradcam" selector), and the declared
+variants ``byovla_tau_cal``, ``byovla_support_relevant``, ``byovla_shade``.
+
+After the cells, the removal analysis (``kitchenette_removal``) compares each first frame's
+probe Deltas with the counterfactual effect of removing each distraction.
 
 Settings: ``experiments/configs/kitchenette_eval.py`` (``get_config()``; ``"smoke"`` for a
 run of seconds). Outputs in ``output_dir``: ``results.json`` (cells + config),
@@ -38,14 +42,19 @@ import ml_collections
 import numpy as np
 from tqdm.auto import tqdm
 
-from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+from byovla_jax.byovla import Byovla
 from byovla_jax.localize.base import LOCALIZERS
 from byovla_jax.paths import PathError
-from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
+from byovla_jax.runs import kitchenette_removal
 from byovla_jax.runs.components import build_localizer
-from byovla_jax.runs.kitchenette_report import (
+from byovla_jax.runs.kitchenette_methods import (
     METHOD_LABELS,
+    available_methods,
+    byovla_config,
+    oracle_config,
+)
+from byovla_jax.runs.kitchenette_report import (
     checkpoint_hash,
     example_record,
     git_commit,
@@ -60,7 +69,6 @@ from byovla_jax.stats import wilson_interval
 from byovla_jax.training import kitchenette as sim_policy
 
 __all__ = [
-    "BASE_METHODS",
     "CONDITIONS",
     "METHOD_LABELS",
     "available_methods",
@@ -74,7 +82,6 @@ __all__ = [
 
 CONDITIONS = protocol.CONDITIONS
 SPLITS = ("evaluation", "screening")
-BASE_METHODS = ("vla", "byovla", "byovla_nosens", "byovla_full")
 
 # The main job's results, and where a smoke run goes instead (never over the main results).
 MAIN_OUTPUT_DIR = "outputs/kitchenette"
@@ -96,11 +103,6 @@ def choose_output_dir(output_dir: str | None, smoke: bool) -> pathlib.Path:
             f"out (smoke results go to {SMOKE_OUTPUT_DIR}) or give another folder"
         )
     return path
-
-
-def available_methods() -> tuple[str, ...]:
-    """Every method: the base ones, plus ``gradcam`` (a selector ``SELECTORS`` resolves lazily)."""
-    return BASE_METHODS + (("gradcam",) if "gradcam" in SELECTORS else ())
 
 
 def parse_list(value, known: tuple[str, ...], what: str) -> list[str]:
@@ -218,22 +220,6 @@ def _vmapped_sampler(fn):
     return jax.jit(jax.vmap(lambda p, k, img: fn(p, k, img[None])[0, 0], in_axes=(None, 0, 0)))
 
 
-def _byovla_config(method: str, config) -> ByovlaConfig:
-    selector = {
-        "byovla": "probe",
-        "byovla_full": "probe",
-        "byovla_nosens": "all",
-        "gradcam": "gradcam",
-    }[method]
-    return ByovlaConfig(
-        tau_object=config.tau_object,
-        tau_background=config.tau_background,
-        selector=selector,
-        probe_every=config.full_probe_every if method == "byovla_full" else None,
-        probe=ProbeConfig(num_samples=config.num_samples),
-    )
-
-
 def trial_indices(config) -> list[int]:
     """The trials a run covers: ``config.trial_indices`` ("3,17") when given, else 0..trials-1."""
     chosen = config.get("trial_indices") or ""
@@ -265,12 +251,7 @@ def run_cell(
     horizon = octo_policy.model.octo_config.head.action_horizon
     n_calls = math.ceil(config.max_steps / horizon)
     indices = trial_indices(config)
-    oracle_cfg = OracleConfig(
-        miss_prob=config.oracle_miss_prob,
-        dilate_px=config.oracle_dilate_px,
-        erode_px=config.oracle_erode_px,
-        seed=config.seed,
-    )
+    oracle_cfg = oracle_config(method, config)
     successes, episodes = 0, []
     for task in range(len(cat.TASKS)):
         idx = [i for i in indices if i % len(cat.TASKS) == task]
@@ -293,7 +274,7 @@ def run_cell(
                         octo_policy,
                         loc,
                         config.object_editor,
-                        config=_byovla_config(method, config),
+                        config=byovla_config(method, config),
                     )
                 )
         done = jnp.zeros(n, bool)
@@ -401,6 +382,12 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
                     }
                 )
                 episodes[f"{method}/{condition}"] = eps
+    removal = None
+    if config.get("removal_analysis", True):
+        rows = kitchenette_removal.removal_rows(
+            octo_policy, config, conditions, trial_indices(config)
+        )
+        removal = {"rows": rows, "summary": kitchenette_removal.summarize(rows)}
     seconds = time.time() - t0
     repo = pathlib.Path(__file__).resolve().parents[2]
     results = {
@@ -418,6 +405,7 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
         "example_condition": example.get("condition"),
         "example_instruction": example.get("instruction"),
         "episodes": episodes,
+        "removal": removal,
     }
     (workdir / "results.json").write_text(json.dumps(results, indent=1))
     if example:
@@ -435,6 +423,6 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
     print(
         f"{len(methods) * len(conditions)} cells in {seconds:.0f} s; results in "
         f"{workdir / 'results.md'} and results.json, figures in "
-        f"{workdir / 'success_rates.png'} and example_frames.png"
+        f"{workdir / 'success_rates.png'}, example_frames.png and delta_scatter.png"
     )
     return cells

@@ -9,15 +9,9 @@ import subprocess
 
 import numpy as np
 
+from byovla_jax.runs.kitchenette_methods import METHOD_LABELS
+from byovla_jax.runs.kitchenette_removal import format_summary, plot_scatter
 from byovla_jax.stats import mcnemar_exact
-
-METHOD_LABELS = {
-    "vla": "Octo (raw)",
-    "byovla": "BYOVLA",
-    "byovla_nosens": "BYOVLA\\Sens",
-    "byovla_full": "BYOVLA-Full",
-    "gradcam": "GradCAM",
-}
 
 
 def example_record(method, condition, image, edited, report, localizer, instruction) -> dict:
@@ -142,6 +136,9 @@ def plot_bars(cells, methods, conditions, path):
         "byovla_nosens": "#ff7f0e",
         "byovla_full": "#2ca02c",
         "gradcam": "#9467bd",
+        "byovla_tau_cal": "#17becf",
+        "byovla_support_relevant": "#8c564b",
+        "byovla_shade": "#aec7e8",
     }
     fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(conditions) * max(1, len(methods)) / 3, 3.2))
     width = 0.8 / len(methods)
@@ -201,7 +198,12 @@ def plot_example(example: dict, path):
     from matplotlib.patches import Patch
 
     cmap = plt.get_cmap("magma").with_extremes(bad="#7fbf7f")  # pixels in no region
-    im = axes[1].imshow(np.ma.masked_invalid(example["delta"] * 1000), cmap=cmap)
+    taus_mm = [r["tau"] * 1000 for r in example["regions"] if r.get("tau") is not None]
+    finite = example["delta"][np.isfinite(example["delta"])] * 1000
+    top = max([*taus_mm, *finite.tolist(), 1e-6]) * 1.05  # every tau on the colour scale
+    im = axes[1].imshow(
+        np.ma.masked_invalid(example["delta"] * 1000), cmap=cmap, vmin=0.0, vmax=top
+    )
     axes[1].set_title("per-region Delta (mm)", fontsize=9)
     bar = fig.colorbar(im, ax=axes[1], fraction=0.046)
     for r in example["regions"]:  # the threshold of each kind on the colour scale
@@ -235,6 +237,15 @@ def write_outputs(results: dict, output_dir, example: dict | None = None) -> str
     md = table + "\n"
     if tests:
         md += "\nPaired comparisons (same trials):\n\n" + format_tests(tests) + "\n"
+    removal = results.get("removal")
+    if removal is not None:
+        md += (
+            "\nDoes the probe measure what matters? First-frame regions of the distraction "
+            "conditions: probe Delta against the removal Delta (the region removed, or the "
+            "surface in its nominal look); selections scored against removal Delta >= tau:"
+            "\n\n" + format_summary(removal["summary"]) + "\n"
+        )
+        plot_scatter(removal["rows"], out / "delta_scatter.png")
     (out / "results.md").write_text(md)
     plot_bars(cells, methods, conditions, out / "success_rates.png")
     plot_example(example or {}, out / "example_frames.png")

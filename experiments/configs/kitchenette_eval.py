@@ -48,6 +48,9 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.oracle_dilate_px = oracle.dilate_px
     c.oracle_erode_px = oracle.erode_px
     c.example_size = 64
+    # After the cells: probe Delta vs the counterfactual removal Delta of every distraction
+    # region on each trial's first frame (runs/kitchenette_removal.py; results "removal").
+    c.removal_analysis = True
     if arg == "smoke":
         c.trials = 2
         c.max_steps = 8

@@ -108,6 +108,9 @@ def test_shipped_checkpoint_loads_and_acts(shipped_policy):
     assert (a[..., 0, 6] >= 0.7).mean() >= 2 / 3
 
 
+FIGURES = ("success_rates.png", "example_frames.png", "delta_scatter.png")
+
+
 @pytest.fixture(scope="module")
 def smoke_run(shipped_policy, tmp_path_factory):
     out = tmp_path_factory.mktemp("smoke")
@@ -132,10 +135,23 @@ def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
         assert x["fallback_episodes"] == 0, x
     table = (out / "results.md").read_text()
     assert all(evaluate.METHOD_LABELS[m] in table for m in methods)
-    for png in ("success_rates.png", "example_frames.png"):
+    assert {"byovla_tau_cal", "byovla_support_relevant", "byovla_shade"} <= set(methods)
+    for png in FIGURES:
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The example comes from a probed frame with per-region Deltas.
     assert saved["example_regions"] and all("delta" in r for r in saved["example_regions"])
+    # The removal analysis: one row per distraction region of each trial's first frame.
+    rows = saved["removal"]["rows"]
+    assert {r["condition"] for r in rows} == {"objects", "background", "support"}
+    assert {(r["condition"], r["trial"]) for r in rows} == {
+        (k, i) for k in ("objects", "background", "support") for i in range(c.trials)
+    }
+    for r in rows:
+        assert r["removal_delta"] >= 0 and r["probe_delta"] >= 0
+        assert r["removal_matters"] == (r["removal_delta"] >= r["tau"])
+    assert [r["kind"] for r in rows if r["condition"] != "objects"] == ["background"] * 4
+    assert saved["removal"]["summary"]["all"]["n"] == len(rows)
+    assert "Spearman" in table and "removal" in table
 
 
 @pytest.mark.slow
@@ -196,12 +212,12 @@ def test_replot_redraws_from_saved_results(smoke_run, tmp_path):
     out, _ = smoke_run
     copy = tmp_path / "copy"
     shutil.copytree(out, copy)
-    for f in ("results.md", "success_rates.png", "example_frames.png"):
+    for f in ("results.md", *FIGURES):
         (copy / f).unlink()
     table = evaluate.replot(copy)
     assert table in (copy / "results.md").read_text()
     assert (copy / "results.md").read_text() == (out / "results.md").read_text()
-    for png in ("success_rates.png", "example_frames.png"):
+    for png in FIGURES:
         assert (copy / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(FileNotFoundError, match="no results.json"):
         evaluate.replot(tmp_path / "empty")
