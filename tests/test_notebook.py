@@ -12,6 +12,7 @@ nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
 from byovla_jax.runs.calibrate import run_calibration  # noqa: E402
+from byovla_jax.runs.kitchenette_removal import summarize  # noqa: E402
 from byovla_jax.runs.results import ResultsFile  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
@@ -78,6 +79,19 @@ def test_notebook_runs_on_small_results(tmp_path, monkeypatch):
     labels.write_text(json.dumps([{"episode": e, "step": 0, "region": "r0c0"} for e in range(4)]))
     tau = tmp_path / "tau.json"
     run_calibration(str(sweep), str(tau), alpha=0.2, labels_path=str(labels))
+    removal_rows = [
+        dict(
+            condition="objects",
+            kind="object",
+            tau=0.002,
+            probe_delta=d,
+            removal_delta=2 * d,
+            probe_selected=d >= 0.002,
+            removal_matters=2 * d >= 0.002,
+            gradcam_selected=True,
+        )
+        for d in (0.0001, 0.0005, 0.003)
+    ]
     bench = tmp_path / "bench.json"
     bench.write_text(
         json.dumps(
@@ -87,7 +101,8 @@ def test_notebook_runs_on_small_results(tmp_path, monkeypatch):
                     {"method": "byovla", "condition": "distractors", "successes": 7, "trials": 10},
                     {"method": "byovla", "condition": "clean", "success": True},
                     {"method": "byovla", "condition": "clean", "success": False},
-                ]
+                ],
+                "removal": {"rows": removal_rows, "summary": summarize(removal_rows)},
             }
         )
     )
@@ -106,7 +121,9 @@ def test_notebook_runs_on_small_results(tmp_path, monkeypatch):
     assert re.search(r"conformal\s+object\s+tau = 0\.004\s+\(n = 4\)", text), text
     assert "| byovla | 0.50 (1/2) | 0.70 (7/10) |" in text
     assert "| octo | - | 0.30 (3/10) |" in text
-    for name in ("delta_distributions", "grid_heatmap", "frame_region_heatmap", "success_rates"):
+    assert "| object | 3 | 1 | 1.00 | probe | 100% | 100% | 100% |" in text, text
+    names = ("delta_distributions", "grid_heatmap", "frame_region_heatmap", "success_rates")
+    for name in (*names, "delta_scatter"):
         assert (figures / f"{name}.png").stat().st_size > 1000
 
 
@@ -122,4 +139,5 @@ def test_notebook_skips_missing_inputs_with_a_message(tmp_path, monkeypatch):
     )
     assert "No sweep results at" in text
     assert "success-rate table skipped" in text
+    assert "has no removal analysis" in text
     assert not list((tmp_path / "figs").iterdir())

@@ -197,10 +197,19 @@ def format_summary(summary: dict) -> str:
 
 
 def plot_scatter(rows: Sequence[dict], path) -> None:
-    """Probe Delta against removal Delta (log-log), one panel per region kind, tau marked."""
+    """Saves ``scatter_figure(rows)`` to ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = scatter_figure(rows)
+    fig.savefig(path, dpi=150)
+    plt.close(fig)
+
+
+def scatter_figure(rows: Sequence[dict]):
+    """Probe Delta against removal Delta (log-log), one panel per region kind, tau marked."""
     import matplotlib.pyplot as plt
 
     kinds = [k for k in ("object", "background") if any(r["kind"] == k for r in rows)]
@@ -238,5 +247,4 @@ def plot_scatter(rows: Sequence[dict], path) -> None:
         "Does the probe measure what matters? (each dot: one region of a first frame)", fontsize=9
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=150)
-    plt.close(fig)
+    return fig

@@ -11,6 +11,7 @@ import numpy as np
 
 from byovla_jax.runs.kitchenette_methods import METHOD_LABELS
 from byovla_jax.runs.kitchenette_removal import format_summary, plot_scatter
+from byovla_jax.sim.protocol import VARIANTS
 from byovla_jax.stats import mcnemar_exact
 
 
@@ -42,8 +43,9 @@ def example_record(method, condition, image, edited, report, localizer, instruct
 def paired_tests(episodes: dict, methods, conditions) -> list[dict]:
     """Exact McNemar tests on trial-paired outcomes.
 
-    BYOVLA against the raw policy, BYOVLA\\Sens and GradCAM in every condition, and the raw
-    policy's nominal run against each distraction (the drop). ``episodes`` maps
+    BYOVLA against the raw policy, BYOVLA\\Sens and GradCAM in every condition, the raw
+    policy's nominal run against each distraction (the drop), and each declared variant
+    (``protocol.VARIANTS``) against BYOVLA and the raw policy. ``episodes`` maps
     ``"method/condition"`` to per-episode records with a ``trial`` index.
     """
 
@@ -55,6 +57,13 @@ def paired_tests(episodes: dict, methods, conditions) -> list[dict]:
         (("byovla", c), (other, c))
         for c in conditions
         for other in ("vla", "byovla_nosens", "gradcam")
+    ]
+    # Each declared variant against BYOVLA and against the raw policy.
+    pairs += [
+        ((variant, c), (other, c))
+        for c in conditions
+        for variant in VARIANTS
+        for other in ("byovla", "vla")
     ]
     tests = []
     for (ma, ca), (mb, cb) in pairs:

@@ -200,6 +200,9 @@ def test_results_record_paired_tests_and_provenance(smoke_run):
     tests = {(t["a"], t["b"]): t for t in saved["paired_tests"]}
     assert ("byovla/objects", "vla/objects") in tests
     assert ("vla/nominal", "vla/support") in tests
+    for variant in ("byovla_tau_cal", "byovla_support_relevant", "byovla_shade"):
+        assert (f"{variant}/background", "byovla/background") in tests
+        assert (f"{variant}/support", "vla/support") in tests
     for t in tests.values():
         assert t["pairs"] == saved["config"]["trials"] and 0 <= t["p_value"] <= 1
     assert len(saved["checkpoint_sha256"]) == 64
