@@ -73,6 +73,7 @@ from byovla_jax.localize.sam3_instances import (  # re-exported
 )
 from byovla_jax.localize.sam3_tracker import TrackerStream
 from byovla_jax.localize.sam_processing import square_pixels, upsample
+from byovla_jax.paths import hub_id_or_folder
 from byovla_jax.types import Image, Region, RegionKind
 from byovla_jax.validate import check_images
 
@@ -185,6 +186,9 @@ class Sam3Segmenter:
         self.redetect_every = int(redetect_every)
         self.redetect_on_loss = bool(redetect_on_loss)
         hub = {"local_files_only": local_files_only}
+        # A hub id stays as it is; a local folder must exist and hold a config.json (a clear
+        # PathError naming it, not a hub lookup of a mistyped path).
+        model = hub_id_or_folder(model, "SAM3 model folder")
 
         model_type = AutoConfig.from_pretrained(model, **hub).model_type
         if model_type not in ("sam3", "sam3_video"):

@@ -348,6 +348,10 @@ def test_bad_input_gives_clear_errors(checkpoints, image_seg):
         segmenter(checkpoints[1], mask_threshold=1.0)
     with pytest.raises(ValueError, match="redetect_every"):
         segmenter(checkpoints[1], redetect_every=-1)
+    from byovla_jax.paths import PathError
+
+    with pytest.raises(PathError, match="SAM3 model folder"):
+        Sam3Segmenter(str(checkpoints[1]) + "_missing", redetect_every=1)
 
 
 def test_a_new_frame_size_or_new_names_start_a_new_episode(image_seg):
