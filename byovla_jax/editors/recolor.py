@@ -1,22 +1,34 @@
-"""Background recolouring: a bounded, batched search for a neutral colour (step 3, backgrounds).
+"""Background recolouring: a bounded search for a neutral colour (step 3, backgrounds).
 
 The paper fills a sensitive background region with a random neutral colour and redraws the
 colour until the policy is insensitive to noise on it: Delta(recoloured, recoloured + noise)
 < tau. The release draws one colour at a time (a base grey level uniform in [0, 255), each
 channel jittered by up to +-30, clipped), makes 2K batch-1 policy calls per colour, and has
-no cap. Here each round draws M colours at once and evaluates all of them in ONE policy call
-of 2M rows (M recoloured images, then the same M with noise inside the region; K samples per
-row, common random numbers), and takes the first colour, in draw order, below tau. After
-``max_rounds`` rounds without success the search stops and says so; it then keeps the best
-colour tried or leaves the region unedited (``on_failure``).
+no cap. Here candidate colours are evaluated M at a time in ONE policy call of 2M rows (each
+candidate's recoloured image and the same with noise inside the region; K samples per row,
+common random numbers within a pair), and the search takes the first colour, in draw order,
+below tau. After ``max_candidates`` colours without success it stops and says so; it then
+keeps the best colour tried or leaves the region unedited (``on_failure``).
+
+M per call (``num_candidates``): ``"auto"`` (default) evaluates one candidate per call on a
+CPU, where a batch of B rows costs about B rows, so stopping at the first passing colour
+saves the rest; and ``AUTO_BATCH`` = 8 per call on an accelerator, where 16 rows cost about
+as much as 2. An int fixes M on every device. M changes only the speed: candidate g's
+colour, noise and policy noise come from its own key, ``fold_in(key, g)`` split into
+(colour, noise, policy), and the pure sampler is vmapped over the candidates (pair g gets
+``fn(params, k_policy_g, [recoloured_g, noised_g])``), so every M picks the same colour and
+paints the same image for the same key. A host-side policy (no pure sampler) is called once
+per batch of 2M rows with the batch's first policy key; its result depends on M unless its
+sampling does not depend on the key.
+
+Budget: at most ``max_rounds`` rounds of M colours (with ``"auto"``: rounds of
+``AUTO_BATCH``, so the bound is the same on every device), ``RecolorConfig.max_candidates``.
 
 Shading (``shading="keep"``, the ``byovla_shade`` variant): instead of one flat colour, each
 pixel gets the colour times the region's local luminance ratio in the frame being edited
 (``perturb.luminance_ratio``), so shadows on the region (the gripper's, a height cue) and
 its shading survive while its colour and texture go. The search, the noise and Eq. 1 are
 unchanged; only the fill differs.
-
-Keys: round i uses ``fold_in(key, i)``, split into colour, noise and policy keys.
 """
 
 from __future__ import annotations
@@ -37,13 +49,22 @@ from byovla_jax.registry import Registry
 from byovla_jax.validate import check_images
 
 
+AUTO_BATCH = 8  # candidates per call on an accelerator; the round of "auto"'s budget
+
+
+def auto_batch(backend: str | None = None) -> int:
+    """M for ``num_candidates="auto"``: 1 on a CPU backend, ``AUTO_BATCH`` elsewhere."""
+    return 1 if (backend or jax.default_backend()) == "cpu" else AUTO_BATCH
+
+
 @dataclasses.dataclass(frozen=True)
 class RecolorConfig:
     """Settings of the neutral-colour search.
 
     Attributes:
-      num_candidates: M, colours evaluated per round (one policy call of 2M rows).
-      max_rounds: rounds before giving up.
+      num_candidates: M, colours evaluated per policy call (2M rows): an int, or "auto"
+        (1 on a CPU, ``AUTO_BATCH`` on an accelerator; see the module docstring).
+      max_rounds: rounds of M colours (of ``AUTO_BATCH`` with "auto") before giving up.
       base_range: inclusive range of the base grey level (release: any level).
       jitter: each channel is the base plus an integer in [-jitter, jitter], clipped.
       on_failure: "keep_best" (use the lowest-Delta colour tried) or "leave" (no edit).
@@ -51,7 +72,7 @@ class RecolorConfig:
         local luminance ratio, ``perturb.luminance_ratio``).
     """
 
-    num_candidates: int = 8
+    num_candidates: int | Literal["auto"] = "auto"
     max_rounds: int = 4
     base_range: tuple[int, int] = (0, 254)
     jitter: int = 30
@@ -59,11 +80,11 @@ class RecolorConfig:
     shading: Literal["flat", "keep"] = "flat"
 
     def __post_init__(self):
-        if self.num_candidates < 1 or self.max_rounds < 1:
-            raise ValueError(
-                f"num_candidates and max_rounds must be >= 1, "
-                f"got {self.num_candidates}, {self.max_rounds}"
-            )
+        m = self.num_candidates
+        if m != "auto" and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
+            raise ValueError(f"num_candidates must be 'auto' or an int >= 1, got {m!r}")
+        if self.max_rounds < 1:
+            raise ValueError(f"max_rounds must be >= 1, got {self.max_rounds}")
         lo, hi = self.base_range
         if not 0 <= lo <= hi <= 255 or self.jitter < 0:
             raise ValueError(
@@ -74,6 +95,17 @@ class RecolorConfig:
             raise ValueError(f"on_failure must be 'keep_best' or 'leave', got {self.on_failure!r}")
         if self.shading not in ("flat", "keep"):
             raise ValueError(f"shading must be 'flat' or 'keep', got {self.shading!r}")
+
+    @property
+    def max_candidates(self) -> int:
+        """The most colours one search tries (the same on every device)."""
+        per_round = AUTO_BATCH if self.num_candidates == "auto" else self.num_candidates
+        return self.max_rounds * per_round
+
+    def batch_size(self, backend: str | None = None) -> int:
+        """M, the colours per policy call on ``backend`` (default: JAX's default backend)."""
+        m = auto_batch(backend) if self.num_candidates == "auto" else self.num_candidates
+        return min(m, self.max_candidates)
 
 
 BACKGROUND_EDITORS: Registry[Any] = Registry("background editor")
@@ -89,51 +121,70 @@ def draw_colours(key: jax.Array, num: int, config: RecolorConfig) -> jax.Array:
     return jnp.clip(base + jitter, 0, 255).astype(jnp.uint8)
 
 
+def candidate_keys(key: jax.Array, start, num: int) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """(colour, noise, policy) keys [num] of candidates start .. start + num - 1."""
+    idx = jnp.asarray(start, jnp.int32) + jnp.arange(num, dtype=jnp.int32)
+    ks = jax.vmap(lambda g: jax.random.split(jax.random.fold_in(key, g), 3))(idx)  # [num, 3]
+    return ks[:, 0], ks[:, 1], ks[:, 2]
+
+
+def candidate_colours(k_colour: jax.Array, config: RecolorConfig) -> jax.Array:
+    """uint8[M, 3]: one neutral colour per candidate key."""
+    return jax.vmap(lambda k: draw_colours(k, 1, config)[0])(k_colour)
+
+
 def shade_of(image, mask, shading: str):
     """The fill's shade map: None for flat colours, else ``perturb.luminance_ratio``."""
     return None if shading == "flat" else perturb.luminance_ratio(image, mask)
 
 
-def candidate_batch(
-    key: jax.Array, image, mask, colours, noise_std: float, shading: str = "flat"
-) -> jax.Array:
-    """uint8[2M, H, W, 3]: M recoloured images, then the same M with noise inside the mask."""
-    shade = shade_of(image, mask, shading)
+def candidate_batch(k_noise: jax.Array, image, mask, colours, noise_std: float, shade=None):
+    """uint8[M, 2, H, W, 3]: per candidate its recoloured image and the same with noise in
+    the mask (candidate m's noise from ``k_noise[m]``); ``shade`` as in ``fill_in_mask``."""
     recoloured = jax.vmap(perturb.fill_in_mask, in_axes=(None, None, 0, None))(
         image, mask, colours, shade
     )
-    keys = jax.random.split(key, colours.shape[0])
     noised = jax.vmap(perturb.noise_in_mask, in_axes=(0, 0, None, None))(
-        keys, recoloured, mask, noise_std
+        k_noise, recoloured, mask, noise_std
     )
-    return jnp.concatenate([recoloured, noised], axis=0)
+    return jnp.stack([recoloured, noised], axis=1)
 
 
-def candidate_deltas(actions, num: int, probe: ProbeConfig) -> jax.Array:
-    """f32[M]: Eq. 1 between each recoloured row and its noised twin."""
-    actions = trim_horizon(actions, probe)
-    return paired_deltas(actions[:num], actions[num:], jnp.asarray(probe.weights, jnp.float32))
+def candidate_deltas(actions, probe: ProbeConfig) -> jax.Array:
+    """f32[M]: Eq. 1 between each candidate's recoloured and noised rows, [M, 2, K, T, A]."""
+    m = actions.shape[0]
+    flat = trim_horizon(actions.reshape(2 * m, *actions.shape[2:]), probe)
+    pairs = flat.reshape(m, 2, *flat.shape[1:])
+    return paired_deltas(pairs[:, 0], pairs[:, 1], jnp.asarray(probe.weights, jnp.float32))
 
 
-def round_keys(key: jax.Array, i: int) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(colour, noise, policy) keys of round i."""
-    k_colour, k_noise, k_policy = jax.random.split(jax.random.fold_in(key, i), 3)
-    return k_colour, k_noise, k_policy
+def _candidates(key, start, image, mask, shade, size: int, recolor: RecolorConfig, noise_std):
+    k_colour, k_noise, k_policy = candidate_keys(key, start, size)
+    colours = candidate_colours(k_colour, recolor)  # [M, 3]
+    pairs = candidate_batch(k_noise, image, mask, colours, noise_std, shade)  # [M, 2, H, W, 3]
+    return colours, pairs, k_policy
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "recolor", "probe"))
-def colour_round(fn, params, key, image, mask, recolor: RecolorConfig, probe: ProbeConfig):
-    """One round of the colour search as one jit: M colours, 2M rows, (colours, Deltas)."""
-    k_colour, k_noise, k_policy = key
-    colours = draw_colours(k_colour, recolor.num_candidates, recolor)  # [M, 3]
-    images = candidate_batch(k_noise, image, mask, colours, probe.noise_std, recolor.shading)
-    actions = fn(params, k_policy, images)  # [2M, K, T, A]
-    check_actions(actions.shape, images.shape[0], probe.num_samples, "the pure sampler")
-    return colours, candidate_deltas(actions, recolor.num_candidates, probe)
+@functools.partial(jax.jit, static_argnames=("fn", "size", "recolor", "probe"))
+def colour_round(
+    fn, params, key, start, image, mask, shade, *, size: int, recolor: RecolorConfig,
+    probe: ProbeConfig,
+):  # fmt: skip
+    """Candidates start .. start + size - 1 as one jit: (colours uint8[M, 3], Deltas f32[M]).
+
+    The sampler is vmapped over the candidates (2 rows each, the candidate's policy key), so
+    a candidate's Delta does not depend on ``size`` or ``start``'s batch. ``start`` is traced.
+    """
+    colours, pairs, k_policy = _candidates(
+        key, start, image, mask, shade, size, recolor, probe.noise_std
+    )
+    actions = jax.vmap(fn, in_axes=(None, 0, 0))(params, k_policy, pairs)  # [M, 2, K, T, A]
+    check_actions(actions.shape[1:], 2, probe.num_samples, "the pure sampler")
+    return colours, candidate_deltas(actions, probe)
 
 
-_draw_jit = jax.jit(draw_colours, static_argnums=(1, 2))
-_batch_jit = jax.jit(candidate_batch, static_argnums=(4, 5))
+_candidates_jit = jax.jit(_candidates, static_argnums=(5, 6, 7))
+_shade_jit = jax.jit(shade_of, static_argnums=(2,))
 
 
 @functools.partial(jax.jit, static_argnums=(3,))
@@ -141,16 +192,19 @@ def _shaded_fill(image, mask, colour, shading: str):
     return perturb.fill_in_mask(image, mask, colour, shade_of(image, mask, shading))
 
 
-def _host_round(policy, instruction, keys, image, mask, recolor: RecolorConfig, probe: ProbeConfig):
-    k_colour, k_noise, k_policy = keys
-    m = recolor.num_candidates
-    colours = _draw_jit(k_colour, m, recolor)
-    images = np.asarray(_batch_jit(k_noise, image, mask, colours, probe.noise_std, recolor.shading))
-    actions = np.asarray(policy.sample_actions(k_policy, images, instruction, probe.num_samples))
-    check_actions(
-        actions.shape, 2 * m, probe.num_samples, f"{type(policy).__name__}.sample_actions"
+def _host_round(policy, instruction, key, start, image, mask, shade, size, recolor, probe):
+    colours, pairs, k_policy = _candidates_jit(
+        key, start, image, mask, shade, size, recolor, probe.noise_std
     )
-    return colours, candidate_deltas(jnp.asarray(actions, jnp.float32), m, probe)
+    images = np.asarray(pairs).reshape(2 * size, *image.shape)
+    actions = np.asarray(
+        policy.sample_actions(k_policy[0], images, instruction, probe.num_samples)
+    )
+    check_actions(
+        actions.shape, 2 * size, probe.num_samples, f"{type(policy).__name__}.sample_actions"
+    )
+    actions = jnp.asarray(actions, jnp.float32).reshape(size, 2, *actions.shape[1:])
+    return colours, candidate_deltas(actions, probe)
 
 
 def fill_colour(image: np.ndarray, mask: np.ndarray, colour, shading: str = "flat") -> np.ndarray:
@@ -166,10 +220,11 @@ def fill_colour(image: np.ndarray, mask: np.ndarray, colour, shading: str = "fla
 
 
 class NeutralRecolor:
-    """The bounded batched colour search; ``__call__`` returns (image, info).
+    """The bounded colour search; ``__call__`` returns (image, info).
 
     ``info`` (JSON-serialisable) holds: outcome ("passed", "kept_best", "left_unedited",
-    "empty_mask"), edited, colour, delta, rounds, candidates, policy_calls, why.
+    "empty_mask"), edited, colour, delta, rounds (policy calls of M colours), candidates
+    (colours evaluated), policy_calls, candidates_per_call (M), why.
     """
 
     def __init__(self, config: RecolorConfig = RecolorConfig()):
@@ -193,12 +248,14 @@ class NeutralRecolor:
         image = np.asarray(check_images(image, name="image", batched=False))
         mask = check_mask(mask, image.shape)
         cfg = self.config
+        m, total = cfg.batch_size(), cfg.max_candidates
         info: dict[str, Any] = {
             "colour": None,
             "delta": None,
             "rounds": 0,
             "candidates": 0,
             "policy_calls": 0,
+            "candidates_per_call": m,
         }
         if not mask.any():
             return image.copy(), {
@@ -208,25 +265,30 @@ class NeutralRecolor:
                 "why": "mask is empty",
             }
         sampler = policy.pure_sampler(instruction, probe.num_samples)
+        shade = None if cfg.shading == "flat" else _shade_jit(image, mask, cfg.shading)
         best_colour, best_delta = None, np.inf
-        for i in range(cfg.max_rounds):
-            keys = round_keys(key, i)
+        for start in range(0, total, m):
+            size = min(m, total - start)
             if sampler is not None:
                 colours, deltas = colour_round(
-                    sampler.fn, sampler.params, keys, image, mask, recolor=cfg, probe=probe
-                )
+                    sampler.fn, sampler.params, key, np.int32(start), image, mask, shade,
+                    size=size, recolor=cfg, probe=probe,
+                )  # fmt: skip
             else:
-                colours, deltas = _host_round(policy, instruction, keys, image, mask, cfg, probe)
+                colours, deltas = _host_round(
+                    policy, instruction, key, np.int32(start), image, mask, shade, size, cfg, probe
+                )
             colours, deltas = np.asarray(colours), np.asarray(deltas, np.float64)
-            info["rounds"], info["policy_calls"] = i + 1, i + 1
-            info["candidates"] += len(colours)
+            info["rounds"] += 1
+            info["policy_calls"] += 1
+            info["candidates"] += size
             finite = np.isfinite(deltas)
             passing = np.flatnonzero(finite & (deltas < tau))
             if passing.size:
                 j = int(passing[0])
                 info.update(colour=colours[j].tolist(), delta=float(deltas[j]))
                 why = f"colour {colours[j].tolist()} has Delta {deltas[j]:.3g} < tau {tau:g}"
-                why += f" (round {i + 1})"
+                why += f" (candidate {start + j + 1}, round {info['rounds']})"
                 return self.fill(image, mask, colours[j]), {
                     **info,
                     "outcome": "passed",
@@ -237,7 +299,7 @@ class NeutralRecolor:
                 j = int(np.flatnonzero(finite)[np.argmin(deltas[finite])])
                 best_colour, best_delta = colours[j], float(deltas[j])
         tried = (
-            f"no colour of {info['candidates']} tried in {cfg.max_rounds} rounds "
+            f"no colour of {info['candidates']} tried in {info['rounds']} rounds "
             f"reached Delta < tau {tau:g}"
         )
         if cfg.on_failure == "keep_best" and best_colour is not None:

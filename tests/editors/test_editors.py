@@ -5,7 +5,7 @@ from scene_utils import CountingPolicy, box_mask, textured_image
 
 from byovla_jax.editors import BACKGROUND_EDITORS, OBJECT_EDITORS, NeutralRecolor, RecolorConfig
 from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
-from byovla_jax.editors.recolor import draw_colours
+from byovla_jax.editors.recolor import AUTO_BATCH, colour_round, draw_colours
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.probe import ProbeConfig
 
@@ -82,7 +82,9 @@ def test_search_stops_after_max_rounds_and_says_so(key, on_failure):
     )
     out, info = search(key, policy, img, mask, INSTR, tau=0.001, probe=PROBE)
     jax.effects_barrier()
-    assert info["rounds"] == 3 and info["candidates"] == 12 and policy.batches == [8, 8, 8]
+    # 3 calls of 4 candidates; the sampler is vmapped over a call's candidates, so each
+    # execution sees one candidate's pair of rows (recoloured, noised).
+    assert info["rounds"] == 3 and info["candidates"] == 12 and policy.batches == [2, 2, 2]
     assert "no colour of 12 tried in 3 rounds" in info["why"]
     if on_failure == "keep_best":
         assert info["outcome"] == "kept_best" and info["edited"] and info["delta"] >= 0.001
@@ -128,3 +130,74 @@ def test_shading_search_keeps_the_regions_shadows_and_reapplies_them_per_frame(k
     np.testing.assert_allclose(again[10, 14], colour, atol=3)
     with pytest.raises(ValueError, match="shading"):
         RecolorConfig(shading="soft")
+
+
+def test_auto_batch_is_sequential_on_cpu_batched_elsewhere_with_one_budget():
+    cfg = RecolorConfig()
+    assert cfg.num_candidates == "auto" and cfg.max_candidates == 4 * AUTO_BATCH
+    assert cfg.batch_size("cpu") == 1 and cfg.batch_size("gpu") == AUTO_BATCH
+    assert RecolorConfig(num_candidates=3, max_rounds=2).batch_size("gpu") == 3
+    assert RecolorConfig(num_candidates=3, max_rounds=2).max_candidates == 6
+    for bad in (0, -1, 2.5, True, "many"):
+        with pytest.raises(ValueError, match="num_candidates"):
+            RecolorConfig(num_candidates=bad)
+
+
+def _all_deltas(key, policy, img, mask, total):
+    s = policy.pure_sampler(INSTR, PROBE.num_samples)
+    cfg = RecolorConfig(num_candidates=total, max_rounds=1)
+    colours, deltas = colour_round(
+        s.fn, s.params, key, np.int32(0), img, mask, None, size=total, recolor=cfg, probe=PROBE
+    )
+    return np.asarray(colours), np.asarray(deltas, np.float64)
+
+
+@pytest.mark.parametrize("outcome", ["passed", "kept_best", "left_unedited"])
+def test_sequential_and_batched_searches_choose_the_same_colour_and_image(key, outcome):
+    img = textured_image()
+    mask = box_mask(0, 29, 0, 20)
+    policy = BoxStatisticPolicy("top_left", gain=0.05, noise_std=0.01)
+    total = 12
+    colours, deltas = _all_deltas(key, policy, img, mask, total)
+    # Candidate g's colour and Delta do not depend on the batch it is evaluated in.
+    for m in (1, 5):
+        for start in range(0, total, m):
+            size = min(m, total - start)
+            s = policy.pure_sampler(INSTR, PROBE.num_samples)
+            cfg = RecolorConfig(num_candidates=m, max_rounds=1)
+            c, d = colour_round(
+                s.fn, s.params, key, np.int32(start), img, mask, None,
+                size=size, recolor=cfg, probe=PROBE,
+            )  # fmt: skip
+            np.testing.assert_array_equal(np.asarray(c), colours[start : start + size])
+            np.testing.assert_allclose(np.asarray(d), deltas[start : start + size], atol=1e-6)
+    order = np.argsort(deltas)
+    assert deltas[order[0]] + 1e-5 < deltas[order[1]]  # far apart beyond float rounding
+    if outcome == "passed":  # exactly one candidate passes: the smallest Delta
+        tau, want = (deltas[order[0]] + deltas[order[1]]) / 2, int(order[0])
+    else:
+        tau, want = 0.0, int(order[0])
+    on_failure = "leave" if outcome == "left_unedited" else "keep_best"
+    results = []
+    for m, rounds in ((1, 12), (3, 4), (12, 1), ("auto", 2)):  # "auto" on CPU: 16 colours
+        if m == "auto":
+            search = NeutralRecolor(RecolorConfig(max_rounds=rounds, on_failure=on_failure))
+            assert search.config.batch_size() == 1
+            if outcome != "passed":
+                continue  # its budget is 16 colours, not 12
+        else:
+            search = NeutralRecolor(RecolorConfig(m, rounds, on_failure=on_failure))
+        out, info = search(key, policy, img, mask, INSTR, tau=tau, probe=PROBE)
+        assert info["outcome"] == outcome
+        if outcome != "left_unedited":
+            assert info["colour"] == colours[want].tolist()
+            np.testing.assert_allclose(info["delta"], deltas[want], atol=1e-6)
+        m_int = 1 if m == "auto" else m
+        if outcome == "passed":  # early exit: the batch holding the winner is the last call
+            assert info["policy_calls"] == want // m_int + 1
+            assert info["candidates"] == min(total, (want // m_int + 1) * m_int)
+        else:
+            assert info["candidates"] == total and info["policy_calls"] == total // m_int
+        results.append(out)
+    for out in results[1:]:
+        np.testing.assert_array_equal(out, results[0])
