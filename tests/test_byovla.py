@@ -121,9 +121,13 @@ def test_probe_every_n_frames_and_reset(key):
 
 
 def test_background_search_failure_is_reported_and_left_unedited(key):
-    # x follows the texture of the quadrant: noise on any flat colour moves it far above tau.
-    policy = BoxStatisticPolicy("top_left", statistic="std", gain=1.0)
-    recolor = RecolorConfig(num_candidates=3, max_rounds=2, on_failure="leave")
+    # x follows the texture of the quadrant: noise on any flat colour moves it far above tau
+    # (mid-grey colours only, so that clipping at 0 or 255 never swallows the noise; with
+    # gain 10 a flat colour's Delta is about 8 tau).
+    policy = BoxStatisticPolicy("top_left", statistic="std", gain=10.0)
+    recolor = RecolorConfig(
+        num_candidates=3, max_rounds=2, on_failure="leave", base_range=(100, 150)
+    )
     img = scene_image()
     edited, report = make(policy, recolor=recolor).edit(key, img, INSTR)
     tiles = by_name(report)["tiles"]
