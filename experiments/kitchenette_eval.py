@@ -74,7 +74,8 @@ def main(argv):
                 print(f"rewrote the results block of {_README.value}")
         except (FileNotFoundError, ValueError) as e:
             raise app.UsageError(str(e)) from None
-        print(f"redrew results.md, success_rates.png and example_frames.png in {out}")
+        figures = "success_rates, example_frames, delta_scatter"
+        print(f"redrew results.md and the figures ({figures}) in {out}")
         return
     config = _CONFIG.value
     if _SMOKE.value:

@@ -233,7 +233,7 @@ def plot_example(example: dict, path):
         fontsize=9,
     )
     fig.tight_layout()
-    fig.savefig(path, dpi=120)
+    fig.savefig(path, dpi=120, bbox_inches="tight")  # the legend sits below the axes
     plt.close(fig)
 
 
