@@ -93,6 +93,7 @@ class ShiftingLocalizer:
         self.frame = 0
 
 
+@pytest.mark.slow
 def test_decisions_are_cached_and_reapplied_with_each_frames_masks(key):
     counting = CountingPolicy(POLICY, host=True)
     byovla = Byovla(counting, ShiftingLocalizer(), config=CONFIG)
@@ -120,6 +121,7 @@ def test_probe_every_n_frames_and_reset(key):
     assert once.step == 0 and once.edit(key, img, INSTR)[1].probed
 
 
+@pytest.mark.slow
 def test_background_search_failure_is_reported_and_left_unedited(key):
     # x follows the texture of the quadrant: noise on any flat colour moves it far above tau.
     policy = BoxStatisticPolicy("top_left", statistic="std", gain=1.0)

@@ -109,6 +109,7 @@ def test_batched_probe_equals_a_loop_and_calls_the_policy_once(key, host):
     np.testing.assert_allclose(result.deltas, expected, rtol=1e-5, atol=1e-7)  # f32 box means
 
 
+@pytest.mark.slow
 def test_k_observations_is_one_call_of_one_sample_per_copy(key):
     img, regions = textured_image(), scene_regions()[:3]
     counting = CountingPolicy(POLICY, host=True)
@@ -127,6 +128,7 @@ def test_k_observations_is_one_call_of_one_sample_per_copy(key):
     assert counting.batches == [1 + 3 * 4]
 
 
+@pytest.mark.slow
 def test_no_retracing_when_r_changes_within_a_bucket(key):
     img = textured_image()
     policy = BoxStatisticPolicy("top_right")  # a fresh sampler: its own compilations
@@ -173,6 +175,7 @@ def test_bad_inputs_raise_clear_errors(key):
         ProbeConfig(mode="many")
 
 
+@pytest.mark.slow
 def test_empty_mask_gives_zero_and_nan_actions_give_nan_without_raising(key):
     img = textured_image()
     regions = [Region("gone", "object", np.zeros((29, 35), bool)), scene_regions()[0]]

@@ -316,12 +316,14 @@ def _check_against_finite_differences(model, obs, tasks, key, direction, entries
         np.testing.assert_allclose(np.asarray(out["tokens"]), np.asarray(want), rtol=1e-12)
 
 
+@pytest.mark.slow
 def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key):
     # Rows: the 16 repeated language tokens; columns: the 9 image tokens.
     _check_against_finite_differences(*tiny_octo, key, "task_to_image",
                                       [(0, 0, 4), (1, 5, 0), (2, 15, 8)])
 
 
+@pytest.mark.slow
 def test_jax_grad_matches_finite_differences_v1_layout(key):
     # Octo v1.0 (no repeated language, off-by-one group assignment): rows are the image
     # tokens, columns the prefix language tokens.
@@ -329,6 +331,7 @@ def test_jax_grad_matches_finite_differences_v1_layout(key):
                                       [(0, 4, 3), (2, 8, 15)])
 
 
+@pytest.mark.slow
 def test_zero_perturbation_changes_no_output(tiny_octo, key):
     model, obs, tasks = tiny_octo
     cfg = gradcam.GradCamConfig(layer=0)
@@ -379,6 +382,7 @@ def tiny_policy(tiny_octo):
     return OctoPolicy(model, tokenizer=_word_ids)
 
 
+@pytest.mark.slow
 def test_policy_gradcam_target_is_the_policys_own_action(tiny_policy, key):
     from byovla_jax.policies.octo import OctoPolicy
 
@@ -402,6 +406,7 @@ def test_policy_gradcam_target_is_the_policys_own_action(tiny_policy, key):
         policy.observe(frame)
 
 
+@pytest.mark.slow
 def test_policy_gradcam_errors(tiny_policy, key):
     frame = np.zeros((60, 70, 3), np.uint8)
     with pytest.raises(ValueError, match="last block"):
@@ -419,6 +424,7 @@ def test_gradcam_is_registered_as_a_selector():
     assert sel.gradcam_config == gradcam.GradCamConfig()  # middle block, top quarter
 
 
+@pytest.mark.slow
 def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_policy, key):
     from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
     from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
@@ -476,6 +482,7 @@ def test_custom_selector_registration_and_safe_fallback():
     assert not report.regions[0].edited and "needs an OctoPolicy" in " ".join(report.notes)
 
 
+@pytest.mark.slow
 def test_figure_script_writes_reloadable_results(tiny_policy, tmp_path):
     import json
 

@@ -391,6 +391,7 @@ def test_hanging_server_with_the_default_deadline(image, monkeypatch):
     assert len(server.requests) >= 1
 
 
+@pytest.mark.slow
 def test_command_line_errors_are_one_line(tmp_path):
     import os
     import pathlib

@@ -351,6 +351,7 @@ def test_prismatic_style_right_padding_and_batch(prismatic_policy, key):
     assert len({tuple(r) for r in acts[:, 0, 0]}) == 3
 
 
+@pytest.mark.slow
 def test_self_check_passes_and_catches_an_image_blind_model(prismatic_policy, llava):
     prismatic_policy.self_check()
     _llava_policy(llava).self_check()
@@ -363,6 +364,7 @@ def test_self_check_passes_and_catches_an_image_blind_model(prismatic_policy, ll
         policy.self_check()
 
 
+@pytest.mark.slow
 def test_probe_runs_on_the_adapter(llava, key):
     probe = pytest.importorskip("byovla_jax.probe")
     from byovla_jax.types import Region
@@ -491,6 +493,7 @@ def tiny_checkpoint(tmp_path_factory):
     return root, reference
 
 
+@pytest.mark.slow
 def test_load_local_checkpoint_with_remote_code(tiny_checkpoint, key, monkeypatch):
     root, reference = tiny_checkpoint
     policy = ov.load_openvla(

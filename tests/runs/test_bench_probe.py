@@ -1,8 +1,11 @@
 import json
 
 import numpy as np
+import pytest
 
 from byovla_jax.runs import bench_probe as bench
+
+pytestmark = pytest.mark.slow
 
 
 def test_benchmark_bookkeeping_in_a_tiny_configuration(tmp_path):

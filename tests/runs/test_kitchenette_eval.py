@@ -154,6 +154,7 @@ def test_identical_seeds_identical_results(smoke_run, tmp_path):
         assert v == eps_a[k] and len(v) == c.trials
 
 
+@pytest.mark.slow
 def test_chosen_trial_indices_reproduce_the_full_runs_episodes(shipped_policy):
     c = eval_configs.get_config("smoke")
     c.trials, c.max_steps = 4, 12
@@ -178,6 +179,7 @@ def test_bad_trial_indices_are_a_clear_error(value, match):
         evaluate.validate(c)
 
 
+@pytest.mark.slow
 def test_results_record_paired_tests_and_provenance(smoke_run):
     out, _ = smoke_run
     saved = json.loads((out / "results.json").read_text())
@@ -190,6 +192,7 @@ def test_results_record_paired_tests_and_provenance(smoke_run):
     assert "exact McNemar p" in (out / "results.md").read_text()
 
 
+@pytest.mark.slow
 def test_replot_redraws_from_saved_results(smoke_run, tmp_path):
     import shutil
 
@@ -207,6 +210,7 @@ def test_replot_redraws_from_saved_results(smoke_run, tmp_path):
         evaluate.replot(tmp_path / "empty")
 
 
+@pytest.mark.slow
 def test_readme_block_is_generated_from_results(smoke_run, tmp_path):
     from byovla_jax.runs import kitchenette_report as report
 

@@ -197,6 +197,7 @@ if "toy_truth" not in FRAME_SOURCES:
     FRAME_SOURCES.register("toy_truth")(_toy_frames)
 
 
+@pytest.mark.slow
 def test_frame_source_with_its_own_regions(policy, tmp_path):
     config = _config("", tmp_path / "toy.jsonl", source="toy_truth", **{"localizer.name": "source"})
     summary = run_sweep(config, policy=policy)
@@ -281,6 +282,7 @@ def test_components_by_name():
         build_localizer("no_such_localizer")
 
 
+@pytest.mark.slow
 def test_kitchenette_source_gives_oracle_regions():
     from byovla_jax.runs.frames import kitchenette_frames
 

@@ -101,6 +101,7 @@ def test_raw_policy_served_without_byovla_equals_in_process(byovla_served):
     assert remote.reports == [None, None]
 
 
+@pytest.mark.slow
 def test_two_concurrent_clients_match_their_runs_alone(server):
     episodes = [(3, 0, "objects"), (4, 1, "objects")]
     alone = [remote_episode(server.port, *e) for e in episodes]

@@ -68,6 +68,7 @@ def _noisy_demo(key, task, noise=0.004, steps=60):
     return (env.success(final), *out)
 
 
+@pytest.mark.slow
 def test_noisy_demos_never_reverse_a_descent():
     keys = jax.random.split(jax.random.key(3), 128)
     ok, labels, in_descent, holding = map(
@@ -85,6 +86,7 @@ def test_noisy_demos_never_reverse_a_descent():
 
 
 @pytest.mark.parametrize("condition", protocol.CONDITIONS)
+@pytest.mark.slow
 def test_expert_succeeds_under_the_protocol(condition):
     n = 100
     keys = protocol.episode_keys("evaluation", range(n))

@@ -110,6 +110,7 @@ def test_missing_checkpoint_says_how_to_train(tmp_path):
         policy.load_policy(tmp_path / "nothing")
 
 
+@pytest.mark.slow
 def test_demos_depend_on_the_config_alone():
     c = tiny_config()
     c.num_episodes = 1
@@ -155,6 +156,7 @@ def test_interrupted_training_resumes_to_the_same_params(tmp_path):
         policy.milestone_params(tmp_path, fresh(), 3)
 
 
+@pytest.mark.slow
 def test_resume_without_saved_state_is_a_clear_error(tmp_path):
     c = tiny_config()
     c.num_episodes = 1

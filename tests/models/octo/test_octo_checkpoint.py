@@ -199,6 +199,7 @@ def test_tiny_head_eps_matches_golden(tiny, golden):
         np.testing.assert_allclose(eps, golden[f"head/eps_pred_t{t}"], **TOL, err_msg=f"t={t}")
 
 
+@pytest.mark.slow
 def test_tiny_sampling_matches_golden(tiny, golden):
     model, obs, tasks = tiny
     stats = model.dataset_statistics["bridge_dataset"]["action"]
@@ -273,6 +274,7 @@ def test_tiny_attention_matches_golden_and_hook_is_inert(tiny, golden):
         model.attention_weights(obs, tasks, pad, layers="encoderblock_9")
 
 
+@pytest.mark.slow
 def test_attention_gradient_hook_matches_finite_differences(tiny):
     model, obs, tasks = tiny
     pad = obs["timestep_pad_mask"]

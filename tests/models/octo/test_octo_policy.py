@@ -141,6 +141,7 @@ def test_language_encoded_once_per_instruction(tiny_model, word_tokenizer, image
     assert pol.encoder_runs == 4
 
 
+@pytest.mark.slow
 def test_common_random_numbers(tiny_model, word_tokenizer, images):
     pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer)
     key = jax.random.key(5)
@@ -212,6 +213,7 @@ def test_warm_filter_curve_points():
     assert (np.diff(lut[0].astype(int)) >= 0).all() and (np.diff(lut[2].astype(int)) >= 0).all()
 
 
+@pytest.mark.slow
 def test_warm_filter_and_wrist_options_run(tiny_model, word_tokenizer, images):
     pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer, warm_filter=True, use_wrist=True)
     a = pol.sample_actions(jax.random.key(0), images, INSTR, 2)

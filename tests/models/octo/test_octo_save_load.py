@@ -60,6 +60,7 @@ def test_orbax_round_trip_is_bit_exact(tiny_model, tmp_path):
         save_octo(tiny_model, d, step=7)
 
 
+@pytest.mark.slow
 def test_bad_checkpoints_list_the_problem(tiny_model, tmp_path):
     d = save_octo(tiny_model, tmp_path / "ckpt", step=1)
     p = jax.tree.map(np.asarray, tiny_model.params)
@@ -154,6 +155,7 @@ def test_loss_formula_hand_case(tiny_model, tiny_inputs):
     np.testing.assert_allclose(loss, want, rtol=1e-5)
 
 
+@pytest.mark.slow
 def test_diffusion_loss_trains_and_keeps_t5_frozen(tiny_model, tiny_inputs):
     import optax
 
