@@ -398,7 +398,9 @@ def test_policy_gradcam_target_is_the_policys_own_action(tiny_policy, key):
         # Same key -> same diffusion noise as the policy: the target is its first action's
         # x + y + z (un-normalised), averaged over the two samples.
         actions = np.asarray(policy.sample_actions(key, frame[None], INSTR, 2))  # [1, K, T, A]
-        np.testing.assert_allclose(cam.target, actions[0, :, 0, :3].sum(-1).mean(), rtol=1e-5,
+        # (Two XLA programs, the traced forward of jax.grad and the jitted sampler, agree to
+        # float32 rounding: a few 1e-6 relative here; another noise draw differs by ~1e-1.)
+        np.testing.assert_allclose(cam.target, actions[0, :, 0, :3].sum(-1).mean(), rtol=1e-4,
                                    err_msg=f"step {step}")
         # The top-quarter mask is the rule applied to the returned score.
         cut = cam.score.max() - 0.25 * (cam.score.max() - cam.score.min())
