@@ -14,10 +14,16 @@ weights, window 1, primary camera only; or the analytic policy for a quick check
              region as a separate call on a batch of K identical images (one sample per
              row, each row its own noise), Delta on the host; token ids in, so T5 runs
              inside every call on all K rows, as in the release
-  colours    background colour search: M candidates in one call of 2M rows (ours) against
-             the release's 2K batch-1 calls per colour; time per colour tried
-  step       a full BYOVLA step (probe + OpenCV inpainting + one colour-search round),
-             every region edited (thresholds 0: the worst case)
+  colours    background colour search, time per colour tried: one candidate per call
+             (``colours``, M = 1: what "auto" runs on a CPU, stopping at the first passing
+             colour), M candidates in one call of 2M rows (``colours_batched``: "auto" on an
+             accelerator), and the release's 2K batch-1 calls per colour
+  step       a full BYOVLA step (``Byovla.act``: probe + OpenCV inpainting + the colour
+             search with the default ``RecolorConfig`` + the final act, one sample), every
+             region edited, with its time per stage (``bench_probe_step``); the search's
+             tau is ``search_tau`` (default inf: the first colour passes)
+  matmul     an f32 2048^3 matmul: the machine's dense rate in the same run; the limit's
+             GFLOP/s use XLA's FLOP count of the compiled limit (``limit_gflops``)
 
 Every figure is the median of ``--repeats`` runs after ``--warmup`` runs; the first call of
 each measurement is reported separately as ``first_s`` (compilation + one run). The probe
@@ -53,18 +59,11 @@ import numpy as np
 from tqdm import tqdm
 
 from byovla_jax import perturb, probe
-from byovla_jax.byovla import Byovla, ByovlaConfig
-from byovla_jax.editors.recolor import (
-    RecolorConfig,
-    colour_round,
-    draw_colours,
-    fill_colour,
-    round_keys,
-)
-from byovla_jax.localize import FixedLocalizer
+from byovla_jax.editors.recolor import RecolorConfig, colour_round, draw_colours, fill_colour
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import Policy
 from byovla_jax.runs.bench_probe_report import TARGET_K, TARGET_R, plot, print_table, summarise
+from byovla_jax.runs.bench_probe_step import compiled_flops, matmul_fn, stage_medians, timed_step
 from byovla_jax.types import Region
 
 INSTRUCTION = "put the carrot on the plate"
@@ -78,6 +77,7 @@ class BenchConfig:
     grid: str = "full"
     release: str = "cross"
     candidates: int = 8
+    search_tau: float = float("inf")
     repeats: int = 3
     warmup: int = 1
     image_size: int = 256
@@ -97,6 +97,7 @@ class BenchModel:
       (the released sampler's behaviour on a batch of identical images).
     forward_t5: like ``forward`` with the language encoder run inside on every row (models
       with one; None otherwise).
+    limit_flops: images -> XLA's FLOP count of ``forward`` on them (None: unknown).
     """
 
     name: str
@@ -105,6 +106,7 @@ class BenchModel:
     release_sample: Callable[[jax.Array, jax.Array], jax.Array]
     params_m: float
     forward_t5: Callable[[jax.Array], jax.Array] | None = None
+    limit_flops: Callable[[jax.Array], float | None] | None = None
 
 
 def analytic_model() -> BenchModel:
@@ -172,8 +174,11 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     def release_sample(key, images):
         return _release(model.params, key, images)
 
+    def limit_flops(images):
+        return compiled_flops(_forward, True, model.params, images)
+
     n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
-    return BenchModel(name, policy, forward, release_sample, n, forward_t5)
+    return BenchModel(name, policy, forward, release_sample, n, forward_t5, limit_flops)
 
 
 def build_model(name: str, image_size: int, seed: int) -> BenchModel:
@@ -298,22 +303,29 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
     key = jax.random.key(cfg.seed)
     max_r = max(cfg.regions)
     image, all_regions = bench_scene(max_r, cfg.image_size, cfg.seed)
-    work = [("limit", r, None) for r in cfg.regions]
+    work = [("matmul", None, None)] + [("limit", r, None) for r in cfg.regions]
     if model.forward_t5 is not None:
         work += [("limit_t5", r, None) for r in cfg.regions]
     work += [("probe", r, k) for r, k in _grid(cfg, cfg.grid)]
     work += [("release", r, k) for r, k in _grid(cfg, cfg.release)]
     k_col = TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]
     r_step = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
-    work += [("colours", None, k_col), ("release_colours", None, k_col), ("step", r_step, k_col)]
+    work += [("colours", None, k_col), ("colours_batched", None, k_col)]
+    work += [("release_colours", None, k_col), ("step", r_step, k_col)]
+    stages: list[dict[str, float]] = []
+    infos: list[list[dict[str, Any]]] = []
 
     def one(what: str, r: int | None, k: int | None) -> tuple[dict[str, Any], Callable[[], Any]]:
         regions = all_regions[:r] if r else all_regions
         rec: dict[str, Any] = {"model": model.name, "measure": what, "R": r, "K": k}
-        if what in ("limit", "limit_t5"):
+        if what == "matmul":
+            fn, rec["flops"] = matmul_fn(cfg.seed)
+        elif what in ("limit", "limit_t5"):
             batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
             forward = model.forward if what == "limit" else model.forward_t5
             fn = lambda: forward(batch)  # noqa: E731
+            if what == "limit" and model.limit_flops is not None:
+                rec["flops"] = model.limit_flops(batch)
         elif what == "probe":
             pcfg = probe.ProbeConfig(num_samples=k)
 
@@ -325,33 +337,32 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
             pcfg = probe.ProbeConfig(num_samples=k)
             fn = lambda: release_probe(model, key, image, regions, k, pcfg)  # noqa: E731
             rec["batch_rows"] = (r + 1) * k
-        elif what in ("colours", "release_colours"):
-            pcfg, rcfg = (
-                probe.ProbeConfig(num_samples=k),
-                RecolorConfig(num_candidates=cfg.candidates),
-            )
+        elif what in ("colours", "colours_batched", "release_colours"):
+            m = cfg.candidates if what == "colours_batched" else 1
+            pcfg, rcfg = probe.ProbeConfig(num_samples=k), RecolorConfig(num_candidates=m)
             mask = (
                 next(x.mask for x in all_regions if x.kind == "background")
                 if max_r > 1
                 else all_regions[0].mask
             )
-            if what == "colours":
+            if what != "release_colours":
                 sampler = model.policy.pure_sampler(INSTRUCTION, k)
                 fn = lambda: _colour_round(sampler, key, image, mask, rcfg, pcfg)  # noqa: E731
-                rec["colours_per_call"] = cfg.candidates
+                rec["colours_per_call"] = m
             else:
                 fn = lambda: release_colour(model, key, image, mask, k, pcfg, rcfg)  # noqa: E731
                 rec["colours_per_call"] = 1
         elif what == "step":
-            bcfg = ByovlaConfig(
-                tau_object=0.0,
-                tau_background=0.0,
-                probe_every=1,
-                probe=probe.ProbeConfig(num_samples=k),
-                recolor=RecolorConfig(num_candidates=cfg.candidates, max_rounds=1),
+            rcfg = RecolorConfig()
+            fn = timed_step(
+                model.policy, regions, key, image, INSTRUCTION, k, rcfg, cfg.search_tau,
+                stages, infos,
+            )  # fmt: skip
+            rec.update(
+                search_tau=cfg.search_tau,
+                candidates_per_call=rcfg.batch_size(),
+                max_candidates=rcfg.max_candidates,
             )
-            byovla = Byovla(model.policy, FixedLocalizer(regions), config=bcfg)
-            fn = lambda: byovla.edit(key, image, INSTRUCTION)[0]  # noqa: E731
         return rec, fn
 
     items = [one(what, r, k) for what, r, k in work]
@@ -361,13 +372,20 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
         rec["retraces_in_timed_rounds"] = retraces
         if "colours_per_call" in rec:
             rec["per_colour_s"] = rec["median_s"] / rec["colours_per_call"]
+        if rec.get("flops"):
+            rec["gflops"] = rec["flops"] / rec["median_s"] / 1e9
+        if rec["measure"] == "step":
+            rec["stages_s"] = stage_medians(stages, cfg.repeats)
+            rec["colours_tried"] = [i["candidates"] for i in infos[-1]]
+            rec["search_outcomes"] = [i["outcome"] for i in infos[-1]]
     return records
 
 
 def _colour_round(sampler, key, image, mask, rcfg: RecolorConfig, pcfg: probe.ProbeConfig):
     return colour_round(
-        sampler.fn, sampler.params, round_keys(key, 0), image, mask, recolor=rcfg, probe=pcfg
-    )
+        sampler.fn, sampler.params, key, np.int32(0), image, mask, None,
+        size=rcfg.batch_size(), recolor=rcfg, probe=pcfg,
+    )  # fmt: skip
 
 
 def run(cfg: BenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:

@@ -8,6 +8,41 @@ from typing import Any
 import numpy as np
 
 TARGET_R, TARGET_K = 5, 5
+# Issue 16's targets, as ratios within one run.
+TARGETS = {
+    "probe_over_limit_<=1.1": ("probe_over_limit", "<=", 1.1),
+    "release_over_probe_>=6": ("release_over_probe", ">=", 6.0),
+    "step_over_limit_<=2.5": ("step_over_limit", "<=", 2.5),
+    "limit_over_matmul_>=0.75": ("limit_over_matmul", ">=", 0.75),
+}
+
+
+def _targets(ratios: dict[str, float | None]) -> dict[str, bool | None]:
+    out = {}
+    for name, (key, op, bound) in TARGETS.items():
+        v = ratios.get(key)
+        out[name] = None if v is None else (v <= bound if op == "<=" else v >= bound)
+    return out
+
+
+def _step_summary(recs, limits: dict[int, float]) -> dict[str, Any] | None:
+    step = next((r for r in recs if r["measure"] == "step"), None)
+    if step is None:
+        return None
+    lim = limits.get(step["R"])
+    stages = step.get("stages_s", {})
+    return {
+        "R": step["R"],
+        "K": step["K"],
+        "median_s": step["median_s"],
+        "over_limit": step["median_s"] / lim if lim else None,
+        "stages_s": stages,
+        "stages_over_limit": {k: v / lim for k, v in stages.items()} if lim else None,
+        "search_tau": step.get("search_tau"),
+        "candidates_per_call": step.get("candidates_per_call"),
+        "colours_tried": step.get("colours_tried"),
+        "search_outcomes": step.get("search_outcomes"),
+    }
 
 
 
@@ -55,32 +90,38 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             flat = get[("probe", TARGET_R, ks[-1])] / get[("probe", TARGET_R, ks[0])]
         per = {
             m: next((r["per_colour_s"] for r in recs if r["measure"] == m), None)
-            for m in ("colours", "release_colours")
+            for m in ("colours", "colours_batched", "release_colours")
         }
         target = next((t for t in table if (t["R"], t["K"]) == (TARGET_R, TARGET_K)), None)
+        limits = {r["R"]: r["median_s"] for r in recs if r["measure"] == "limit"}
+        matmul = next((r.get("gflops") for r in recs if r["measure"] == "matmul"), None)
+        lim_rec = next(
+            (r for r in recs if r["measure"] == "limit" and r["R"] == TARGET_R),
+            next((r for r in recs if r["measure"] == "limit"), None),
+        )
+        limit_gflops = lim_rec.get("gflops") if lim_rec else None
+        step = _step_summary(recs, limits)
+        ratios = {
+            "probe_over_limit": target["probe_over_limit"] if target else None,
+            "release_over_probe": target["release_over_probe"] if target else None,
+            "step_over_limit": step["over_limit"] if step else None,
+            "limit_over_matmul": limit_gflops / matmul if limit_gflops and matmul else None,
+        }
         out[name] = {
+            "limit_gflops": limit_gflops,
+            "limit_gflops_at_R": lim_rec["R"] if lim_rec else None,
+            "matmul_gflops": matmul,
+            "ratios": ratios,
             "table": table,
             "linear_fit_in_R": fits,
             "probe_K_max_over_K_min_at_R5": flat,
             "colour_search_per_colour_s": per,
             "colour_speedup": per["release_colours"] / per["colours"]
-            if all(per.values())
+            if per["release_colours"] and per["colours"]
             else None,
-            "step": next(
-                (
-                    {"R": r["R"], "K": r["K"], "median_s": r["median_s"]}
-                    for r in recs
-                    if r["measure"] == "step"
-                ),
-                None,
-            ),
+            "step": step,
             "target": target,
-            "targets_met": None
-            if target is None or target["release_over_probe"] is None
-            else {
-                "release_over_probe_>=5": target["release_over_probe"] >= 5,
-                "probe_over_limit_<=1.3": target["probe_over_limit"] <= 1.3,
-            },
+            "targets_met": _targets(ratios),
         }
     return out
 
@@ -107,10 +148,19 @@ def print_table(summary: dict[str, Any]) -> None:
             print(f"{t['R']:>3} {t['K']:>3} " + " ".join(vals) + f" {t['new_traces']:>7}")
         c = s["colour_search_per_colour_s"]
         print(
-            f"colour search, s per colour: batched {c['colours']}, release {c['release_colours']}"
+            f"colour search, s per colour: one per call {c['colours']}, "
+            f"batched {c['colours_batched']}, release {c['release_colours']}"
         )
-        print(f"colour search speed-up: {s['colour_speedup']}")
-        print(f"full BYOVLA step (probe + edits): {s['step']}")
+        print(f"colour search speed-up (one per call vs release): {s['colour_speedup']}")
+        print(f"limit GFLOP/s {s['limit_gflops']} (R={s['limit_gflops_at_R']}), "
+              f"f32 matmul GFLOP/s {s['matmul_gflops']}")  # fmt: skip
+        st = s["step"]
+        if st:
+            print(f"full BYOVLA step (probe + edits + act): {st['median_s']:.4f} s "
+                  f"= {_fmt(st['over_limit'], 0).strip()} x limit; stages (s): "
+                  + ", ".join(f"{k} {v:.4f}" for k, v in st["stages_s"].items())
+                  + f"; colours tried {st['colours_tried']}")  # fmt: skip
+        print("ratios: " + ", ".join(f"{k} {_fmt(v, 0).strip()}" for k, v in s["ratios"].items()))
         print(
             f"probe K-flatness (K max / K min at R={TARGET_R}): {s['probe_K_max_over_K_min_at_R5']}"
         )

@@ -22,7 +22,10 @@ def test_benchmark_bookkeeping_in_a_tiny_configuration(tmp_path):
     assert (tmp_path / "probe_times.png").stat().st_size > 0
     recs = saved["records"]
     measures = {r["measure"] for r in recs}
-    assert measures == {"limit", "probe", "release", "colours", "release_colours", "step"}
+    assert measures == {
+        "matmul", "limit", "probe", "release", "colours", "colours_batched", "release_colours",
+        "step",
+    }  # fmt: skip
     for r in recs:
         assert (
             len(r["times_s"]) == 2 and r["median_s"] == np.median(r["times_s"]) and r["first_s"] > 0
@@ -41,4 +44,20 @@ def test_benchmark_bookkeeping_in_a_tiny_configuration(tmp_path):
     assert row["release_over_probe"] == row["release_s"] / row["probe_s"]
     per = summary["colour_search_per_colour_s"]
     colours = next(r for r in recs if r["measure"] == "colours")
-    assert per["colours"] == colours["median_s"] / 3
+    assert per["colours"] == colours["median_s"] / 1  # one candidate per call
+    batched = next(r for r in recs if r["measure"] == "colours_batched")
+    assert per["colours_batched"] == batched["median_s"] / 3
+    # The step: every stage timed; the first colour passes (search tau inf), one per call.
+    step = summary["step"]
+    assert set(step["stages_s"]) == {"probe", "inpaint", "colour_search", "act", "other"}
+    assert all(v >= 0 for k, v in step["stages_s"].items() if k != "other")
+    # R = 7 regions alternate object, background: 3 backgrounds, each passing at once.
+    assert step["colours_tried"] == [1] * 3 and step["search_outcomes"] == ["passed"] * 3
+    assert step["over_limit"] == step["median_s"] / row["limit_s"]
+    matmul = next(r for r in recs if r["measure"] == "matmul")
+    assert summary["matmul_gflops"] == matmul["flops"] / matmul["median_s"] / 1e9 > 0
+    assert summary["limit_gflops"] is None  # the analytic policy has no FLOP count
+    assert set(summary["targets_met"]) == {
+        "probe_over_limit_<=1.1", "release_over_probe_>=6", "step_over_limit_<=2.5",
+        "limit_over_matmul_>=0.75",
+    }  # fmt: skip
