@@ -22,6 +22,11 @@ weights, window 1, primary camera only; or the analytic policy for a quick check
              search with the default ``RecolorConfig`` + the final act, one sample), every
              region edited, with its time per stage (``bench_probe_step``); the search's
              tau is ``search_tau`` (default inf: the first colour passes)
+  probe_perturb, probe_head   the probe's pieces beyond the R + 1 passes, at R = K = 5
+             (Octo only): the jitted perturbation of the R + 1 rows, and the diffusion head
+             alone (20 denoising steps for the K samples of the R + 1 rows, on given
+             readout tokens, un-normalisation included); the summary's ``probe_breakdown_s``
+             puts them beside the limit and leaves the rest (Eq. 1, dispatch) as ``rest``
   matmul     an f32 2048^3 matmul: the machine's dense rate in the same run; the limit's
              GFLOP/s use XLA's FLOP count of the compiled limit (``limit_gflops``)
 
@@ -98,6 +103,8 @@ class BenchModel:
     forward_t5: like ``forward`` with the language encoder run inside on every row (models
       with one; None otherwise).
     limit_flops: images -> XLA's FLOP count of ``forward`` on them (None: unknown).
+    head: (K, key, images) -> a function that runs the diffusion head alone for K samples on
+      the readout tokens of ``images`` (computed once, outside it); None: no separate head.
     """
 
     name: str
@@ -107,6 +114,7 @@ class BenchModel:
     params_m: float
     forward_t5: Callable[[jax.Array], jax.Array] | None = None
     limit_flops: Callable[[jax.Array], float | None] | None = None
+    head: Callable[[int, jax.Array, jax.Array], Callable[[], jax.Array]] | None = None
 
 
 def analytic_model() -> BenchModel:
@@ -125,7 +133,14 @@ def _fixed_tokens(text: str, length: int = 16):
 
 def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     """An Octo-sized ``OctoPolicy`` with random weights (window 1, primary camera only)."""
-    from byovla_jax.models.octo import OctoModel, get_config, make_example_batch, octo_noise
+    from byovla_jax.models.octo import (
+        OctoModel,
+        get_config,
+        make_example_batch,
+        octo_noise,
+        shared_noise,
+        unnormalize,
+    )
     from byovla_jax.models.octo.octo_module import OctoModule
     from byovla_jax.policies.octo import OctoPolicy
 
@@ -177,8 +192,26 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     def limit_flops(images):
         return compiled_flops(_forward, True, model.params, images)
 
+    flat = head.action_dim * head.action_horizon
+
+    @functools.partial(jax.jit, static_argnums=0)
+    def _head(k, params, stats, key, tokens):  # the sampler's head: K samples per row
+        n0, ns = shared_noise(key, k, tokens.shape[0], 1, flat, head.diffusion_steps)
+        a = model.module.apply(
+            {"params": params}, tokens, n0, ns, head.action_dim,
+            method=OctoModule.sample_from_readout,
+        )  # fmt: skip
+        return unnormalize(a, stats, "normal")
+
+    def head_fn(k, key, images):
+        tokens = forward(images)
+        stats = policy.pure_sampler(INSTRUCTION, k).params["stats"]
+        return lambda: _head(k, model.params, stats, key, tokens)
+
     n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
-    return BenchModel(name, policy, forward, release_sample, n, forward_t5, limit_flops)
+    return BenchModel(
+        name, policy, forward, release_sample, n, forward_t5, limit_flops, head_fn
+    )
 
 
 def build_model(name: str, image_size: int, seed: int) -> BenchModel:
@@ -310,6 +343,8 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
     work += [("release", r, k) for r, k in _grid(cfg, cfg.release)]
     k_col = TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]
     r_step = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
+    if model.head is not None:
+        work += [("probe_perturb", r_step, k_col), ("probe_head", r_step, k_col)]
     work += [("colours", None, k_col), ("colours_batched", None, k_col)]
     work += [("release_colours", None, k_col), ("step", r_step, k_col)]
     stages: list[dict[str, float]] = []
@@ -333,6 +368,14 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
                 return probe.run_probe(model.policy, key, image, regions, INSTRUCTION, pcfg).deltas
 
             rec["batch_rows"] = pcfg.rows(probe.bucket_size(r, pcfg.buckets))
+        elif what == "probe_perturb":
+            pcfg = probe.ProbeConfig(num_samples=k)
+            img, masks, is_object = probe.prepare_masks(image, regions, pcfg)
+            k_perturb = probe.probe_keys(key)[0]
+            fn = lambda: probe._perturb_jit(k_perturb, img, masks, is_object, config=pcfg)  # noqa: E731
+        elif what == "probe_head":
+            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
+            fn = model.head(k, probe.probe_keys(key)[1], batch)
         elif what == "release":
             pcfg = probe.ProbeConfig(num_samples=k)
             fn = lambda: release_probe(model, key, image, regions, k, pcfg)  # noqa: E731

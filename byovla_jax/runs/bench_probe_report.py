@@ -101,6 +101,15 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
         )
         limit_gflops = lim_rec.get("gflops") if lim_rec else None
         step = _step_summary(recs, limits)
+        pieces = {m: get.get((m, TARGET_R, TARGET_K)) for m in ("probe_perturb", "probe_head")}
+        breakdown = None
+        if target and all(pieces.values()) and target["limit_s"]:
+            breakdown = {
+                "limit": target["limit_s"],
+                "head": pieces["probe_head"],
+                "perturb": pieces["probe_perturb"],
+                "rest": target["probe_s"] - target["limit_s"] - sum(pieces.values()),
+            }
         ratios = {
             "probe_over_limit": target["probe_over_limit"] if target else None,
             "release_over_probe": target["release_over_probe"] if target else None,
@@ -112,6 +121,7 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             "limit_gflops_at_R": lim_rec["R"] if lim_rec else None,
             "matmul_gflops": matmul,
             "ratios": ratios,
+            "probe_breakdown_s": breakdown,
             "table": table,
             "linear_fit_in_R": fits,
             "probe_K_max_over_K_min_at_R5": flat,
@@ -160,6 +170,9 @@ def print_table(summary: dict[str, Any]) -> None:
                   f"= {_fmt(st['over_limit'], 0).strip()} x limit; stages (s): "
                   + ", ".join(f"{k} {v:.4f}" for k, v in st["stages_s"].items())
                   + f"; colours tried {st['colours_tried']}")  # fmt: skip
+        if s["probe_breakdown_s"]:
+            print(f"probe at R={TARGET_R}, K={TARGET_K} (s): " + ", ".join(
+                f"{k} {v:.4f}" for k, v in s["probe_breakdown_s"].items()))  # fmt: skip
         print("ratios: " + ", ".join(f"{k} {_fmt(v, 0).strip()}" for k, v in s["ratios"].items()))
         print(
             f"probe K-flatness (K max / K min at R={TARGET_R}): {s['probe_K_max_over_K_min_at_R5']}"
