@@ -121,8 +121,9 @@ def test_probe_every_n_frames_and_reset(key):
 
 
 def test_background_search_failure_is_reported_and_left_unedited(key):
-    # x follows the texture of the quadrant: noise on any flat colour moves it far above tau.
-    policy = BoxStatisticPolicy("top_left", statistic="std", gain=1.0)
+    # x follows the texture of the quadrant: noise on any flat colour moves it above tau
+    # (gain 3: with gain 1 an unlucky colour of the per-candidate draws got Delta 0.85 tau).
+    policy = BoxStatisticPolicy("top_left", statistic="std", gain=3.0)
     recolor = RecolorConfig(num_candidates=3, max_rounds=2, on_failure="leave")
     img = scene_image()
     edited, report = make(policy, recolor=recolor).edit(key, img, INSTR)

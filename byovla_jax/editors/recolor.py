@@ -48,7 +48,6 @@ from byovla_jax.probe import ProbeConfig, check_actions, paired_deltas, trim_hor
 from byovla_jax.registry import Registry
 from byovla_jax.validate import check_images
 
-
 AUTO_BATCH = 8  # candidates per call on an accelerator; the round of "auto"'s budget
 
 
@@ -197,9 +196,7 @@ def _host_round(policy, instruction, key, start, image, mask, shade, size, recol
         key, start, image, mask, shade, size, recolor, probe.noise_std
     )
     images = np.asarray(pairs).reshape(2 * size, *image.shape)
-    actions = np.asarray(
-        policy.sample_actions(k_policy[0], images, instruction, probe.num_samples)
-    )
+    actions = np.asarray(policy.sample_actions(k_policy[0], images, instruction, probe.num_samples))
     check_actions(
         actions.shape, 2 * size, probe.num_samples, f"{type(policy).__name__}.sample_actions"
     )

@@ -55,7 +55,7 @@ import pathlib
 import platform
 import statistics
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from typing import Any
 
 import jax
@@ -63,10 +63,11 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from byovla_jax import perturb, probe
-from byovla_jax.editors.recolor import RecolorConfig, colour_round, draw_colours, fill_colour
+from byovla_jax import probe
+from byovla_jax.editors.recolor import RecolorConfig, colour_round
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import Policy
+from byovla_jax.runs.bench_probe_release import release_colour, release_probe
 from byovla_jax.runs.bench_probe_report import TARGET_K, TARGET_R, plot, print_table, summarise
 from byovla_jax.runs.bench_probe_step import compiled_flops, matmul_fn, stage_medians, timed_step
 from byovla_jax.types import Region
@@ -209,9 +210,7 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
         return lambda: _head(k, model.params, stats, key, tokens)
 
     n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
-    return BenchModel(
-        name, policy, forward, release_sample, n, forward_t5, limit_flops, head_fn
-    )
+    return BenchModel(name, policy, forward, release_sample, n, forward_t5, limit_flops, head_fn)
 
 
 def build_model(name: str, image_size: int, seed: int) -> BenchModel:
@@ -278,48 +277,6 @@ def time_round_robin(
         rec["median_s"] = statistics.median(rec["times_s"])
         rec["min_s"] = min(rec["times_s"])
     return probe.trace_counts().get("probe", 0) - before
-
-
-def release_probe(
-    model: BenchModel, key, image, regions: Sequence[Region], k: int, cfg: probe.ProbeConfig
-):
-    """The release's schedule: one call per image (original, then each region) on K copies."""
-    w = np.asarray(cfg.weights)
-
-    def delta(a, b):  # the release's numpy Eq. 1
-        return float(np.mean(np.sqrt(np.sum(w * (a - b) ** 2, axis=-1))))
-
-    tile = lambda x: jnp.broadcast_to(jnp.asarray(x), (k, *x.shape))  # noqa: E731
-    original = np.asarray(model.release_sample(key, tile(image)))  # [K, T, A]
-    deltas = []
-    for i, r in enumerate(regions):
-        ki = jax.random.fold_in(key, i)
-        if r.kind == "object":
-            pert = _blur_jit(ki, image, r.mask, cfg.blur_sigma_frac)
-        else:
-            pert = _noise_jit(ki, image, r.mask, cfg.noise_std)
-        deltas.append(delta(original, np.asarray(model.release_sample(key, tile(pert)))))
-    return deltas
-
-
-_blur_jit = jax.jit(perturb.blur_in_mask, static_argnums=3)
-_noise_jit = jax.jit(perturb.noise_in_mask, static_argnums=3)
-
-
-def release_colour(
-    model: BenchModel, key, image, mask, k: int, cfg: probe.ProbeConfig, rcfg: RecolorConfig
-):
-    """One colour tried by the release: recolour, K batch-1 calls, noise, K batch-1 calls."""
-    colour = np.asarray(draw_colours(key, 1, rcfg))[0]
-    recoloured = fill_colour(image, mask, colour)
-    noised = _noise_jit(key, recoloured, mask, cfg.noise_std)
-    a = [
-        np.asarray(model.release_sample(jax.random.PRNGKey(j), recoloured[None]))[0]
-        for j in range(k)
-    ]
-    b = [np.asarray(model.release_sample(jax.random.PRNGKey(j), noised[None]))[0] for j in range(k)]
-    w = np.asarray(cfg.weights)
-    return float(np.mean(np.sqrt(np.sum(w * (np.stack(a) - np.stack(b)) ** 2, axis=-1))))
 
 
 def _grid(cfg: BenchConfig, kind: str) -> list[tuple[int, int]]:

@@ -45,7 +45,6 @@ def _step_summary(recs, limits: dict[int, float]) -> dict[str, Any] | None:
     }
 
 
-
 def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     """Ratios and fits per model: probe vs release / limit, linearity in R, flatness in K."""
     out: dict[str, Any] = {}
