@@ -25,6 +25,30 @@ def _targets(ratios: dict[str, float | None]) -> dict[str, bool | None]:
     return out
 
 
+def _min_ratios(recs) -> dict[str, float | None]:
+    """The ratios from each measurement's fastest run (``min_s``): on a loaded shared machine
+    the minima are the runs least slowed by other work, a check on the medians."""
+    best = {(r["measure"], r["R"], r["K"]): r for r in recs}
+    lim = best.get(("limit", TARGET_R, None))
+    pr = best.get(("probe", TARGET_R, TARGET_K))
+    rel = best.get(("release", TARGET_R, TARGET_K))
+    step = best.get(("step", TARGET_R, TARGET_K))
+    mm = best.get(("matmul", None, None))
+
+    def ratio(a, b):
+        return a["min_s"] / b["min_s"] if a and b else None
+
+    rate = None
+    if lim and mm and lim.get("flops") and mm.get("flops"):
+        rate = (lim["flops"] / lim["min_s"]) / (mm["flops"] / mm["min_s"])
+    return {
+        "probe_over_limit": ratio(pr, lim),
+        "release_over_probe": ratio(rel, pr),
+        "step_over_limit": ratio(step, lim),
+        "limit_over_matmul": rate,
+    }
+
+
 def _step_summary(recs, limits: dict[int, float]) -> dict[str, Any] | None:
     step = next((r for r in recs if r["measure"] == "step"), None)
     if step is None:
@@ -120,6 +144,7 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             "limit_gflops_at_R": lim_rec["R"] if lim_rec else None,
             "matmul_gflops": matmul,
             "ratios": ratios,
+            "ratios_of_minima": _min_ratios(recs),
             "probe_breakdown_s": breakdown,
             "table": table,
             "linear_fit_in_R": fits,
@@ -172,7 +197,8 @@ def print_table(summary: dict[str, Any]) -> None:
         if s["probe_breakdown_s"]:
             print(f"probe at R={TARGET_R}, K={TARGET_K} (s): " + ", ".join(
                 f"{k} {v:.4f}" for k, v in s["probe_breakdown_s"].items()))  # fmt: skip
-        print("ratios: " + ", ".join(f"{k} {_fmt(v, 0).strip()}" for k, v in s["ratios"].items()))
+        for label, key in (("ratios (medians)", "ratios"), ("ratios (minima)", "ratios_of_minima")):
+            print(f"{label}: " + ", ".join(f"{k} {_fmt(v, 0).strip()}" for k, v in s[key].items()))
         print(
             f"probe K-flatness (K max / K min at R={TARGET_R}): {s['probe_K_max_over_K_min_at_R5']}"
         )
