@@ -231,6 +231,7 @@ def test_every_entry_rejects_a_missing_instruction(key, bad):
     assert byovla.policy.batches == [] and byovla._step == 0
 
 
+@pytest.mark.slow
 def test_shading_option_reaches_cached_frames(key):
     """Byovla re-applies a background decision with the editor's own fill (shading kept)."""
     shaded = dataclasses.replace(

@@ -127,6 +127,7 @@ def test_notebook_runs_on_small_results(tmp_path, monkeypatch):
         assert (figures / f"{name}.png").stat().st_size > 1000
 
 
+@pytest.mark.slow
 def test_notebook_skips_missing_inputs_with_a_message(tmp_path, monkeypatch):
     text = _run(
         {

@@ -94,6 +94,7 @@ def test_search_stops_after_max_rounds_and_says_so(key, on_failure):
         np.testing.assert_array_equal(out, img)
 
 
+@pytest.mark.slow
 def test_search_with_nan_actions_leaves_the_region(key):
     img = textured_image()
     policy = BoxStatisticPolicy("top_left", gain=float("nan"))
@@ -103,6 +104,7 @@ def test_search_with_nan_actions_leaves_the_region(key):
     np.testing.assert_array_equal(out, img)
 
 
+@pytest.mark.slow
 def test_shading_search_keeps_the_regions_shadows_and_reapplies_them_per_frame(key):
     img = np.full((40, 40, 3), 240, np.uint8)
     wall = box_mask(0, 23, 0, 39, (40, 40))
@@ -152,6 +154,7 @@ def _all_deltas(key, policy, img, mask, total):
     return np.asarray(colours), np.asarray(deltas, np.float64)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("outcome", ["passed", "kept_best", "left_unedited"])
 def test_sequential_and_batched_searches_choose_the_same_colour_and_image(key, outcome):
     img = textured_image()

@@ -165,6 +165,7 @@ def test_select_regions_decisions_and_fallbacks():
     assert "not finite" in gradcam.select_regions(bad, regions)[0].why
 
 
+@pytest.mark.slow
 def test_overlay_figure_writes_a_png(tmp_path):
     from byovla_jax.viz.gradcam_overlay import plot_gradcam
 

@@ -296,6 +296,7 @@ def test_default_exemplars_are_real_frames():
         assert ex.task and ex.objects and ex.backgrounds and "bridge_debug" in ex.source
 
 
+@pytest.mark.slow
 def test_command_line_prints_the_lists(tmp_path):
     import os
     import pathlib

@@ -96,6 +96,7 @@ def shipped_policy():
     return evaluate.load_policy(str(sim_policy.SHIPPED_CHECKPOINT))
 
 
+@pytest.mark.slow
 def test_shipped_checkpoint_loads_and_acts(shipped_policy):
     state = jax.jit(env.reset)(jax.random.key(0), env.make_scene(0))
     img = np.asarray(render.render(state))[None]

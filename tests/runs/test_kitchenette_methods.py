@@ -44,6 +44,7 @@ def test_tau_cal_without_calibration_is_a_clear_error(monkeypatch):
         methods.byovla_config("byovla_tau_cal", eval_configs.get_config())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("condition", ["objects", "background", "support"])
 def test_counterfactual_changes_only_the_region(condition):
     key = protocol.episode_keys("evaluation", [3])[0]

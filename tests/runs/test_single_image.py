@@ -63,6 +63,7 @@ def test_bad_inputs_are_clear_errors(tmp_path):
         run_on_image(default_config(), str(tmp_path / "ok.png"), "  ", str(tmp_path / "o"))
 
 
+@pytest.mark.slow
 def test_cli_writes_the_three_outputs(tmp_path):
     # Selector "all" (BYOVLA without the probe) keeps this run free of probe compilation.
     _scene(tmp_path / "frame.png")

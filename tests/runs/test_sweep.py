@@ -325,6 +325,7 @@ def test_split_params_shares_common_leaves_and_stacks_the_rest():
         _split_params([{"a": 1}, {"b": 1}])
 
 
+@pytest.mark.slow
 def test_kitchenette_calibration_split_gives_the_protocols_training_scenes():
     from byovla_jax.runs.frames import kitchenette_frames
     from byovla_jax.sim import env, protocol, render

@@ -47,6 +47,7 @@ def test_clear_errors(call, message):
         call()
 
 
+@pytest.mark.slow
 def test_server_side_localizer_ignores_client_regions_and_says_so():
     spec = policies.byovla_spec(
         "analytic", localizer="grid", localizer_options={"rows": 2, "cols": 2}, num_samples=1

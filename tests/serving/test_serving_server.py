@@ -91,6 +91,7 @@ def test_byovla_episode_over_the_socket_equals_in_process(server, byovla_served)
         assert r["edited"] == [x["name"] for x in lr["regions"] if x["edited"]]
 
 
+@pytest.mark.slow
 def test_raw_policy_served_without_byovla_equals_in_process(byovla_served):
     served = ServedPolicy(byovla_served.policy, "kitchenette")  # the same Octo, unwrapped
     with PolicyServer(served, "127.0.0.1", 0).start() as srv:
@@ -122,6 +123,7 @@ def test_two_concurrent_clients_match_their_runs_alone(server):
     assert not np.array_equal(alone[0].actions, alone[1].actions)
 
 
+@pytest.mark.slow
 def test_episode_starts_reset_byovla_the_same_way(server):
     """A fresh connection, the episode_start flag and the newer client's control message
     all start an episode the same way (VLM query and first-frame probe again)."""

@@ -110,6 +110,7 @@ def test_closing_away_from_objects_grasps_nothing():
     assert int(step(s, act(grip=CLOSE)).held) == -1
 
 
+@pytest.mark.slow
 def test_task_object_jitter_is_1_to_3_cm():
     keys = jax.random.split(jax.random.key(0), 200)
     states = reset_batch(keys, jax.tree.map(lambda x: jnp.stack([x] * 200), env.make_scene(0)))
@@ -118,6 +119,7 @@ def test_task_object_jitter_is_1_to_3_cm():
     assert r.max() - r.min() > 0.015  # actually varies
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("task", [0, 1])
 def test_objects_condition_places_its_distractors_off_the_path(task):
     keys = jax.random.split(jax.random.key(task), 64)
@@ -158,6 +160,7 @@ def _seg_dist(p, a, b):
     return float(np.linalg.norm(p - (a + s * ab)))
 
 
+@pytest.mark.slow
 def test_batched_step_matches_single():
     keys = jax.random.split(jax.random.key(2), 3)
     scenes = jax.vmap(lambda k: protocol.sample_scene(k, 1, "objects"))(keys)

@@ -112,6 +112,7 @@ def test_lighting_jitter_and_background_variants_change_the_image():
     assert render.label_names(yellow.scene)[cat.WALL] == "yellow tiles"
 
 
+@pytest.mark.slow
 def test_render_is_deterministic_and_vmappable():
     keys = jax.random.split(jax.random.key(4), 3)
     scenes = jax.vmap(lambda k: protocol.sample_scene(k, 1, "objects"))(keys)

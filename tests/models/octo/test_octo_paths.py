@@ -60,6 +60,7 @@ def tiny_dir(tiny_model, tmp_path_factory):
     return save_octo(tiny_model, tmp_path_factory.mktemp("octo") / "tiny", step=3)
 
 
+@pytest.mark.slow
 def test_shipped_kitchenette_by_every_spelling(monkeypatch, tmp_path):
     folder = SHIPPED_CHECKPOINT.resolve()
     ref = load_octo(str(folder))
@@ -73,6 +74,7 @@ def test_shipped_kitchenette_by_every_spelling(monkeypatch, tmp_path):
     _same_params(ref, load_octo("byovla_jax/training/assets/kitchenette_octo"))
 
 
+@pytest.mark.slow
 def test_saved_checkpoint_by_every_spelling(tiny_dir, monkeypatch, tmp_path):
     ref = load_octo(tiny_dir)
     for label, load in _spellings(tiny_dir, monkeypatch, tmp_path):

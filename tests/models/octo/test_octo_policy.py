@@ -20,6 +20,7 @@ def images():
     return np.random.RandomState(1).randint(0, 256, (3, 60, 70, 3)).astype(np.uint8)
 
 
+@pytest.mark.slow
 def test_sampler_is_cached_and_carries_state(tiny_model, word_tokenizer):
     pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer)
     s1, s2 = pol.pure_sampler(INSTR, 5), pol.pure_sampler("open the drawer", 5)
@@ -158,6 +159,7 @@ def test_common_random_numbers(tiny_model, word_tokenizer, images):
     np.testing.assert_allclose(d, c[:, :2], rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_history_window_padding_and_reset(tiny_model, word_tokenizer, images):
     pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer, window=2)
     key = jax.random.key(0)
@@ -176,6 +178,7 @@ def test_history_window_padding_and_reset(tiny_model, word_tokenizer, images):
     assert not tasks["pad_mask_dict"]["image_primary"].any()
 
 
+@pytest.mark.slow
 def test_unnormalisation_respects_gripper_mask(tiny_model, word_tokenizer, images):
     key = jax.random.key(9)
     bridge = np.asarray(

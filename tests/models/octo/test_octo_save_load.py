@@ -118,6 +118,7 @@ def test_from_config_dict_and_tokenizer_errors(tiny_model):
 # Training loss
 
 
+@pytest.mark.slow
 def test_loss_formula_hand_case(tiny_model, tiny_inputs):
     """loss = action_dim * masked mean (eps_pred - noise)^2 with x_t = sqrt(a)x + sqrt(1-a)n."""
     obs, tasks = tiny_inputs
