@@ -22,8 +22,11 @@ weights, window 1, primary camera only; or the analytic policy for a quick check
              search with the default ``RecolorConfig`` + the final act, one sample), every
              region edited, with its time per stage (``bench_probe_step``); the search's
              tau is ``search_tau`` (default inf: the first colour passes)
-  probe_perturb, probe_head   the probe's pieces beyond the R + 1 passes, at R = K = 5
-             (Octo only): the jitted perturbation of the R + 1 rows, and the diffusion head
+  probe_transformer, probe_perturb, probe_head   the probe's pieces at R = K = 5 (Octo
+             only): its own transformer pass on the R + 1 rows (the sampler's: the
+             instruction's tokens go through once for all rows, ``shared_prefix``, so it
+             costs less than the limit), the jitted perturbation of the R + 1 rows, and the
+             diffusion head
              alone (20 denoising steps for the K samples of the R + 1 rows, on given
              readout tokens, un-normalisation included); the summary's ``probe_breakdown_s``
              puts them beside the limit and leaves the rest (Eq. 1, dispatch) as ``rest``
@@ -103,6 +106,8 @@ class BenchModel:
       (the released sampler's behaviour on a batch of identical images).
     forward_t5: like ``forward`` with the language encoder run inside on every row (models
       with one; None otherwise).
+    forward_shared: like ``forward`` as the policy's sampler runs it (the instruction's
+      tokens once for all rows); None: the same as ``forward``.
     limit_flops: images -> XLA's FLOP count of ``forward`` on them (None: unknown).
     head: (K, key, images) -> a function that runs the diffusion head alone for K samples on
       the readout tokens of ``images`` (computed once, outside it); None: no separate head.
@@ -116,6 +121,7 @@ class BenchModel:
     forward_t5: Callable[[jax.Array], jax.Array] | None = None
     limit_flops: Callable[[jax.Array], float | None] | None = None
     head: Callable[[int, jax.Array, jax.Array], Callable[[], jax.Array]] | None = None
+    forward_shared: Callable[[jax.Array], jax.Array] | None = None
 
 
 def analytic_model() -> BenchModel:
@@ -162,12 +168,14 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     model.params = jax.tree.map(jnp.asarray, model.params)
     policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench")
 
-    @functools.partial(jax.jit, static_argnums=0)
-    def _forward(encoded, params, images):  # the limit: the transformer on given inputs
-        # encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside)
+    @functools.partial(jax.jit, static_argnums=(0, 1))
+    def _forward(encoded, shared, params, images):  # the limit: the transformer on given inputs
+        # encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside).
+        # shared: the instruction's tokens once for all rows, as in the sampler.
         obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=encoded)
         out = model.module.apply(
-            {"params": params}, obs, tasks, pad, method=OctoModule.run_transformer
+            {"params": params},
+            method=lambda m: m.octo_transformer(obs, tasks, pad, shared_prefix=shared),
         )
         return out[head.readout_key].tokens
 
@@ -182,16 +190,19 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
         )
 
     def forward(images):
-        return _forward(True, model.params, images)
+        return _forward(True, False, model.params, images)
 
     def forward_t5(images):
-        return _forward(False, model.params, images)
+        return _forward(False, False, model.params, images)
+
+    def forward_shared(images):
+        return _forward(True, True, model.params, images)
 
     def release_sample(key, images):
         return _release(model.params, key, images)
 
     def limit_flops(images):
-        return compiled_flops(_forward, True, model.params, images)
+        return compiled_flops(_forward, True, False, model.params, images)
 
     flat = head.action_dim * head.action_horizon
 
@@ -210,7 +221,9 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
         return lambda: _head(k, model.params, stats, key, tokens)
 
     n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
-    return BenchModel(name, policy, forward, release_sample, n, forward_t5, limit_flops, head_fn)
+    return BenchModel(
+        name, policy, forward, release_sample, n, forward_t5, limit_flops, head_fn, forward_shared
+    )
 
 
 def build_model(name: str, image_size: int, seed: int) -> BenchModel:
@@ -302,6 +315,8 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
     r_step = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
     if model.head is not None:
         work += [("probe_perturb", r_step, k_col), ("probe_head", r_step, k_col)]
+    if model.forward_shared is not None:
+        work += [("probe_transformer", r_step, k_col)]
     work += [("colours", None, k_col), ("colours_batched", None, k_col)]
     work += [("release_colours", None, k_col), ("step", r_step, k_col)]
     stages: list[dict[str, float]] = []
@@ -330,6 +345,9 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
             img, masks, is_object = probe.prepare_masks(image, regions, pcfg)
             k_perturb = probe.probe_keys(key)[0]
             fn = lambda: probe._perturb_jit(k_perturb, img, masks, is_object, config=pcfg)  # noqa: E731
+        elif what == "probe_transformer":
+            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
+            fn = lambda: model.forward_shared(batch)  # noqa: E731
         elif what == "probe_head":
             batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
             fn = model.head(k, probe.probe_keys(key)[1], batch)

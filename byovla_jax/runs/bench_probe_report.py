@@ -127,11 +127,14 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
         pieces = {m: get.get((m, TARGET_R, TARGET_K)) for m in ("probe_perturb", "probe_head")}
         breakdown = None
         if target and all(pieces.values()) and target["limit_s"]:
+            # The probe's own transformer pass (prefix shared) where measured, else the limit.
+            passes = get.get(("probe_transformer", TARGET_R, TARGET_K)) or target["limit_s"]
             breakdown = {
                 "limit": target["limit_s"],
+                "transformer": passes,
                 "head": pieces["probe_head"],
                 "perturb": pieces["probe_perturb"],
-                "rest": target["probe_s"] - target["limit_s"] - sum(pieces.values()),
+                "rest": target["probe_s"] - passes - sum(pieces.values()),
             }
         ratios = {
             "probe_over_limit": target["probe_over_limit"] if target else None,

@@ -53,7 +53,14 @@ class OctoTransformer(nn.Module):
     config: OctoConfig
 
     @nn.compact
-    def __call__(self, observations, tasks, timestep_pad_mask, train: bool = False):
+    def __call__(
+        self,
+        observations,
+        tasks,
+        timestep_pad_mask,
+        train: bool = False,
+        shared_prefix: bool = False,
+    ):
         c = self.config
         d = c.token_embedding_size
         b, w = timestep_pad_mask.shape
@@ -112,7 +119,7 @@ class OctoTransformer(nn.Module):
             c.dropout_rate,
             c.attention_dropout_rate,
             c.use_correct_attention,
-        )(prefix, timestep, train=train)
+        )(prefix, timestep, train=train, shared_prefix=shared_prefix)
 
         outputs = {}
         for (spec, g), y in zip(prefix, out_pre, strict=True):
@@ -205,9 +212,15 @@ class OctoModule(nn.Module):
         noise_init,
         noise_steps,
         embodiment_action_dim=None,
+        shared_prefix: bool = False,
     ):
-        """Normalised actions [*S, B, H, A]: one transformer pass, then the DDPM loop."""
-        out = self.octo_transformer(observations, tasks, timestep_pad_mask, train=False)
+        """Normalised actions [*S, B, H, A]: one transformer pass, then the DDPM loop.
+
+        ``shared_prefix``: every row has the same task, so the task tokens go through the
+        transformer once (``BlockTransformer``); the policy's sampler sets it."""
+        out = self.octo_transformer(
+            observations, tasks, timestep_pad_mask, train=False, shared_prefix=shared_prefix
+        )
         return self.heads_action.sample(
             out[self.config.head.readout_key].tokens, noise_init, noise_steps, embodiment_action_dim
         )

@@ -15,6 +15,11 @@ Neither changes any output when unused.
 The attention mask (spec §2.6) is built in numpy at trace time from the token groups'
 names, sizes and rules, including the v1.0 off-by-one group assignment
 (``use_correct_attention=False``), then ANDed with the per-key padding mask.
+
+A batch whose rows share their task (one instruction for all, as in the policy's sampler)
+can run the task tokens once: ``BlockTransformer(..., shared_prefix=True)`` lays the tokens
+out flat (``SharedPrefix``), since no task token attends to an observation or readout token;
+the outputs equal the per-row pass's to float rounding. The weights are not sown there.
 """
 
 from __future__ import annotations
@@ -104,6 +109,30 @@ def rule_mask(
     return out
 
 
+@dataclasses.dataclass(frozen=True)
+class SharedPrefix:
+    """Token layout of a batch whose rows share their prefix (the task tokens).
+
+    The tokens are flat, [n_prefix + batch * n_step, d]: the prefix once, then every row's
+    timestep tokens. Valid only where no prefix token attends to a timestep token (Octo's
+    rules), so the prefix is the same in every row at every layer. ``BlockTransformer``
+    builds it with ``shared_prefix=True``.
+    """
+
+    batch: int
+    n_prefix: int
+    n_step: int
+
+
+def _weights(q, k, mask):
+    """Attention weights f32[B, H, Nq, Nk] of q [B, Nq, H, hd] on k [B, Nk, H, hd], with
+    mask bool[B, 1, Nq, Nk] (True = may attend) or None."""
+    logits = jnp.einsum("...qhd,...khd->...hqk", q, k)
+    if mask is not None:
+        logits = jnp.where(mask, logits, jnp.finfo(logits.dtype).min)
+    return jax.nn.softmax(logits, axis=-1)
+
+
 class MultiHeadDotProductAttention(nn.Module):
     """Self-attention with flax's parameter names and inspectable weights (see module doc)."""
 
@@ -111,8 +140,12 @@ class MultiHeadDotProductAttention(nn.Module):
     dropout_rate: float = 0.0
 
     @nn.compact
-    def __call__(self, x, mask=None, deterministic: bool = True):
-        # x: [B, N, D]; mask: bool[B, 1, N, N] (True = may attend)
+    def __call__(
+        self, x, mask=None, deterministic: bool = True, layout: SharedPrefix | None = None
+    ):
+        # x: [B, N, D]; mask: bool[B, 1, N, N] (True = may attend). With ``layout``: x is
+        # flat [Np + B * Ns, D] and mask is (prefix mask [1, 1, Np, Np], timestep mask
+        # [B, 1, Ns, Np + Ns]); the weights are then neither sown nor perturbable.
         d = x.shape[-1]
         if d % self.num_heads:
             raise ValueError(f"embedding size {d} is not divisible by {self.num_heads} heads")
@@ -122,19 +155,43 @@ class MultiHeadDotProductAttention(nn.Module):
         def proj(name):
             return nn.DenseGeneral((self.num_heads, hd), axis=-1, kernel_init=init, name=name)
 
-        q, k, v = proj("query")(x), proj("key")(x), proj("value")(x)  # [B, N, H, hd]
+        q, k, v = proj("query")(x), proj("key")(x), proj("value")(x)  # [..., H, hd]
         q = q / jnp.sqrt(hd).astype(q.dtype)
-        logits = jnp.einsum("...qhd,...khd->...hqk", q, k)  # [B, H, N, N]
-        if mask is not None:
-            logits = jnp.where(mask, logits, jnp.finfo(logits.dtype).min)
-        w = jax.nn.softmax(logits, axis=-1)
-        self.sow("intermediates", "attention_weights", w)
-        w = self.perturb("attention_weights", w)
-        if not deterministic and self.dropout_rate > 0:
-            keep = jax.random.bernoulli(self.make_rng("dropout"), 1.0 - self.dropout_rate, w.shape)
-            w = jnp.where(keep, w / (1.0 - self.dropout_rate), 0.0)
-        y = jnp.einsum("...hqk,...khd->...qhd", w, v)
+        if layout is None:
+            w = _weights(q, k, mask)
+            self.sow("intermediates", "attention_weights", w)
+            w = self.perturb("attention_weights", w)
+            w = self._dropout(w, deterministic)
+            y = jnp.einsum("...hqk,...khd->...qhd", w, v)
+        else:
+            y = self._shared_prefix(q, k, v, mask, layout, deterministic)
         return nn.DenseGeneral(d, axis=(-2, -1), kernel_init=init, name="out")(y)
+
+    def _dropout(self, w, deterministic):
+        if deterministic or self.dropout_rate <= 0:
+            return w
+        keep = jax.random.bernoulli(self.make_rng("dropout"), 1.0 - self.dropout_rate, w.shape)
+        return jnp.where(keep, w / (1.0 - self.dropout_rate), 0.0)
+
+    def _shared_prefix(self, q, k, v, masks, layout: SharedPrefix, deterministic):
+        """Prefix queries on prefix keys (once); timestep queries on [prefix, own] keys."""
+        b, n_pre, n_step = layout.batch, layout.n_prefix, layout.n_step
+        mask_pre, mask_step = masks
+
+        def split(t):  # [Np + B * Ns, H, hd] -> [1, Np, H, hd], [B, Ns, H, hd]
+            return t[None, :n_pre], t[n_pre:].reshape(b, n_step, *t.shape[1:])
+
+        (qp, qs), (kp, ks), (vp, vs) = split(q), split(k), split(v)
+
+        def with_prefix(t_pre, t_step):
+            return jnp.concatenate([jnp.broadcast_to(t_pre, (b, *t_pre.shape[1:])), t_step], 1)
+
+        w_pre = self._dropout(_weights(qp, kp, mask_pre), deterministic)
+        y_pre = jnp.einsum("...hqk,...khd->...qhd", w_pre, vp)
+        v_all = with_prefix(vp, vs)
+        w_step = self._dropout(_weights(qs, with_prefix(kp, ks), mask_step), deterministic)
+        y_step = jnp.einsum("...hqk,...khd->...qhd", w_step, v_all)
+        return jnp.concatenate([y_pre[0], y_step.reshape(b * n_step, *y_step.shape[2:])], 0)
 
 
 class MlpBlock(nn.Module):
@@ -159,10 +216,10 @@ class Encoder1DBlock(nn.Module):
     attention_dropout_rate: float = 0.0
 
     @nn.compact
-    def __call__(self, x, mask, deterministic: bool = True):
+    def __call__(self, x, mask, deterministic: bool = True, layout: SharedPrefix | None = None):
         y = nn.LayerNorm()(x)
         y = MultiHeadDotProductAttention(self.num_heads, self.attention_dropout_rate)(
-            y, mask, deterministic
+            y, mask, deterministic, layout
         )
         y = nn.Dropout(self.dropout_rate)(y, deterministic=deterministic)
         x = x + y
@@ -181,7 +238,7 @@ class Transformer(nn.Module):
     attention_dropout_rate: float = 0.0
 
     @nn.compact
-    def __call__(self, x, mask, train: bool = False):
+    def __call__(self, x, mask, train: bool = False, layout: SharedPrefix | None = None):
         for k in range(self.num_layers):
             x = Encoder1DBlock(
                 self.mlp_dim,
@@ -189,7 +246,7 @@ class Transformer(nn.Module):
                 self.dropout_rate,
                 self.attention_dropout_rate,
                 name=f"encoderblock_{k}",
-            )(x, mask, deterministic=not train)
+            )(x, mask, deterministic=not train, layout=layout)
         return nn.LayerNorm(name="encoder_norm")(x)
 
 
@@ -198,6 +255,12 @@ class BlockTransformer(nn.Module):
 
     ``prefix``: list of (GroupSpec, TokenGroup [B, n, d]); ``timestep``: list of
     (GroupSpec, TokenGroup [B, W, n, d]). Returns the same structure with output tokens.
+
+    ``shared_prefix=True`` promises that every row has the same prefix (one instruction for
+    the whole batch, as in the policy's sampler): the prefix then goes through the
+    transformer once instead of B times (``SharedPrefix``), with the same outputs to float
+    rounding. Where a prefix token attends to a timestep token, or there is no prefix, the
+    flag changes nothing.
     """
 
     num_layers: int
@@ -208,7 +271,7 @@ class BlockTransformer(nn.Module):
     use_correct_attention: bool = True
 
     @nn.compact
-    def __call__(self, prefix, timestep, train: bool = False):
+    def __call__(self, prefix, timestep, train: bool = False, shared_prefix: bool = False):
         pspecs = [s for s, _ in prefix]
         tspecs = [s for s, _ in timestep]
         b, w = timestep[0][1].tokens.shape[:2]
@@ -222,16 +285,25 @@ class BlockTransformer(nn.Module):
         pre_mask = [g.mask.astype(bool) for _, g in prefix]
         step_mask = jnp.concatenate([g.mask.astype(bool) for _, g in timestep], axis=2)
         pad = jnp.concatenate(pre_mask + [step_mask.reshape(b, w * n_step)], axis=1)  # [B, N]
-        rules = jnp.asarray(rule_mask(pspecs, tspecs, w, self.use_correct_attention))
-        mask = jnp.logical_and(rules[None, None], pad[:, None, None, :])  # [B, 1, N, N]
-        self.sow("intermediates", "attention_mask", mask)
-        y = Transformer(
+        rules = rule_mask(pspecs, tspecs, w, self.use_correct_attention)
+        mask = jnp.logical_and(jnp.asarray(rules)[None, None], pad[:, None, None, :])
+        self.sow("intermediates", "attention_mask", mask)  # [B, 1, N, N]
+        transformer = Transformer(
             self.num_layers,
             self.mlp_dim,
             self.num_attention_heads,
             self.dropout_rate,
             self.attention_dropout_rate,
-        )(x, mask, train=train)
+        )
+        if shared_prefix and n_pre and not rules[:n_pre, n_pre:].any():
+            n = w * n_step
+            flat = jnp.concatenate([x[0, :n_pre], x[:, n_pre:].reshape(b * n, d)], axis=0)
+            masks = (mask[:1, :, :n_pre, :n_pre], mask[:, :, n_pre:])
+            yf = transformer(flat, masks, train=train, layout=SharedPrefix(b, n_pre, n))
+            y_pre = jnp.broadcast_to(yf[None, :n_pre], (b, n_pre, d))
+            y = jnp.concatenate([y_pre, yf[n_pre:].reshape(b, n, d)], axis=1)
+        else:
+            y = transformer(x, mask, train=train)
         out_pre, o = [], 0
         for s, _ in prefix:
             out_pre.append(y[:, o : o + s.n_tokens])

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import json
 
+import flax.linen as nn
 import jax
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from byovla_jax.models.octo.t5 import T5Encoder
 from byovla_jax.models.octo.transformer import (
     OBS_RULES,
     TASK_RULES,
+    Encoder1DBlock,
     GroupSpec,
     readout_rules,
     rule_mask,
@@ -272,6 +274,40 @@ def test_tiny_attention_matches_golden_and_hook_is_inert(tiny, golden):
     np.testing.assert_array_equal(out["readout_action"].tokens, plain["readout_action"].tokens)
     with pytest.raises(ValueError, match="unknown layer"):
         model.attention_weights(obs, tasks, pad, layers="encoderblock_9")
+
+
+def test_shared_prefix_runs_the_task_once_with_the_same_outputs(tiny):
+    """With one task for every row (the sampler's case), the task tokens go through the
+    transformer once, flat beside every row's timestep tokens, and every group's output is
+    the per-row pass's."""
+    model, obs, tasks = tiny
+    pad = obs["timestep_pad_mask"]
+    one_task = jax.tree.map(lambda x: np.repeat(np.asarray(x)[:1], len(x), 0), tasks)
+    block_inputs = []
+
+    def record(next_fun, args, kwargs, context):
+        if isinstance(context.module, Encoder1DBlock):
+            block_inputs.append(args[0].shape)
+        return next_fun(*args, **kwargs)
+
+    def run(shared):
+        return model.module.apply(
+            {"params": model.params},
+            method=lambda m: m.octo_transformer(obs, one_task, pad, shared_prefix=shared),
+        )
+
+    with jax.default_matmul_precision("highest"):
+        full = run(False)
+        with nn.intercept_methods(record):
+            shared = run(True)
+    b, n_task, d = full["task"].tokens.shape
+    _, w, n_obs, _ = full["obs"].tokens.shape
+    n_step = w * (n_obs + full["readout_action"].tokens.shape[2])
+    assert set(block_inputs) == {(n_task + b * n_step, d)}  # prefix once, then the rows
+    assert full.keys() == shared.keys()
+    for g in full:
+        np.testing.assert_allclose(shared[g].tokens, full[g].tokens, **TOL, err_msg=g)
+        np.testing.assert_array_equal(shared[g].mask, full[g].mask, err_msg=g)
 
 
 @pytest.mark.slow
