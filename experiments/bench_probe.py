@@ -9,6 +9,8 @@ table, ``probe_times.png`` in ``--output_dir``.
     python experiments/bench_probe.py --models=octo-base --grid=cross \
         --output_dir=outputs/bench_base
     python experiments/bench_probe.py --models=analytic --regions=1,3,5,8 --samples=1,5,10
+    python experiments/bench_probe.py --models=octo-small --regions=5 --samples=5 \
+        --grid=cross --release=target --window=2 --output_dir=outputs/bench_small_w2
 """
 
 from __future__ import annotations
@@ -34,6 +36,9 @@ _REPEATS = flags.DEFINE_integer("repeats", 3, "timed runs per measurement (media
 _WARMUP = flags.DEFINE_integer("warmup", 1, "untimed runs after the first call")
 _IMAGE_SIZE = flags.DEFINE_integer("image_size", 256, "frame size (Octo's primary camera: 256)")
 _SEED = flags.DEFINE_integer("seed", 0, "PRNG seed")
+_WINDOW = flags.DEFINE_integer(
+    "window", 1, "Octo's observation window (> 1: a full history of past frames)"
+)
 _OUTPUT_DIR = flags.DEFINE_string("output_dir", "outputs/bench_probe", "where results are written")
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 
@@ -53,6 +58,7 @@ def main(argv):
         warmup=_WARMUP.value,
         image_size=_IMAGE_SIZE.value,
         seed=_SEED.value,
+        window=_WINDOW.value,
     )
     run(cfg, pathlib.Path(_OUTPUT_DIR.value))
 

@@ -22,9 +22,11 @@ f32[1, L, D]; the jitted sampler feeds it, broadcast over the B rows, to the tra
 place of the token ids. The R + 1 rows of a probe and every call of an episode therefore
 share one T5 pass instead of running it per row and per call; actions equal the
 token-id path to float rounding. ``encoder_runs`` counts the T5 passes the policy made.
-Since every row carries the same instruction, the sampler also runs the instruction's tokens
-through the transformer once for all B rows (``shared_prefix``: no task token attends to an
-image token); only the image and readout tokens run per row.
+Since every row carries the same instruction and the same history, the sampler also runs
+their tokens through the transformer once for all B rows (``shared_prefix``,
+``shared_steps``: no token attends to a later timestep's); only the current frame's image
+and readout tokens run per row. A missing history frame is masked in every row, so one
+row's copy stands in for all.
 
 Tokenizer: ``tokenizer`` may be a callable ``str -> (input_ids, attention_mask)``, an HF
 tokenizer object or folder; otherwise ``<checkpoint>/tokenizer/`` or the config's
@@ -382,7 +384,9 @@ def _build_sampler(spec: _SamplerSpec):
             n0,
             ns,
             spec.embodiment_dim,
-            shared_prefix=True,  # one instruction for every row: its tokens run once
+            # One instruction and one history for every row: their tokens run once.
+            shared_prefix=True,
+            shared_steps=spec.window - 1,
             method=OctoModule.sample,
         )  # [K, B, H, A]: transformer once per image, K head samples
         a = unnormalize(a, params["stats"], spec.normalization_type)

@@ -1,7 +1,9 @@
 r"""Probe performance: the project's batched probe against the release's schedule and the limit.
 
 Measured in one run, on one machine, per model (Octo-Small / Octo-Base sized with random
-weights, window 1, primary camera only; or the analytic policy for a quick check):
+weights, primary camera only, window 1 or ``window`` frames with a full history: one past
+frame shared by every row, as on a robot mid-episode; or the analytic policy for a quick
+check):
 
   limit      R + 1 plain forward passes of the model, one batch (Octo: the transformer on
              the instruction's precomputed T5 output, as the probe feeds it: the encoder
@@ -24,9 +26,9 @@ weights, window 1, primary camera only; or the analytic policy for a quick check
              tau is ``search_tau`` (default inf: the first colour passes)
   probe_transformer, probe_perturb, probe_head   the probe's pieces at R = K = 5 (Octo
              only): its own transformer pass on the R + 1 rows (the sampler's: the
-             instruction's tokens go through once for all rows, ``shared_prefix``, so it
-             costs less than the limit), the jitted perturbation of the R + 1 rows, and the
-             diffusion head
+             instruction's tokens, and the history's with a window, go through once for all
+             rows, ``shared_prefix``, so it costs less than the limit), the jitted
+             perturbation of the R + 1 rows, and the diffusion head
              alone (20 denoising steps for the K samples of the R + 1 rows, on given
              readout tokens, un-normalisation included); the summary's ``probe_breakdown_s``
              puts them beside the limit and leaves the rest (Eq. 1, dispatch) as ``rest``
@@ -44,6 +46,8 @@ table, ``probe_times.png``.
     python experiments/bench_probe.py --models octo-base --grid cross \
         --output_dir outputs/bench_base
     python experiments/bench_probe.py --models analytic --regions 1,3,5,8 --samples 1,5,10
+    python experiments/bench_probe.py --models octo-small --regions 5 --samples 5 \
+        --grid cross --release target --window 2 --output_dir outputs/bench_small_w2
 
 The command line is ``experiments/bench_probe.py``; the summary, table and figure are in
 ``bench_probe_report.py``.
@@ -91,6 +95,7 @@ class BenchConfig:
     warmup: int = 1
     image_size: int = 256
     seed: int = 0
+    window: int = 1
 
 
 # ----------------------------------------------------------------------------- models
@@ -138,8 +143,9 @@ def _fixed_tokens(text: str, length: int = 16):
     return np.ones(length, np.int32), np.ones(length, np.int32)
 
 
-def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
-    """An Octo-sized ``OctoPolicy`` with random weights (window 1, primary camera only)."""
+def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchModel:
+    """An Octo-sized ``OctoPolicy`` with random weights (primary camera only). With
+    ``window`` > 1 the policy has observed ``window - 1`` past frames (a full history)."""
     from byovla_jax.models.octo import (
         OctoModel,
         get_config,
@@ -152,7 +158,7 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     from byovla_jax.policies.octo import OctoPolicy
 
     config = get_config(name)
-    example = make_example_batch(config, image_sizes={"image_primary": image_size}, window=1)
+    example = make_example_batch(config, {"image_primary": image_size}, window=window)
     head = config.head
     stats = {
         "bench": {
@@ -166,16 +172,22 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     model = OctoModel.from_config(config, example, jax.random.key(seed), dataset_statistics=stats)
     # Device arrays once: on an accelerator numpy weights would be transferred on every call.
     model.params = jax.tree.map(jnp.asarray, model.params)
-    policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench")
+    policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench", window=window)
+    rng = np.random.default_rng(seed + 1)
+    for _ in range(window - 1):  # the past frames, before any trace bakes the history in
+        policy.observe(rng.integers(0, 256, (image_size, image_size, 3), dtype=np.uint8))
 
     @functools.partial(jax.jit, static_argnums=(0, 1))
     def _forward(encoded, shared, params, images):  # the limit: the transformer on given inputs
         # encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside).
-        # shared: the instruction's tokens once for all rows, as in the sampler.
+        # shared: the instruction's (and history's) tokens once for all rows, as in the sampler.
         obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=encoded)
+        steps = window - 1 if shared else 0
         out = model.module.apply(
             {"params": params},
-            method=lambda m: m.octo_transformer(obs, tasks, pad, shared_prefix=shared),
+            method=lambda m: m.octo_transformer(
+                obs, tasks, pad, shared_prefix=shared, shared_steps=steps
+            ),
         )
         return out[head.readout_key].tokens
 
@@ -183,7 +195,7 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     def _release(params, key, images):  # Octo's own key plumbing: every row its own noise
         # Token ids, as the release passes them: T5 runs inside, on every row of every call.
         obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=False)
-        shape = (images.shape[0], 1, head.action_dim * head.action_horizon)
+        shape = (images.shape[0], window, head.action_dim * head.action_horizon)
         n0, ns = octo_noise(key, shape, head.diffusion_steps)
         return model.module.apply(
             {"params": params}, obs, tasks, pad, n0, ns, None, method=OctoModule.sample
@@ -208,7 +220,7 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
 
     @functools.partial(jax.jit, static_argnums=0)
     def _head(k, params, stats, key, tokens):  # the sampler's head: K samples per row
-        n0, ns = shared_noise(key, k, tokens.shape[0], 1, flat, head.diffusion_steps)
+        n0, ns = shared_noise(key, k, tokens.shape[0], window, flat, head.diffusion_steps)
         a = model.module.apply(
             {"params": params}, tokens, n0, ns, head.action_dim,
             method=OctoModule.sample_from_readout,
@@ -226,11 +238,11 @@ def octo_model(name: str, image_size: int, seed: int) -> BenchModel:
     )
 
 
-def build_model(name: str, image_size: int, seed: int) -> BenchModel:
+def build_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchModel:
     if name == "analytic":
         return analytic_model()
     if name.startswith("octo"):
-        return octo_model(name, image_size, seed)
+        return octo_model(name, image_size, seed, window)
     raise ValueError(f"unknown model {name!r}: use analytic or an Octo config name")
 
 
@@ -412,7 +424,7 @@ def run(cfg: BenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:
     build = {}
     for name in cfg.models:
         t0 = time.perf_counter()
-        model = build_model(name, cfg.image_size, cfg.seed)
+        model = build_model(name, cfg.image_size, cfg.seed, cfg.window)
         build[name] = {"build_s": time.perf_counter() - t0, "params_m": model.params_m}
         records += bench_model(model, cfg)
     summary = summarise(records)

@@ -183,6 +183,13 @@ class DiffusionActionHead(nn.Module):
                 f"noise_steps must have shape {(c.diffusion_steps, *noise_init.shape)}, "
                 f"got {noise_steps.shape}"
             )
+        # Every window step is denoised from its own readout alone and only the last is
+        # returned: denoise just that one (same values, 1 / W of the work).
+        emb, noise_init, noise_steps = (
+            emb[:, -1:],
+            noise_init[..., -1:, :],
+            noise_steps[..., -1:, :],
+        )
         mask = np.ones((c.action_horizon, c.action_dim), bool)
         if embodiment_action_dim is not None:
             mask[:, embodiment_action_dim:] = False

@@ -60,6 +60,7 @@ class OctoTransformer(nn.Module):
         timestep_pad_mask,
         train: bool = False,
         shared_prefix: bool = False,
+        shared_steps: int = 0,
     ):
         c = self.config
         d = c.token_embedding_size
@@ -119,7 +120,7 @@ class OctoTransformer(nn.Module):
             c.dropout_rate,
             c.attention_dropout_rate,
             c.use_correct_attention,
-        )(prefix, timestep, train=train, shared_prefix=shared_prefix)
+        )(prefix, timestep, train=train, shared_prefix=shared_prefix, shared_steps=shared_steps)
 
         outputs = {}
         for (spec, g), y in zip(prefix, out_pre, strict=True):
@@ -213,13 +214,20 @@ class OctoModule(nn.Module):
         noise_steps,
         embodiment_action_dim=None,
         shared_prefix: bool = False,
+        shared_steps: int = 0,
     ):
         """Normalised actions [*S, B, H, A]: one transformer pass, then the DDPM loop.
 
         ``shared_prefix``: every row has the same task, so the task tokens go through the
-        transformer once (``BlockTransformer``); the policy's sampler sets it."""
+        transformer once; ``shared_steps``: so do the first timesteps (a shared history);
+        see ``BlockTransformer``. The policy's sampler sets both."""
         out = self.octo_transformer(
-            observations, tasks, timestep_pad_mask, train=False, shared_prefix=shared_prefix
+            observations,
+            tasks,
+            timestep_pad_mask,
+            train=False,
+            shared_prefix=shared_prefix,
+            shared_steps=shared_steps,
         )
         return self.heads_action.sample(
             out[self.config.head.readout_key].tokens, noise_init, noise_steps, embodiment_action_dim

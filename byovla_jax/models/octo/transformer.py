@@ -19,7 +19,9 @@ names, sizes and rules, including the v1.0 off-by-one group assignment
 A batch whose rows share their task (one instruction for all, as in the policy's sampler)
 can run the task tokens once: ``BlockTransformer(..., shared_prefix=True)`` lays the tokens
 out flat (``SharedPrefix``), since no task token attends to an observation or readout token;
-the outputs equal the per-row pass's to float rounding. The weights are not sown there.
+the outputs equal the per-row pass's to float rounding. ``shared_steps`` adds the first
+timesteps (a history every row shares): no token attends to a later timestep. The weights
+are not sown there.
 """
 
 from __future__ import annotations
@@ -111,12 +113,13 @@ def rule_mask(
 
 @dataclasses.dataclass(frozen=True)
 class SharedPrefix:
-    """Token layout of a batch whose rows share their prefix (the task tokens).
+    """Token layout of a batch whose rows share their leading tokens (the task tokens, and
+    maybe the history timesteps).
 
-    The tokens are flat, [n_prefix + batch * n_step, d]: the prefix once, then every row's
-    timestep tokens. Valid only where no prefix token attends to a timestep token (Octo's
-    rules), so the prefix is the same in every row at every layer. ``BlockTransformer``
-    builds it with ``shared_prefix=True``.
+    The tokens are flat, [n_prefix + batch * n_step, d]: the shared tokens once, then every
+    row's own tokens. Valid only where no shared token attends to a row's own token (Octo's
+    block-causal rules), so the shared tokens are the same in every row at every layer.
+    ``BlockTransformer`` builds it with ``shared_prefix=True``.
     """
 
     batch: int
@@ -259,8 +262,11 @@ class BlockTransformer(nn.Module):
     ``shared_prefix=True`` promises that every row has the same prefix (one instruction for
     the whole batch, as in the policy's sampler): the prefix then goes through the
     transformer once instead of B times (``SharedPrefix``), with the same outputs to float
-    rounding. Where a prefix token attends to a timestep token, or there is no prefix, the
-    flag changes nothing.
+    rounding. ``shared_steps`` (with ``shared_prefix``) promises the same of the first
+    timesteps, where each is either identical in every row or padded in every row (a padded
+    timestep's keys are masked, so row 0's tokens stand in for it; the outputs at the shared
+    timesteps are then row 0's). Where a shared token attends to a later one, or nothing is
+    shared, the flags change nothing.
     """
 
     num_layers: int
@@ -271,7 +277,14 @@ class BlockTransformer(nn.Module):
     use_correct_attention: bool = True
 
     @nn.compact
-    def __call__(self, prefix, timestep, train: bool = False, shared_prefix: bool = False):
+    def __call__(
+        self,
+        prefix,
+        timestep,
+        train: bool = False,
+        shared_prefix: bool = False,
+        shared_steps: int = 0,
+    ):
         pspecs = [s for s, _ in prefix]
         tspecs = [s for s, _ in timestep]
         b, w = timestep[0][1].tokens.shape[:2]
@@ -295,13 +308,16 @@ class BlockTransformer(nn.Module):
             self.dropout_rate,
             self.attention_dropout_rate,
         )
-        if shared_prefix and n_pre and not rules[:n_pre, n_pre:].any():
-            n = w * n_step
-            flat = jnp.concatenate([x[0, :n_pre], x[:, n_pre:].reshape(b * n, d)], axis=0)
-            masks = (mask[:1, :, :n_pre, :n_pre], mask[:, :, n_pre:])
-            yf = transformer(flat, masks, train=train, layout=SharedPrefix(b, n_pre, n))
-            y_pre = jnp.broadcast_to(yf[None, :n_pre], (b, n_pre, d))
-            y = jnp.concatenate([y_pre, yf[n_pre:].reshape(b, n, d)], axis=1)
+        if not 0 <= shared_steps < w:
+            raise ValueError(f"shared_steps must be in [0, {w}) for window {w}, got {shared_steps}")
+        n_sh = n_pre + shared_steps * n_step if shared_prefix else 0  # shared tokens
+        if n_sh and not rules[:n_sh, n_sh:].any():
+            n = n_pre + w * n_step - n_sh  # each row's own tokens
+            flat = jnp.concatenate([x[0, :n_sh], x[:, n_sh:].reshape(b * n, d)], axis=0)
+            masks = (mask[:1, :, :n_sh, :n_sh], mask[:, :, n_sh:])
+            yf = transformer(flat, masks, train=train, layout=SharedPrefix(b, n_sh, n))
+            y_sh = jnp.broadcast_to(yf[None, :n_sh], (b, n_sh, d))
+            y = jnp.concatenate([y_sh, yf[n_sh:].reshape(b, n, d)], axis=1)
         else:
             y = transformer(x, mask, train=train)
         out_pre, o = [], 0

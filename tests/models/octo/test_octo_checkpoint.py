@@ -276,13 +276,19 @@ def test_tiny_attention_matches_golden_and_hook_is_inert(tiny, golden):
         model.attention_weights(obs, tasks, pad, layers="encoderblock_9")
 
 
-def test_shared_prefix_runs_the_task_once_with_the_same_outputs(tiny):
-    """With one task for every row (the sampler's case), the task tokens go through the
-    transformer once, flat beside every row's timestep tokens, and every group's output is
-    the per-row pass's."""
+@pytest.mark.parametrize("steps", [0, 1])
+def test_shared_prefix_runs_the_task_once_with_the_same_outputs(tiny, steps):
+    """With one task for every row (the sampler's case), and with ``steps`` = 1 one first
+    timestep too (a shared history), those tokens go through the transformer once, flat
+    beside every row's own tokens, and every group's output is the per-row pass's."""
     model, obs, tasks = tiny
-    pad = obs["timestep_pad_mask"]
     one_task = jax.tree.map(lambda x: np.repeat(np.asarray(x)[:1], len(x), 0), tasks)
+    obs = jax.tree.map(np.asarray, obs)
+    if steps:  # row 0's first timestep in every row (images, pads)
+        obs = jax.tree.map(
+            lambda x: np.concatenate([x[:1, :1].repeat(len(x), 0), x[:, 1:]], 1), obs
+        )
+    pad = obs["timestep_pad_mask"]
     block_inputs = []
 
     def record(next_fun, args, kwargs, context):
@@ -293,7 +299,9 @@ def test_shared_prefix_runs_the_task_once_with_the_same_outputs(tiny):
     def run(shared):
         return model.module.apply(
             {"params": model.params},
-            method=lambda m: m.octo_transformer(obs, one_task, pad, shared_prefix=shared),
+            method=lambda m: m.octo_transformer(
+                obs, one_task, pad, shared_prefix=shared, shared_steps=steps if shared else 0
+            ),
         )
 
     with jax.default_matmul_precision("highest"):
@@ -302,12 +310,21 @@ def test_shared_prefix_runs_the_task_once_with_the_same_outputs(tiny):
             shared = run(True)
     b, n_task, d = full["task"].tokens.shape
     _, w, n_obs, _ = full["obs"].tokens.shape
-    n_step = w * (n_obs + full["readout_action"].tokens.shape[2])
-    assert set(block_inputs) == {(n_task + b * n_step, d)}  # prefix once, then the rows
+    per_step = n_obs + full["readout_action"].tokens.shape[2]
+    n_shared = n_task + steps * per_step
+    # The shared tokens once, then each row's own.
+    assert set(block_inputs) == {(n_shared + b * (w - steps) * per_step, d)}
     assert full.keys() == shared.keys()
     for g in full:
         np.testing.assert_allclose(shared[g].tokens, full[g].tokens, **TOL, err_msg=g)
         np.testing.assert_array_equal(shared[g].mask, full[g].mask, err_msg=g)
+    with pytest.raises(ValueError, match="shared_steps must be in"):
+        model.module.apply(
+            {"params": model.params},
+            method=lambda m: m.octo_transformer(
+                obs, one_task, pad, shared_prefix=True, shared_steps=w
+            ),
+        )
 
 
 @pytest.mark.slow

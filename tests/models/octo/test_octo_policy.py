@@ -34,22 +34,26 @@ def test_sampler_is_cached_and_carries_state(tiny_model, word_tokenizer):
 
 
 @pytest.mark.slow
-def test_efficient_sampler_equals_naive_loop(tiny_model, word_tokenizer, images):
-    """Transformer once + K head samples == K full per-sample passes (window 2, history)."""
+@pytest.mark.parametrize("history", [True, False], ids=["history", "no_history"])
+def test_efficient_sampler_equals_naive_loop(tiny_model, word_tokenizer, images, history):
+    """Transformer once (instruction and history shared by the rows) + K head samples == K
+    full per-row, per-sample passes (window 2; with a past frame, or none: padded)."""
     pol = OctoPolicy(tiny_model, tokenizer=word_tokenizer, window=2)
     prev = np.random.RandomState(2).randint(0, 256, (60, 70, 3)).astype(np.uint8)
-    pol.observe(prev)
+    if history:
+        pol.observe(prev)
     key, k = jax.random.key(11), 2
     with jax.default_matmul_precision("highest"):
         got = pol.sample_actions(key, images, INSTR, k)  # [B, K, 4, 7]
         cur = resize_images(jnp.asarray(images), (48, 48))
-        past = resize_images(jnp.asarray(prev)[None], (48, 48))
         b = images.shape[0]
+        past = resize_images(jnp.asarray(prev)[None], (48, 48)).repeat(b, 0) if history else cur
         obs = {
-            "image_primary": jnp.concatenate([jnp.repeat(past[:, None], b, 0), cur[:, None]], 1),
+            "image_primary": jnp.concatenate([past[:, None], cur[:, None]], 1),
             "pad_mask_dict": {"image_primary": np.ones((b, 2), bool)},
         }
         pad = np.ones((b, 2), bool)
+        pad[:, 0] = history
         ids, mask = word_tokenizer(INSTR)
         lang = {
             "input_ids": np.zeros((b, 16), np.int32),
