@@ -67,6 +67,8 @@ class OctoTransformer(nn.Module):
         b, w = timestep_pad_mask.shape
         if w > c.max_horizon:
             raise ValueError(f"window {w} exceeds max_horizon {c.max_horizon}")
+        if not 0 <= shared_steps < w:
+            raise ValueError(f"shared_steps must be in [0, {w}) for window {w}, got {shared_steps}")
         timestep_pad_mask = timestep_pad_mask.astype(bool)
 
         prefix = []
@@ -82,7 +84,9 @@ class OctoTransformer(nn.Module):
 
         timestep = []
         for oc in c.observation_tokenizers:
-            g = ImageTokenizer(oc, name=f"observation_tokenizers_{oc.name}")(observations, tasks)
+            g = ImageTokenizer(oc, name=f"observation_tokenizers_{oc.name}")(
+                observations, tasks, shared_steps=shared_steps if shared_prefix else 0
+            )
             if g is None:
                 continue
             name = f"obs_{oc.name}"

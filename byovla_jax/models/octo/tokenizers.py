@@ -51,7 +51,9 @@ class ImageTokenizer(nn.Module):
     config: ImageTokenizerConfig
 
     @nn.compact
-    def __call__(self, observations, tasks) -> TokenGroup | None:
+    def __call__(self, observations, tasks, shared_steps: int = 0) -> TokenGroup | None:
+        """``shared_steps``: the first timesteps are the same in every row (a shared history;
+        see ``BlockTransformer``), so the stem runs on row 0's copy of them only."""
         c = self.config
         obs_keys = regex_filter(c.obs_stack_keys, sorted(observations))
         if not obs_keys:
@@ -70,8 +72,17 @@ class ImageTokenizer(nn.Module):
         if c.encoder != "SmallStem16":
             raise ValueError(f"unsupported image encoder {c.encoder!r}")
         enc = SmallStem16(patch_size=c.patch_size, img_norm_type=c.img_norm_type)
-        y = enc(x.reshape(b * w, *x.shape[2:]))  # [B*W, h, w, 512]
-        tokens = y.reshape(b, w, -1, y.shape[-1])
+
+        def stem(frames):  # [N, S, H, Wd, C] -> [N, S, h * w, 512]
+            y = enc(frames.reshape(-1, *frames.shape[2:]))
+            return y.reshape(*frames.shape[:2], -1, y.shape[-1])
+
+        if shared_steps:
+            past = stem(x[:1, :shared_steps])
+            past = jnp.broadcast_to(past, (b, *past.shape[1:]))
+            tokens = jnp.concatenate([past, stem(x[:, shared_steps:])], axis=1)
+        else:
+            tokens = stem(x)  # [B, W, h * w, 512]
         mask = _pad_mask(observations.get("pad_mask_dict"), obs_keys, tokens.shape[:3])
         return TokenGroup(tokens, mask)
 

@@ -289,11 +289,13 @@ def test_shared_prefix_runs_the_task_once_with_the_same_outputs(tiny, steps):
             lambda x: np.concatenate([x[:1, :1].repeat(len(x), 0), x[:, 1:]], 1), obs
         )
     pad = obs["timestep_pad_mask"]
-    block_inputs = []
+    block_inputs, stem_batches = [], []
 
     def record(next_fun, args, kwargs, context):
         if isinstance(context.module, Encoder1DBlock):
             block_inputs.append(args[0].shape)
+        if isinstance(context.module, SmallStem16):
+            stem_batches.append(args[0].shape[0])
         return next_fun(*args, **kwargs)
 
     def run(shared):
@@ -314,6 +316,9 @@ def test_shared_prefix_runs_the_task_once_with_the_same_outputs(tiny, steps):
     n_shared = n_task + steps * per_step
     # The shared tokens once, then each row's own.
     assert set(block_inputs) == {(n_shared + b * (w - steps) * per_step, d)}
+    # The stem too: row 0's copy of the shared timesteps, then every row's own.
+    want = [1 * steps, b * (w - steps)] if steps else [b * w]
+    assert stem_batches == want * 2  # primary, then wrist
     assert full.keys() == shared.keys()
     for g in full:
         np.testing.assert_allclose(shared[g].tokens, full[g].tokens, **TOL, err_msg=g)
