@@ -36,7 +36,10 @@ check):
              GFLOP/s use XLA's FLOP count of the compiled limit (``limit_gflops``)
 
 Every figure is the median of ``--repeats`` runs after ``--warmup`` runs; the first call of
-each measurement is reported separately as ``first_s`` (compilation + one run). The probe
+each measurement is reported separately as ``first_s`` (compilation + one run). The target
+ratios come three ways: of the medians (``ratios``), of the fastest runs
+(``ratios_of_minima``), and paired by round (``ratios_paired``: the median of each timed
+round's ratio, robust to a machine whose speed drifts between rounds). The probe
 also records how many new traces each measurement caused, to show that changing R within
 a padding bucket does not recompile. Results: ``results.json`` (reloadable), a printed ratio
 table, ``probe_times.png``.

@@ -25,9 +25,8 @@ def _targets(ratios: dict[str, float | None]) -> dict[str, bool | None]:
     return out
 
 
-def _min_ratios(recs) -> dict[str, float | None]:
-    """The ratios from each measurement's fastest run (``min_s``): on a loaded shared machine
-    the minima are the runs least slowed by other work, a check on the medians."""
+def _ratios_by(recs, ratio) -> dict[str, float | None]:
+    """The target ratios at R = K = 5 with ``ratio(a, b)`` of two records' times."""
     best = {(r["measure"], r["R"], r["K"]): r for r in recs}
     lim = best.get(("limit", TARGET_R, None))
     pr = best.get(("probe", TARGET_R, TARGET_K))
@@ -35,18 +34,30 @@ def _min_ratios(recs) -> dict[str, float | None]:
     step = best.get(("step", TARGET_R, TARGET_K))
     mm = best.get(("matmul", None, None))
 
-    def ratio(a, b):
-        return a["min_s"] / b["min_s"] if a and b else None
+    def of(a, b):
+        return ratio(a, b) if a and b else None
 
     rate = None
     if lim and mm and lim.get("flops") and mm.get("flops"):
-        rate = (lim["flops"] / lim["min_s"]) / (mm["flops"] / mm["min_s"])
+        rate = lim["flops"] / mm["flops"] * of(mm, lim)  # (flops / s) over (flops / s)
     return {
-        "probe_over_limit": ratio(pr, lim),
-        "release_over_probe": ratio(rel, pr),
-        "step_over_limit": ratio(step, lim),
+        "probe_over_limit": of(pr, lim),
+        "release_over_probe": of(rel, pr),
+        "step_over_limit": of(step, lim),
         "limit_over_matmul": rate,
     }
+
+
+def _min_ratios(recs) -> dict[str, float | None]:
+    """The ratios from each measurement's fastest run (``min_s``): on a loaded shared machine
+    the minima are the runs least slowed by other work, a check on the medians."""
+    return _ratios_by(recs, lambda a, b: a["min_s"] / b["min_s"])
+
+
+def _paired_ratios(recs) -> dict[str, float | None]:
+    """The median over timed rounds of each round's ratio: the two measurements of a round
+    ran seconds apart, so a machine whose speed drifts between rounds cancels out."""
+    return _ratios_by(recs, lambda a, b: float(np.median(np.divide(a["times_s"], b["times_s"]))))
 
 
 def _step_summary(recs, limits: dict[int, float]) -> dict[str, Any] | None:
@@ -148,6 +159,7 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
             "matmul_gflops": matmul,
             "ratios": ratios,
             "ratios_of_minima": _min_ratios(recs),
+            "ratios_paired": _paired_ratios(recs),
             "probe_breakdown_s": breakdown,
             "table": table,
             "linear_fit_in_R": fits,
@@ -200,7 +212,11 @@ def print_table(summary: dict[str, Any]) -> None:
         if s["probe_breakdown_s"]:
             print(f"probe at R={TARGET_R}, K={TARGET_K} (s): " + ", ".join(
                 f"{k} {v:.4f}" for k, v in s["probe_breakdown_s"].items()))  # fmt: skip
-        for label, key in (("ratios (medians)", "ratios"), ("ratios (minima)", "ratios_of_minima")):
+        for label, key in (
+            ("ratios (medians)", "ratios"),
+            ("ratios (minima)", "ratios_of_minima"),
+            ("ratios (paired by round)", "ratios_paired"),
+        ):
             print(f"{label}: " + ", ".join(f"{k} {_fmt(v, 0).strip()}" for k, v in s[key].items()))
         print(
             f"probe K-flatness (K max / K min at R={TARGET_R}): {s['probe_K_max_over_K_min_at_R5']}"

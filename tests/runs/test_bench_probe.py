@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from byovla_jax.runs import bench_probe as bench
+from byovla_jax.runs.bench_probe_report import summarise
 
 pytestmark = pytest.mark.slow
 
@@ -64,3 +65,28 @@ def test_benchmark_bookkeeping_in_a_tiny_configuration(tmp_path):
         "probe_over_limit_<=1.1", "release_over_probe_>=6", "step_over_limit_<=2.5",
         "limit_over_matmul_>=0.75",
     }  # fmt: skip
+
+
+def test_ratios_of_medians_minima_and_rounds():
+    """Hand-made timings at R = K = 5: a machine twice as slow in round 2 for both items
+    leaves the paired ratio at its true value, while medians and minima mix the rounds."""
+
+    def rec(measure, times, r=5, k=5, **extra):
+        return dict(
+            model="m", measure=measure, R=r, K=k, times_s=times,
+            median_s=float(np.median(times)), min_s=min(times), **extra,
+        )  # fmt: skip
+
+    recs = [
+        rec("matmul", [1.0, 2.0, 1.0], r=None, k=None, flops=100.0),
+        rec("limit", [1.0, 2.0, 1.2], k=None, flops=60.0),
+        rec("probe", [1.1, 2.2, 1.5], new_traces=1),
+        rec("release", [6.6, 13.2, 6.0]),
+    ]
+    s = summarise(recs)["m"]
+    paired = s["ratios_paired"]
+    assert paired["probe_over_limit"] == pytest.approx(1.1)  # rounds: 1.1, 1.1, 1.25
+    assert paired["release_over_probe"] == pytest.approx(6.0)  # 6, 6, 4
+    assert paired["limit_over_matmul"] == pytest.approx(0.6)  # 0.6 * (1, 1, 1 / 1.2)
+    assert s["ratios"]["probe_over_limit"] == pytest.approx(1.5 / 1.2)
+    assert s["ratios_of_minima"]["release_over_probe"] == pytest.approx(6.0 / 1.1)
