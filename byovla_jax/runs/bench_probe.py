@@ -114,8 +114,8 @@ class BenchModel:
       (the released sampler's behaviour on a batch of identical images).
     forward_t5: like ``forward`` with the language encoder run inside on every row (models
       with one; None otherwise).
-    forward_shared: like ``forward`` as the policy's sampler runs it (the instruction's
-      tokens once for all rows); None: the same as ``forward``.
+    forward_shared: like ``forward`` as the policy's sampler runs it (the instruction's and
+      the history's tokens once for all rows); None: the same as ``forward``.
     limit_flops: images -> XLA's FLOP count of ``forward`` on them (None: unknown).
     head: (K, key, images) -> a function that runs the diffusion head alone for K samples on
       the readout tokens of ``images`` (computed once, outside it); None: no separate head.

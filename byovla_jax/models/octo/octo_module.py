@@ -43,6 +43,7 @@ from byovla_jax.models.octo.transformer import (
     TASK_RULES,
     BlockTransformer,
     GroupSpec,
+    check_shared_steps,
     readout_rules,
 )
 
@@ -67,8 +68,7 @@ class OctoTransformer(nn.Module):
         b, w = timestep_pad_mask.shape
         if w > c.max_horizon:
             raise ValueError(f"window {w} exceeds max_horizon {c.max_horizon}")
-        if not 0 <= shared_steps < w:
-            raise ValueError(f"shared_steps must be in [0, {w}) for window {w}, got {shared_steps}")
+        check_shared_steps(shared_steps, w)  # before any tokenizer runs
         timestep_pad_mask = timestep_pad_mask.astype(bool)
 
         prefix = []

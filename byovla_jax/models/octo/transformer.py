@@ -127,6 +127,14 @@ class SharedPrefix:
     n_step: int
 
 
+def check_shared_steps(shared_steps: int, window: int) -> None:
+    """ValueError unless 0 <= shared_steps < window (the current step is never shared)."""
+    if not 0 <= shared_steps < window:
+        raise ValueError(
+            f"shared_steps must be in [0, {window}) for window {window}, got {shared_steps}"
+        )
+
+
 def _weights(q, k, mask):
     """Attention weights f32[B, H, Nq, Nk] of q [B, Nq, H, hd] on k [B, Nk, H, hd], with
     mask bool[B, 1, Nq, Nk] (True = may attend) or None."""
@@ -308,8 +316,7 @@ class BlockTransformer(nn.Module):
             self.dropout_rate,
             self.attention_dropout_rate,
         )
-        if not 0 <= shared_steps < w:
-            raise ValueError(f"shared_steps must be in [0, {w}) for window {w}, got {shared_steps}")
+        check_shared_steps(shared_steps, w)
         n_sh = n_pre + shared_steps * n_step if shared_prefix else 0  # shared tokens
         if n_sh and not rules[:n_sh, n_sh:].any():
             n = n_pre + w * n_step - n_sh  # each row's own tokens
