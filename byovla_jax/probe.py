@@ -49,7 +49,7 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, UInt8
 
-from byovla_jax import perturb
+from byovla_jax import perturb, xla
 from byovla_jax.policies.base import Policy, PureSampler, SampleFn
 from byovla_jax.types import Region
 from byovla_jax.validate import check_images, check_instruction, check_regions
@@ -272,16 +272,16 @@ def perturb_regions(
     return jnp.concatenate([image[None], rows], axis=0)
 
 
-_deltas_jit = jax.jit(_deltas, static_argnames=("config",))
+_deltas_jit = xla.jit(_deltas, static_argnames=("config",))
 
 
-@functools.partial(jax.jit, static_argnames=("config",))
+@functools.partial(xla.jit, static_argnames=("config",))
 def _perturb_jit(key, image, masks, is_object, config):
     _TRACES["perturb"] += 1
     return perturb_regions(key, image, masks, is_object, config)
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "config"))
+@functools.partial(xla.jit, static_argnames=("fn", "config"))
 def probe_deltas(
     fn: SampleFn,
     params,

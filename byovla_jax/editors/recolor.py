@@ -41,7 +41,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from byovla_jax import perturb
+from byovla_jax import perturb, xla
 from byovla_jax.editors.inpaint import check_mask
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig, check_actions, paired_deltas, trim_horizon
@@ -164,7 +164,7 @@ def _candidates(key, start, image, mask, shade, size: int, recolor: RecolorConfi
     return colours, pairs, k_policy
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "size", "recolor", "probe"))
+@functools.partial(xla.jit, static_argnames=("fn", "size", "recolor", "probe"))
 def colour_round(
     fn, params, key, start, image, mask, shade, *, size: int, recolor: RecolorConfig,
     probe: ProbeConfig,
@@ -182,11 +182,11 @@ def colour_round(
     return colours, candidate_deltas(actions, probe)
 
 
-_candidates_jit = jax.jit(_candidates, static_argnums=(5, 6, 7))
-_shade_jit = jax.jit(shade_of, static_argnums=(2,))
+_candidates_jit = xla.jit(_candidates, static_argnums=(5, 6, 7))
+_shade_jit = xla.jit(shade_of, static_argnums=(2,))
 
 
-@functools.partial(jax.jit, static_argnums=(3,))
+@functools.partial(xla.jit, static_argnums=(3,))
 def _shaded_fill(image, mask, colour, shading: str):
     return perturb.fill_in_mask(image, mask, colour, shade_of(image, mask, shading))
 

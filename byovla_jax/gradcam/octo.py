@@ -16,6 +16,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from byovla_jax import xla
 from byovla_jax.gradcam.maps import (
     UPSAMPLE_METHODS,
     GradCamMap,
@@ -254,7 +255,7 @@ def octo_target_fns(
         weights = attention.layer_weights(state["intermediates"], sl.layer)  # [B, H, N, N]
         return target, weights
 
-    @jax.jit
+    @xla.jit
     def grad_fn(params, observations, tasks, pad, n0, ns):
         zeros = attention.zero_perturbations(module, observations, tasks, pad)
         (target, weights), grads = jax.value_and_grad(target_and_weights, has_aux=True)(
@@ -265,7 +266,7 @@ def octo_target_fns(
         return {"tokens": token_map(a, da, task_axis=sl.task_axis), "target": target,
                 "weights": a, "grads": da}
 
-    @jax.jit
+    @xla.jit
     def target_fn(params, perturbation, observations, tasks, pad, n0, ns):
         zeros = attention.zero_perturbations(module, observations, tasks, pad)
         return target_and_weights(perturbation, zeros, params, observations, tasks, pad, n0, ns)[0]
@@ -273,7 +274,7 @@ def octo_target_fns(
     return grad_fn, target_fn
 
 
-@functools.partial(jax.jit, static_argnames=("out_hw", "sigma_px", "method", "fraction"))
+@functools.partial(xla.jit, static_argnames=("out_hw", "sigma_px", "method", "fraction"))
 def _frame_map(grid, *, out_hw, sigma_px, method, fraction):
     score = upsample_and_blur(grid, out_hw, sigma_px=sigma_px, method=method)
     return score, top_quarter_mask(score, fraction)

@@ -28,6 +28,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
+from byovla_jax import xla
 from byovla_jax.validate import check_images, check_num_samples
 
 __all__ = [  # the checks are re-exported from ``validate`` for older imports
@@ -71,7 +72,7 @@ class Policy(abc.ABC):
         """Called at the start of an episode (clears per-episode state, if any)."""
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(xla.jit, static_argnums=0)
 def _apply_sampler(fn: SampleFn, params: PyTree, key: jax.Array, images: jax.Array) -> jax.Array:
     return fn(params, key, images)
 

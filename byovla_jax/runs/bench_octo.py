@@ -27,6 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
+from byovla_jax import xla
 from byovla_jax.models.octo import OctoModel, get_config, make_example_batch
 from byovla_jax.policies.octo import OctoPolicy
 
@@ -87,7 +88,7 @@ def bench_size(name: str, key: jax.Array, rows: list[dict], cfg: OctoBenchConfig
         for b in [int(x) for x in cfg.batches]:
             images = jnp.asarray(rs.randint(0, 256, (b, 256, 256, 3)).astype(np.uint8))
             sampler = policy.pure_sampler("pick up the spoon", cfg.num_samples)
-            sample = jax.jit(sampler.fn)
+            sample = xla.jit(sampler.fn)
             sample_c = sample.lower(sampler.params, jax.random.key(0), images).compile()
             obs = {
                 "image_primary": jnp.repeat(images[:, None], w, 1),
@@ -104,7 +105,7 @@ def bench_size(name: str, key: jax.Array, rows: list[dict], cfg: OctoBenchConfig
             )
             tasks = jax.tree.map(jnp.asarray, full)
             pad = jnp.ones((b, w), bool)
-            fwd = jax.jit(lambda *a: model._run(*a))  # the transformer's own jitted entry
+            fwd = xla.jit(lambda *a: model._run(*a))  # the transformer's own jitted entry
             fwd_c = fwd.lower(model.params, obs, tasks, pad).compile()
             for what, c, args in (
                 ("forward", fwd_c, (model.params, obs, tasks, pad)),

@@ -1,9 +1,8 @@
 r"""Probe performance: the project's batched probe against the release's schedule and the limit.
 
 Measured in one run, on one machine, per model (Octo-Small / Octo-Base sized with random
-weights, primary camera only, window 1 or ``window`` frames with a full history: one past
-frame shared by every row, as on a robot mid-episode; or the analytic policy for a quick
-check):
+weights, primary camera only, window 1 or ``window`` frames with a full history shared by
+every row, as on a robot mid-episode; or the analytic policy for a quick check):
 
   limit      R + 1 plain forward passes of the model, one batch (Octo: the transformer on
              the instruction's precomputed T5 output, as the probe feeds it: the encoder
@@ -32,8 +31,10 @@ check):
              alone (20 denoising steps for the K samples of the R + 1 rows, on given
              readout tokens, un-normalisation included); the summary's ``probe_breakdown_s``
              puts them beside the limit and leaves the rest (Eq. 1, dispatch) as ``rest``
-  matmul     an f32 2048^3 matmul: the machine's dense rate in the same run; the limit's
-             GFLOP/s use XLA's FLOP count of the compiled limit (``limit_gflops``)
+  matmul     an f32 2048^3 matmul (XLA's defaults): the machine's dense rate in the same
+             run; the limit's GFLOP/s use XLA's FLOP count of the compiled limit
+             (``limit_gflops``). The model programs use ``byovla_jax.xla``'s options, as a
+             user's do (``machine.compiler_options``; ``BYOVLA_XLA_DEFAULTS=1``: XLA's own)
 
 Every figure is the median of ``--repeats`` runs after ``--warmup`` runs; the first call of
 each measurement is reported separately as ``first_s`` (compilation + one run). The target
@@ -62,7 +63,6 @@ import dataclasses
 import functools
 import json
 import pathlib
-import platform
 import statistics
 import time
 from collections.abc import Callable
@@ -73,13 +73,19 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from byovla_jax import probe
+from byovla_jax import probe, xla
 from byovla_jax.editors.recolor import RecolorConfig, colour_round
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import Policy
 from byovla_jax.runs.bench_probe_release import release_colour, release_probe
 from byovla_jax.runs.bench_probe_report import TARGET_K, TARGET_R, plot, print_table, summarise
-from byovla_jax.runs.bench_probe_step import compiled_flops, matmul_fn, stage_medians, timed_step
+from byovla_jax.runs.bench_probe_step import (
+    compiled_flops,
+    machine,
+    matmul_fn,
+    stage_medians,
+    timed_step,
+)
 from byovla_jax.types import Region
 
 INSTRUCTION = "put the carrot on the plate"
@@ -136,8 +142,8 @@ def analytic_model() -> BenchModel:
     policy = BoxStatisticPolicy("top_left", gain=1.0, noise_std=0.01)
     s1 = policy.pure_sampler(INSTRUCTION, 1)
     key0 = jax.random.key(0)
-    forward = jax.jit(lambda x: s1.fn(s1.params, key0, x))
-    release = jax.jit(lambda k, x: s1.fn(s1.params, k, x)[:, 0])
+    forward = xla.jit(lambda x: s1.fn(s1.params, key0, x))
+    release = xla.jit(lambda k, x: s1.fn(s1.params, k, x)[:, 0])
     return BenchModel("analytic", policy, forward, release, 0.0)
 
 
@@ -180,7 +186,7 @@ def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchM
     for _ in range(window - 1):  # the past frames, before any trace bakes the history in
         policy.observe(rng.integers(0, 256, (image_size, image_size, 3), dtype=np.uint8))
 
-    @functools.partial(jax.jit, static_argnums=(0, 1))
+    @functools.partial(xla.jit, static_argnums=(0, 1))
     def _forward(encoded, shared, params, images):  # the limit: the transformer on given inputs
         # encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside).
         # shared: the instruction's (and history's) tokens once for all rows, as in the sampler.
@@ -194,7 +200,7 @@ def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchM
         )
         return out[head.readout_key].tokens
 
-    @jax.jit
+    @xla.jit
     def _release(params, key, images):  # Octo's own key plumbing: every row its own noise
         # Token ids, as the release passes them: T5 runs inside, on every row of every call.
         obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=False)
@@ -221,7 +227,7 @@ def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchM
 
     flat = head.action_dim * head.action_horizon
 
-    @functools.partial(jax.jit, static_argnums=0)
+    @functools.partial(xla.jit, static_argnums=0)
     def _head(k, params, stats, key, tokens):  # the sampler's head: K samples per row
         n0, ns = shared_noise(key, k, tokens.shape[0], window, flat, head.diffusion_steps)
         a = model.module.apply(
@@ -433,11 +439,7 @@ def run(cfg: BenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:
     summary = summarise(records)
     result = {
         "config": dataclasses.asdict(cfg),
-        "machine": {
-            "platform": platform.platform(),
-            "devices": [str(d) for d in jax.devices()],
-            "jax": jax.__version__,
-        },
+        "machine": machine(),
         "models": build,
         "records": records,
         "summary": summary,

@@ -14,6 +14,8 @@ budget, ``RecolorConfig.max_candidates`` colours, 2 rows each).
 
 from __future__ import annotations
 
+import os
+import platform
 import time
 from collections.abc import Callable
 from typing import Any
@@ -22,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from byovla_jax import probe
+from byovla_jax import probe, xla
 from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.editors.recolor import NeutralRecolor, RecolorConfig
 from byovla_jax.localize import FixedLocalizer
@@ -135,6 +137,17 @@ def matmul_fn(seed: int = 0) -> tuple[Callable[[], Any], float]:
     b = jax.random.normal(kb, (MATMUL_N, MATMUL_N), jnp.float32)
     mm = jax.jit(jnp.matmul)
     return (lambda: mm(a, b)), 2.0 * MATMUL_N**3
+
+
+def machine() -> dict[str, Any]:
+    """Where the figures come from: OS, devices, JAX, and the model programs' XLA options."""
+    return {
+        "platform": platform.platform(),
+        "devices": [str(d) for d in jax.devices()],
+        "jax": jax.__version__,
+        "compiler_options": xla.compiler_options(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+    }
 
 
 def compiled_flops(jitted, *args) -> float | None:

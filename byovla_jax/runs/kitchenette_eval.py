@@ -42,6 +42,7 @@ import ml_collections
 import numpy as np
 from tqdm.auto import tqdm
 
+from byovla_jax import xla
 from byovla_jax.byovla import Byovla
 from byovla_jax.localize.base import LOCALIZERS
 from byovla_jax.paths import PathError
@@ -217,7 +218,7 @@ class Actor:
 @functools.cache
 def _vmapped_sampler(fn):
     """Row b gets its own key: ``fn(params, keys[b], images[b][None])``; cached per ``fn``."""
-    return jax.jit(jax.vmap(lambda p, k, img: fn(p, k, img[None])[0, 0], in_axes=(None, 0, 0)))
+    return xla.jit(jax.vmap(lambda p, k, img: fn(p, k, img[None])[0, 0], in_axes=(None, 0, 0)))
 
 
 def trial_indices(config) -> list[int]:

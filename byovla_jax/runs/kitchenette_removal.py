@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from byovla_jax import probe
+from byovla_jax import probe, xla
 from byovla_jax.byovla import SELECTORS, ByovlaConfig
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
@@ -65,7 +65,7 @@ def _render(state, size):
     return render.render_with_labels(state, size)
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "config"))
+@functools.partial(xla.jit, static_argnames=("fn", "config"))
 def removal_deltas(fn, params, key, images, config: ProbeConfig):
     """f32[N - 1]: Eq. 1 between row 0 (original) and each counterfactual row of ``images``.
 

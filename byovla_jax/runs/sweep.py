@@ -50,7 +50,7 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
-from byovla_jax import probe
+from byovla_jax import probe, xla
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy, PureSampler
 from byovla_jax.runs.components import build_localizer, build_policy, probe_from_config
@@ -136,7 +136,7 @@ def _split_params(
     return treedef, tuple(shared), tuple(stacked), tuple(is_stacked)
 
 
-@functools.partial(jax.jit, static_argnames=("fn", "config", "treedef", "is_stacked"))
+@functools.partial(xla.jit, static_argnames=("fn", "config", "treedef", "is_stacked"))
 def _sweep_step(
     fn, shared, stacked, keys, images, masks, is_object, *, config, treedef, is_stacked
 ):

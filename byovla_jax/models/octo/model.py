@@ -39,6 +39,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from byovla_jax import xla
 from byovla_jax.models.octo import attention
 from byovla_jax.models.octo.configs import OctoConfig, get_config
 from byovla_jax.models.octo.inputs import check_inputs, init_args, make_example_batch
@@ -81,14 +82,14 @@ def abstract_params(name: str | OctoConfig, example_batch: dict | None = None) -
     )["params"]
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(xla.jit, static_argnums=0)
 def _run_transformer(module: OctoModule, params, observations, tasks, pad):
     return module.apply(
         {"params": params}, observations, tasks, pad, method=OctoModule.run_transformer
     )
 
 
-@functools.partial(jax.jit, static_argnums=(0, 5))
+@functools.partial(xla.jit, static_argnums=(0, 5))
 def _sample_head(
     module: OctoModule, params, readout_tokens, noise_init, noise_steps, embodiment_action_dim
 ):
@@ -363,7 +364,7 @@ class OctoModel:
             )
         return self._attention(variables, observations, tasks, pad, tuple(layers or known))
 
-    @functools.partial(jax.jit, static_argnums=(0, 5))
+    @functools.partial(xla.jit, static_argnums=(0, 5))
     def _attention(self, variables, observations, tasks, pad, layers):
         out, state = self.module.apply(
             variables,

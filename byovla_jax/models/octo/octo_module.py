@@ -34,6 +34,7 @@ import flax.linen as nn
 import jax
 import jax.numpy as jnp
 
+from byovla_jax import xla
 from byovla_jax.models.octo.action_heads import DiffusionActionHead
 from byovla_jax.models.octo.configs import LanguageTokenizerConfig, OctoConfig
 from byovla_jax.models.octo.t5 import T5Encoder
@@ -154,7 +155,7 @@ def language_tokenizer(config: OctoConfig) -> LanguageTokenizerConfig | None:
     return config.task_tokenizers[0]
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@functools.partial(xla.jit, static_argnums=0)
 def _encode(t5_config, hf_params, input_ids, attention_mask):
     return T5Encoder(t5_config).apply({"params": hf_params}, input_ids, attention_mask)
 

@@ -152,15 +152,19 @@ def test_common_random_numbers(tiny_model, word_tokenizer, images):
     key = jax.random.key(5)
     same = np.repeat(images[:1], 3, 0)
     a = np.asarray(pol.sample_actions(key, same, INSTR, 3))
-    np.testing.assert_array_equal(a[0], a[1])
-    np.testing.assert_array_equal(a[0], a[2])
-    assert np.abs(a[0, 0] - a[0, 1]).max() > 0  # samples differ from each other
+    # Identical rows get identical noise, so their actions agree to float rounding (XLA's
+    # CPU kernels may round a row differently by its place in the batch: up to 1e-5 here,
+    # on actions of size 1-7).
+    tol = {"rtol": 1e-5, "atol": 2e-5}
+    np.testing.assert_allclose(a[1], a[0], **tol)
+    np.testing.assert_allclose(a[2], a[0], **tol)
+    assert np.abs(a[0, 0] - a[0, 1]).max() > 0.1  # samples differ from each other
     # Row order does not change any row's noise; sample k does not depend on K.
     b = np.asarray(pol.sample_actions(key, images[::-1], INSTR, 3))
     c = np.asarray(pol.sample_actions(key, images, INSTR, 3))
-    np.testing.assert_allclose(b[::-1], c, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(b[::-1], c, **tol)
     d = np.asarray(pol.sample_actions(key, images, INSTR, 2))
-    np.testing.assert_allclose(d, c[:, :2], rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(d, c[:, :2], **tol)
 
 
 @pytest.mark.slow
