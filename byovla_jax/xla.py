@@ -6,7 +6,9 @@ then runs at a tenth of the matmul rate; the two batched dots and the softmax ru
 XLA's own kernels. With the YNNPACK fusions off, one Octo-Small pass on R + 1 = 6 rows takes
 about 0.8x the time, Octo-Base about 0.9x (paired rounds on a 2-core CPU; see
 ``experiments/results/bench_probe_cpu/README.md``); outputs move by float rounding only
-(a few 1e-6 on the transformer's tokens).
+(a few 1e-6 on the transformer's tokens). What it gives up: identical rows of one batch
+are no longer bit-identical, as XLA's kernels may round a row by its place in the batch
+(up to about 1e-5 on the tiny test model's actions).
 
 The option is set per compiled program (``jax.jit(..., compiler_options=...)``), so it
 needs no ``XLA_FLAGS`` and touches no other JAX code in the process. :func:`jit` decides
