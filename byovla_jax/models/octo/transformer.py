@@ -135,13 +135,25 @@ def check_shared_steps(shared_steps: int, window: int) -> None:
         )
 
 
+def _heads(t):
+    """[B, N, H, hd] -> [B, H, N, hd]: heads-major, so that every (row, head) pair is one
+    contiguous matrix for the two attention products (on CPU about 5% of a forward pass
+    faster than contracting in the projections' [B, N, H, hd] layout)."""
+    return jnp.swapaxes(t, -3, -2)
+
+
 def _weights(q, k, mask):
-    """Attention weights f32[B, H, Nq, Nk] of q [B, Nq, H, hd] on k [B, Nk, H, hd], with
+    """Attention weights f32[B, H, Nq, Nk] of q [B, H, Nq, hd] on k [B, H, Nk, hd], with
     mask bool[B, 1, Nq, Nk] (True = may attend) or None."""
-    logits = jnp.einsum("...qhd,...khd->...hqk", q, k)
+    logits = jnp.einsum("...hqd,...hkd->...hqk", q, k)
     if mask is not None:
         logits = jnp.where(mask, logits, jnp.finfo(logits.dtype).min)
     return jax.nn.softmax(logits, axis=-1)
+
+
+def _mix(w, v):
+    """The attended values [B, Nq, H, hd] of weights w [B, H, Nq, Nk] and v [B, H, Nk, hd]."""
+    return jnp.swapaxes(jnp.einsum("...hqk,...hkd->...hqd", w, v), -3, -2)
 
 
 class MultiHeadDotProductAttention(nn.Module):
@@ -169,11 +181,11 @@ class MultiHeadDotProductAttention(nn.Module):
         q, k, v = proj("query")(x), proj("key")(x), proj("value")(x)  # [..., H, hd]
         q = q / jnp.sqrt(hd).astype(q.dtype)
         if layout is None:
-            w = _weights(q, k, mask)
+            w = _weights(_heads(q), _heads(k), mask)
             self.sow("intermediates", "attention_weights", w)
             w = self.perturb("attention_weights", w)
             w = self._dropout(w, deterministic)
-            y = jnp.einsum("...hqk,...khd->...qhd", w, v)
+            y = _mix(w, _heads(v))
         else:
             y = self._shared_prefix(q, k, v, mask, layout, deterministic)
         return nn.DenseGeneral(d, axis=(-2, -1), kernel_init=init, name="out")(y)
@@ -189,19 +201,18 @@ class MultiHeadDotProductAttention(nn.Module):
         b, n_pre, n_step = layout.batch, layout.n_prefix, layout.n_step
         mask_pre, mask_step = masks
 
-        def split(t):  # [Np + B * Ns, H, hd] -> [1, Np, H, hd], [B, Ns, H, hd]
-            return t[None, :n_pre], t[n_pre:].reshape(b, n_step, *t.shape[1:])
+        def split(t):  # [Np + B * Ns, H, hd] -> [1, H, Np, hd], [B, H, Ns, hd]
+            return _heads(t[None, :n_pre]), _heads(t[n_pre:].reshape(b, n_step, *t.shape[1:]))
 
         (qp, qs), (kp, ks), (vp, vs) = split(q), split(k), split(v)
 
-        def with_prefix(t_pre, t_step):
-            return jnp.concatenate([jnp.broadcast_to(t_pre, (b, *t_pre.shape[1:])), t_step], 1)
+        def with_prefix(t_pre, t_step):  # the shared keys (values) before each row's own
+            return jnp.concatenate([jnp.broadcast_to(t_pre, (b, *t_pre.shape[1:])), t_step], 2)
 
         w_pre = self._dropout(_weights(qp, kp, mask_pre), deterministic)
-        y_pre = jnp.einsum("...hqk,...khd->...qhd", w_pre, vp)
-        v_all = with_prefix(vp, vs)
+        y_pre = _mix(w_pre, vp)
         w_step = self._dropout(_weights(qs, with_prefix(kp, ks), mask_step), deterministic)
-        y_step = jnp.einsum("...hqk,...khd->...qhd", w_step, v_all)
+        y_step = _mix(w_step, with_prefix(vp, vs))
         return jnp.concatenate([y_pre[0], y_step.reshape(b * n_step, *y_step.shape[2:])], 0)
 
 

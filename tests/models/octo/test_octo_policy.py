@@ -153,9 +153,10 @@ def test_common_random_numbers(tiny_model, word_tokenizer, images):
     same = np.repeat(images[:1], 3, 0)
     a = np.asarray(pol.sample_actions(key, same, INSTR, 3))
     # Identical rows get identical noise, so their actions agree to float rounding (XLA's
-    # CPU kernels may round a row differently by its place in the batch: up to 1e-5 here,
-    # on actions of size 1-7).
-    tol = {"rtol": 1e-5, "atol": 2e-5}
+    # CPU kernels may round a row differently by its place in the batch: up to 3e-5 here,
+    # on actions of size 1-7, after 20 denoising steps). A row given another row's noise
+    # would miss by more than 0.1 (samples differ by that much, checked below).
+    tol = {"rtol": 1e-5, "atol": 1e-4}
     np.testing.assert_allclose(a[1], a[0], **tol)
     np.testing.assert_allclose(a[2], a[0], **tol)
     assert np.abs(a[0, 0] - a[0, 1]).max() > 0.1  # samples differ from each other
