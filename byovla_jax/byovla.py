@@ -208,7 +208,7 @@ class Byovla(Policy):
 
     def edit(self, key: jax.Array, image, instruction: str) -> tuple[np.ndarray, ProbeReport]:
         """rho(o_t): the edited frame and the report of this frame (advances the frame index)."""
-        image = np.asarray(check_images(image, name="image", batched=False))
+        check_images(image, name="image", batched=False)
         check_instruction(instruction)
         edited, report = self._edit(key, image, instruction, allow_probe=True)
         self._step += 1
@@ -266,13 +266,14 @@ class Byovla(Policy):
         self, key, image: np.ndarray, instruction: str, allow_probe: bool
     ) -> tuple[np.ndarray, ProbeReport]:
         cfg = self.config
+        frame, image = image, np.asarray(image)  # the localizer reads what the frame carries
         if cfg.fold_in_step:
             key = jax.random.fold_in(key, self._step)
         k_select, k_background = jax.random.split(key)
         report = ProbeReport(step=self._step, probed=False)
         try:
             regions = unique_region_names(
-                check_regions(self.localizer.localize(image, instruction), image.shape)
+                check_regions(self.localizer.localize(frame, instruction), image.shape)
             )
         except Exception as err:  # noqa: BLE001 - documented robot fallback
             self._fail(report, "localizer", err)

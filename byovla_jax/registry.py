@@ -38,15 +38,15 @@ BUILTINS: Mapping[str, Mapping[str, str]] = {
         "grid": "byovla_jax.localize.grid:GridLocalizer",
         "vlm_grounded": "byovla_jax.localize.grounded:VlmGroundedLocalizer",
         "vlm_sam3": "byovla_jax.localize.sam3:VlmSam3Localizer",
-        "oracle": "byovla_jax.sim.oracle:OracleLocalizer",
+        "oracle": "byovla_jax.kitchenette.oracle:OracleLocalizer",
     },
     "policy": {
         "analytic": "byovla_jax.runs.components:analytic_policy",
         "octo": "byovla_jax.runs.components:octo_policy",
     },
     "frame source": {
-        "rlds": "byovla_jax.runs.frames:iter_frames",
-        "kitchenette": "byovla_jax.runs.frames:kitchenette_frames",
+        "rlds": "byovla_jax.sweep.frames:iter_frames",
+        "kitchenette": "byovla_jax.kitchenette.frames:kitchenette_frames",
     },
 }
 

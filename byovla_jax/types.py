@@ -1,9 +1,11 @@
-"""Core value types shared by every stage: regions, per-region probe results, reports."""
+"""Core value types shared by every stage: frames, regions, per-region results, reports."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import types
+from collections.abc import Mapping
 from typing import Any, Literal
 
 import numpy as np
@@ -17,6 +19,42 @@ Image = UInt8[np.ndarray, "H W 3"]
 Images = UInt8[np.ndarray, "B H W 3"]
 Mask = Bool[np.ndarray, "H W"]
 ActionChunks = Float[np.ndarray, "B K T A"]
+
+
+class AnnotatedFrame(np.ndarray):
+    """A camera image (uint8[H, W, 3]) that carries what its source knows about it.
+
+    A localizer reads what it needs from the frame it is given, so no localizer needs a
+    side call before ``localize``: a robot that localizes itself sends its regions with the
+    observation (``info["regions"]``, read by ``client_regions``), a dataset with true masks
+    attaches them the same way, and the simulator attaches its state (``info["state"]``,
+    ``info["labels"]``, read by the kitchenette's oracle). It is an ``np.ndarray`` in every
+    other respect; arrays derived from it (copies, slices) keep the info, and
+    ``np.asarray`` drops it.
+    """
+
+    info: Mapping[str, Any]
+
+    def __new__(cls, image, info: Mapping[str, Any]):
+        frame = np.asarray(image).view(cls)
+        frame.info = types.MappingProxyType(dict(info))
+        return frame
+
+    def __array_finalize__(self, obj):
+        self.info = getattr(obj, "info", types.MappingProxyType({}))
+
+    def __reduce__(self):  # pickles (and copies) as the plain array plus its info
+        return (AnnotatedFrame, (np.asarray(self), dict(self.info)))
+
+
+def annotate(image, **info: Any) -> AnnotatedFrame:
+    """``image`` carrying ``info`` (added to any info it already carries)."""
+    return AnnotatedFrame(image, {**frame_info(image), **info})
+
+
+def frame_info(image) -> Mapping[str, Any]:
+    """What ``image`` carries (``annotate``); empty for a plain array."""
+    return image.info if isinstance(image, AnnotatedFrame) else types.MappingProxyType({})
 
 
 @dataclasses.dataclass(frozen=True, eq=False)

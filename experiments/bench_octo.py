@@ -1,7 +1,7 @@
 """Latency of Octo's transformer forward pass and of the policy's sample_actions.
 
 Random weights, float32, on whatever backend JAX picks (``--platform=cpu`` forces the CPU);
-what is timed is described in ``byovla_jax/runs/bench_octo.py``.
+what is timed is described in ``byovla_jax/bench/octo.py``.
 
     python experiments/bench_octo.py --output_dir=outputs/bench_octo
     python experiments/bench_octo.py --sizes=octo-small-1.5 --repeats=3 --wrist
@@ -14,7 +14,7 @@ import pathlib
 from absl import app, flags
 
 from byovla_jax.runs import cli
-from byovla_jax.runs.bench_octo import OctoBenchConfig, run
+from byovla_jax.bench.octo import OctoBenchConfig, run
 
 _SIZES = flags.DEFINE_list("sizes", ["octo-small-1.5", "octo-base-1.5"], "Named Octo configs.")
 _BATCHES = flags.DEFINE_list("batches", ["1", "6"], "Batch sizes (R + 1 for R regions).")

@@ -1,7 +1,7 @@
 r"""Probe performance: the batched probe against the release's schedule and the limit.
 
 What is measured (limit, limit_t5, probe, release, colours, step) and how is described in
-``byovla_jax/runs/bench_probe.py``. Results: ``results.json`` (reloadable), a printed ratio
+``byovla_jax/bench/probe.py``. Results: ``results.json`` (reloadable), a printed ratio
 table, ``probe_times.png`` in ``--output_dir``.
 
     python experiments/bench_probe.py --models=octo-small --grid=full \
@@ -20,7 +20,7 @@ import pathlib
 from absl import app, flags
 
 from byovla_jax.runs import cli
-from byovla_jax.runs.bench_probe import BenchConfig, run
+from byovla_jax.bench.probe import BenchConfig, run
 
 __all__ = ["BenchConfig", "run"]
 

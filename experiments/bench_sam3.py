@@ -1,5 +1,5 @@
 """Per-frame time of SAM3 detection vs tracking, random weights (no checkpoint needed);
-what is timed is described in ``byovla_jax/runs/bench_sam3.py``.
+what is timed is described in ``byovla_jax/bench/sam3.py``.
 
     python experiments/bench_sam3.py --output_dir=outputs/bench_sam3 --threads=1
     python experiments/bench_sam3.py --sizes=base --frames=4 --tracker_memory=1
@@ -11,7 +11,7 @@ import pathlib
 
 from absl import app, flags
 
-from byovla_jax.runs.bench_sam3 import Sam3BenchConfig, run
+from byovla_jax.bench.sam3 import Sam3BenchConfig, run
 
 _D = Sam3BenchConfig()
 _SIZES = flags.DEFINE_list("sizes", list(_D.sizes), "tiny and/or base")

@@ -25,7 +25,8 @@ import numpy as np
 from absl import app, flags
 
 from byovla_jax.runs import cli
-from byovla_jax.serving import kitchenette, protocol
+from byovla_jax.kitchenette import robot as kitchenette
+from byovla_jax.serving import wire
 from byovla_jax.serving.policies import build_served, byovla_spec
 from byovla_jax.serving.server import PolicyServer
 from byovla_jax.serving.session import ServedPolicy
@@ -56,7 +57,7 @@ class _Recording:
         self.client, self.rows, self.last_reply, self.last_obs = client, rows, None, None
 
     def infer(self, obs):
-        obs_bytes = len(protocol.pack(obs))  # what the client's packer sends, outside the timing
+        obs_bytes = len(wire.pack(obs))  # what the client's packer sends, outside the timing
         t0 = time.perf_counter()
         reply = self.client.infer(obs)
         rtt = (time.perf_counter() - t0) * 1000
@@ -77,11 +78,11 @@ def _codec_ms(obs: dict, reply: dict, reps: int = 200) -> dict:
     from openpi_client import msgpack_numpy
 
     packer = msgpack_numpy.Packer()
-    obs_frame, reply_frame = packer.pack(obs), protocol.pack(reply)
+    obs_frame, reply_frame = packer.pack(obs), wire.pack(reply)
     parts = {
         "client_pack_obs": lambda: packer.pack(obs),
-        "server_unpack_obs": lambda: protocol.parse_observation(protocol.unpack(obs_frame)),
-        "server_pack_reply": lambda: protocol.pack(reply),
+        "server_unpack_obs": lambda: wire.parse_observation(wire.unpack(obs_frame)),
+        "server_pack_reply": lambda: wire.pack(reply),
         "client_unpack_reply": lambda: msgpack_numpy.unpackb(reply_frame),
     }
     out = {}
@@ -111,7 +112,7 @@ def bench_mode(served: ServedPolicy, episodes: int, max_steps: int, condition: s
                     flush=True,
                 )
         client._ws.close()
-    reply_bytes = len(protocol.pack(recording.last_reply))
+    reply_bytes = len(wire.pack(recording.last_reply))
     overhead = [r["rtt_ms"] - r["policy_ms"] for r in rows]
     out = {
         "steps": {},

@@ -6,7 +6,7 @@ r"""Chooses the sensitivity threshold tau from sweep results: third quartile and
         --output_dir outputs/sweeps      # writes outputs/sweeps/tau.json
 
 Without --labels (and without an ``innocuous`` field in the rows) only the quartile rule
-is reported. See ``byovla_jax/runs/calibrate.py`` for the rules and their guarantees.
+is reported. See ``byovla_jax/sweep/calibrate.py`` for the rules and their guarantees.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ import os
 from absl import flags
 
 from byovla_jax.runs import cli
-from byovla_jax.runs.calibrate import run_calibration
+from byovla_jax.sweep.calibrate import run_calibration
 
 _RESULTS = flags.DEFINE_string("results", None, "Sweep results (JSONL).", required=True)
 _OUTPUT_DIR = flags.DEFINE_string("output_dir", None, "Folder of tau.json (the thresholds).")

@@ -1,6 +1,6 @@
 r"""Latency of GradCAM (one forward + one backward pass) against BYOVLA's probe and plain acting.
 
-What is timed is described in ``byovla_jax/runs/gradcam_timing.py``; writes timing.json and
+What is timed is described in ``byovla_jax/bench/gradcam.py``; writes timing.json and
 timing.png to ``--output_dir``. ``--platform=cpu`` forces the CPU.
 
     python experiments/gradcam_timing.py --size=small --output_dir=outputs/gradcam_timing
@@ -14,7 +14,7 @@ import pathlib
 from absl import app, flags
 
 from byovla_jax.runs import cli
-from byovla_jax.runs.gradcam_timing import run
+from byovla_jax.bench.gradcam import run
 
 _SIZE = flags.DEFINE_enum("size", "small", ["tiny", "small", "base"], "transformer size")
 _IMAGE_SIZE = flags.DEFINE_integer("image_size", 256, "model input size (square)")

@@ -15,7 +15,7 @@ results.json, results.md, success_rates.png and example_frames.png to ``--output
 (default ``outputs/kitchenette``; ``outputs/kitchenette_smoke`` with ``--smoke``, which
 never writes into the main results folder). JAX picks the device; ``--platform=cpu``
 forces the CPU. The logic lives in
-``byovla_jax.runs.kitchenette_eval.run``.
+``byovla_jax.kitchenette.evaluation.run``.
 """
 
 from __future__ import annotations
@@ -26,7 +26,8 @@ import pathlib
 from absl import app, flags
 from ml_collections import config_flags
 
-from byovla_jax.runs import cli, kitchenette_eval, kitchenette_report
+from byovla_jax.runs import cli
+from byovla_jax.kitchenette import evaluation as kitchenette_eval, report as kitchenette_report
 
 CONFIG_FILE = pathlib.Path(__file__).parent / "configs" / "kitchenette_eval.py"
 

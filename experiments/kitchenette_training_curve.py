@@ -14,8 +14,8 @@ import pathlib
 
 from absl import app, flags
 
-from byovla_jax.runs import kitchenette_curve
-from byovla_jax.training import kitchenette
+from byovla_jax.kitchenette import curve as kitchenette_curve
+from byovla_jax.kitchenette import training as kitchenette
 
 _WORKDIR = flags.DEFINE_string("workdir", None, "the training run's --workdir", required=True)
 _CHECKPOINT = flags.DEFINE_string(

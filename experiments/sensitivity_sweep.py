@@ -10,7 +10,7 @@ Settings: ``experiments/configs/sensitivity_sweep.py`` (``:kitchenette`` sweeps 
 frames with the oracle's masks). Rows go to ``<output_dir>/sweep.jsonl``. Rerunning the same
 command resumes: finished rows are kept and not recomputed. Multi-host: add
 --config.distributed.enabled=true (plus coordinator_address, num_processes, process_id where
-the cluster does not provide them). See ``byovla_jax/runs/sweep.py``.
+the cluster does not provide them). See ``byovla_jax/sweep/runner.py``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from absl import app, flags
 from ml_collections import config_flags
 
 from byovla_jax.runs import cli
-from byovla_jax.runs.sweep import run_sweep
+from byovla_jax.sweep.runner import run_sweep
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", str(pathlib.Path(__file__).parent / "configs" / "sensitivity_sweep.py")

@@ -1,7 +1,7 @@
 """Trains the kitchenette's small Octo by behaviour cloning on scripted expert demos.
 
     python experiments/train_kitchenette_policy.py \
-        --output_dir=byovla_jax/training/assets/kitchenette_octo --overwrite \
+        --output_dir=byovla_jax/kitchenette/assets/kitchenette_octo --overwrite \
         --workdir=~/byovla_runs/kitchenette
 
 reproduces the shipped checkpoint (about 65 minutes on 2 CPU cores: 1000 demonstrations
@@ -28,7 +28,7 @@ from ml_collections import config_flags
 from byovla_jax import paths
 from byovla_jax.rng import named_keys
 from byovla_jax.runs import cli
-from byovla_jax.training import kitchenette
+from byovla_jax.kitchenette import training as kitchenette
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", str(pathlib.Path(__file__).parent / "configs" / "train_kitchenette.py")

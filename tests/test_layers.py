@@ -69,7 +69,7 @@ CORE = tuple(
 
 
 def test_the_walk_sees_the_package():
-    assert "byovla_jax.byovla" in MODULES and "byovla_jax.runs.sweep" in MODULES
+    assert "byovla_jax.byovla" in MODULES and "byovla_jax.sweep.runner" in MODULES
     assert "byovla_jax.probe" in MODULES["byovla_jax.byovla"]
 
 

@@ -1,49 +1,43 @@
-"""A localizer that reads the regions the robot sent with its observation.
+"""A localizer that reads the regions carried by the frame it is given.
 
 Robots that localize themselves (the kitchenette's oracle, a perception stack of their own)
-send ``regions`` with every observation; the server hands them to BYOVLA through this
-localizer (``byovla_jax.serving``). It is the default for a served policy that has no
-localizer of its own; by name, ``LOCALIZERS.create("client_regions")``.
+send ``regions`` with every observation; the server attaches them to the frame
+(``types.annotate(image, regions=...)``) and hands it to BYOVLA, which passes it to this
+localizer. A dataset that knows its frames' regions (the sweep's kitchenette source) does
+the same. By name: ``LOCALIZERS.create("client_regions")``.
 
     loc = ClientRegionsLocalizer()
-    loc.set_regions(observation.regions)     # before every step (None: none were sent)
-    loc.localize(image, instruction)         # -> those regions, checked against the image
+    loc.localize(annotate(image, regions=regions), instruction)   # -> those regions, checked
 
-An observation without ``regions`` makes ``localize`` raise, so BYOVLA acts on the unedited
-frame and its report says why; an empty list means "nothing task-irrelevant here".
+A frame without ``regions`` (or ``regions=None``) makes ``localize`` raise, so BYOVLA acts
+on the unedited frame and its report says why; an empty list means "nothing
+task-irrelevant here".
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import numpy as np
 
-from byovla_jax.types import Region
+from byovla_jax.types import Region, frame_info
 from byovla_jax.validate import check_images, check_regions
 
 NAME = "client_regions"
 
 
 class ClientRegionsLocalizer:
-    """Localizer protocol over the regions of the current observation."""
+    """Localizer protocol over the regions the frame carries (``frame_info(image)["regions"]``)."""
 
     name = NAME
 
-    def __init__(self):
-        self._regions: list[Region] | None = None
-
-    def set_regions(self, regions: Sequence[Region] | None) -> None:
-        self._regions = None if regions is None else list(regions)
-
     def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
         check_images(image, name="image", batched=False)
-        if self._regions is None:
+        regions = frame_info(image).get("regions")
+        if regions is None:
             raise ValueError(
-                "the observation carried no 'regions' (list of {name, kind, mask}); this "
-                "server localizes with the regions the robot sends"
+                "the frame carries no 'regions' (list of {name, kind, mask}): this localizer "
+                "uses the regions sent with the observation"
             )
-        return check_regions(self._regions, image.shape)
+        return check_regions(list(regions), image.shape)
 
     def reset(self) -> None:
-        self._regions = None
+        pass

@@ -32,8 +32,8 @@ def load_policy(
 ) -> tuple[Policy, dict[str, Any]]:
     """(policy, metadata info) for a name in ``POLICY_NAMES``."""
     if name == "kitchenette":
-        from byovla_jax.runs.kitchenette_eval import load_policy as load_kitchenette
-        from byovla_jax.training.kitchenette import SHIPPED_CHECKPOINT
+        from byovla_jax.kitchenette.evaluation import load_policy as load_kitchenette
+        from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
 
         checkpoint = path or str(SHIPPED_CHECKPOINT)
         return load_kitchenette(checkpoint), {"checkpoint": checkpoint}

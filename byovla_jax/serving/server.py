@@ -41,8 +41,8 @@ import traceback
 import websockets
 from websockets.asyncio.server import ServerConnection, serve
 
-from byovla_jax.serving import protocol
-from byovla_jax.serving.protocol import ProtocolError
+from byovla_jax.serving import wire
+from byovla_jax.serving.wire import ProtocolError
 from byovla_jax.serving.session import ServedPolicy, Session
 
 log = logging.getLogger(__name__)
@@ -187,7 +187,7 @@ class PolicyServer:
         self.sessions[sid] = session
         log.info("connection %d from %s opened", sid, ws.remote_address)
         try:
-            await ws.send(protocol.pack(self.metadata()))
+            await ws.send(wire.pack(self.metadata()))
             prev_total_ms = None
             async for message in ws:
                 t0 = time.perf_counter()
@@ -204,12 +204,12 @@ class PolicyServer:
     async def _answer(self, session: Session, message, t0: float, prev_total_ms) -> bytes | str:
         """The reply frame: msgpack bytes, or an error text."""
         try:
-            request = protocol.decode_request(message, self.max_frame_bytes)
-            if protocol.CTRL in request:
-                if not isinstance(request[protocol.CTRL], str):
-                    raise ProtocolError(f"{protocol.CTRL!r} must be a string")
-                return protocol.pack(await self._run(session.control, request))
-            obs = protocol.parse_observation(request, self.served.image_key)
+            request = wire.decode_request(message, self.max_frame_bytes)
+            if wire.CTRL in request:
+                if not isinstance(request[wire.CTRL], str):
+                    raise ProtocolError(f"{wire.CTRL!r} must be a string")
+                return wire.pack(await self._run(session.control, request))
+            obs = wire.parse_observation(request, self.served.image_key)
             t1 = time.perf_counter()
             queued = [0.0]
 
@@ -225,7 +225,7 @@ class PolicyServer:
             timing["infer_ms"] = (time.perf_counter() - t1) * 1000  # openpi's name
             if prev_total_ms is not None:
                 timing["prev_total_ms"] = prev_total_ms
-            return protocol.pack(reply)
+            return wire.pack(reply)
         except ProtocolError as e:
             self.counts["errors"] += 1
             return f"{ERROR_PREFIX}bad request: {e}"

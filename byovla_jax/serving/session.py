@@ -38,8 +38,9 @@ from byovla_jax.localize.base import Localizer
 from byovla_jax.localize.client_regions import ClientRegionsLocalizer
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig
-from byovla_jax.serving import protocol
-from byovla_jax.serving.protocol import Observation, ProtocolError
+from byovla_jax.serving import wire
+from byovla_jax.serving.wire import Observation, ProtocolError
+from byovla_jax.types import annotate
 
 
 def step_key(seed: int, step: int) -> jax.Array:
@@ -73,7 +74,7 @@ class ByovlaSpec:
             "object_editor": self.object_editor,
             "background_editor": self.background_editor,
             "localizer": self.localizer,
-            "regions_key": protocol.REGIONS,
+            "regions_key": wire.REGIONS,
             "regions_format": "list of {name: str, kind: 'object'|'background', "
             "mask: bool or uint8 0/1 [H, W]}",
         }
@@ -117,7 +118,7 @@ class ServedPolicy:
         name: str,
         *,
         byovla: ByovlaSpec | None = None,
-        image_key: str = protocol.OBS_IMAGE,
+        image_key: str = wire.OBS_IMAGE,
         seed: int = 0,
         info: dict[str, Any] | None = None,
     ):
@@ -125,7 +126,7 @@ class ServedPolicy:
             raise ValueError(f"policy must be a Policy, got {type(policy).__name__}")
         self.policy, self.name, self.byovla = policy, name, byovla
         self.image_key = image_key
-        self.seed = protocol.parse_seed(seed, "seed")
+        self.seed = wire.parse_seed(seed, "seed")
         self.info = dict(info or {})
         self.image_size = _image_size(policy)
         # One call on a black frame: the action shape of any policy (and a compiled sampler).
@@ -138,7 +139,7 @@ class ServedPolicy:
         h, w = self.image_size
         return {
             "server": "byovla-jax",
-            "protocol_version": protocol.PROTOCOL_VERSION,
+            "protocol_version": wire.PROTOCOL_VERSION,
             "policy": {"name": self.name, "class": type(self.policy).__name__, **self.info},
             "image_keys": {
                 self.image_key: {
@@ -149,22 +150,22 @@ class ServedPolicy:
                 }
             },
             "image_size": [h, w],
-            "prompt_key": protocol.PROMPT,
+            "prompt_key": wire.PROMPT,
             "action_shape": list(self.action_shape),
             "action_dtype": "float32",
             "byovla": self.byovla.metadata() if self.byovla else {"enabled": False},
             "episode": {
                 "starts_on": [
                     "a new connection",
-                    f"{{'{protocol.CTRL}': '{protocol.EPISODE_START_CTRL}'}}",
-                    f"an observation with '{protocol.EPISODE_START}': True",
+                    f"{{'{wire.CTRL}': '{wire.EPISODE_START_CTRL}'}}",
+                    f"an observation with '{wire.EPISODE_START}': True",
                 ],
-                "flag_key": protocol.EPISODE_START,
-                "seed_key": protocol.SEED,
+                "flag_key": wire.EPISODE_START,
+                "seed_key": wire.SEED,
                 "default_seed": self.seed,
-                "seed_range": list(protocol.SEED_RANGE),
+                "seed_range": list(wire.SEED_RANGE),
                 "step_key": "fold_in(key(seed), step)",
-                "ctrl": [protocol.EPISODE_START_CTRL, protocol.EPISODE_END_CTRL],
+                "ctrl": [wire.EPISODE_START_CTRL, wire.EPISODE_END_CTRL],
             },
             "reply_keys": ["actions", "byovla", "episode", "server_timing"],
         }
@@ -229,22 +230,22 @@ class Session:
 
     def control(self, request: dict) -> dict:
         """Answers a control message the way the newer openpi clients expect (an ack map)."""
-        name = request[protocol.CTRL]
-        if name == protocol.EPISODE_START_CTRL:
+        name = request[wire.CTRL]
+        if name == wire.EPISODE_START_CTRL:
             extra = request.get("__extra__")
             extra = extra if isinstance(extra, dict) else {}
-            seed = request.get(protocol.SEED, extra.get(protocol.SEED))
-            seed = protocol.parse_seed(seed)
+            seed = request.get(wire.SEED, extra.get(wire.SEED))
+            seed = wire.parse_seed(seed)
             info = {
                 k.strip("_"): _plain(request[k])
                 for k in ("__experiment__", "__task__", "__episode_id__", "__episode_name__")
                 if k in request
             }
-            return {protocol.ACK: name, "episode": self.start_episode(seed, info)}
-        if name == protocol.EPISODE_END_CTRL:
+            return {wire.ACK: name, "episode": self.start_episode(seed, info)}
+        if name == wire.EPISODE_END_CTRL:
             ended = self.end_episode(_plain(request.get("__success__")))
-            return {protocol.ACK: name, "episode": ended}
-        return {protocol.ACK: "ignored", protocol.CTRL: _plain(name), "why": "unknown control"}
+            return {wire.ACK: name, "episode": ended}
+        return {wire.ACK: "ignored", wire.CTRL: _plain(name), "why": "unknown control"}
 
     # ------------------------------------------------------------------ one step
 
@@ -253,9 +254,9 @@ class Session:
         new = self.episode is None or obs.episode_start
         if not new and obs.seed is not None and obs.seed != self.episode.seed:
             raise ProtocolError(
-                f"'{protocol.SEED}' {obs.seed} differs from this episode's seed "
+                f"'{wire.SEED}' {obs.seed} differs from this episode's seed "
                 f"{self.episode.seed}; a seed is set at an episode's start only "
-                f"(send '{protocol.EPISODE_START}': True with it)"
+                f"(send '{wire.EPISODE_START}': True with it)"
             )
         if new:
             self.start_episode(obs.seed)
@@ -264,9 +265,8 @@ class Session:
         key = step_key(ep.seed, ep.step)
         report = None
         if self.wrapper is not None:
-            if isinstance(self.localizer, ClientRegionsLocalizer):
-                self.localizer.set_regions(obs.regions)
-            actions, edited, rep = self.wrapper.act(key, obs.image, obs.prompt, 1)
+            frame = annotate(obs.image, regions=obs.regions)  # for client_regions
+            actions, edited, rep = self.wrapper.act(key, frame, obs.prompt, 1)
             chunk = actions[0]
             if obs.regions is not None and not isinstance(self.localizer, ClientRegionsLocalizer):
                 rep.notes.append(

@@ -1,4 +1,4 @@
-r"""Kitchenette benchmark settings (``byovla_jax.runs.kitchenette_eval.run``).
+r"""Kitchenette benchmark settings (``byovla_jax.kitchenette.evaluation.run``).
 
     python experiments/kitchenette_eval.py    # this file: 100 paired trials per cell
     python experiments/kitchenette_eval.py --config=experiments/configs/kitchenette_eval.py:smoke
@@ -12,10 +12,10 @@ Thresholds, K and the oracle's noise default to the library's own defaults
 import ml_collections
 
 from byovla_jax.byovla import ByovlaConfig
-from byovla_jax.runs import kitchenette_eval
-from byovla_jax.sim import protocol
-from byovla_jax.sim.oracle import OracleConfig
-from byovla_jax.training.kitchenette import SHIPPED_CHECKPOINT
+from byovla_jax.kitchenette import evaluation as kitchenette_eval
+from byovla_jax.kitchenette import protocol
+from byovla_jax.kitchenette.oracle import OracleConfig
+from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
 
 ARGS = ("smoke",)
 

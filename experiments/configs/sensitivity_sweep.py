@@ -1,4 +1,4 @@
-r"""Offline sensitivity sweep settings (``byovla_jax.runs.sweep.run_sweep``).
+r"""Offline sensitivity sweep settings (``byovla_jax.sweep.runner.run_sweep``).
 
     python experiments/sensitivity_sweep.py \
         --config=experiments/configs/sensitivity_sweep.py \
@@ -68,8 +68,8 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
         c.source = "kitchenette"
         c.localizer = component_config("source")
     if arg == "kitchenette_calibration":
-        from byovla_jax.sim import protocol, render
-        from byovla_jax.training import kitchenette
+        from byovla_jax.kitchenette import protocol, render
+        from byovla_jax.kitchenette import training as kitchenette
 
         c.kitchenette.split = "calibration"
         c.kitchenette.num_episodes = protocol.CALIBRATION_SCENES

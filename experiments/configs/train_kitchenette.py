@@ -1,4 +1,4 @@
-"""Settings of the shipped kitchenette policy (``byovla_jax.training.kitchenette``).
+"""Settings of the shipped kitchenette policy (``byovla_jax.kitchenette.training``).
 
     python experiments/train_kitchenette_policy.py \
         --config=experiments/configs/train_kitchenette.py --config.num_steps=500
@@ -6,7 +6,7 @@
 
 import ml_collections
 
-from byovla_jax.sim import render
+from byovla_jax.kitchenette import render
 
 
 def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
@@ -36,7 +36,7 @@ def policy_config() -> ml_collections.ConfigDict:
     c.num_episodes = 1000
     c.episode_steps = 52
     c.expert_noise = 0.004
-    # Scenes: the protocol's training distribution (``byovla_jax.sim.protocol``).
+    # Scenes: the protocol's training distribution (``byovla_jax.kitchenette.protocol``).
     # Optimisation.
     c.batch_size = 64
     c.num_steps = 12000

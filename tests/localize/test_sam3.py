@@ -412,9 +412,9 @@ def test_localizer_vlm_failure_and_chat_server(video_seg):
 def test_scripts_accept_the_localizer_by_name(checkpoints):
     """``run_byovla`` (``build_localizer``) and the kitchenette evaluation build "vlm_sam3"
     from config options, like any registered localizer."""
-    from byovla_jax.runs import kitchenette_eval
+    from byovla_jax.kitchenette import evaluation as kitchenette_eval
     from byovla_jax.runs.components import build_localizer
-    from byovla_jax.sim.oracle import OracleConfig
+    from byovla_jax.kitchenette.oracle import OracleConfig
     from experiments.configs import kitchenette_eval as eval_config
 
     options = {

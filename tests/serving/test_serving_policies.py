@@ -7,9 +7,9 @@ import pytest
 from serving_utils import observation
 
 from byovla_jax.byovla import ByovlaConfig
-from byovla_jax.serving import policies, protocol
+from byovla_jax.serving import policies, wire
 from byovla_jax.serving.session import ServedPolicy, spec_from_metadata
-from byovla_jax.training.kitchenette import SHIPPED_CHECKPOINT
+from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
 
 
 def test_octo_checkpoint_folder_by_name():
@@ -55,7 +55,7 @@ def test_server_side_localizer_ignores_client_regions_and_says_so():
     served = policies.build_served("analytic", byovla=spec)
     session = served.new_session()
     mask = np.ones((64, 64), bool)
-    obs = protocol.parse_observation(
+    obs = wire.parse_observation(
         observation(regions=[{"name": "cup", "kind": "object", "mask": mask}])
     )
     reply = session.step(obs)
@@ -67,7 +67,7 @@ def test_missing_regions_fall_back_to_the_unedited_frame():
     served = ServedPolicy(
         policies.load_policy("analytic")[0], "analytic", byovla=policies.byovla_spec("analytic")
     )
-    obs = protocol.parse_observation({**observation(), "regions": None, "return_edited": True})
+    obs = wire.parse_observation({**observation(), "regions": None, "return_edited": True})
     reply = served.new_session().step(obs)
     assert any("carried no 'regions'" in n for n in reply["byovla"]["notes"])
     np.testing.assert_array_equal(reply["edited_image"], obs.image)

@@ -23,7 +23,8 @@ import websockets
 from conftest import MAX_FRAME_BYTES
 from serving_utils import TIMEOUT, bounded, client, observation, raw_call, wait_for
 
-from byovla_jax.serving import kitchenette, policies, protocol
+from byovla_jax.kitchenette import robot as kitchenette
+from byovla_jax.serving import policies, wire
 from byovla_jax.serving.server import PolicyServer
 from byovla_jax.serving.session import ServedPolicy
 
@@ -278,7 +279,7 @@ def test_slow_clients_do_not_stall_the_others(server):
     half = socket.create_connection(("127.0.0.1", server.port), timeout=10)
     half.sendall(b"GET / HTTP/1.1\r\nHost: 127.0.0.1\r\n")  # a handshake that never ends
     lazy = client(server.port)
-    lazy._ws.send(protocol.pack(observation()))  # asks, then never reads the reply
+    lazy._ws.send(wire.pack(observation()))  # asks, then never reads the reply
     try:
         remote = bounded(remote_episode, server.port, 6, 0, "objects", timeout=TIMEOUT)
         assert len(remote.actions) == STEPS // 4
@@ -311,10 +312,10 @@ def test_frame_over_the_hard_limit_closes_only_that_connection():
     with PolicyServer(served, "127.0.0.1", 0, max_frame_bytes=20_000).start() as srv:
         c = client(srv.port)
         big = observation(**{"observation/image": np.zeros((100, 100, 3), np.uint8)})
-        assert "more than this server's limit" in raw_call(c, protocol.pack(big))  # 30 kB
+        assert "more than this server's limit" in raw_call(c, wire.pack(big))  # 30 kB
         huge = observation(**{"observation/image": np.zeros((200, 200, 3), np.uint8)})
         with pytest.raises(websockets.ConnectionClosed) as err:
-            raw_call(c, protocol.pack(huge))  # 120 kB > 4 x 20 kB: not even read
+            raw_call(c, wire.pack(huge))  # 120 kB > 4 x 20 kB: not even read
         assert err.value.rcvd.code == 1009  # "message too big"
         wait_for(lambda: not srv.sessions, 30, "the session dropped")
         assert client(srv.port).infer(observation())["actions"].shape == (4, 7)

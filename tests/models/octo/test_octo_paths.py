@@ -20,7 +20,7 @@ from byovla_jax import paths
 from byovla_jax.models.octo import load_octo, save_octo
 from byovla_jax.models.octo.checkpoint import flatten
 from byovla_jax.policies.octo import OctoPolicy
-from byovla_jax.training.kitchenette import SHIPPED_CHECKPOINT
+from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
 
 REPO = pathlib.Path(__file__).resolve().parents[3]
 
@@ -71,7 +71,7 @@ def test_shipped_kitchenette_by_every_spelling(monkeypatch, tmp_path):
         _same_params(ref, model)
     # The case: from the repository root, the path as written in the docs.
     monkeypatch.chdir(REPO)
-    _same_params(ref, load_octo("byovla_jax/training/assets/kitchenette_octo"))
+    _same_params(ref, load_octo("byovla_jax/kitchenette/assets/kitchenette_octo"))
 
 
 @pytest.mark.slow

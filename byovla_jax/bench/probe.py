@@ -1,0 +1,450 @@
+r"""Probe performance: the project's batched probe against the release's schedule and the limit.
+
+Measured in one run, on one machine, per model (Octo-Small / Octo-Base sized with random
+weights, primary camera only, window 1 or ``window`` frames with a full history shared by
+every row, as on a robot mid-episode; or the analytic policy for a quick check):
+
+  limit      R + 1 plain forward passes of the model, one batch (Octo: the transformer on
+             the instruction's precomputed T5 output, as the probe feeds it: the encoder
+             depends only on the instruction and runs once per instruction, outside every
+             probe; analytic: its sampler with one sample)
+  limit_t5   Octo only: the same R + 1 passes with the T5 encoder run inside on every row
+             (the released model's plain forward pass on token ids)
+  probe      ``probe.run_probe``: perturbation + R + 1 rows x K samples + Eq. 1, one jit
+  release    the authors' schedule with the same model code: the original and then every
+             region as a separate call on a batch of K identical images (one sample per
+             row, each row its own noise), Delta on the host; token ids in, so T5 runs
+             inside every call on all K rows, as in the release
+  colours    background colour search, time per colour tried: one candidate per call
+             (``colours``, M = 1: what "auto" runs on a CPU, stopping at the first passing
+             colour), M candidates in one call of 2M rows (``colours_batched``: "auto" on an
+             accelerator), and the release's 2K batch-1 calls per colour
+  step       a full BYOVLA step (``Byovla.act``: probe + OpenCV inpainting + the colour
+             search with the default ``RecolorConfig`` + the final act, one sample), every
+             region edited, with its time per stage (``bench_probe_step``); the search's
+             tau is ``search_tau`` (default inf: the first colour passes)
+  probe_transformer, probe_perturb, probe_head   the probe's pieces at R = K = 5 (Octo
+             only): its own transformer pass on the R + 1 rows (the sampler's: the
+             instruction's tokens, and the history's with a window, go through once for all
+             rows, ``shared_prefix``, so it costs less than the limit), the jitted
+             perturbation of the R + 1 rows, and the diffusion head
+             alone (20 denoising steps for the K samples of the R + 1 rows, on given
+             readout tokens, un-normalisation included); the summary's ``probe_breakdown_s``
+             puts them beside the limit and leaves the rest (Eq. 1, dispatch) as ``rest``
+  matmul     an f32 2048^3 matmul (XLA's defaults): the machine's dense rate in the same
+             run; the limit's GFLOP/s use XLA's FLOP count of the compiled limit
+             (``limit_gflops``). The model programs use ``byovla_jax.xla``'s options, as a
+             user's do (``machine.compiler_options``; ``BYOVLA_XLA_DEFAULTS=1``: XLA's own)
+
+Every figure is the median of ``--repeats`` runs after ``--warmup`` runs; the first call of
+each measurement is reported separately as ``first_s`` (compilation + one run). The target
+ratios come three ways: of the medians (``ratios``), of the fastest runs
+(``ratios_of_minima``), and paired by round (``ratios_paired``: the median of each timed
+round's ratio, robust to a machine whose speed drifts between rounds). The probe
+also records how many new traces each measurement caused, to show that changing R within
+a padding bucket does not recompile. Results: ``results.json`` (reloadable), a printed ratio
+table, ``probe_times.png``.
+
+    python experiments/bench_probe.py --models octo-small --grid full \
+        --output_dir outputs/bench_small
+    python experiments/bench_probe.py --models octo-base --grid cross \
+        --output_dir outputs/bench_base
+    python experiments/bench_probe.py --models analytic --regions 1,3,5,8 --samples 1,5,10
+    python experiments/bench_probe.py --models octo-small --regions 5 --samples 5 \
+        --grid cross --release target --window 2 --output_dir outputs/bench_small_w2
+
+The command line is ``experiments/bench_probe.py``; the summary, table and figure are in
+``bench_probe_report.py``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import pathlib
+import statistics
+import time
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+from byovla_jax import probe, xla
+from byovla_jax.editors.recolor import RecolorConfig, colour_round
+from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.policies.base import Policy
+from byovla_jax.bench.probe_release import release_colour, release_probe
+from byovla_jax.bench.probe_report import TARGET_K, TARGET_R, plot, print_table, summarise
+from byovla_jax.bench.probe_step import (
+    compiled_flops,
+    machine,
+    matmul_fn,
+    stage_medians,
+    timed_step,
+)
+from byovla_jax.types import Region
+
+INSTRUCTION = "put the carrot on the plate"
+
+
+@dataclasses.dataclass(frozen=True)
+class BenchConfig:
+    models: tuple[str, ...] = ("octo-small",)
+    regions: tuple[int, ...] = (1, 3, 5, 8)
+    samples: tuple[int, ...] = (1, 5, 10)
+    grid: str = "full"
+    release: str = "cross"
+    candidates: int = 8
+    search_tau: float = float("inf")
+    repeats: int = 3
+    warmup: int = 1
+    image_size: int = 256
+    seed: int = 0
+    window: int = 1
+
+
+# ----------------------------------------------------------------------------- models
+
+
+@dataclasses.dataclass
+class BenchModel:
+    """What the benchmark needs from a model.
+
+    policy: the project's policy (pure sampler, common random numbers across rows).
+    forward: images uint8[B, H, W, 3] -> a plain forward pass per row (the limit).
+    release_sample: (key, images[B]) -> f32[B, T, A], one sample per row with its own noise
+      (the released sampler's behaviour on a batch of identical images).
+    forward_t5: like ``forward`` with the language encoder run inside on every row (models
+      with one; None otherwise).
+    forward_shared: like ``forward`` as the policy's sampler runs it (the instruction's and
+      the history's tokens once for all rows); None: the same as ``forward``.
+    limit_flops: images -> XLA's FLOP count of ``forward`` on them (None: unknown).
+    head: (K, key, images) -> a function that runs the diffusion head alone for K samples on
+      the readout tokens of ``images`` (computed once, outside it); None: no separate head.
+    """
+
+    name: str
+    policy: Policy
+    forward: Callable[[jax.Array], jax.Array]
+    release_sample: Callable[[jax.Array, jax.Array], jax.Array]
+    params_m: float
+    forward_t5: Callable[[jax.Array], jax.Array] | None = None
+    limit_flops: Callable[[jax.Array], float | None] | None = None
+    head: Callable[[int, jax.Array, jax.Array], Callable[[], jax.Array]] | None = None
+    forward_shared: Callable[[jax.Array], jax.Array] | None = None
+
+
+def analytic_model() -> BenchModel:
+    policy = BoxStatisticPolicy("top_left", gain=1.0, noise_std=0.01)
+    s1 = policy.pure_sampler(INSTRUCTION, 1)
+    key0 = jax.random.key(0)
+    forward = xla.jit(lambda x: s1.fn(s1.params, key0, x))
+    release = xla.jit(lambda k, x: s1.fn(s1.params, k, x)[:, 0])
+    return BenchModel("analytic", policy, forward, release, 0.0)
+
+
+def _fixed_tokens(text: str, length: int = 16):
+    """Stand-in tokenizer for random weights: every text becomes the same ids."""
+    return np.ones(length, np.int32), np.ones(length, np.int32)
+
+
+def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchModel:
+    """An Octo-sized ``OctoPolicy`` with random weights (primary camera only). With
+    ``window`` > 1 the policy has observed ``window - 1`` past frames (a full history)."""
+    from byovla_jax.models.octo import (
+        OctoModel,
+        get_config,
+        make_example_batch,
+        octo_noise,
+        shared_noise,
+        unnormalize,
+    )
+    from byovla_jax.models.octo.octo_module import OctoModule
+    from byovla_jax.policies.octo import OctoPolicy
+
+    config = get_config(name)
+    example = make_example_batch(config, {"image_primary": image_size}, window=window)
+    head = config.head
+    stats = {
+        "bench": {
+            "action": {
+                "mean": np.zeros(head.action_dim),
+                "std": np.ones(head.action_dim),
+                "mask": np.ones(head.action_dim, bool),
+            }
+        }
+    }
+    model = OctoModel.from_config(config, example, jax.random.key(seed), dataset_statistics=stats)
+    # Device arrays once: on an accelerator numpy weights would be transferred on every call.
+    model.params = jax.tree.map(jnp.asarray, model.params)
+    policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench", window=window)
+    rng = np.random.default_rng(seed + 1)
+    for _ in range(window - 1):  # the past frames, before any trace bakes the history in
+        policy.observe(rng.integers(0, 256, (image_size, image_size, 3), dtype=np.uint8))
+
+    @functools.partial(xla.jit, static_argnums=(0, 1))
+    def _forward(encoded, shared, params, images):  # the limit: the transformer on given inputs
+        # encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside).
+        # shared: the instruction's (and history's) tokens once for all rows, as in the sampler.
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=encoded)
+        steps = window - 1 if shared else 0
+        out = model.module.apply(
+            {"params": params},
+            method=lambda m: m.octo_transformer(
+                obs, tasks, pad, shared_prefix=shared, shared_steps=steps
+            ),
+        )
+        return out[head.readout_key].tokens
+
+    @xla.jit
+    def _release(params, key, images):  # Octo's own key plumbing: every row its own noise
+        # Token ids, as the release passes them: T5 runs inside, on every row of every call.
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=False)
+        shape = (images.shape[0], window, head.action_dim * head.action_horizon)
+        n0, ns = octo_noise(key, shape, head.diffusion_steps)
+        return model.module.apply(
+            {"params": params}, obs, tasks, pad, n0, ns, None, method=OctoModule.sample
+        )
+
+    def forward(images):
+        return _forward(True, False, model.params, images)
+
+    def forward_t5(images):
+        return _forward(False, False, model.params, images)
+
+    def forward_shared(images):
+        return _forward(True, True, model.params, images)
+
+    def release_sample(key, images):
+        return _release(model.params, key, images)
+
+    def limit_flops(images):
+        return compiled_flops(_forward, True, False, model.params, images)
+
+    flat = head.action_dim * head.action_horizon
+
+    @functools.partial(xla.jit, static_argnums=0)
+    def _head(k, params, stats, key, tokens):  # the sampler's head: K samples per row
+        n0, ns = shared_noise(key, k, tokens.shape[0], window, flat, head.diffusion_steps)
+        a = model.module.apply(
+            {"params": params}, tokens, n0, ns, head.action_dim,
+            method=OctoModule.sample_from_readout,
+        )  # fmt: skip
+        return unnormalize(a, stats, "normal")
+
+    def head_fn(k, key, images):
+        tokens = forward(images)
+        stats = policy.pure_sampler(INSTRUCTION, k).params["stats"]
+        return lambda: _head(k, model.params, stats, key, tokens)
+
+    n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
+    return BenchModel(
+        name, policy, forward, release_sample, n, forward_t5, limit_flops, head_fn, forward_shared
+    )
+
+
+def build_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchModel:
+    if name == "analytic":
+        return analytic_model()
+    if name.startswith("octo"):
+        return octo_model(name, image_size, seed, window)
+    raise ValueError(f"unknown model {name!r}: use analytic or an Octo config name")
+
+
+# ----------------------------------------------------------------------------- scene
+
+
+def bench_scene(num_regions: int, size: int, seed: int) -> tuple[np.ndarray, list[Region]]:
+    """A textured frame with R regions: objects (discs) and backgrounds (bands), alternating."""
+    rng = np.random.default_rng(seed)
+    image = rng.integers(0, 256, (size, size, 3), dtype=np.uint8)
+    yy, xx = np.mgrid[0:size, 0:size]
+    regions = []
+    for i in range(num_regions):
+        if i % 2 == 0:
+            cy, cx = rng.integers(size // 8, size - size // 8, 2)
+            mask = (yy - cy) ** 2 + (xx - cx) ** 2 <= (size // 10) ** 2
+            regions.append(Region(f"object{i}", "object", mask))
+        else:
+            top = int(rng.integers(0, size - size // 6))
+            mask = (yy >= top) & (yy < top + size // 6)
+            regions.append(Region(f"background{i}", "background", mask))
+    return image, regions
+
+
+# ----------------------------------------------------------------------------- timing
+
+
+def _block(x):
+    return jax.tree.map(lambda a: np.asarray(a) if isinstance(a, jax.Array) else a, x)
+
+
+def time_round_robin(
+    items: list[tuple[dict[str, Any], Callable[[], Any]]], warmup: int, repeats: int, desc: str
+) -> int:
+    """Times every item: the first call (compile + run) alone, then ``warmup`` untimed rounds
+    and ``repeats`` timed rounds over all items in turn, so that load changes on a shared
+    machine fall on every item alike. Fills first_s, times_s, median_s, min_s, new_traces
+    (probe traces during the item's first call). Returns the probe traces during the timed
+    rounds (0: nothing recompiled after the first calls)."""
+    for rec, fn in tqdm(items, desc=f"{desc}: first calls"):
+        before = probe.trace_counts().get("probe", 0)
+        t0 = time.perf_counter()
+        _block(fn())
+        rec["first_s"] = time.perf_counter() - t0
+        rec["new_traces"] = probe.trace_counts().get("probe", 0) - before
+        rec["times_s"] = []
+    for _ in range(warmup):
+        for _, fn in items:
+            _block(fn())
+    before = probe.trace_counts().get("probe", 0)
+    for _ in tqdm(range(repeats), desc=f"{desc}: timed rounds"):
+        for rec, fn in items:
+            t0 = time.perf_counter()
+            _block(fn())
+            rec["times_s"].append(time.perf_counter() - t0)
+    for rec, _ in items:
+        rec["median_s"] = statistics.median(rec["times_s"])
+        rec["min_s"] = min(rec["times_s"])
+    return probe.trace_counts().get("probe", 0) - before
+
+
+def _grid(cfg: BenchConfig, kind: str) -> list[tuple[int, int]]:
+    if kind == "target":
+        return [(TARGET_R, TARGET_K)]
+    if kind == "full":
+        return [(r, k) for k in cfg.samples for r in cfg.regions]
+    pairs = [(r, TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]) for r in cfg.regions]
+    r0 = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
+    return list(dict.fromkeys(pairs + [(r0, k) for k in cfg.samples]))
+
+
+def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
+    key = jax.random.key(cfg.seed)
+    max_r = max(cfg.regions)
+    image, all_regions = bench_scene(max_r, cfg.image_size, cfg.seed)
+    work = [("matmul", None, None)] + [("limit", r, None) for r in cfg.regions]
+    if model.forward_t5 is not None:
+        work += [("limit_t5", r, None) for r in cfg.regions]
+    work += [("probe", r, k) for r, k in _grid(cfg, cfg.grid)]
+    work += [("release", r, k) for r, k in _grid(cfg, cfg.release)]
+    k_col = TARGET_K if TARGET_K in cfg.samples else cfg.samples[0]
+    r_step = TARGET_R if TARGET_R in cfg.regions else cfg.regions[0]
+    if model.head is not None:
+        work += [("probe_perturb", r_step, k_col), ("probe_head", r_step, k_col)]
+    if model.forward_shared is not None:
+        work += [("probe_transformer", r_step, k_col)]
+    work += [("colours", None, k_col), ("colours_batched", None, k_col)]
+    work += [("release_colours", None, k_col), ("step", r_step, k_col)]
+    stages: list[dict[str, float]] = []
+    infos: list[list[dict[str, Any]]] = []
+
+    def one(what: str, r: int | None, k: int | None) -> tuple[dict[str, Any], Callable[[], Any]]:
+        regions = all_regions[:r] if r else all_regions
+        rec: dict[str, Any] = {"model": model.name, "measure": what, "R": r, "K": k}
+        if what == "matmul":
+            fn, rec["flops"] = matmul_fn(cfg.seed)
+        elif what in ("limit", "limit_t5"):
+            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
+            forward = model.forward if what == "limit" else model.forward_t5
+            fn = lambda: forward(batch)  # noqa: E731
+            if what == "limit" and model.limit_flops is not None:
+                rec["flops"] = model.limit_flops(batch)
+        elif what == "probe":
+            pcfg = probe.ProbeConfig(num_samples=k)
+
+            def fn():
+                return probe.run_probe(model.policy, key, image, regions, INSTRUCTION, pcfg).deltas
+
+            rec["batch_rows"] = pcfg.rows(probe.bucket_size(r, pcfg.buckets))
+        elif what == "probe_perturb":
+            pcfg = probe.ProbeConfig(num_samples=k)
+            img, masks, is_object = probe.prepare_masks(image, regions, pcfg)
+            k_perturb = probe.probe_keys(key)[0]
+            fn = lambda: probe._perturb_jit(k_perturb, img, masks, is_object, config=pcfg)  # noqa: E731
+        elif what == "probe_transformer":
+            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
+            fn = lambda: model.forward_shared(batch)  # noqa: E731
+        elif what == "probe_head":
+            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
+            fn = model.head(k, probe.probe_keys(key)[1], batch)
+        elif what == "release":
+            pcfg = probe.ProbeConfig(num_samples=k)
+            fn = lambda: release_probe(model, key, image, regions, k, pcfg)  # noqa: E731
+            rec["batch_rows"] = (r + 1) * k
+        elif what in ("colours", "colours_batched", "release_colours"):
+            m = cfg.candidates if what == "colours_batched" else 1
+            pcfg, rcfg = probe.ProbeConfig(num_samples=k), RecolorConfig(num_candidates=m)
+            mask = (
+                next(x.mask for x in all_regions if x.kind == "background")
+                if max_r > 1
+                else all_regions[0].mask
+            )
+            if what != "release_colours":
+                sampler = model.policy.pure_sampler(INSTRUCTION, k)
+                fn = lambda: _colour_round(sampler, key, image, mask, rcfg, pcfg)  # noqa: E731
+                rec["colours_per_call"] = m
+            else:
+                fn = lambda: release_colour(model, key, image, mask, k, pcfg, rcfg)  # noqa: E731
+                rec["colours_per_call"] = 1
+        elif what == "step":
+            rcfg = RecolorConfig()
+            fn = timed_step(
+                model.policy, regions, key, image, INSTRUCTION, k, rcfg, cfg.search_tau,
+                stages, infos,
+            )  # fmt: skip
+            rec.update(
+                search_tau=cfg.search_tau,
+                candidates_per_call=rcfg.batch_size(),
+                max_candidates=rcfg.max_candidates,
+            )
+        return rec, fn
+
+    items = [one(what, r, k) for what, r, k in work]
+    retraces = time_round_robin(items, cfg.warmup, cfg.repeats, model.name)
+    records = [rec for rec, _ in items]
+    for rec in records:
+        rec["retraces_in_timed_rounds"] = retraces
+        if "colours_per_call" in rec:
+            rec["per_colour_s"] = rec["median_s"] / rec["colours_per_call"]
+        if rec.get("flops"):
+            rec["gflops"] = rec["flops"] / rec["median_s"] / 1e9
+        if rec["measure"] == "step":
+            rec["stages_s"] = stage_medians(stages, cfg.repeats)
+            rec["colours_tried"] = [i["candidates"] for i in infos[-1]]
+            rec["search_outcomes"] = [i["outcome"] for i in infos[-1]]
+    return records
+
+
+def _colour_round(sampler, key, image, mask, rcfg: RecolorConfig, pcfg: probe.ProbeConfig):
+    return colour_round(
+        sampler.fn, sampler.params, key, np.int32(0), image, mask, None,
+        size=rcfg.batch_size(), recolor=rcfg, probe=pcfg,
+    )  # fmt: skip
+
+
+def run(cfg: BenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:
+    output_dir.mkdir(parents=True, exist_ok=True)
+    records = []
+    build = {}
+    for name in cfg.models:
+        t0 = time.perf_counter()
+        model = build_model(name, cfg.image_size, cfg.seed, cfg.window)
+        build[name] = {"build_s": time.perf_counter() - t0, "params_m": model.params_m}
+        records += bench_model(model, cfg)
+    summary = summarise(records)
+    result = {
+        "config": dataclasses.asdict(cfg),
+        "machine": machine(),
+        "models": build,
+        "records": records,
+        "summary": summary,
+    }
+    (output_dir / "results.json").write_text(json.dumps(result, indent=1, default=float))
+    plot(records, output_dir / "probe_times.png")
+    print_table(summary)
+    return result

@@ -1,0 +1,104 @@
+"""The kitchenette evaluation's methods: how each one builds its BYOVLA and its oracle.
+
+    vla                      the raw policy (no wrapper)
+    byovla                   probe once per episode, edit Delta >= tau (tau: the config's)
+    byovla_nosens            BYOVLA\\Sens: edit every task-irrelevant region, no probe
+    byovla_full              probe every ``full_probe_every`` policy calls
+    gradcam                  the "gradcam" selector (GradCAM saliency per region)
+    byovla_tau_cal           BYOVLA with ``protocol.TAU_CAL`` (the paper's calibration)
+    byovla_support_relevant  BYOVLA; the oracle treats the counter as task-relevant
+    byovla_shade             BYOVLA; the background editor keeps the region's shading
+
+The variants are declared in ``protocol.VARIANTS`` (before any result on the policy).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from byovla_jax.byovla import SELECTORS, ByovlaConfig
+from byovla_jax.editors.recolor import RecolorConfig
+from byovla_jax.probe import ProbeConfig
+from byovla_jax.kitchenette import protocol
+from byovla_jax.kitchenette.oracle import OracleConfig
+
+
+@dataclasses.dataclass(frozen=True)
+class MethodSpec:
+    """What distinguishes a method: its selector and the variant's one change."""
+
+    selector: str
+    probe_every: bool = False  # probe every ``config.full_probe_every`` calls
+    calibrated_tau: bool = False  # thresholds from ``protocol.TAU_CAL``
+    relevant_surfaces: tuple[str, ...] = ()  # oracle: surfaces treated as task-relevant
+    shading: str = "flat"  # background editor's fill
+
+
+METHODS: dict[str, MethodSpec | None] = {
+    "vla": None,
+    "byovla": MethodSpec("probe"),
+    "byovla_nosens": MethodSpec("all"),
+    "byovla_full": MethodSpec("probe", probe_every=True),
+    "gradcam": MethodSpec("gradcam"),
+    "byovla_tau_cal": MethodSpec("probe", calibrated_tau=True),
+    "byovla_support_relevant": MethodSpec("probe", relevant_surfaces=("counter",)),
+    "byovla_shade": MethodSpec("probe", shading="keep"),
+}
+assert set(METHODS) == set(protocol.METHODS) | set(protocol.VARIANTS), "protocol and methods"
+
+METHOD_LABELS = {
+    "vla": "Octo (raw)",
+    "byovla": "BYOVLA",
+    "byovla_nosens": "BYOVLA\\Sens",
+    "byovla_full": "BYOVLA-Full",
+    "gradcam": "GradCAM",
+    "byovla_tau_cal": "BYOVLA (calibrated tau)",
+    "byovla_support_relevant": "BYOVLA (counter relevant)",
+    "byovla_shade": "BYOVLA (shading kept)",
+}
+
+
+def available_methods() -> tuple[str, ...]:
+    """Every method whose selector is registered (``gradcam`` resolves lazily)."""
+    return tuple(m for m, s in METHODS.items() if s is None or s.selector in SELECTORS)
+
+
+def thresholds(method: str, config) -> tuple[float, float]:
+    """(tau_object, tau_background) of ``method``: the config's, or the calibrated ones."""
+    spec = METHODS[method]
+    if spec is not None and spec.calibrated_tau:
+        if protocol.TAU_CAL is None:
+            raise ValueError(
+                "byovla_tau_cal needs protocol.TAU_CAL: run the calibration sweep first "
+                "(docs/kitchenette.md, 'Calibrated thresholds')"
+            )
+        return protocol.TAU_CAL["object"], protocol.TAU_CAL["background"]
+    return config.tau_object, config.tau_background
+
+
+def byovla_config(method: str, config) -> ByovlaConfig:
+    """The ``ByovlaConfig`` of a wrapped method (``ValueError`` for ``vla``)."""
+    spec = METHODS[method]
+    if spec is None:
+        raise ValueError(f"method {method!r} runs the raw policy; it has no BYOVLA config")
+    tau_object, tau_background = thresholds(method, config)
+    return ByovlaConfig(
+        tau_object=tau_object,
+        tau_background=tau_background,
+        selector=spec.selector,
+        probe_every=config.full_probe_every if spec.probe_every else None,
+        probe=ProbeConfig(num_samples=config.num_samples),
+        recolor=RecolorConfig(shading=spec.shading),
+    )
+
+
+def oracle_config(method: str, config) -> OracleConfig:
+    """The oracle localizer's settings for ``method`` (the config's noise + the variant's)."""
+    spec = METHODS[method]
+    return OracleConfig(
+        miss_prob=config.oracle_miss_prob,
+        dilate_px=config.oracle_dilate_px,
+        erode_px=config.oracle_erode_px,
+        relevant_surfaces=spec.relevant_surfaces if spec is not None else (),
+        seed=config.seed,
+    )

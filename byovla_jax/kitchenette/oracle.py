@@ -1,0 +1,177 @@
+"""Simulator-oracle localizer: the true names and visible masks of task-irrelevant regions.
+
+It stands in for "VLM names + Grounding DINO/SAM2 masks" in the kitchenette benchmark.
+Task-irrelevant = every present object except the task object and its goal, and every
+background surface (wall, counter, sink, stove, under their variant names), each with
+its visible-pixel mask from the renderer's label map. The robot's gripper is never
+listed.
+
+``OracleConfig`` can degrade it the way real perception fails: a region the "VLM" does
+not name is missed for the whole episode (``miss_prob``), object masks are dilated or
+eroded by a few pixels (``dilate_px``/``erode_px``; a segmenter's loose or tight
+masks), and an object mask can be missed on a single frame (``frame_drop_prob``; a
+detector below threshold). Degradation is seeded and repeatable. ``relevant_surfaces``
+names background surfaces (of ``catalogue.BACKGROUNDS``, e.g. "counter") the oracle treats
+as task-relevant: they are never listed (the ``byovla_support_relevant`` ablation).
+
+Use: ``loc.observe(state)`` before every ``localize(image, instruction)`` so the oracle
+knows the frame; or call :func:`oracle_regions` directly.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import cv2
+import jax
+import numpy as np
+
+from byovla_jax.kitchenette import catalogue as cat
+from byovla_jax.kitchenette import env, render
+from byovla_jax.types import Region
+from byovla_jax.validate import check_images, check_regions
+
+
+@dataclasses.dataclass(frozen=True)
+class OracleConfig:
+    miss_prob: float = 0.0  # per region and episode: never named
+    frame_drop_prob: float = 0.0  # per object region and frame: mask missing
+    dilate_px: int = 0  # object masks grown by up to this many pixels (random per frame)
+    erode_px: int = 0  # object masks shrunk by up to this many pixels (random per frame)
+    include_backgrounds: bool = True
+    relevant_surfaces: tuple[str, ...] = ()  # e.g. ("counter",): treated as task-relevant
+    seed: int = 0
+
+    def __post_init__(self):
+        for f in ("miss_prob", "frame_drop_prob"):
+            v = getattr(self, f)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"OracleConfig.{f} must be in [0, 1], got {v}")
+        for f in ("dilate_px", "erode_px"):
+            v = getattr(self, f)
+            if not isinstance(v, (int, np.integer)) or v < 0:
+                raise ValueError(f"OracleConfig.{f} must be a non-negative int, got {v!r}")
+        unknown = set(self.relevant_surfaces) - set(cat.BACKGROUNDS)
+        if isinstance(self.relevant_surfaces, str) or unknown:
+            raise ValueError(
+                f"OracleConfig.relevant_surfaces must be a tuple of {cat.BACKGROUNDS}, "
+                f"got {self.relevant_surfaces!r}"
+            )
+
+    @property
+    def degraded(self) -> bool:
+        return bool(self.miss_prob or self.frame_drop_prob or self.dilate_px or self.erode_px)
+
+
+def irrelevant_labels(
+    state: env.State, relevant_surfaces: tuple[str, ...] = ()
+) -> list[tuple[int, str, str]]:
+    """(label id, name, kind) of every task-irrelevant region of one (unbatched) state.
+
+    Background surfaces named in ``relevant_surfaces`` ("wall", "counter", ...) are left out.
+    """
+    names = render.label_names(state.scene)
+    out = [
+        (i, names[i], "background")
+        for i in range(cat.NUM_BACKGROUNDS)
+        if cat.BACKGROUNDS[i] not in relevant_surfaces
+    ]
+    task = cat.TASKS[int(state.scene.task)]
+    present = np.asarray(state.present)
+    for slot in range(cat.NUM_OBJECTS):
+        if present[slot] and slot not in (task.object_slot, task.goal_slot):
+            out.append((cat.NUM_BACKGROUNDS + slot, names[cat.NUM_BACKGROUNDS + slot], "object"))
+    return out
+
+
+def _morph(mask: np.ndarray, px: int, grow: bool) -> np.ndarray:
+    if px <= 0:
+        return mask
+    kernel = np.ones((2 * px + 1, 2 * px + 1), np.uint8)
+    op = cv2.dilate if grow else cv2.erode
+    return op(mask.astype(np.uint8), kernel).astype(bool)
+
+
+def oracle_regions(
+    state: env.State,
+    size: int = render.DEFAULT_SIZE,
+    *,
+    config: OracleConfig = OracleConfig(),
+    rng: np.random.Generator | None = None,
+    missed: frozenset[str] = frozenset(),
+    label_map: np.ndarray | None = None,
+) -> list[Region]:
+    """Task-irrelevant regions of one state with their (optionally degraded) masks.
+
+    Args:
+      state: one unbatched simulator state.
+      size: render resolution the masks must match.
+      config: degradation settings; ``rng`` draws the per-frame degradations.
+      missed: names the episode's "VLM" did not list (dropped).
+      label_map: int[H, W] labels of this frame if already rendered (saves a render).
+    """
+    lab = np.asarray(render.labels(state, size) if label_map is None else label_map)
+    rng = rng if rng is not None else np.random.default_rng(config.seed)
+    regions = []
+    for label, name, kind in irrelevant_labels(state, tuple(config.relevant_surfaces)):
+        if name in missed or (kind == "background" and not config.include_backgrounds):
+            continue
+        mask = lab == label
+        if kind == "object":
+            if config.frame_drop_prob and rng.random() < config.frame_drop_prob:
+                continue
+            if config.dilate_px:
+                mask = _morph(mask, int(rng.integers(0, config.dilate_px + 1)), grow=True)
+            if config.erode_px:
+                mask = _morph(mask, int(rng.integers(0, config.erode_px + 1)), grow=False)
+        if mask.any():
+            regions.append(Region(name, kind, mask))
+    return regions
+
+
+class OracleLocalizer:
+    """Localizer protocol over the simulator's truth; ``observe(state)`` each frame."""
+
+    def __init__(self, config: OracleConfig = OracleConfig(), size: int = render.DEFAULT_SIZE):
+        self.config = config
+        self.size = size
+        self._episode = -1
+        self._state = None
+        self._labels = None
+        self._missed: frozenset[str] | None = None
+        self.reset()
+
+    def reset(self) -> None:
+        self._episode += 1
+        self._rng = np.random.default_rng([self.config.seed, self._episode])
+        self._missed = None
+        self._state = None
+
+    def observe(self, state: env.State, label_map: np.ndarray | None = None) -> None:
+        """Sets the frame to localize (one unbatched state; optionally its labels)."""
+        if np.ndim(state.t) != 0:
+            raise ValueError("OracleLocalizer.observe takes one unbatched state")
+        self._state = jax.device_get(state)
+        self._labels = None if label_map is None else np.asarray(label_map)
+
+    def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
+        check_images(image, name="image", batched=False)
+        if self._state is None:
+            raise ValueError("OracleLocalizer.localize called before observe(state)")
+        if image.shape[:2] != (self.size, self.size):
+            raise ValueError(
+                f"image is {image.shape[:2]}, the oracle renders {self.size}x{self.size}"
+            )
+        if self._missed is None:  # the episode's "VLM" names regions once
+            listed = irrelevant_labels(self._state, tuple(self.config.relevant_surfaces))
+            names = [n for _, n, _ in listed]
+            self._missed = frozenset(n for n in names if self._rng.random() < self.config.miss_prob)
+        regions = oracle_regions(
+            self._state,
+            self.size,
+            config=self.config,
+            rng=self._rng,
+            missed=self._missed,
+            label_map=self._labels,
+        )
+        return check_regions(regions, image.shape)

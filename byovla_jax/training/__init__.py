@@ -1,1 +1,0 @@
-"""Training the policies this project ships (the kitchenette's small Octo)."""

@@ -1,0 +1,77 @@
+"""The evaluation's methods and declared variants, and the removal analysis' counterfactuals."""
+
+import numpy as np
+import pytest
+
+from byovla_jax.kitchenette import methods
+from byovla_jax.kitchenette import removal
+from byovla_jax.kitchenette import catalogue as cat
+from byovla_jax.kitchenette import env, protocol, render
+from experiments.configs import kitchenette_eval as eval_configs
+
+
+def test_every_declared_method_and_variant_is_runnable():
+    assert set(methods.available_methods()) == set(protocol.METHODS) | set(protocol.VARIANTS)
+    c = eval_configs.get_config()
+    assert set(c.methods.split(",")) == set(methods.available_methods())
+    with pytest.raises(ValueError, match="raw policy"):
+        methods.byovla_config("vla", c)
+
+
+def test_variants_change_only_their_declared_setting():
+    c = eval_configs.get_config()
+    base = methods.byovla_config("byovla", c)
+    assert (base.tau_object, base.tau_background) == (protocol.TAU_OBJECT, protocol.TAU_BACKGROUND)
+    cal = methods.byovla_config("byovla_tau_cal", c)
+    assert (cal.tau_object, cal.tau_background) == (
+        protocol.TAU_CAL["object"],
+        protocol.TAU_CAL["background"],
+    )
+    shade = methods.byovla_config("byovla_shade", c)
+    assert shade.recolor.shading == "keep" and base.recolor.shading == "flat"
+    for variant in ("byovla_tau_cal", "byovla_shade", "byovla_support_relevant"):
+        cfg = methods.byovla_config(variant, c)
+        assert cfg.selector == "probe" and cfg.probe == base.probe and cfg.probe_every is None
+    assert methods.oracle_config("byovla_support_relevant", c).relevant_surfaces == ("counter",)
+    assert methods.oracle_config("byovla", c).relevant_surfaces == ()
+    assert methods.byovla_config("byovla_full", c).probe_every == c.full_probe_every
+    assert methods.byovla_config("byovla_nosens", c).selector == "all"
+
+
+def test_tau_cal_without_calibration_is_a_clear_error(monkeypatch):
+    monkeypatch.setattr(protocol, "TAU_CAL", None)
+    with pytest.raises(ValueError, match="calibration sweep"):
+        methods.byovla_config("byovla_tau_cal", eval_configs.get_config())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("condition", ["objects", "background", "support"])
+def test_counterfactual_changes_only_the_region(condition):
+    key = protocol.episode_keys("evaluation", [3])[0]
+    state = env.reset(key, protocol.sample_scene(key, 1, condition))
+    image, labels = map(np.asarray, render.render_with_labels(state))
+    changed = 0
+    for label in range(cat.GRIPPER_LABEL):
+        cf = removal.counterfactual(state, label)
+        present = (labels == label).any()
+        if label >= cat.NUM_BACKGROUNDS:
+            if not bool(state.present[label - cat.NUM_BACKGROUNDS]):
+                continue
+        elif cf is None:  # a surface in its nominal look, the sink or the stove
+            assert label in (cat.SINK, cat.STOVE) or condition != {
+                cat.WALL: "background",
+                cat.COUNTER: "support",
+            }.get(label)
+            continue
+        diff = (np.asarray(render.render(cf)) != image).any(-1)
+        # Pixels change only where the region was seen, up to a thin rim of its shadow.
+        region = labels == label
+        grown = np.zeros_like(region)
+        for dy in range(-3, 4):
+            for dx in range(-3, 4):
+                grown |= np.roll(region, (dy, dx), axis=(0, 1))
+        if present:
+            assert diff[region].mean() > 0.5, (condition, label)
+        assert not (diff & ~grown).sum() > 0.02 * diff.size, (condition, label)
+        changed += 1
+    assert changed >= (9 if condition == "objects" else 1)

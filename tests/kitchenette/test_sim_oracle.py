@@ -1,0 +1,104 @@
+"""The simulator-oracle localizer: true regions, their masks, realistic degradation."""
+
+import jax
+import numpy as np
+import pytest
+
+from byovla_jax.localize.base import LOCALIZERS
+from byovla_jax.kitchenette import catalogue as cat
+from byovla_jax.kitchenette import env, render
+from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer, oracle_regions
+
+SIZE = 40
+
+
+@pytest.fixture(scope="module")
+def state():
+    return jax.jit(env.reset)(
+        jax.random.key(0),
+        env.make_scene(
+            1, ["orange", "green knife", "silver lid", "olive oil", "pink plate"], wall_variant=1
+        ),
+    )
+
+
+def test_oracle_names_everything_but_the_task_pair(state):
+    regions = oracle_regions(state, SIZE)
+    names = {r.name: r.kind for r in regions}
+    assert "eggplant" not in names and "pot" not in names and "robot gripper" not in names
+    for n in ["orange", "green knife", "silver lid", "olive oil", "pink plate"]:
+        assert names[n] == "object"
+    for n in ["yellow tiles", "wooden counter", "sink", "stove"]:
+        assert names[n] == "background"
+    lab = np.asarray(render.labels(state, SIZE))
+    for r in regions:
+        label = render.label_names(state.scene).index(r.name)
+        np.testing.assert_array_equal(r.mask, lab == label)
+
+
+def test_localizer_protocol_and_registry(state):
+    loc = LOCALIZERS.create("oracle", size=SIZE)
+    assert isinstance(loc, OracleLocalizer)
+    img = np.asarray(render.render(state, SIZE))
+    with pytest.raises(ValueError, match="before observe"):
+        loc.localize(img, cat.INSTRUCTIONS[1])
+    loc.observe(state)
+    regions = loc.localize(img, cat.INSTRUCTIONS[1])
+    assert len(regions) == 9
+    with pytest.raises(ValueError, match="renders"):
+        loc.localize(np.zeros((SIZE + 1, SIZE + 1, 3), np.uint8), cat.INSTRUCTIONS[1])
+
+
+def test_degradation_dilate_erode_miss(state):
+    exact = {r.name: r.mask for r in oracle_regions(state, SIZE)}
+    grown = {
+        r.name: r.mask
+        for r in oracle_regions(state, SIZE, config=OracleConfig(dilate_px=2, seed=1))
+    }
+    shrunk = {
+        r.name: r.mask for r in oracle_regions(state, SIZE, config=OracleConfig(erode_px=1, seed=1))
+    }
+    sizes = [(exact[n].sum(), grown[n].sum()) for n in ["orange", "silver lid", "pink plate"]]
+    assert all(g >= e for e, g in sizes) and any(g > e for e, g in sizes)
+    for n in grown:
+        assert not (exact[n] & ~grown[n]).any()  # dilation is a superset
+    for n in shrunk:
+        assert not (shrunk[n] & ~exact[n]).any()  # erosion is a subset
+    # Backgrounds keep their exact masks.
+    np.testing.assert_array_equal(grown["sink"], exact["sink"])
+    # Missed regions: with miss_prob=1 the episode names nothing.
+    loc = OracleLocalizer(OracleConfig(miss_prob=1.0), size=SIZE)
+    loc.observe(state)
+    assert loc.localize(np.asarray(render.render(state, SIZE)), "x") == []
+
+    # Partial misses are decided once per episode and repeat with the seed.
+    def episode_names(seed):
+        loc = OracleLocalizer(OracleConfig(miss_prob=0.5, seed=seed), size=SIZE)
+        loc.observe(state)
+        img = np.asarray(render.render(state, SIZE))
+        return [r.name for r in loc.localize(img, "x")], [r.name for r in loc.localize(img, "x")]
+
+    a1, a2 = episode_names(3)
+    assert a1 == a2 and (a1, a2) == episode_names(3)
+    assert 0 < len(a1) < 9
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="miss_prob"):
+        OracleConfig(miss_prob=1.5)
+    with pytest.raises(ValueError, match="dilate_px"):
+        OracleConfig(dilate_px=-1)
+
+
+def test_relevant_surfaces_are_never_listed(state):
+    cfg = OracleConfig(relevant_surfaces=("counter",))
+    names = {r.name for r in oracle_regions(state, SIZE, config=cfg)}
+    assert "wooden counter" not in names
+    assert {"yellow tiles", "sink", "stove", "orange"} <= names
+    loc = OracleLocalizer(cfg, size=SIZE)
+    loc.observe(state)
+    assert "wooden counter" not in {r.name for r in loc.localize(render.render(state, SIZE), "x")}
+    with pytest.raises(ValueError, match="relevant_surfaces"):
+        OracleConfig(relevant_surfaces=("table",))
+    with pytest.raises(ValueError, match="relevant_surfaces"):
+        OracleConfig(relevant_surfaces="counter")

@@ -1,0 +1,145 @@
+"""tau calibration: the paper's third quartile and split-conformal, by hand and empirically."""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from byovla_jax.sweep.calibrate import (
+    calibrate,
+    conformal_rank,
+    conformal_tau,
+    quartile_tau,
+    run_calibration,
+)
+from byovla_jax.sweep.results import ResultsFile
+
+REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
+
+
+def test_quartile_by_hand():
+    assert quartile_tau([1, 2, 3, 4, 5])["tau"] == 4.0
+    # position 0.75 * 3 = 2.25 between the 3rd and 4th values: 3 + 0.25 * (4 - 3)
+    assert quartile_tau([4, 1, 3, 2])["tau"] == pytest.approx(3.25)
+    assert quartile_tau([1.0, None, float("nan"), 3.0]) == {"tau": 2.5, "n": 2, "q": 0.75}
+    assert quartile_tau([])["tau"] is None
+
+
+def test_conformal_on_a_hand_made_sample():
+    sample = [0.5, 0.1, 0.9, 0.3, 0.7, 0.2, 0.8, 0.4, 0.6]  # n = 9
+    # alpha = 0.2: k = ceil(10 * 0.8) = 8 -> the 8th smallest is 0.8
+    r = conformal_tau(sample, alpha=0.2)
+    assert (r["n"], r["k"], r["quantile"]) == (9, 8, 0.8)
+    assert r["tau"] == np.nextafter(0.8, math.inf) and r["tau"] > 0.8
+    assert r["calibration_flag_rate"] == pytest.approx(1 / 9)  # only 0.9 is above
+    # alpha = 0.1: k = ceil(10 * 0.9) = 9 -> the largest, 0.9
+    assert conformal_tau(sample, alpha=0.1)["quantile"] == 0.9
+    # alpha = 0.05 needs k = ceil(9.5) = 10 > n: never flag, and say so
+    r = conformal_tau(sample, alpha=0.05)
+    assert r["k"] == 10 and r["tau"] == math.inf and "too few" in r["note"]
+
+
+def test_conformal_rank_exact_products():
+    assert conformal_rank(19, 0.05) == 19  # 20 * 0.95 is 19, not 20
+    assert conformal_rank(9, 0.1) == 9
+    assert conformal_rank(99, 0.1) == 90
+    with pytest.raises(ValueError, match="alpha"):
+        conformal_rank(10, 1.0)
+
+
+def test_ties_at_zero_are_not_flagged():
+    r = conformal_tau([0.0] * 10, alpha=0.1)
+    assert r["quantile"] == 0.0 and r["tau"] > 0.0 and r["calibration_flag_rate"] == 0.0
+
+
+def test_conformal_coverage_holds_empirically():
+    """Over many seeded calibration draws, the chance a fresh innocuous Delta is flagged
+    is at most alpha (and close to it: 1 - k/(n+1))."""
+    rng = np.random.default_rng(0)
+    n, alpha, trials, fresh = 40, 0.1, 2000, 200
+    k = conformal_rank(n, alpha)
+    cal = np.sort(rng.lognormal(-6.0, 1.0, size=(trials, n)), axis=1)
+    tau = np.nextafter(cal[:, k - 1], np.inf)  # what conformal_tau returns, for all trials
+    assert conformal_tau(cal[0], alpha)["tau"] == tau[0]
+    test = rng.lognormal(-6.0, 1.0, size=(trials, fresh))
+    rate = float(np.mean(test >= tau[:, None]))
+    assert rate <= alpha + 0.005
+    assert rate >= 1 - k / (n + 1) - 0.005  # not vacuous either
+
+
+def _rows(n_obj=8, n_bg=5, policy="analytic", cfg="abc"):
+    """n_obj "cup" objects with Delta 1, 2, ... mm and n_bg "wall" backgrounds at 1, 2, ... cm."""
+    spec = [("cup", "object", 0.001 * (i + 1), i) for i in range(n_obj)]
+    spec += [("wall", "background", 0.01 * (i + 1), i) for i in range(n_bg)]
+    return [
+        dict(
+            dataset="d",
+            episode=ep,
+            step=0,
+            region=region,
+            kind=kind,
+            delta=delta,
+            policy=policy,
+            config_hash=cfg,
+        )
+        for region, kind, delta, ep in spec
+    ]
+
+
+def test_calibrate_groups_by_kind_and_needs_labels():
+    rows = _rows()
+    out = calibrate(rows)
+    assert out["quartile"]["object"] == quartile_tau([r["delta"] for r in rows[:8]])
+    assert out["quartile"]["background"]["n"] == 5 and out["quartile"]["all"]["n"] == 13
+    assert out["conformal"] is None and "no innocuous labels" in out["conformal_note"]
+    for r in rows[:6]:
+        r["innocuous"] = True
+    out = calibrate(rows, alpha=0.3)
+    # n = 6 labelled objects, k = ceil(7 * 0.7) = 5 -> the 5th smallest, 0.005
+    assert out["conformal"]["object"]["quantile"] == pytest.approx(0.005)
+    assert out["conformal"]["all"]["n"] == 6 and "background" not in out["conformal"]
+
+
+def test_run_calibration_with_label_file_and_cli(tmp_path):
+    res = tmp_path / "sweep.jsonl"
+    ResultsFile(res).append(_rows())
+    labels = tmp_path / "labels.jsonl"
+    labels.write_text(
+        "".join(json.dumps({"episode": i, "step": 0, "region": "cup"}) + "\n" for i in range(6))
+    )
+    out = tmp_path / "tau.json"
+    report = run_calibration(str(res), str(out), alpha=0.05, labels_path=str(labels))
+    assert report["conformal"]["object"]["n"] == 6
+    saved = json.loads(out.read_text())  # strict JSON: never-flag written as null
+    assert (
+        saved["conformal"]["object"]["tau"] is None
+        and "too few" in saved["conformal"]["object"]["note"]
+    )
+    assert saved["quartile"]["all"]["n"] == 13 and saved["policy"] == "analytic"
+
+    ResultsFile(res).append(_rows(policy="octo", cfg="def"))
+    with pytest.raises(ValueError, match="several"):
+        run_calibration(str(res))
+    out2 = tmp_path / "octo" / "tau.json"
+    proc = subprocess.run(
+        [
+            sys.executable,
+            str(REPO / "experiments" / "calibrate_threshold.py"),
+            f"--results={res}",
+            "--policy=octo",
+            f"--output_dir={out2.parent}",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=60,
+        cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )
+    assert proc.returncode == 0, proc.stderr
+    assert json.loads(out2.read_text())["policy"] == "octo"
