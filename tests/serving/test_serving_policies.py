@@ -69,5 +69,5 @@ def test_missing_regions_fall_back_to_the_unedited_frame():
     )
     obs = wire.parse_observation({**observation(), "regions": None, "return_edited": True})
     reply = served.new_session().step(obs)
-    assert any("carried no 'regions'" in n for n in reply["byovla"]["notes"])
+    assert any("carries no 'regions'" in n for n in reply["byovla"]["notes"])
     np.testing.assert_array_equal(reply["edited_image"], obs.image)
