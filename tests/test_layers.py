@@ -1,28 +1,63 @@
 """The package's layer rules, read from the imports of every module (``ast``, nothing runs).
 
-Bottom to top (see docs/architecture.md):
+Bottom to top (see docs/architecture.md); a module may import its own layer and the layers
+below it, never one above:
 
-    types, registry, validate, paths, stats    shared types, checks and paths
-    data                                        reading datasets only
-    perturb, probe, models, policies,
-    localize, editors                           the pieces of Algorithm 1
-    byovla                                      Algorithm 1
-    gradcam, viz                                the GradCAM baseline and figures
-    sim, training                               the simulator, training its policy
-    runs, serving                               sweeps, calibration, the benchmark; serving
-    experiments/                                absl scripts and config files
+    shared      types, registry, validate, paths, stats, rng, xla
+    data        reading datasets
+    pieces      perturb, probe, models, policies, localize, editors, gradcam
+    algorithm   byovla (Algorithm 1), viz
+    simulator   the kitchenette's simulator, oracle, protocol, trials and policy loader
+                (every module of ``byovla_jax.kitchenette`` not named in a layer above)
+    factory     the policy factory, the public API (``byovla_jax/__init__.py``)
+    training    the kitchenette policy's training
+    runners     runs, sweep, bench, the kitchenette benchmark
+    serving     the policy server, the kitchenette as a robot
+    scripts     experiments/ (never imported by the package)
+
+A registry names its built-in parts as ``"module:attribute"`` strings, resolved on first
+use; those strings count as imports of the module that holds them, so a registry cannot
+reach above its own layer unseen.
 """
 
 from __future__ import annotations
 
 import ast
+import importlib
 import pathlib
+import re
 
 import pytest
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PACKAGE = REPO / "byovla_jax"
 MAX_LINES = 450
+MAX_FUNCTION_LINES = 60  # body lines, docstring excluded
+
+_K = "byovla_jax.kitchenette"
+LAYERS: dict[str, tuple[str, ...]] = {
+    "shared": tuple(
+        f"byovla_jax.{m}" for m in ("types", "registry", "validate", "paths", "stats", "rng", "xla")
+    ),
+    "data": ("byovla_jax.data",),
+    "pieces": tuple(
+        f"byovla_jax.{m}"
+        for m in ("perturb", "probe", "models", "policies", "localize", "editors", "gradcam")
+    ),
+    "algorithm": ("byovla_jax.byovla", "byovla_jax.settings", "byovla_jax.viz"),
+    # the kitchenette package's own modules are the simulator unless named below
+    "simulator": (_K,),
+    "factory": ("byovla_jax.factory", "byovla_jax"),
+    "training": (f"{_K}.training",),
+    "runners": (
+        "byovla_jax.runs", "byovla_jax.sweep", "byovla_jax.bench", f"{_K}.evaluation",
+        f"{_K}.methods", f"{_K}.removal", f"{_K}.report", f"{_K}.curve", f"{_K}.frames",
+    ),
+    "serving": ("byovla_jax.serving", f"{_K}.robot"),
+    "scripts": ("experiments",),
+}
+ORDER = list(LAYERS)
+TARGET = re.compile(r"^(byovla_jax(?:\.\w+)*):(\w+)$")
 
 
 def _module_name(path: pathlib.Path) -> str:
@@ -30,99 +65,144 @@ def _module_name(path: pathlib.Path) -> str:
     return ".".join(parts[:-1] if parts[-1] == "__init__" else parts)
 
 
+def _targets(tree: ast.AST) -> set[str]:
+    """The ``"module:attribute"`` strings of a module (registry tables)."""
+    return {
+        node.value
+        for node in ast.walk(tree)
+        if isinstance(node, ast.Constant) and isinstance(node.value, str)
+        and TARGET.match(node.value)
+    }
+
+
 def _imports(path: pathlib.Path) -> set[str]:
-    """Every module ``path`` imports, at the top or inside functions (absolute names)."""
-    out = set()
-    for node in ast.walk(ast.parse(path.read_text(), str(path))):
+    """Every module ``path`` imports, at the top or inside functions (absolute names), and
+    the modules its registry strings name."""
+    tree = ast.parse(path.read_text(), str(path))
+    out = {t.partition(":")[0] for t in _targets(tree)}
+    for node in ast.walk(tree):
         if isinstance(node, ast.Import):
             out |= {a.name for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
-            out.add(node.module)
+            if node.module != "byovla_jax":  # ``from byovla_jax import paths``: the module only
+                out.add(node.module)
             out |= {f"{node.module}.{a.name}" for a in node.names}
     return {m for m in out if m.split(".")[0] in ("byovla_jax", "experiments")}
 
 
-MODULES = {_module_name(p): _imports(p) for p in sorted(PACKAGE.rglob("*.py"))}
+FILES = sorted(PACKAGE.rglob("*.py"))
+MODULES = {_module_name(p): _imports(p) for p in FILES}
+TARGETS = {_module_name(p): _targets(ast.parse(p.read_text())) for p in FILES}
+
+
+def _layer(module: str) -> int | None:
+    """The layer of ``module``: its longest matching prefix (``byovla_jax`` alone is the API;
+    a name may be an attribute, ``byovla_jax.byovla.SELECTORS``, and counts as its module)."""
+    best, best_len = None, -1
+    for i, name in enumerate(ORDER):
+        for prefix in LAYERS[name]:
+            exact_only = prefix == "byovla_jax"
+            hit = module == prefix or (not exact_only and module.startswith(prefix + "."))
+            if hit and len(prefix) > best_len:
+                best, best_len = i, len(prefix)
+    return best
 
 
 def _in(module: str, *packages: str) -> bool:
     return any(module == p or module.startswith(p + ".") for p in packages)
 
 
-def _violations(below: tuple[str, ...], forbidden: tuple[str, ...]) -> list[str]:
-    return sorted(
+def test_the_walk_sees_the_package_and_its_registry_strings():
+    assert "byovla_jax.byovla" in MODULES and "byovla_jax.sweep.runner" in MODULES
+    assert "byovla_jax.probe" in MODULES["byovla_jax.byovla"]
+    # the selector table names GradCAM's selector: a string the walk reads as an import
+    assert "byovla_jax.gradcam.selector" in MODULES["byovla_jax.byovla"]
+
+
+def test_every_module_has_a_layer():
+    assert sorted(m for m in MODULES if _layer(m) is None) == []
+
+
+def test_no_module_imports_a_layer_above_its_own():
+    bad = []
+    for module, imports in MODULES.items():
+        own = _layer(module)
+        for imported in imports:
+            theirs = _layer(imported)
+            if theirs is None:
+                bad.append(f"{module} imports {imported}, which has no layer")
+            elif theirs > own:
+                bad.append(f"{module} ({ORDER[own]}) imports {imported} ({ORDER[theirs]})")
+    assert sorted(bad) == []
+
+
+def test_every_registry_string_names_an_existing_attribute():
+    missing = []
+    for module, targets in TARGETS.items():
+        for target in sorted(targets):
+            name, _, attr = target.partition(":")
+            try:
+                found = hasattr(importlib.import_module(name), attr)
+            except ImportError as e:
+                missing.append(f"{module}: {target} ({e})")
+                continue
+            if not found:
+                missing.append(f"{module}: {target} (no attribute {attr!r})")
+    assert missing == []
+
+
+def test_localize_and_the_core_know_nothing_of_the_kitchenette():
+    below = LAYERS["shared"] + LAYERS["data"] + LAYERS["pieces"] + LAYERS["algorithm"]
+    bad = sorted(
         f"{m} imports {i}"
         for m, imports in MODULES.items()
         if _in(m, *below)
         for i in imports
-        if _in(i, *forbidden)
-    )
-
-
-CORE = tuple(
-    f"byovla_jax.{m}"
-    for m in (
-        "types", "registry", "validate", "paths", "stats", "data", "perturb", "probe", "models",
-        "policies", "localize", "editors", "byovla",
-    )
-)
-
-
-def test_the_walk_sees_the_package():
-    assert "byovla_jax.byovla" in MODULES and "byovla_jax.sweep.runner" in MODULES
-    assert "byovla_jax.probe" in MODULES["byovla_jax.byovla"]
-
-
-def test_core_imports_no_simulator_runner_or_experiment():
-    forbidden = (
-        "byovla_jax.sim", "byovla_jax.runs", "byovla_jax.serving", "byovla_jax.training",
-        "experiments",
-    )
-    assert _violations(CORE, forbidden) == []
-
-
-def test_below_byovla_nothing_imports_byovla_or_gradcam():
-    below = tuple(m for m in CORE if m != "byovla_jax.byovla")
-    assert _violations(below, ("byovla_jax.byovla", "byovla_jax.gradcam")) == []
-
-
-def test_localize_does_not_import_sim():
-    assert _violations(("byovla_jax.localize",), ("byovla_jax.sim",)) == []
-
-
-def test_data_imports_nothing_above_itself():
-    allowed = ("byovla_jax.data", "byovla_jax.types", "byovla_jax.registry", "byovla_jax.validate")
-    bad = sorted(
-        f"{m} imports {i}"
-        for m, imports in MODULES.items()
-        if _in(m, "byovla_jax.data")
-        for i in imports
-        if not _in(i, *allowed) and i != "byovla_jax"
+        if _in(i, _K)
     )
     assert bad == []
 
 
-BOTTOM = ("byovla_jax.types", "byovla_jax.registry", "byovla_jax.validate", "byovla_jax.paths")
-
-
-@pytest.mark.parametrize("bottom", BOTTOM)
-def test_bottom_layer_imports_only_the_bottom(bottom):
-    allowed = BOTTOM
-    assert sorted(i for i in MODULES[bottom] if not _in(i, *allowed)) == []
+def test_inference_never_imports_training():
+    """Serving, the evaluation and the factory load the checkpoint without optax."""
+    users = ("byovla_jax.serving", "byovla_jax.factory", f"{_K}.evaluation", f"{_K}.policy")
+    bad = sorted(
+        f"{m} imports {i}"
+        for m, imports in MODULES.items()
+        if _in(m, *users)
+        for i in imports
+        if _in(i, f"{_K}.training")
+    )
+    assert bad == []
 
 
 def test_the_package_never_imports_experiments():
-    assert _violations(("byovla_jax",), ("experiments",)) == []
-
-
-def test_sim_is_only_the_simulator():
-    forbidden = ("byovla_jax.runs", "byovla_jax.training", "byovla_jax.byovla")
-    assert _violations(("byovla_jax.sim",), forbidden) == []
+    bad = sorted(
+        f"{m} imports {i}" for m, imports in MODULES.items() for i in imports if _in(i, "experiments")
+    )
+    assert bad == []
 
 
 def test_no_package_file_is_long():
-    lines = {
-        str(p.relative_to(REPO)): len(p.read_text().splitlines())
-        for p in PACKAGE.rglob("*.py")
-    }
+    lines = {str(p.relative_to(REPO)): len(p.read_text().splitlines()) for p in FILES}
     assert {f: n for f, n in lines.items() if n > MAX_LINES} == {}
+
+
+def _function_lengths(path: pathlib.Path):
+    for node in ast.walk(ast.parse(path.read_text())):
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            n = node.end_lineno - node.lineno + 1
+            first = node.body[0]
+            if isinstance(first, ast.Expr) and isinstance(getattr(first, "value", None), ast.Constant):
+                n -= first.end_lineno - first.lineno + 1
+            yield node.name, node.lineno, n
+
+
+@pytest.mark.parametrize("path", FILES, ids=lambda p: str(p.relative_to(PACKAGE)))
+def test_no_package_function_is_long(path):
+    long = [
+        f"{name} (line {line}): {n} lines"
+        for name, line, n in _function_lengths(path)
+        if n > MAX_FUNCTION_LINES
+    ]
+    assert long == []
