@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import inspect
 from collections.abc import Callable
 from typing import Any
 
@@ -45,6 +46,7 @@ from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig, run_probe
 from byovla_jax.registry import Registry
+from byovla_jax.settings import PartSpec, fields_from_dict, fields_to_dict
 from byovla_jax.types import ProbeReport, Region, RegionResult
 from byovla_jax.validate import (
     check_images,
@@ -55,17 +57,23 @@ from byovla_jax.validate import (
 )
 
 
+def _default_background_editor() -> PartSpec:
+    return PartSpec("neutral_search", dataclasses.asdict(RecolorConfig()))
+
+
 @dataclasses.dataclass(frozen=True)
 class ByovlaConfig:
-    """Settings of Algorithm 1.
+    """Settings of Algorithm 1 (frozen, hashable; ``to_dict``/``from_dict``: plain types).
 
     Attributes:
       tau_object, tau_background: sensitivity thresholds (metres; paper: 2 mm and 1 mm).
-      selector: name in ``SELECTORS`` ("probe" = BYOVLA, "all" = BYOVLA\\Sens, ...).
+      selector: a name in ``SELECTORS`` ("probe" = BYOVLA, "all" = BYOVLA\\Sens, ...) and
+        its keyword options, as a ``PartSpec`` (a plain name is accepted).
       probe_every: None probes once per episode (first frame); N probes every N frames.
       probe: the sensitivity probe's settings (K, weights, perturbations, buckets).
-      recolor: the background colour search's settings (used by the default editor).
-      object_editor_options: keyword arguments for an object editor chosen by name.
+      object_editor: a name in ``OBJECT_EDITORS`` and its options (the editor's defaults).
+      background_editor: a name in ``BACKGROUND_EDITORS`` and its options; the default is
+        the neutral-colour search with every ``RecolorConfig`` field (see ``recolor``).
       fold_in_step: fold the frame index into the key of every frame.
       fallback_on_error: on a failure inside a stage, act on the unedited regions and say
         why (True), or re-raise (False).
@@ -73,15 +81,19 @@ class ByovlaConfig:
 
     tau_object: float = 0.002
     tau_background: float = 0.001
-    selector: str = "probe"
+    selector: PartSpec = PartSpec("probe")
     probe_every: int | None = None
     probe: ProbeConfig = ProbeConfig()
-    recolor: RecolorConfig = RecolorConfig()
-    object_editor_options: tuple[tuple[str, Any], ...] = ()
+    object_editor: PartSpec = PartSpec("opencv_telea")
+    background_editor: PartSpec = dataclasses.field(default_factory=_default_background_editor)
     fold_in_step: bool = False
     fallback_on_error: bool = True
 
     def __post_init__(self):
+        for name in ("selector", "object_editor", "background_editor"):
+            object.__setattr__(self, name, PartSpec.of(getattr(self, name), name))
+        if not isinstance(self.probe, ProbeConfig):
+            raise ValueError(f"probe must be a ProbeConfig, got {type(self.probe).__name__}")
         if not (self.tau_object >= 0 and self.tau_background >= 0):
             raise ValueError(
                 f"thresholds must be >= 0, got {self.tau_object}, {self.tau_background}"
@@ -93,6 +105,24 @@ class ByovlaConfig:
 
     def tau(self, kind: str) -> float:
         return self.tau_object if kind == "object" else self.tau_background
+
+    @property
+    def recolor(self) -> RecolorConfig:
+        """The ``RecolorConfig`` fields among the background editor's options (the others
+        at their defaults): the colour search's settings, and the shading with which a
+        colour found at a probe is painted again by an editor without its own ``fill``."""
+        names = {f.name for f in dataclasses.fields(RecolorConfig)}
+        kwargs = self.background_editor.kwargs
+        return RecolorConfig(**{k: v for k, v in kwargs.items() if k in names})
+
+    def to_dict(self) -> dict[str, Any]:
+        """Nested plain types (parts as ``{name, options}``, ``probe`` as a dict)."""
+        return fields_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, d) -> ByovlaConfig:
+        """The config ``to_dict`` wrote (a Mapping or ConfigDict; missing fields: defaults)."""
+        return fields_from_dict(cls, d, {"probe": ProbeConfig.from_dict})
 
 
 Selector = Callable[
@@ -143,44 +173,66 @@ class _Decision:
     colour: list[int] | None = None  # background colour found by the search
 
 
+def make_selector(spec: PartSpec) -> Selector:
+    """The selector ``spec`` names, with its options bound (an unknown option fails here,
+    not inside the robot's fallback at the first probe)."""
+    selector = SELECTORS.get(spec.name)
+    if not spec.options:
+        return selector
+    try:
+        inspect.signature(selector).bind_partial(**spec.kwargs)
+    except TypeError as e:
+        raise ValueError(
+            f"selector {spec.name!r} does not take the options {spec.kwargs}: {e}"
+        ) from e
+    return functools.partial(selector, **spec.kwargs)
+
+
+def for_policy(config: ByovlaConfig, policy: Policy) -> ByovlaConfig:
+    """``config`` with K = 1 for a deterministic policy (OpenVLA greedy decoding gives K
+    identical samples)."""
+    if policy.deterministic and config.probe.mode == "single" and config.probe.num_samples > 1:
+        return dataclasses.replace(config, probe=dataclasses.replace(config.probe, num_samples=1))
+    return config
+
+
 class Byovla(Policy):
     """Algorithm 1 around ``policy``; see the module docstring.
 
     Args:
       policy: the VLA (any ``Policy``).
       localizer: finds task-irrelevant regions per frame.
-      object_editor: an ``ObjectEditor`` or a name in ``OBJECT_EDITORS``.
-      background_editor: a callable ``(key, policy, image, mask, instruction, *, tau, probe)
-        -> (image, info)`` or a name in ``BACKGROUND_EDITORS`` (built with ``config.recolor``).
-      config: ``ByovlaConfig``; for a deterministic policy the probe draws K = 1 sample.
+      config: ``ByovlaConfig``: thresholds, the probe, and the selector and editors by name;
+        for a deterministic policy the probe draws K = 1 sample.
+      object_editor: a ready-made ``ObjectEditor`` instead of ``config.object_editor``.
+      background_editor: a ready-made callable ``(key, policy, image, mask, instruction, *,
+        tau, probe) -> (image, info)`` instead of ``config.background_editor``.
     """
 
     def __init__(
         self,
         policy: Policy,
         localizer: Localizer,
-        object_editor: ObjectEditor | str = "opencv_telea",
-        background_editor: Callable[..., tuple[np.ndarray, dict]] | str = "neutral_search",
         config: ByovlaConfig = ByovlaConfig(),
+        *,
+        object_editor: ObjectEditor | None = None,
+        background_editor: Callable[..., tuple[np.ndarray, dict]] | None = None,
     ):
         if not isinstance(policy, Policy):
             raise ValueError(f"policy must be a Policy, got {type(policy).__name__}")
-        if policy.deterministic and config.probe.mode == "single" and config.probe.num_samples > 1:
-            # A deterministic policy (OpenVLA greedy decoding) gives K identical samples.
-            config = dataclasses.replace(
-                config, probe=dataclasses.replace(config.probe, num_samples=1)
+        if not isinstance(config, ByovlaConfig):
+            raise ValueError(
+                f"config must be a ByovlaConfig, got {type(config).__name__} (editors are "
+                "named in the config, or passed as object_editor= / background_editor=)"
             )
+        config = for_policy(config, policy)
         self.policy, self.localizer, self.config = policy, localizer, config
-        if isinstance(object_editor, str):
-            object_editor = OBJECT_EDITORS.create(
-                object_editor, **dict(config.object_editor_options)
-            )
-        if isinstance(background_editor, str):
-            background_editor = BACKGROUND_EDITORS.create(
-                background_editor, **dataclasses.asdict(config.recolor)
-            )
+        if object_editor is None:
+            object_editor = config.object_editor.create(OBJECT_EDITORS)
+        if background_editor is None:
+            background_editor = config.background_editor.create(BACKGROUND_EDITORS)
         self.object_editor, self.background_editor = object_editor, background_editor
-        self.selector: Selector = SELECTORS.get(config.selector)
+        self.selector: Selector = make_selector(config.selector)
         self.deterministic = policy.deterministic
         self.last_reports: list[ProbeReport] = []
         self.reset()

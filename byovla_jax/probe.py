@@ -42,7 +42,7 @@ import collections
 import dataclasses
 import functools
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
@@ -51,6 +51,7 @@ from jaxtyping import Array, Bool, Float, UInt8
 
 from byovla_jax import perturb, xla
 from byovla_jax.policies.base import Policy, PureSampler, SampleFn
+from byovla_jax.settings import fields_from_dict, fields_to_dict
 from byovla_jax.types import Region
 from byovla_jax.validate import check_images, check_instruction, check_regions
 
@@ -118,6 +119,15 @@ class ProbeConfig:
             if not b or b[0] < 1 or any(x >= y for x, y in zip(b, b[1:], strict=False)):
                 raise ValueError(f"buckets must be increasing positive ints, got {self.buckets}")
             object.__setattr__(self, "buckets", b)
+
+    def to_dict(self) -> dict[str, Any]:
+        """The fields as plain types (tuples stay tuples; ``horizon``/``buckets`` may be None)."""
+        return fields_to_dict(self)
+
+    @classmethod
+    def from_dict(cls, d) -> ProbeConfig:
+        """The config ``to_dict`` wrote (a Mapping or ConfigDict; missing fields: defaults)."""
+        return fields_from_dict(cls, d)
 
     @property
     def samples_per_row(self) -> int:

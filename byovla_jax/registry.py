@@ -1,7 +1,8 @@
 """Name -> factory registries for swappable parts, and the one table of the built-in parts.
 
 A config names a part by string; an unknown name fails with the closest known names. Every
-built-in part is listed once, in ``BUILTINS`` below, as ``"module:attribute"``: the module
+built-in part is listed once as ``"module:attribute"``, in ``BUILTINS`` below (the policies
+in ``byovla_jax.factory.POLICY_BUILTINS``, beside their builders): the module
 is imported the first time the name is used, so no module registers itself as a side
 effect of being imported, and a part with heavy or optional dependencies (torch, the
 simulator, GradCAM's Octo plumbing) costs nothing until it is chosen. Code outside the
@@ -40,10 +41,6 @@ BUILTINS: Mapping[str, Mapping[str, str]] = {
         "vlm_sam3": "byovla_jax.localize.sam3:VlmSam3Localizer",
         "oracle": "byovla_jax.kitchenette.oracle:OracleLocalizer",
     },
-    "policy": {
-        "analytic": "byovla_jax.runs.components:analytic_policy",
-        "octo": "byovla_jax.runs.components:octo_policy",
-    },
     "frame source": {
         "rlds": "byovla_jax.sweep.frames:iter_frames",
         "kitchenette": "byovla_jax.kitchenette.frames:kitchenette_frames",
@@ -61,13 +58,16 @@ class Registry(Generic[T]):
     """A string -> factory table with helpful errors; built-ins resolve lazily by name.
 
     Args:
-      what: the registry's name ("selector", "localizer", ...); its built-in parts are
-        ``BUILTINS[what]``.
+      what: the registry's name ("selector", "localizer", ...).
+      builtins: its built-in parts as ``"module:attribute"`` strings (default:
+        ``BUILTINS[what]``; a table declared beside its registry, such as the policies of
+        ``byovla_jax.factory``, is passed here).
     """
 
-    def __init__(self, what: str):
+    def __init__(self, what: str, builtins: Mapping[str, str] | None = None):
         self._what = what
-        self._table: dict[str, Callable[..., T] | str] = dict(BUILTINS.get(what, {}))
+        table = BUILTINS.get(what, {}) if builtins is None else builtins
+        self._table: dict[str, Callable[..., T] | str] = dict(table)
 
     def register(self, name: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
         def deco(factory: Callable[..., T]) -> Callable[..., T]:

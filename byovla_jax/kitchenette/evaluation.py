@@ -67,13 +67,12 @@ from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, protocol, render
 from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.stats import wilson_interval
-from byovla_jax.kitchenette.policy import load_policy
+from byovla_jax.factory import create_policy
 
 __all__ = [
     "CONDITIONS",
     "METHOD_LABELS",
     "available_methods",
-    "load_policy",
     "run",
     "replot",
     "run_cell",
@@ -271,12 +270,7 @@ def run_cell(
             for _ in range(n):
                 loc = _episode_localizer(config, oracle_cfg, size)
                 wrappers.append(
-                    Byovla(
-                        octo_policy,
-                        loc,
-                        config.object_editor,
-                        config=byovla_config(method, config),
-                    )
+                    Byovla(octo_policy, loc, byovla_config(method, config))
                 )
         done = jnp.zeros(n, bool)
         fallbacks = np.zeros(n, int)
@@ -348,7 +342,7 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
     workdir = pathlib.Path(output_dir)
     workdir.mkdir(parents=True, exist_ok=True)
     try:
-        octo_policy = load_policy(config.checkpoint)  # relative to the CWD, ~, or absolute
+        octo_policy = create_policy("kitchenette", config.checkpoint).policy  # CWD, ~, absolute
     except PathError as e:
         raise type(e)(f"config.checkpoint: {e}") from e
     horizon = octo_policy.model.octo_config.head.action_horizon

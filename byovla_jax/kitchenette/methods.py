@@ -17,8 +17,6 @@ from __future__ import annotations
 import dataclasses
 
 from byovla_jax.byovla import SELECTORS, ByovlaConfig
-from byovla_jax.editors.recolor import RecolorConfig
-from byovla_jax.probe import ProbeConfig
 from byovla_jax.kitchenette import protocol
 from byovla_jax.kitchenette.oracle import OracleConfig
 
@@ -64,7 +62,8 @@ def available_methods() -> tuple[str, ...]:
 
 
 def thresholds(method: str, config) -> tuple[float, float]:
-    """(tau_object, tau_background) of ``method``: the config's, or the calibrated ones."""
+    """(tau_object, tau_background) of ``method``: the config's (``config.byovla``), or the
+    calibrated ones."""
     spec = METHODS[method]
     if spec is not None and spec.calibrated_tau:
         if protocol.TAU_CAL is None:
@@ -73,22 +72,25 @@ def thresholds(method: str, config) -> tuple[float, float]:
                 "(docs/kitchenette.md, 'Calibrated thresholds')"
             )
         return protocol.TAU_CAL["object"], protocol.TAU_CAL["background"]
-    return config.tau_object, config.tau_background
+    return config.byovla.tau_object, config.byovla.tau_background
 
 
 def byovla_config(method: str, config) -> ByovlaConfig:
-    """The ``ByovlaConfig`` of a wrapped method (``ValueError`` for ``vla``)."""
+    """The ``ByovlaConfig`` of a wrapped method: ``config.byovla`` with the method's
+    selector, probe schedule, thresholds and background shading (``ValueError`` for
+    ``vla``)."""
     spec = METHODS[method]
     if spec is None:
         raise ValueError(f"method {method!r} runs the raw policy; it has no BYOVLA config")
+    base = ByovlaConfig.from_dict(config.byovla)
     tau_object, tau_background = thresholds(method, config)
-    return ByovlaConfig(
+    return dataclasses.replace(
+        base,
         tau_object=tau_object,
         tau_background=tau_background,
         selector=spec.selector,
         probe_every=config.full_probe_every if spec.probe_every else None,
-        probe=ProbeConfig(num_samples=config.num_samples),
-        recolor=RecolorConfig(shading=spec.shading),
+        background_editor=base.background_editor.with_options(shading=spec.shading),
     )
 
 

@@ -89,8 +89,8 @@ def frame_rows(policy, root, state, size: int, instruction: str, config) -> list
     regions = oracle_regions(host, size, label_map=labels)
     if not regions:
         return []
-    pc = ProbeConfig(num_samples=config.num_samples)
-    bc = ByovlaConfig(tau_object=config.tau_object, tau_background=config.tau_background, probe=pc)
+    bc = ByovlaConfig.from_dict(config.byovla)
+    pc = bc.probe
     key = probe_key(root)
     deltas = probe.run_probe(policy, key, image, regions, instruction, pc).deltas
     gradcam = {

@@ -24,9 +24,9 @@ import numpy as np
 from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
-from byovla_jax.probe import ProbeConfig
 from byovla_jax.sweep.analysis import plot_region_heatmap, region_heatmap, save_figure
-from byovla_jax.runs.components import build_localizer, build_policy
+from byovla_jax.factory import create_policy
+from byovla_jax.runs.components import build_localizer
 from byovla_jax.types import Region
 from byovla_jax.validate import unique_region_names
 
@@ -77,25 +77,12 @@ def run_on_image(
         raise ValueError("instruction is empty")
     image = read_rgb(image_path, int(config.image_size))
     if policy is None:
-        policy = build_policy(
-            config.policy.name, config.policy.path, config.policy.options.to_dict()
-        )
+        p = config.policy
+        policy = create_policy(p.name, p.path, **p.options.to_dict()).policy
     if localizer is None:
         localizer = build_localizer(config.localizer.name, config.localizer.options.to_dict())
     recorder = RecordingLocalizer(localizer)
-    b = config.byovla
-    byovla = Byovla(
-        policy,
-        recorder,
-        object_editor=b.object_editor,
-        background_editor=b.background_editor,
-        config=ByovlaConfig(
-            tau_object=float(b.tau_object),
-            tau_background=float(b.tau_background),
-            selector=b.selector,
-            probe=ProbeConfig(num_samples=int(b.num_samples)),  # the rest: library defaults
-        ),
-    )
+    byovla = Byovla(policy, recorder, ByovlaConfig.from_dict(config.byovla))
     edited, report = byovla.edit(jax.random.key(int(config.seed)), image, instruction)
 
     masks = {(r.name, r.kind): r for r in unique_region_names(recorder.last)}

@@ -53,7 +53,8 @@ from tqdm.auto import tqdm
 from byovla_jax import probe, xla
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy, PureSampler
-from byovla_jax.runs.components import build_localizer, build_policy, probe_from_config
+from byovla_jax.factory import create_policy
+from byovla_jax.runs.components import build_localizer
 from byovla_jax.sweep.frames import FRAME_SOURCES, Frame
 from byovla_jax.sweep.results import ResultsFile, row_key
 from byovla_jax.types import Region
@@ -68,7 +69,7 @@ _NOT_HASHED = (
 
 def probe_config(config: ml_collections.ConfigDict) -> probe.ProbeConfig:
     """The sweep's ``ProbeConfig`` (``config.probe``)."""
-    return probe_from_config(config.probe)
+    return probe.ProbeConfig.from_dict(config.probe)
 
 
 def config_hash(config: ml_collections.ConfigDict) -> str:
@@ -303,9 +304,8 @@ def run_sweep(
     maybe_initialize_distributed(config)
     pindex, pcount = jax.process_index(), jax.process_count()
     if policy is None:
-        policy = build_policy(
-            config.policy.name, config.policy.path, config.policy.options.to_dict()
-        )
+        p = config.policy
+        policy = create_policy(p.name, p.path, **p.options.to_dict()).policy
     from_source = config.localizer.name == "source"
     if localizer is None and not from_source:
         localizer = build_localizer(config.localizer.name, config.localizer.options.to_dict())

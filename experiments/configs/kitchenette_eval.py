@@ -5,8 +5,10 @@ r"""Kitchenette benchmark settings (``byovla_jax.kitchenette.evaluation.run``).
     python experiments/kitchenette_eval.py --methods=vla,byovla --conditions=objects \
         --config.max_steps=80 --output_dir=outputs/kitchenette_objects
 
-Thresholds, K and the oracle's noise default to the library's own defaults
-(``ByovlaConfig``, ``OracleConfig``).
+BYOVLA's settings are ``c.byovla``: ``ByovlaConfig()``'s fields (the library's defaults) as a
+nested ConfigDict, e.g. ``--config.byovla.tau_object=0.004``,
+``--config.byovla.probe.num_samples=3``, ``--config.byovla.object_editor.name=opencv_ns``;
+each method derives its own settings from them (``kitchenette.methods.byovla_config``). The oracle's noise defaults to ``OracleConfig``'s.
 """
 
 import ml_collections
@@ -16,6 +18,7 @@ from byovla_jax.kitchenette import evaluation as kitchenette_eval
 from byovla_jax.kitchenette import protocol
 from byovla_jax.kitchenette.oracle import OracleConfig
 from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
+from byovla_jax.runs.components import settings_config
 
 ARGS = ("smoke",)
 
@@ -23,7 +26,7 @@ ARGS = ("smoke",)
 def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     """The default evaluation (100 paired trials per cell), or ``"smoke"``: a few short episodes per
     cell that exercise every method and output (the test suite)."""
-    byovla, oracle = ByovlaConfig(), OracleConfig()
+    oracle = OracleConfig()
     c = ml_collections.ConfigDict()
     c.methods = ",".join(kitchenette_eval.available_methods())
     c.conditions = ",".join(kitchenette_eval.CONDITIONS)
@@ -33,11 +36,8 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.trial_indices = ""  # e.g. "3,17": re-run only these trials of every cell
     c.max_steps = protocol.HORIZON
     c.checkpoint = str(SHIPPED_CHECKPOINT)
-    c.tau_object = byovla.tau_object
-    c.tau_background = byovla.tau_background
-    c.num_samples = byovla.probe.num_samples  # K of the probe
+    c.byovla = settings_config(ByovlaConfig())  # thresholds, the probe (K), the editors
     c.full_probe_every = 4  # policy calls between probes of byovla_full
-    c.object_editor = "opencv_telea"
     # "oracle" (the simulator's labels), or a localizer of LOCALIZERS by name, e.g.
     # "vlm_sam3" or "vlm_grounded" on the rendered frames, one per episode, built with
     # ``localizer_options``: a JSON object of its constructor arguments (a VLM server and
@@ -54,7 +54,7 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     if arg == "smoke":
         c.trials = 2
         c.max_steps = 8
-        c.num_samples = 2
+        c.byovla.probe.num_samples = 2
         c.full_probe_every = 1
     elif arg:
         raise ValueError(f"unknown kitchenette_eval config {arg!r}; known: {', '.join(ARGS)}")

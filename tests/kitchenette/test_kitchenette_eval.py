@@ -56,13 +56,13 @@ def test_checkpoint_field_takes_relative_paths_and_names_itself(tmp_path, monkey
         "does not exist",
     ):
         evaluate.run(c, "out")
-    from byovla_jax.runs.components import build_policy
+    from byovla_jax.factory import create_policy
 
-    with pytest.raises(FileNotFoundError, match=r"policy.path: Octo checkpoint folder .*octo-s"):
-        build_policy("octo", "~/octo-s")
+    with pytest.raises(FileNotFoundError, match=r"Octo checkpoint folder .*octo-s"):
+        create_policy("octo", "~/octo-s")
     shipped = sim_policy.SHIPPED_CHECKPOINT.resolve()
     relative = os.path.relpath(shipped, tmp_path)
-    policy = build_policy("octo", relative, {"dataset": sim_policy.DATASET_NAME})
+    policy = create_policy("octo", relative, dataset=sim_policy.DATASET_NAME).policy
     assert policy.model.directory == shipped
 
 

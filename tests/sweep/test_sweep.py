@@ -268,16 +268,17 @@ def test_sharded_and_unsharded_sweeps_give_the_same_rows(bridge_dir, tmp_path):
 
 
 def test_components_by_name():
-    from byovla_jax.runs.components import build_localizer, build_policy
+    from byovla_jax.factory import create_policy
+    from byovla_jax.runs.components import build_localizer
 
     assert isinstance(build_localizer("grid", {"rows": 2, "cols": 5}), GridLocalizer)
     assert isinstance(
-        build_policy("analytic", "", {"box": [0.0, 0.5, 0.0, 1.0]}), BoxStatisticPolicy
+        create_policy("analytic", "", box=[0.0, 0.5, 0.0, 1.0]).policy, BoxStatisticPolicy
     )
     with pytest.raises(KeyError, match="did you mean 'analytic'"):
-        build_policy("analytik")
-    with pytest.raises(ValueError, match="checkpoint path"):
-        build_policy("octo")
+        create_policy("analytik")
+    with pytest.raises(ValueError, match="needs a checkpoint"):
+        create_policy("octo")
     with pytest.raises(KeyError, match="unknown localizer"):
         build_localizer("no_such_localizer")
 
