@@ -25,10 +25,29 @@ def plain_mapping(value: Any, what: str) -> dict[str, Any]:
     return dict(value)
 
 
+class FrozenOptions(tuple):
+    """A mapping option frozen as sorted (name, value) pairs (hashable; ``_thawed`` reads it
+    back as a dict)."""
+
+    __slots__ = ()
+
+
 def _frozen(value: Any) -> Any:
-    """``value`` with its lists made tuples (a hashable option value)."""
+    """``value`` made hashable: lists become tuples, mappings ``FrozenOptions``."""
+    if isinstance(value, Mapping) or (hasattr(value, "to_dict") and hasattr(value, "keys")):
+        items = plain_mapping(value, "an option").items()
+        return FrozenOptions(sorted((str(k), _frozen(v)) for k, v in items))
     if isinstance(value, (list, tuple)):
         return tuple(_frozen(v) for v in value)
+    return value
+
+
+def _thawed(value: Any) -> Any:
+    """The plain value ``_frozen`` froze (``FrozenOptions`` back to dicts)."""
+    if isinstance(value, FrozenOptions):
+        return {k: _thawed(v) for k, v in value}
+    if isinstance(value, tuple):
+        return tuple(_thawed(v) for v in value)
     return value
 
 
@@ -38,8 +57,9 @@ class PartSpec:
 
     Attributes:
       name: the name in the part's registry (``OBJECT_EDITORS``, ``SELECTORS``, ...).
-      options: the factory's keyword arguments, stored as sorted (name, value) pairs (lists
-        become tuples) so that a spec is hashable; a mapping is accepted.
+      options: the factory's keyword arguments, stored as sorted (name, value) pairs so that
+        a spec is hashable (lists become tuples, nested mappings ``FrozenOptions``); a
+        mapping is accepted. ``kwargs`` gives them back as plain values.
     """
 
     name: str
@@ -60,8 +80,8 @@ class PartSpec:
                 hash(v)
             except TypeError:
                 raise ValueError(
-                    f"option {k!r} of {self.name!r} must be a number, string, bool, None or "
-                    f"a sequence of them, got {type(v).__name__}: {v!r}"
+                    f"option {k!r} of {self.name!r} must be plain data (numbers, strings, "
+                    f"bools, None, sequences, mappings), got {type(v).__name__}: {v!r}"
                 ) from None
         object.__setattr__(self, "options", frozen)
 
@@ -82,8 +102,8 @@ class PartSpec:
 
     @property
     def kwargs(self) -> dict[str, Any]:
-        """The options as keyword arguments."""
-        return dict(self.options)
+        """The options as keyword arguments (plain values: dicts, tuples, scalars)."""
+        return {k: _thawed(v) for k, v in self.options}
 
     def with_options(self, **options: Any) -> PartSpec:
         """The same part with ``options`` set (the others kept)."""

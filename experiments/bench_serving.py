@@ -27,9 +27,11 @@ from absl import app, flags
 from byovla_jax.runs import cli
 from byovla_jax.kitchenette import robot as kitchenette
 from byovla_jax.serving import wire
-from byovla_jax.serving.policies import build_served, byovla_spec
+from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.probe import ProbeConfig
+from byovla_jax.serving.policies import build_served
 from byovla_jax.serving.server import PolicyServer
-from byovla_jax.serving.session import ServedPolicy
+from byovla_jax.serving.session import ByovlaSpec, ServedPolicy
 
 _EPISODES = flags.DEFINE_integer("episodes", 4, "timed episodes per mode (after one warm-up)")
 _MAX_STEPS = flags.DEFINE_integer("max_steps", 24, "environment steps per episode")
@@ -145,7 +147,7 @@ def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
     cli.force_platform(_PLATFORM.value)
-    spec = byovla_spec("kitchenette", num_samples=_NUM_SAMPLES.value)
+    spec = ByovlaSpec(ByovlaConfig(probe=ProbeConfig(num_samples=_NUM_SAMPLES.value)))
     byovla = build_served("kitchenette", byovla=spec)
     raw = ServedPolicy(byovla.policy, "kitchenette")
     results = {

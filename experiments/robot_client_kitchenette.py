@@ -72,12 +72,12 @@ def main(argv):
     edited = sorted({n for r in remote.reports if r for n in r.get("edited", [])})
     print(f"{len(remote.actions)} policy calls in {seconds:.2f} s; BYOVLA edited: {edited}")
     if _COMPARE.value:
-        from byovla_jax.serving.policies import load_policy
+        from byovla_jax.factory import create_policy
         from byovla_jax.serving.session import spec_from_metadata
 
         if meta["policy"]["name"] != "kitchenette":
             raise app.UsageError("--compare_in_process needs a server of --policy=kitchenette")
-        policy, _ = load_policy("kitchenette", meta["policy"].get("checkpoint", ""))
+        policy = create_policy("kitchenette", meta["policy"].get("checkpoint", "")).policy
         spec = spec_from_metadata(meta["byovla"])
         local = kitchenette.run_episode(
             robot(), kitchenette.in_process_actor(spec, policy, _SEED.value)
@@ -92,4 +92,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

@@ -7,10 +7,10 @@ from scene_utils import CountingPolicy, scene_regions, textured_image
 
 from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
 from byovla_jax.editors.inpaint import dilate
-from byovla_jax.editors.recolor import RecolorConfig
 from byovla_jax.localize import FixedLocalizer
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.probe import ProbeConfig
+from byovla_jax.settings import PartSpec
 from byovla_jax.types import Region
 
 INSTR = "put the carrot on the plate"
@@ -21,8 +21,8 @@ INSTR = "put the carrot on the plate"
 POLICY = BoxStatisticPolicy("top_left", gain=3.0, noise_std=0.01)
 CONFIG = ByovlaConfig(
     probe=ProbeConfig(num_samples=2),
-    recolor=RecolorConfig(num_candidates=8, max_rounds=3),
-    object_editor_options=(("dilation", 2),),
+    object_editor=PartSpec("opencv_telea", {"dilation": 2}),
+    background_editor=PartSpec("neutral_search", {"num_candidates": 8, "max_rounds": 3}),
 )
 TOUCHING = {"cup", "tiles"}
 
@@ -127,11 +127,12 @@ def test_background_search_failure_is_reported_and_left_unedited(key):
     # (mid-grey colours only, so that clipping at 0 or 255 never swallows the noise; with
     # gain 10 a flat colour's Delta is about 8 tau).
     policy = BoxStatisticPolicy("top_left", statistic="std", gain=10.0)
-    recolor = RecolorConfig(
-        num_candidates=3, max_rounds=2, on_failure="leave", base_range=(100, 150)
+    search = PartSpec(
+        "neutral_search",
+        {"num_candidates": 3, "max_rounds": 2, "on_failure": "leave", "base_range": (100, 150)},
     )
     img = scene_image()
-    edited, report = make(policy, recolor=recolor).edit(key, img, INSTR)
+    edited, report = make(policy, background_editor=search).edit(key, img, INSTR)
     tiles = by_name(report)["tiles"]
     assert tiles.sensitive and not tiles.edited
     assert (
@@ -235,7 +236,7 @@ def test_every_entry_rejects_a_missing_instruction(key, bad):
 def test_shading_option_reaches_cached_frames(key):
     """Byovla re-applies a background decision with the editor's own fill (shading kept)."""
     shaded = dataclasses.replace(
-        CONFIG, recolor=dataclasses.replace(CONFIG.recolor, shading="keep")
+        CONFIG, background_editor=CONFIG.background_editor.with_options(shading="keep")
     )
     byovla = Byovla(POLICY, ShiftingLocalizer(), config=shaded)
     img = scene_image()

@@ -1,6 +1,6 @@
 """What the server serves (``ServedPolicy``) and the state each connection owns (``Session``).
 
-    served = ServedPolicy(policy, "kitchenette", byovla=ByovlaSpec(config))
+    served = ServedPolicy(policy, "kitchenette", byovla=ByovlaSpec(config, "client_regions"))
     session = served.new_session()          # one per connection
     session.step(observation) -> reply      # {"actions": f32[T, A], "byovla": report, ...}
     session.control(request)  -> ack        # {"__ack__": "episode_start", ...}
@@ -27,19 +27,18 @@ import copy
 import dataclasses
 import json
 import time
-from collections.abc import Callable
 from typing import Any
 
 import jax
 import numpy as np
 
 from byovla_jax.byovla import Byovla, ByovlaConfig
-from byovla_jax.localize.base import Localizer
+from byovla_jax.localize.base import LOCALIZERS, Localizer
 from byovla_jax.localize.client_regions import ClientRegionsLocalizer
 from byovla_jax.policies.base import Policy
-from byovla_jax.probe import ProbeConfig
 from byovla_jax.serving import wire
 from byovla_jax.serving.wire import Observation, ProtocolError
+from byovla_jax.settings import PartSpec
 from byovla_jax.types import annotate
 
 
@@ -48,51 +47,63 @@ def step_key(seed: int, step: int) -> jax.Array:
     return jax.random.fold_in(jax.random.key(seed), step)
 
 
+REGIONS_FORMAT = "list of {name: str, kind: 'object'|'background', mask: bool or uint8 0/1 [H, W]}"
+
+
 @dataclasses.dataclass(frozen=True)
 class ByovlaSpec:
-    """How the served policy is wrapped: Algorithm 1's settings, editors and localizer."""
+    """How the served policy is wrapped: Algorithm 1's settings (``ByovlaConfig``, which
+    names the selector and the editors) and the localizer each connection builds.
+
+    Attributes:
+      config: a ``ByovlaConfig`` (a ``to_dict`` mapping or ConfigDict is accepted).
+      localizer: a name in ``LOCALIZERS`` and its options, as a ``PartSpec`` (a name or a
+        ``{name, options}`` mapping is accepted); default ``client_regions``: the regions
+        the robot sends with each observation. The oracle reads the simulator's state,
+        which a server does not have: a robot sends the oracle's regions instead.
+    """
 
     config: ByovlaConfig = ByovlaConfig()
-    object_editor: str = "opencv_telea"
-    background_editor: str = "neutral_search"
-    localizer: str = ClientRegionsLocalizer.name  # what the metadata calls it
-    localizer_factory: Callable[[], Localizer] = ClientRegionsLocalizer
+    localizer: PartSpec = PartSpec(ClientRegionsLocalizer.name)
 
-    def wrap(self, policy: Policy, localizer: Localizer) -> Byovla:
-        return Byovla(policy, localizer, self.object_editor, self.background_editor, self.config)
+    def __post_init__(self):
+        if not isinstance(self.config, ByovlaConfig):
+            object.__setattr__(self, "config", ByovlaConfig.from_dict(self.config))
+        object.__setattr__(self, "localizer", PartSpec.of(self.localizer, "localizer"))
+        if self.localizer.name == "oracle":
+            raise ValueError(
+                "the oracle reads the simulator's state, which the server does not have: let "
+                "the robot send the oracle's regions (the default localizer, client_regions)"
+            )
+        LOCALIZERS.get(self.localizer.name)  # an unknown name fails now, with the known ones
+
+    def new_localizer(self) -> Localizer:
+        """A fresh localizer (one per connection)."""
+        return self.localizer.create(LOCALIZERS)
+
+    def wrap(self, policy: Policy, localizer: Localizer | None = None) -> Byovla:
+        """``Byovla`` around ``policy`` with ``localizer`` (default: ``new_localizer()``)."""
+        return Byovla(policy, self.new_localizer() if localizer is None else localizer, self.config)
 
     def metadata(self) -> dict[str, Any]:
-        c = self.config
+        """What the server announces: the config (``to_dict``), the localizer, the regions'
+        key and format. ``spec_from_metadata`` reads it back."""
         return {
             "enabled": True,
-            "selector": c.selector,
-            "tau_object": c.tau_object,
-            "tau_background": c.tau_background,
-            "probe_every": c.probe_every,
-            "num_samples": c.probe.num_samples,
-            "probe_mode": c.probe.mode,
-            "object_editor": self.object_editor,
-            "background_editor": self.background_editor,
-            "localizer": self.localizer,
+            "config": self.config.to_dict(),
+            "localizer": self.localizer.to_dict(),
             "regions_key": wire.REGIONS,
-            "regions_format": "list of {name: str, kind: 'object'|'background', "
-            "mask: bool or uint8 0/1 [H, W]}",
+            "regions_format": REGIONS_FORMAT,
         }
 
 
 def spec_from_metadata(meta: dict) -> ByovlaSpec | None:
-    """The server's BYOVLA settings from its metadata's ``byovla`` entry (None: disabled),
-    with the simulator oracle or another in-process localizer to be supplied by the caller."""
+    """The server's BYOVLA settings from its metadata's ``byovla`` entry (None: disabled).
+    A caller that localizes in process (the simulator oracle) passes its own localizer to
+    ``wrap``."""
     if not meta.get("enabled"):
         return None
-    config = ByovlaConfig(
-        tau_object=float(meta["tau_object"]),
-        tau_background=float(meta["tau_background"]),
-        selector=meta["selector"],
-        probe_every=meta["probe_every"],
-        probe=ProbeConfig(num_samples=int(meta["num_samples"]), mode=meta["probe_mode"]),
-    )
-    return ByovlaSpec(config, meta["object_editor"], meta["background_editor"], meta["localizer"])
+    return ByovlaSpec(ByovlaConfig.from_dict(meta["config"]), meta["localizer"])
 
 
 def _image_size(policy: Policy) -> tuple[int, int]:
@@ -201,7 +212,7 @@ class Session:
         self.localizer = None
         self.wrapper = None
         if served.byovla is not None:
-            self.localizer = served.byovla.localizer_factory()
+            self.localizer = served.byovla.new_localizer()
             self.wrapper = served.byovla.wrap(self.policy, self.localizer)
         self.episode: _Episode | None = None
         self.episodes = 0
@@ -271,7 +282,7 @@ class Session:
             if obs.regions is not None and not isinstance(self.localizer, ClientRegionsLocalizer):
                 rep.notes.append(
                     f"the observation's regions were ignored: this server localizes with "
-                    f"{self.served.byovla.localizer!r}"
+                    f"{self.served.byovla.localizer.name!r}"
                 )
             report = _plain(rep.to_dict())
             report["edited"] = rep.edited_names

@@ -15,7 +15,7 @@ import ml_collections
 
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.localize import sam3
-from byovla_jax.runs.components import component_config
+from byovla_jax.runs.components import component_config, settings_config
 
 ARGS = ("vlm_sam3",)
 
@@ -23,7 +23,6 @@ ARGS = ("vlm_sam3",)
 def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     if arg and arg not in ARGS:
         raise ValueError(f"unknown run_byovla config {arg!r}; known: {', '.join(ARGS)}")
-    defaults = ByovlaConfig()
     c = ml_collections.ConfigDict()
     c.policy = component_config("analytic", box="top_left", noise_std=0.01)
     c.localizer = component_config("grid", rows=3, cols=3, kind="object")
@@ -40,13 +39,9 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
                 }
             ),
         )
-    c.byovla = ml_collections.ConfigDict()
-    c.byovla.tau_object = defaults.tau_object
-    c.byovla.tau_background = defaults.tau_background
-    c.byovla.selector = defaults.selector
-    c.byovla.object_editor = "opencv_telea"
-    c.byovla.background_editor = "neutral_search"
-    c.byovla.num_samples = defaults.probe.num_samples
+    # ByovlaConfig's fields: --config.byovla.probe.num_samples=3,
+    # --config.byovla.object_editor.name=opencv_ns, --config.byovla.selector.name=all, ...
+    c.byovla = settings_config(ByovlaConfig())
     c.image_size = 0  # resize to image_size x image_size first (0: as read)
     c.seed = 0
     return c

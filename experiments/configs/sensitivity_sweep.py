@@ -21,7 +21,8 @@ scenes of the calibration split, as the evaluation probes (then
 
 import ml_collections
 
-from byovla_jax.runs.components import component_config, probe_config_dict
+from byovla_jax.probe import ProbeConfig
+from byovla_jax.runs.components import component_config, settings_config
 
 ARGS = ("kitchenette", "kitchenette_calibration")
 
@@ -49,7 +50,7 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.policy = component_config("analytic", box="top_left", noise_std=0.01)
     # "source": the regions the frame source provides (the simulator's oracle)
     c.localizer = component_config("grid", rows=3, cols=3, kind="object")
-    c.probe = probe_config_dict()
+    c.probe = settings_config(ProbeConfig())  # ProbeConfig's fields (--config.probe.<field>=)
 
     c.seed = 0
     c.batch_frames = 8  # frames per device per step

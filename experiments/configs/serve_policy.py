@@ -1,0 +1,34 @@
+r"""Policy server settings (``experiments/serve_policy.py``): BYOVLA, its localizer, the policy.
+
+    python experiments/serve_policy.py --policy=kitchenette --byovla \
+        --config.byovla.tau_object=0.004 --config.byovla.probe.num_samples=3
+    python experiments/serve_policy.py --policy=octo --checkpoint=hf://rail-berkeley/octo-small-1.5 \
+        --byovla --config.localizer.name=vlm_grounded
+
+    byovla     ``ByovlaConfig()``'s fields (the library's defaults): thresholds, the probe,
+               ``selector``, ``object_editor`` and ``background_editor`` as {name, options}
+    localizer  {name, options}: a name in ``LOCALIZERS``, built once per connection;
+               ``client_regions`` (the default) reads the regions the robot sends
+    policy     ``options``: more keyword arguments of the policy's builder
+               (``byovla_jax.factory``; e.g. ``window`` for Octo), set in a copy of this file
+
+The policy itself, its checkpoint and the server's address are flags of the script.
+"""
+
+import ml_collections
+
+from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.localize.client_regions import ClientRegionsLocalizer
+from byovla_jax.runs.components import settings_config
+
+
+def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
+    if arg:
+        raise ValueError(f"the serve_policy config takes no argument, got {arg!r}")
+    c = ml_collections.ConfigDict()
+    c.byovla = settings_config(ByovlaConfig())
+    c.localizer = ml_collections.ConfigDict(
+        {"name": ClientRegionsLocalizer.name, "options": ml_collections.ConfigDict()}
+    )
+    c.policy = ml_collections.ConfigDict({"options": ml_collections.ConfigDict()})
+    return c
