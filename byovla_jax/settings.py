@@ -42,6 +42,13 @@ def _frozen(value: Any) -> Any:
     return value
 
 
+def _tuples(value: Any) -> Any:
+    """``value`` with its lists made tuples (mappings left as they are)."""
+    if isinstance(value, (list, tuple)):
+        return tuple(_tuples(v) for v in value)
+    return value
+
+
 def _thawed(value: Any) -> Any:
     """The plain value ``_frozen`` froze (``FrozenOptions`` back to dicts)."""
     if isinstance(value, FrozenOptions):
@@ -143,5 +150,5 @@ def fields_from_dict(
             f"unknown {cls.__name__} fields {unknown} (known: {', '.join(sorted(known))})"
         )
     nested = nested or {}
-    kwargs = {k: nested[k](v) if k in nested else _frozen(v) for k, v in d.items()}
+    kwargs = {k: nested[k](v) if k in nested else _tuples(v) for k, v in d.items()}
     return cls(**kwargs)

@@ -6,12 +6,13 @@ import pytest
 from scene_utils import CountingPolicy, scene_regions, textured_image
 
 from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
-from byovla_jax.editors.inpaint import dilate
+from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
+from byovla_jax.editors.recolor import RecolorConfig
 from byovla_jax.localize import FixedLocalizer
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.settings import PartSpec
-from byovla_jax.types import Region
+from byovla_jax.types import Region, RegionResult
 
 INSTR = "put the carrot on the plate"
 # x follows the mean colour of the top-left quadrant. The two regions touching it are
@@ -251,3 +252,59 @@ def test_shading_option_reaches_cached_frames(key):
     painted = edited[tiles_now].astype(int)
     assert len({tuple(p) for p in painted}) > 1  # not one flat colour: shading kept
     assert np.abs(painted.mean(0) - np.asarray(colour)).max() < 0.5 * max(colour)
+
+
+def _first_region_only(key, policy, image, regions, instruction, config, *, kind="object"):
+    """A selector with an option: edit the first region of ``kind`` only."""
+    del key, policy, image, instruction
+    first = next((r.name for r in regions if r.kind == kind), None)
+    return [
+        RegionResult(r.name, r.kind, None, config.tau(r.kind), r.name == first, False, "first")
+        for r in regions
+    ]
+
+
+if "first_region_only" not in SELECTORS:
+    SELECTORS.register("first_region_only")(_first_region_only)
+
+
+def test_the_config_names_the_parts_and_their_options(key):
+    byovla = make(selector=PartSpec("first_region_only", {"kind": "background"}))
+    assert isinstance(byovla.object_editor, OpenCVInpainter)
+    assert (byovla.object_editor.method, byovla.object_editor.dilation) == ("telea", 2)
+    assert byovla.background_editor.config == RecolorConfig(num_candidates=8, max_rounds=3)
+    _, report = byovla.edit(key, scene_image(), INSTR)
+    assert [r.name for r in report.regions if r.sensitive] == ["tiles"]  # the first background
+    ns = make(object_editor=PartSpec("opencv_ns", {"radius": 5.0}))
+    assert (ns.object_editor.method, ns.object_editor.radius) == ("ns", 5.0)
+
+
+def test_ready_made_editors_replace_the_named_ones(key):
+    def inpaint(image, mask):
+        out = np.array(image)
+        out[mask] = 0
+        return out
+
+    byovla = Byovla(POLICY, FixedLocalizer(scene_regions()), CONFIG, object_editor=inpaint)
+    assert byovla.object_editor is inpaint
+    edited, report = byovla.edit(key, scene_image(), INSTR)
+    assert report.edited_names and (edited[scene_regions()[0].mask] == 0).all()  # the cup
+
+
+@pytest.mark.parametrize(
+    "make_wrapper, message",
+    [
+        (  # the names of the editors travel in the config now, not beside it
+            lambda: Byovla(POLICY, FixedLocalizer([]), "opencv_telea"),
+            "config must be a ByovlaConfig, got str",
+        ),
+        (
+            lambda: make(selector=PartSpec("all", {"kind": "object"})),
+            "selector 'all' does not take the options",
+        ),
+        (lambda: make(object_editor=PartSpec("opencv_telea", {"size": 3})), "size"),
+    ],
+)
+def test_parts_that_cannot_be_built_fail_at_construction(make_wrapper, message):
+    with pytest.raises((ValueError, TypeError), match=message):
+        make_wrapper()

@@ -99,6 +99,15 @@ def preprocess_images(
     return resize_images(images, size, method)
 
 
+def _check_settings(window, normalization_type: str, max_horizon: int) -> None:
+    if isinstance(window, bool) or not isinstance(window, int) or not 1 <= window <= max_horizon:
+        raise ValueError(f"window must be an int in [1, {max_horizon}], got {window!r}")
+    if normalization_type not in NORMALIZATION_TYPES:
+        raise ValueError(
+            f"normalization_type must be one of {NORMALIZATION_TYPES}, got {normalization_type!r}"
+        )
+
+
 class OctoPolicy(JaxPolicy):
     """Octo as a policy. See the module docstring for the data flow.
 
@@ -131,18 +140,7 @@ class OctoPolicy(JaxPolicy):
         if not isinstance(model, OctoModel):
             model = load_octo(model, tokenizer=tokenizer)
         self.model = model
-        oc = model.octo_config
-        if (
-            isinstance(window, bool)
-            or not isinstance(window, int)
-            or not 1 <= window <= oc.max_horizon
-        ):
-            raise ValueError(f"window must be an int in [1, {oc.max_horizon}], got {window!r}")
-        if normalization_type not in NORMALIZATION_TYPES:
-            raise ValueError(
-                f"normalization_type must be one of {NORMALIZATION_TYPES}, "
-                f"got {normalization_type!r}"
-            )
+        _check_settings(window, normalization_type, model.octo_config.max_horizon)
         self.window = window
         self.dataset = dataset
         self.normalization_type = normalization_type
@@ -151,7 +149,19 @@ class OctoPolicy(JaxPolicy):
         self.stats = _check_stats(
             action_statistics(model.dataset_statistics, dataset), normalization_type, dataset
         )
-        ex_obs, ex_task = model.example_batch["observation"], model.example_batch["task"]
+        self._read_example_batch(use_wrist)
+        self.text_processor = self._make_text_processor(tokenizer)
+        self._lut = warm_filter_lut() if warm_filter else None
+        self._fns: dict[int, Any] = {}
+        self._tokens: dict[str, dict[str, np.ndarray]] = {}
+        # instruction -> (the weights it was encoded with, T5 output f32[1, L, D])
+        self._encoded: dict[str, tuple[Any, jax.Array]] = {}
+        self.encoder_runs = 0  # T5 encoder passes made by this policy (one per instruction)
+        self.reset()
+
+    def _read_example_batch(self, use_wrist: bool) -> None:
+        """Input sizes, the text length and the task template from the model's example batch."""
+        ex_obs, ex_task = self.model.example_batch["observation"], self.model.example_batch["task"]
         if "image_primary" not in ex_obs:
             raise ValueError(
                 f"the model's example batch has no image_primary (keys {sorted(ex_obs)})"
@@ -165,32 +175,23 @@ class OctoPolicy(JaxPolicy):
         )
         lang = ex_task.get("language_instruction")
         self.text_length = int(lang["input_ids"].shape[-1]) if isinstance(lang, dict) else None
-        if tokenizer is not None or model.text_processor is None:
-            self.text_processor = (
-                make_text_processor(
-                    tokenizer,
-                    checkpoint_dir=model.directory,
-                    config=model.config,
-                    length=self.text_length,
-                )
-                if self.text_length
-                else None
-            )
-        else:
-            self.text_processor = model.text_processor
         # Zero goal entries (Octo's create_tasks with texts only): fixed shapes and dtypes.
         self._task_template = {
             k: (tuple(v.shape[1:]), np.dtype(v.dtype))
             for k, v in ex_task.items()
             if k not in ("pad_mask_dict", "language_instruction")
         }
-        self._lut = warm_filter_lut() if warm_filter else None
-        self._fns: dict[int, Any] = {}
-        self._tokens: dict[str, dict[str, np.ndarray]] = {}
-        # instruction -> (the weights it was encoded with, T5 output f32[1, L, D])
-        self._encoded: dict[str, tuple[Any, jax.Array]] = {}
-        self.encoder_runs = 0  # T5 encoder passes made by this policy (one per instruction)
-        self.reset()
+
+    def _make_text_processor(self, tokenizer: Any):
+        """The model's own text processor, or one made from ``tokenizer`` (None: no text)."""
+        model = self.model
+        if tokenizer is None and model.text_processor is not None:
+            return model.text_processor
+        if not self.text_length:
+            return None
+        return make_text_processor(
+            tokenizer, checkpoint_dir=model.directory, config=model.config, length=self.text_length
+        )
 
     # ---- episode state -------------------------------------------------------------
     def reset(self) -> None:

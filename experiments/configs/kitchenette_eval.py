@@ -8,7 +8,8 @@ r"""Kitchenette benchmark settings (``byovla_jax.kitchenette.evaluation.run``).
 BYOVLA's settings are ``c.byovla``: ``ByovlaConfig()``'s fields (the library's defaults) as a
 nested ConfigDict, e.g. ``--config.byovla.tau_object=0.004``,
 ``--config.byovla.probe.num_samples=3``, ``--config.byovla.object_editor.name=opencv_ns``;
-each method derives its own settings from them (``kitchenette.methods.byovla_config``). The oracle's noise defaults to ``OracleConfig``'s.
+each method derives its own settings from them (``kitchenette.methods.byovla_config``).
+The oracle's noise defaults to ``OracleConfig``'s.
 """
 
 import ml_collections

@@ -2,8 +2,8 @@ r"""Policy server settings (``experiments/serve_policy.py``): BYOVLA, its locali
 
     python experiments/serve_policy.py --policy=kitchenette --byovla \
         --config.byovla.tau_object=0.004 --config.byovla.probe.num_samples=3
-    python experiments/serve_policy.py --policy=octo --checkpoint=hf://rail-berkeley/octo-small-1.5 \
-        --byovla --config.localizer.name=vlm_grounded
+    python experiments/serve_policy.py --policy=octo --byovla \
+        --checkpoint=hf://rail-berkeley/octo-small-1.5 --config.localizer.name=vlm_grounded
 
     byovla     ``ByovlaConfig()``'s fields (the library's defaults): thresholds, the probe,
                ``selector``, ``object_editor`` and ``background_editor`` as {name, options}

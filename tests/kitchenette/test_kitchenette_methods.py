@@ -3,7 +3,11 @@
 import numpy as np
 import pytest
 
+from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.editors.recolor import RecolorConfig
 from byovla_jax.kitchenette import methods
+from byovla_jax.probe import ProbeConfig
+from byovla_jax.settings import PartSpec
 from byovla_jax.kitchenette import removal
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, protocol, render
@@ -31,11 +35,72 @@ def test_variants_change_only_their_declared_setting():
     assert shade.recolor.shading == "keep" and base.recolor.shading == "flat"
     for variant in ("byovla_tau_cal", "byovla_shade", "byovla_support_relevant"):
         cfg = methods.byovla_config(variant, c)
-        assert cfg.selector == "probe" and cfg.probe == base.probe and cfg.probe_every is None
+        assert cfg.selector.name == "probe" and cfg.probe == base.probe and cfg.probe_every is None
     assert methods.oracle_config("byovla_support_relevant", c).relevant_surfaces == ("counter",)
     assert methods.oracle_config("byovla", c).relevant_surfaces == ()
     assert methods.byovla_config("byovla_full", c).probe_every == c.full_probe_every
-    assert methods.byovla_config("byovla_nosens", c).selector == "all"
+    assert methods.byovla_config("byovla_nosens", c).selector.name == "all"
+
+
+def _settings(tau, selector, probe_every=None, shading="flat", num_samples=5) -> ByovlaConfig:
+    """A method's settings written out field by field: the committed episodes ran with them."""
+    return ByovlaConfig(
+        tau_object=tau[0],
+        tau_background=tau[1],
+        selector=PartSpec(selector),
+        probe_every=probe_every,
+        probe=ProbeConfig(num_samples=num_samples),
+        object_editor=PartSpec("opencv_telea"),
+        background_editor=PartSpec(
+            "neutral_search",
+            {
+                "num_candidates": "auto",
+                "max_rounds": 4,
+                "base_range": (0, 254),
+                "jitter": 30,
+                "on_failure": "keep_best",
+                "shading": shading,
+            },
+        ),
+        fold_in_step=False,
+        fallback_on_error=True,
+    )
+
+
+def test_every_method_runs_with_the_settings_of_the_committed_episodes():
+    tau = (0.002, 0.001)
+    cal = (protocol.TAU_CAL["object"], protocol.TAU_CAL["background"])
+    want = {
+        "byovla": _settings(tau, "probe"),
+        "byovla_nosens": _settings(tau, "all"),
+        "byovla_full": _settings(tau, "probe", probe_every=4),
+        "gradcam": _settings(tau, "gradcam"),
+        "byovla_tau_cal": _settings(cal, "probe"),
+        "byovla_support_relevant": _settings(tau, "probe"),
+        "byovla_shade": _settings(tau, "probe", shading="keep"),
+    }
+    c = eval_configs.get_config()
+    assert set(want) | {"vla"} == set(methods.METHODS)
+    for method, config in want.items():
+        assert methods.byovla_config(method, c) == config, method
+    assert methods.byovla_config("byovla_shade", c).recolor == RecolorConfig(shading="keep")
+    smoke = eval_configs.get_config("smoke")  # K = 2, byovla_full probing every call
+    assert methods.byovla_config("byovla_full", smoke) == _settings(
+        tau, "probe", probe_every=1, num_samples=2
+    )
+
+
+def test_the_config_settings_reach_every_method():
+    c = eval_configs.get_config()
+    c.byovla.tau_object = 0.004
+    c.byovla.probe.num_samples = 3
+    c.byovla.object_editor.name = "opencv_ns"
+    c.byovla.background_editor.options.max_rounds = 2
+    for method in ("byovla", "byovla_nosens", "byovla_shade"):
+        cfg = methods.byovla_config(method, c)
+        assert cfg.tau_object == 0.004 and cfg.probe.num_samples == 3
+        assert cfg.object_editor == PartSpec("opencv_ns") and cfg.recolor.max_rounds == 2
+    assert methods.byovla_config("byovla_tau_cal", c).tau_object == protocol.TAU_CAL["object"]
 
 
 def test_tau_cal_without_calibration_is_a_clear_error(monkeypatch):

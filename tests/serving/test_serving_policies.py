@@ -1,4 +1,4 @@
-"""Policies by name, BYOVLA settings and localizers for serving (no sockets)."""
+"""Served policies by name, BYOVLA settings in the metadata, localizers (no sockets)."""
 
 from __future__ import annotations
 
@@ -7,9 +7,12 @@ import pytest
 from serving_utils import observation
 
 from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.factory import create_policy
+from byovla_jax.kitchenette.policy import SHIPPED_CHECKPOINT
+from byovla_jax.probe import ProbeConfig
 from byovla_jax.serving import policies, wire
-from byovla_jax.serving.session import ServedPolicy, spec_from_metadata
-from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
+from byovla_jax.serving.session import ByovlaSpec, ServedPolicy, spec_from_metadata
+from byovla_jax.settings import PartSpec
 
 
 def test_octo_checkpoint_folder_by_name():
@@ -17,40 +20,57 @@ def test_octo_checkpoint_folder_by_name():
         "octo", str(SHIPPED_CHECKPOINT), policy_options={"dataset": "kitchenette"}
     )
     meta = served.metadata()
-    assert meta["policy"]["class"] == "OctoPolicy" and meta["policy"]["dataset"] == "kitchenette"
+    assert meta["policy"] == {
+        "name": "octo",
+        "class": "OctoPolicy",
+        "checkpoint": str(SHIPPED_CHECKPOINT),
+        "dataset": "kitchenette",
+    }
     assert meta["action_shape"] == [4, 7] and meta["byovla"] == {"enabled": False}
 
 
-def test_byovla_settings_defaults_overrides_and_metadata_round_trip():
-    spec = policies.byovla_spec("kitchenette", num_samples=3, tau_object=None)
-    assert spec.config.tau_object == ByovlaConfig().tau_object
-    assert spec.config.probe.num_samples == 3
-    assert spec.object_editor == "opencv_telea" and spec.localizer == "client_regions"
-    back = spec_from_metadata(spec.metadata())
-    assert back.config == spec.config and back.object_editor == spec.object_editor
+def test_metadata_announces_the_config_and_a_client_reads_it_back():
+    spec = ByovlaSpec(
+        ByovlaConfig(
+            tau_object=0.004,
+            selector="all",
+            probe_every=3,
+            probe=ProbeConfig(num_samples=3, mode="k_observations"),
+            object_editor=PartSpec("opencv_ns", {"dilation": 4}),
+        ),
+        {"name": "grid", "options": {"rows": 2, "cols": 3}},
+    )
+    meta = wire.unpack(wire.pack(spec.metadata()))  # as a robot receives it
+    assert meta["config"] == wire.unpack(wire.pack(spec.config.to_dict()))
+    assert meta["localizer"] == {"name": "grid", "options": {"rows": 2, "cols": 3}}
+    assert meta["regions_key"] == wire.REGIONS
+    assert spec_from_metadata(meta) == spec
     assert spec_from_metadata({"enabled": False}) is None
-    with pytest.raises(ValueError, match="unknown BYOVLA settings"):
-        policies.byovla_spec("analytic", tau=1.0)
+    served = policies.build_served("analytic", byovla=True)
+    assert served.metadata()["byovla"]["config"] == ByovlaConfig().to_dict()
+    assert served.metadata()["byovla"]["localizer"]["name"] == "client_regions"
 
 
 @pytest.mark.parametrize(
-    "call, message",
+    "call, error, message",
     [
-        (lambda: policies.load_policy("nope"), "unknown policy 'nope'"),
-        (lambda: policies.load_policy("octo"), "needs --checkpoint"),
-        (lambda: policies.load_policy("openvla"), "needs --checkpoint"),
-        (lambda: policies.localizer_factory("oracle"), "send the oracle's regions"),
+        (lambda: policies.build_served("nope"), KeyError, "unknown policy 'nope'"),
+        (lambda: policies.build_served("octo"), ValueError, "octo policy needs a checkpoint"),
+        (lambda: ByovlaSpec(localizer="oracle"), ValueError, "send the oracle's regions"),
+        (lambda: ByovlaSpec(localizer="gird"), KeyError, "did you mean 'grid'"),
+        (lambda: ByovlaSpec({"tau": 1.0}), ValueError, r"unknown ByovlaConfig fields \['tau'\]"),
     ],
 )
-def test_clear_errors(call, message):
-    with pytest.raises(ValueError, match=message):
+def test_clear_errors(call, error, message):
+    with pytest.raises(error, match=message):
         call()
 
 
 @pytest.mark.slow
 def test_server_side_localizer_ignores_client_regions_and_says_so():
-    spec = policies.byovla_spec(
-        "analytic", localizer="grid", localizer_options={"rows": 2, "cols": 2}, num_samples=1
+    spec = ByovlaSpec(
+        ByovlaConfig(probe=ProbeConfig(num_samples=1)),
+        PartSpec("grid", {"rows": 2, "cols": 2}),
     )
     served = policies.build_served("analytic", byovla=spec)
     session = served.new_session()
@@ -64,9 +84,7 @@ def test_server_side_localizer_ignores_client_regions_and_says_so():
 
 
 def test_missing_regions_fall_back_to_the_unedited_frame():
-    served = ServedPolicy(
-        policies.load_policy("analytic")[0], "analytic", byovla=policies.byovla_spec("analytic")
-    )
+    served = ServedPolicy(create_policy("analytic").policy, "analytic", byovla=ByovlaSpec())
     obs = wire.parse_observation({**observation(), "regions": None, "return_edited": True})
     reply = served.new_session().step(obs)
     assert any("carries no 'regions'" in n for n in reply["byovla"]["notes"])

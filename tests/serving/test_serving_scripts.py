@@ -33,7 +33,7 @@ def test_serve_policy_and_robot_client_scripts(tmp_path):
             "experiments/serve_policy.py",
             "--policy=kitchenette",
             "--byovla",
-            "--num_samples=2",
+            "--config.byovla.probe.num_samples=2",
             "--host=127.0.0.1",
             f"--port={port}",
         ],
@@ -70,3 +70,28 @@ def test_serve_policy_and_robot_client_scripts(tmp_path):
             server.kill()
             server.wait(60)
         log.close()
+
+
+@pytest.mark.slow  # imports JAX and torch in a subprocess
+@pytest.mark.parametrize(
+    "flags, message",
+    [
+        (["--policy=openvla", "--checkpoint=/no/such"], "OpenVLA model folder /no/such does not"),
+        (["--policy=octo"], "the octo policy needs a checkpoint"),
+        (["--byovla", "--config.localizer.name=oracle"], "send the oracle's regions"),
+    ],
+)
+def test_serve_policy_says_what_is_wrong_in_one_line(flags, message):
+    env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
+    run = subprocess.run(
+        [sys.executable, "experiments/serve_policy.py", *flags],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert run.returncode == 1
+    lines = run.stderr.strip().splitlines()
+    assert len(lines) == 2 and message in lines[0], run.stderr[-2000:]
+    assert lines[0].startswith("serve_policy.py: error: ") and "--help" in lines[1]

@@ -47,37 +47,8 @@ def default_device() -> torch.device:
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 
-def load_openvla(
-    path: str | os.PathLike,
-    *,
-    device: str | torch.device | None = None,
-    dtype: torch.dtype = torch.bfloat16,
-    attn_implementation: str = "sdpa",
-    unnorm_key: str = "bridge_orig",
-    self_check: bool = False,
-    **policy_kwargs,
-) -> OpenVLAPolicy:
-    """Load a local openvla-7b directory (remote code + safetensors) as an ``OpenVLAPolicy``.
-
-    Args:
-      path: a directory (str or Path; absolute, relative to the CWD or ``~``) with
-        ``config.json`` (``auto_map`` to the remote classes), the
-        remote ``*.py`` files, weights and tokenizer files.
-      device: default CUDA when available, else CPU.
-      dtype: weights dtype (bf16 as released; about 15 GB).
-      unnorm_key: which dataset's statistics un-normalise actions (the checkpoint's
-        ``norm_stats`` first, then the built-in ones).
-      self_check: run ``OpenVLAPolicy.self_check`` after loading (two forward passes).
-      **policy_kwargs: passed on to ``OpenVLAPolicy``.
-
-    The processor is the checkpoint's own when it loads (it needs timm and torchvision);
-    otherwise the tokenizer is loaded alone and frames are normalised with the means and
-    standard deviations of ``preprocessor_config.json`` (see ``resize_batch``).
-    """
-    import transformers
-    from transformers.dynamic_module_utils import get_class_from_dynamic_module
-
-    root = paths.checked_folder(path, "OpenVLA model folder", ("config.json",))
+def _model_class_ref(root) -> str:
+    """The remote model class named by ``config.json``'s ``auto_map`` ("module.Class")."""
     cfg_file = root / "config.json"
     try:
         cfg = json.loads(cfg_file.read_text())
@@ -90,12 +61,17 @@ def load_openvla(
             f"{cfg_file} has no auto_map entry for a model class (looked for "
             f"{', '.join(_MODEL_AUTO_KEYS)}; found {sorted(auto_map)})"
         )
-    device = torch.device(device) if device is not None else default_device()
+    return ref
+
+
+def _load_model(root, ref: str, dtype: torch.dtype, attn_implementation: str):
+    """The remote model class, patched for transformers 5, with the folder's weights."""
+    import transformers
+    from transformers.dynamic_module_utils import get_class_from_dynamic_module
 
     try:
         cls = get_class_from_dynamic_module(ref, str(root), local_files_only=True)
-        model_cls = _patched_class(cls)
-        model = model_cls.from_pretrained(
+        return _patched_class(cls).from_pretrained(
             str(root),
             dtype=dtype,
             attn_implementation=attn_implementation,
@@ -109,6 +85,13 @@ def load_openvla(
             "released remote code (handled here unless noted): "
             + "; ".join(KNOWN_INCOMPATIBILITIES)
         ) from e
+
+
+def _load_text_side(root):
+    """(processor, tokenizer, normalization): the checkpoint's processor when it loads,
+    else its tokenizer alone and the ``preprocessor_config.json`` normalisation."""
+    import transformers
+
     processor, tokenizer, normalization = None, None, None
     try:
         processor = transformers.AutoProcessor.from_pretrained(
@@ -131,14 +114,60 @@ def load_openvla(
     tokenizer.padding_side = "right"
     if getattr(tokenizer, "pad_token", None) is None:
         tokenizer.pad_token = tokenizer.unk_token or tokenizer.eos_token
+    return processor, tokenizer, normalization
 
-    text_cfg = getattr(model.config, "text_config", None)
-    pad_multiple = getattr(model.config, "pad_to_multiple_of", None)
+
+def _action_token_options(model_config) -> dict:
+    """``action_vocab_size`` and ``n_bins`` as the model's config gives them (if it does)."""
+    out = {}
+    text_cfg = getattr(model_config, "text_config", None)
+    pad_multiple = getattr(model_config, "pad_to_multiple_of", None)
     if text_cfg is not None and pad_multiple:
-        policy_kwargs.setdefault("action_vocab_size", text_cfg.vocab_size - pad_multiple)
-    n_bins = getattr(model.config, "n_action_bins", None)
+        out["action_vocab_size"] = text_cfg.vocab_size - pad_multiple
+    n_bins = getattr(model_config, "n_action_bins", None)
     if n_bins:
-        policy_kwargs.setdefault("n_bins", int(n_bins))
+        out["n_bins"] = int(n_bins)
+    return out
+
+
+def load_openvla(
+    path: str | os.PathLike,
+    *,
+    device: str | torch.device | None = None,
+    dtype: torch.dtype | str = torch.bfloat16,
+    attn_implementation: str = "sdpa",
+    unnorm_key: str = "bridge_orig",
+    self_check: bool = False,
+    **policy_kwargs,
+) -> OpenVLAPolicy:
+    """Load a local openvla-7b directory (remote code + safetensors) as an ``OpenVLAPolicy``.
+
+    Args:
+      path: a directory (str or Path; absolute, relative to the CWD or ``~``) with
+        ``config.json`` (``auto_map`` to the remote classes), the
+        remote ``*.py`` files, weights and tokenizer files.
+      device: default CUDA when available, else CPU.
+      dtype: weights dtype, a ``torch.dtype`` or its name ("float32"; bf16 as released,
+        about 15 GB).
+      unnorm_key: which dataset's statistics un-normalise actions (the checkpoint's
+        ``norm_stats`` first, then the built-in ones).
+      self_check: run ``OpenVLAPolicy.self_check`` after loading (two forward passes).
+      **policy_kwargs: passed on to ``OpenVLAPolicy`` (``action_vocab_size`` and ``n_bins``
+        default to the model config's).
+
+    The processor is the checkpoint's own when it loads (it needs timm and torchvision);
+    otherwise the tokenizer is loaded alone and frames are normalised with the means and
+    standard deviations of ``preprocessor_config.json`` (see ``resize_batch``).
+    """
+    root = paths.checked_folder(path, "OpenVLA model folder", ("config.json",))
+    if isinstance(dtype, str):
+        if not isinstance(getattr(torch, dtype, None), torch.dtype):
+            raise ValueError(f"dtype {dtype!r} is not a torch dtype (e.g. 'float32', 'bfloat16')")
+        dtype = getattr(torch, dtype)
+    ref = _model_class_ref(root)
+    device = torch.device(device) if device is not None else default_device()
+    model = _load_model(root, ref, dtype, attn_implementation)
+    processor, tokenizer, normalization = _load_text_side(root)
     policy = OpenVLAPolicy(
         model,
         processor=processor,
@@ -146,7 +175,7 @@ def load_openvla(
         action_stats=unnorm_key,
         normalization=normalization,
         device=device,
-        **policy_kwargs,
+        **{**_action_token_options(model.config), **policy_kwargs},
     )
     if self_check:
         policy.self_check()

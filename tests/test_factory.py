@@ -1,0 +1,70 @@
+"""One policy factory: every policy the project builds, by name, with what a server announces."""
+
+import subprocess
+import sys
+
+import pytest
+from fixture_paths import REPO
+
+from byovla_jax import paths, registry
+from byovla_jax.factory import POLICIES, POLICY_BUILTINS, TrainedPolicy, create_policy
+from byovla_jax.kitchenette.policy import DATASET_NAME, SHIPPED_CHECKPOINT
+from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.policies.octo import OctoPolicy
+
+
+def test_every_policy_is_registered_in_the_factory_only():
+    assert POLICIES.names() == ["analytic", "kitchenette", "octo", "openvla"]
+    assert set(POLICY_BUILTINS) == set(POLICIES.names())
+    assert "policy" not in registry.BUILTINS
+
+
+def test_importing_the_factory_imports_no_heavy_module():
+    code = (
+        "import sys, byovla_jax.factory; "
+        "print(sorted(m for m in ('torch', 'transformers', 'byovla_jax.kitchenette', "
+        "'byovla_jax.models.octo', 'byovla_jax.policies.openvla') if m in sys.modules))"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, check=True
+    )
+    assert out.stdout.strip() == "[]"
+
+
+def test_analytic_policy_with_options_from_a_config():
+    trained = create_policy("analytic", box=[0.0, 0.5, 0.0, 1.0], noise_std=0.0)
+    assert isinstance(trained, TrainedPolicy) and trained.metadata == {}
+    assert isinstance(trained.policy, BoxStatisticPolicy) and trained.policy.deterministic
+
+
+@pytest.mark.parametrize(
+    "call, error, message",
+    [
+        (lambda: create_policy("analytik"), KeyError, "did you mean 'analytic'"),
+        (lambda: create_policy("octo"), ValueError, "octo policy needs a checkpoint"),
+        (lambda: create_policy("openvla"), ValueError, "openvla policy needs a checkpoint"),
+        (lambda: create_policy("analytic", "/w"), ValueError, "no weights to load; got the path"),
+        (lambda: create_policy("octo", "~/no-octo"), paths.PathError, "no-octo"),
+        (lambda: create_policy("kitchenette", "/no/ckpt"), paths.PathError, "no kitchenette"),
+    ],
+)
+def test_clear_errors(call, error, message):
+    with pytest.raises(error, match=message):
+        call()
+
+
+@pytest.mark.slow
+def test_kitchenette_and_octo_load_the_shipped_checkpoint_and_say_so():
+    kitchen = create_policy("kitchenette")
+    assert isinstance(kitchen.policy, OctoPolicy) and kitchen.policy.dataset == DATASET_NAME
+    assert kitchen.metadata == {"checkpoint": str(SHIPPED_CHECKPOINT), "dataset": DATASET_NAME}
+    octo = create_policy("octo", SHIPPED_CHECKPOINT, dataset=DATASET_NAME, warm_filter=True)
+    assert octo.policy.warm_filter and octo.policy.model.directory == SHIPPED_CHECKPOINT
+    assert octo.metadata == {"checkpoint": str(SHIPPED_CHECKPOINT), "dataset": DATASET_NAME}
+    assert create_policy("kitchenette", warm_filter=True).policy.warm_filter
+
+
+def test_a_registry_takes_its_builtins_as_a_table():
+    table = registry.Registry("thing", {"analytic": "byovla_jax.factory:analytic"})
+    assert table.names() == ["analytic"] and table.get("analytic") is POLICIES.get("analytic")
+    assert registry.Registry("localizer").names() == sorted(registry.BUILTINS["localizer"])
