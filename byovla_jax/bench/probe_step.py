@@ -14,6 +14,7 @@ budget, ``RecolorConfig.max_candidates`` colours, 2 rows each).
 
 from __future__ import annotations
 
+import dataclasses
 import os
 import platform
 import time
@@ -29,6 +30,7 @@ from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.editors.recolor import NeutralRecolor, RecolorConfig
 from byovla_jax.localize import FixedLocalizer
 from byovla_jax.policies.base import Policy
+from byovla_jax.settings import PartSpec
 
 STAGES = ("probe", "inpaint", "colour_search", "act")
 MATMUL_N = 2048
@@ -96,7 +98,7 @@ def timed_step(
         tau_background=0.0,
         probe_every=1,
         probe=probe.ProbeConfig(num_samples=num_samples),
-        recolor=recolor,
+        background_editor=PartSpec("neutral_search", dataclasses.asdict(recolor)),
     )
     byovla = Byovla(timed, FixedLocalizer(regions), background_editor=background, config=bcfg)
     byovla.selector = _Timer(byovla.selector)

@@ -451,8 +451,8 @@ def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_po
     assert cam.keep[hit].any() and not cam.keep[far].any() and (cam.keep & ~hit).any()
     regions = [Region("cup", "object", hit), Region("towel", "object", far)]
 
-    byo = Byovla(tiny_policy, FixedLocalizer(regions), OpenCVInpainter("telea", 3.0, 1),
-                 config=ByovlaConfig(selector="gradcam"))
+    byo = Byovla(tiny_policy, FixedLocalizer(regions), ByovlaConfig(selector="gradcam"),
+                 object_editor=OpenCVInpainter("telea", 3.0, 1))
     edited, report = byo.edit(key, frame, INSTR)
     assert report.probed and not report.notes
     by_name = {x.name: x for x in report.regions}
