@@ -468,7 +468,7 @@ def test_run_byovla_cli_with_vlm_sam3(checkpoints, tmp_path):
                 f"--config.localizer.options.segmenter_kwargs.model={checkpoints[0]}",
                 "--config.localizer.options.segmenter_kwargs.score_threshold=0.0",
                 "--config.localizer.options.segmenter_kwargs.local_files_only=True",
-                "--config.byovla.selector=all",  # no probe compilation
+                "--config.byovla.selector.name=all",  # no probe compilation
                 "--platform=cpu",
             ],
             capture_output=True,

@@ -32,7 +32,7 @@ def test_sensitive_cell_is_edited_and_reported(tmp_path):
     config = default_config()
     config.localizer.options.rows = 2
     config.localizer.options.cols = 2
-    config.byovla.num_samples = 2
+    config.byovla.probe.num_samples = 2
     config.byovla.tau_object = 0.001
     policy = BoxStatisticPolicy("top_left", statistic="std", noise_std=0.01)
     out = run_on_image(
@@ -75,7 +75,7 @@ def test_cli_writes_the_three_outputs(tmp_path):
             "--instruction=pick up the cup",
             f"--output_dir={tmp_path / 'cli'}",
             "--config.localizer.options.rows=1",
-            "--config.byovla.selector=all",
+            "--config.byovla.selector.name=all",
         ],
         capture_output=True,
         text=True,
