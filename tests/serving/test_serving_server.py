@@ -71,8 +71,11 @@ def test_metadata_on_connect(server, byovla_served):
     assert meta["prompt_key"] == "prompt"
     assert meta["action_shape"] == [4, 7] == list(byovla_served.action_shape)
     b = meta["byovla"]
-    assert b["enabled"] and b["selector"] == "probe" and b["localizer"] == "client_regions"
-    assert (b["tau_object"], b["tau_background"], b["num_samples"]) == (0.002, 0.001, 2)
+    assert b["enabled"] and b["localizer"] == {"name": "client_regions", "options": {}}
+    c = b["config"]
+    assert c["selector"] == {"name": "probe", "options": {}}
+    assert (c["tau_object"], c["tau_background"], c["probe"]["num_samples"]) == (0.002, 0.001, 2)
+    assert c["object_editor"]["name"] == "opencv_telea" and b["regions_key"] == "regions"
     assert meta["episode"]["ctrl"] == ["episode_start", "episode_end"]
     assert meta["max_frame_bytes"] == MAX_FRAME_BYTES and meta["api_key_required"] is False
 
