@@ -12,12 +12,13 @@ from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, protocol, render
 from byovla_jax.kitchenette.oracle import oracle_regions
 from byovla_jax.sweep.frames import Frame
+from byovla_jax.types import annotate
 
 
 def kitchenette_frames(
     config: ml_collections.ConfigDict, *, shard_index: int = 0, num_shards: int = 1
 ) -> tuple[str, int | None, Iterator[Frame]]:
-    """First frames of simulated episodes with their oracle regions.
+    """First frames of simulated episodes, each carrying its oracle regions (``regions``).
 
     Episode e uses task ``e % len(TASKS)``. With ``kitchenette.split`` empty its key is
     ``fold_in(key(kitchenette.seed), e)`` (split into scene and reset keys) and its scene
@@ -59,6 +60,7 @@ def kitchenette_frames(
             image, labels = render.render_with_labels(state, int(k.size))
             state = jax.device_get(state)
             regions = oracle_regions(state, int(k.size), label_map=np.asarray(labels))
-            yield Frame(name, e, 0, np.asarray(image), cat.TASKS[task].instruction, regions)
+            image = annotate(np.asarray(image), regions=regions)
+            yield Frame(name, e, 0, image, cat.TASKS[task].instruction)
 
     return name, len(range(shard_index, n, num_shards)), frames()

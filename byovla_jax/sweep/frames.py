@@ -6,8 +6,11 @@ episodes or None, iterator of Frame)``; it yields only the episodes with
 
     "rlds"         frames of a TFDS RLDS dataset (``config.dataset``, ``config.frames``)
     "kitchenette"  first frames of simulated kitchenette episodes (``config.kitchenette``),
-                   each with the oracle's task-irrelevant regions attached
+                   each carrying the oracle's task-irrelevant regions
                    (``byovla_jax.kitchenette.frames``).
+
+A source that knows the regions of its frames attaches them to the image
+(``types.annotate(image, regions=...)``); the sweep's ``"client_regions"`` localizer reads them.
 """
 
 from __future__ import annotations
@@ -22,19 +25,21 @@ import numpy as np
 
 from byovla_jax.data.rlds import RLDSDataset
 from byovla_jax.registry import Registry
-from byovla_jax.types import Region
 
 
 @dataclasses.dataclass
 class Frame:
-    """One frame to probe; ``regions`` is set by sources that know them (simulator truth)."""
+    """One frame to probe.
+
+    ``image`` is uint8[H, W, 3]; a source that knows the frame's regions passes an
+    ``AnnotatedFrame`` carrying them (``types.annotate(image, regions=...)``).
+    """
 
     dataset: str
     episode: int
     step: int
-    image: np.ndarray  # uint8[H, W, 3]
+    image: np.ndarray
     instruction: str
-    regions: list[Region] | None = None
 
 
 # name -> (config, *, shard_index, num_shards) -> (dataset name, episodes or None, frames)

@@ -3,7 +3,7 @@
 Data flow:
 
     RLDS episodes --select frames (first / all / every N / listed steps)--> Frame
-      --localizer (grid cells, VLM + segmentation, simulator oracle)--> regions
+      --localizer (grid cells, VLM + segmentation, regions the source attached)--> regions
       --batch of F frames, regions padded to a common bucket Rp--> [F, Rp, H, W] masks
       --ONE jitted step, frames sharded over a named Mesh("items") of the local devices:
           per frame (vmapped): perturb_regions -> policy sampler -> Eq. 1   => [F, Rp] Deltas
@@ -21,8 +21,10 @@ once and replicated, leaves that differ (the instruction tokens) are stacked per
 sharded with the frames.
 
 Frame sources are chosen by name (``config.source``; see ``frames.py``: "rlds", "kitchenette").
-A source may attach the true regions of each frame (the simulator's oracle masks); with
-``localizer.name = "source"`` the sweep probes those instead of asking a localizer.
+Every frame is localized by the localizer the config names (``config.localizer``, built with
+``runs.components.build_localizer``). A source that knows the true regions of its frames (the
+kitchenette's oracle masks) attaches them to the frame (``types.annotate(image,
+regions=...)``); the ``"client_regions"`` localizer reads them back.
 
 Resuming: rows already in the results file (same dataset, episode, step, region and config
 hash) are not recomputed; a frame whose rows are all present is skipped.
@@ -38,9 +40,10 @@ import dataclasses
 import functools
 import hashlib
 import json
+import itertools
 import os
 import time
-from collections.abc import Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from typing import Any
 
 import jax
@@ -55,7 +58,7 @@ from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy, PureSampler
 from byovla_jax.runs.components import build_localizer, build_policy, probe_from_config
 from byovla_jax.sweep.frames import FRAME_SOURCES, Frame
-from byovla_jax.sweep.results import ResultsFile, row_key
+from byovla_jax.sweep.results import ResultsFile, RowKey, row_key
 from byovla_jax.types import Region
 from byovla_jax.validate import check_regions, unique_region_names
 
@@ -190,7 +193,7 @@ class BatchProber:
                 probe.sensitivity(
                     self.policy,
                     frame_key(self.seed, w.frame.episode, w.frame.step),
-                    w.frame.image,
+                    np.asarray(w.frame.image),
                     w.regions,
                     w.frame.instruction,
                     self.config,
@@ -229,7 +232,7 @@ class BatchProber:
             regs = work[i].regions
             masks[j, : len(regs)] = np.stack([r.mask for r in regs])
             is_object[j, : len(regs)] = [r.kind == "object" for r in regs]
-        images = np.stack([work[i].frame.image for i in order])
+        images = np.stack([np.asarray(work[i].frame.image) for i in order])
         keys = jax.vmap(lambda e, s: frame_key(self.seed, e, s))(
             jnp.asarray([work[i].frame.episode for i in order]),
             jnp.asarray([work[i].frame.step for i in order]),
@@ -298,77 +301,109 @@ def run_sweep(
       {"path", "config_hash", "rows_written", "frames_computed", "frames_skipped",
        "devices", "seconds", "frames_per_second"}
     """
+    _check_config(config)
+    maybe_initialize_distributed(config)
+    name, total_episodes, frames = FRAME_SOURCES.get(config.source)(
+        config, shard_index=jax.process_index(), num_shards=jax.process_count()
+    )
+    total = total_episodes if config.frames == "first" else None
+    bar = tqdm(total=total, unit="frame", desc=f"sweep {name}", disable=not config.progress)
+    if localizer is None:
+        localizer = _localizer(config)
+    sweep = _Sweep(config, _policy(config, policy), localizer, bar)
+    t0 = time.perf_counter()
+    work = itertools.islice(sweep.work(frames), int(config.max_frames) or None)
+    for batch in _batches(work, sweep.batch):
+        sweep.write(batch)
+    bar.close()
+    return sweep.summary(time.perf_counter() - t0)
+
+
+def _check_config(config: ml_collections.ConfigDict) -> None:
     if int(config.batch_frames) < 1:
         raise ValueError(f"batch_frames must be >= 1, got {config.batch_frames}")
-    maybe_initialize_distributed(config)
-    pindex, pcount = jax.process_index(), jax.process_count()
+    if int(config.max_frames) < 0:
+        raise ValueError(f"max_frames must be >= 0 (0: no limit), got {config.max_frames}")
+    if config.localizer.name == "source":
+        raise ValueError(
+            "there is no localizer 'source': frame sources attach the regions they know to "
+            "each frame (types.annotate(image, regions=...)); set localizer.name = "
+            "'client_regions' to probe those"
+        )
+
+
+def _policy(config: ml_collections.ConfigDict, policy: Policy | None) -> Policy:
     if policy is None:
         policy = build_policy(
             config.policy.name, config.policy.path, config.policy.options.to_dict()
         )
-    from_source = config.localizer.name == "source"
-    if localizer is None and not from_source:
-        localizer = build_localizer(config.localizer.name, config.localizer.options.to_dict())
-    pcfg = probe_config(config)
-    chash = config_hash(config)
-    mesh = local_mesh(int(config.num_devices))
-    batch = int(config.batch_frames) * mesh.devices.size
-    prober = BatchProber(policy, pcfg, int(config.seed), mesh, batch)
-    path = _out_path(config, pindex, pcount)
-    results = ResultsFile(path)
-    name, total_episodes, frames = FRAME_SOURCES.get(config.source)(
-        config, shard_index=pindex, num_shards=pcount
-    )
-    total = total_episodes if config.frames == "first" else None
-    bar = tqdm(total=total, unit="frame", desc=f"sweep {name}", disable=not config.progress)
-    stats = dict(rows_written=0, frames_computed=0, frames_skipped=0)
-    t0 = time.perf_counter()
-    pending: list[_Work] = []
+    return policy
 
-    def flush():
-        if not pending:
-            return
-        rows = []
-        for w, d in zip(pending, prober.deltas(pending), strict=True):
-            for region, delta in zip(w.regions, d, strict=True):
-                rows.append(
-                    dict(
-                        dataset=w.frame.dataset,
-                        episode=w.frame.episode,
-                        step=w.frame.step,
-                        region=region.name,
-                        kind=region.kind,
-                        delta=float(delta),
-                        policy=config.policy.name,
-                        config_hash=chash,
-                        instruction=w.frame.instruction,
-                        area=region.area,
-                    )
-                )
-        stats["rows_written"] += results.append(rows)
-        stats["frames_computed"] += len(pending)
-        bar.update(len(pending))
-        pending.clear()
 
-    limit = int(config.max_frames)
-    episode = None
-    for frame in frames:
-        if limit and stats["frames_computed"] + len(pending) >= limit:
-            break
-        if from_source:
-            if frame.regions is None:
-                raise ValueError(
-                    f"localizer 'source' needs regions from the frame source {config.source!r}, "
-                    f"which gives none (episode {frame.episode}, step {frame.step})"
-                )
-            found = frame.regions
-        else:
+def _localizer(config: ml_collections.ConfigDict) -> Localizer:
+    return build_localizer(config.localizer.name, config.localizer.options.to_dict())
+
+
+def _batches(work: Iterable[_Work], size: int) -> Iterator[list[_Work]]:
+    """``work`` in lists of ``size`` items (the last may be shorter), each yielded when full."""
+    batch: list[_Work] = []
+    for w in work:
+        batch.append(w)
+        if len(batch) == size:
+            yield batch
+            batch = []
+    if batch:
+        yield batch
+
+
+class _Sweep:
+    """One process's share of a sweep: its prober, localizer, results file and counters."""
+
+    def __init__(
+        self,
+        config: ml_collections.ConfigDict,
+        policy: Policy,
+        localizer: Localizer,
+        bar: tqdm,
+    ):
+        self.config, self.localizer, self.bar = config, localizer, bar
+        self.chash = config_hash(config)
+        self.mesh = local_mesh(int(config.num_devices))
+        self.batch = int(config.batch_frames) * self.mesh.devices.size
+        self.prober = BatchProber(
+            policy, probe_config(config), int(config.seed), self.mesh, self.batch
+        )
+        self.path = _out_path(config, jax.process_index(), jax.process_count())
+        self.results = ResultsFile(self.path)  # reads the rows already done (resume)
+        self.stats = dict(rows_written=0, frames_computed=0, frames_skipped=0)
+
+    def work(self, frames: Iterable[Frame]) -> Iterator[_Work]:
+        """The frames with their regions, less those with no regions or all rows done."""
+        episode = None
+        for frame in frames:
             if frame.episode != episode:  # localizers keep per-episode state (VLM names)
-                localizer.reset()
+                self.localizer.reset()
                 episode = frame.episode
-            found = localizer.localize(frame.image, frame.instruction)
-        regions = unique_region_names(check_regions(found, frame.image.shape))
-        keys = [
+            regions = self._localize(frame)
+            if not regions or all(k in self.results.done for k in self._keys(frame, regions)):
+                self.stats["frames_skipped"] += 1
+                self.bar.update(1)
+                continue
+            yield _Work(frame, regions)
+
+    def _localize(self, frame: Frame) -> list[Region]:
+        try:
+            found = self.localizer.localize(frame.image, frame.instruction)
+        except ValueError as e:
+            e.add_note(
+                f"(sweep frame: source {self.config.source!r}, episode {frame.episode}, "
+                f"step {frame.step})"
+            )
+            raise
+        return unique_region_names(check_regions(found, frame.image.shape))
+
+    def _keys(self, frame: Frame, regions: Sequence[Region]) -> list[RowKey]:
+        return [
             row_key(
                 dict(
                     dataset=frame.dataset,
@@ -376,26 +411,44 @@ def run_sweep(
                     step=frame.step,
                     region=r.name,
                     kind=r.kind,
-                    config_hash=chash,
+                    config_hash=self.chash,
                 )
             )
             for r in regions
         ]
-        if not regions or all(k in results.done for k in keys):
-            stats["frames_skipped"] += 1
-            bar.update(1)
-            continue
-        pending.append(_Work(frame, regions))
-        if len(pending) >= batch:
-            flush()
-    flush()
-    bar.close()
-    seconds = time.perf_counter() - t0
-    return dict(
-        path=os.path.abspath(path),
-        config_hash=chash,
-        devices=int(mesh.devices.size),
-        seconds=seconds,
-        frames_per_second=stats["frames_computed"] / seconds if seconds > 0 else 0.0,
-        **stats,
-    )
+
+    def _row(self, frame: Frame, region: Region, delta: float) -> dict[str, Any]:
+        return dict(
+            dataset=frame.dataset,
+            episode=frame.episode,
+            step=frame.step,
+            region=region.name,
+            kind=region.kind,
+            delta=delta,
+            policy=self.config.policy.name,
+            config_hash=self.chash,
+            instruction=frame.instruction,
+            area=region.area,
+        )
+
+    def write(self, batch: Sequence[_Work]) -> None:
+        """Probes a batch of frames and appends their rows."""
+        rows = [
+            self._row(w.frame, region, float(delta))
+            for w, deltas in zip(batch, self.prober.deltas(batch), strict=True)
+            for region, delta in zip(w.regions, deltas, strict=True)
+        ]
+        self.stats["rows_written"] += self.results.append(rows)
+        self.stats["frames_computed"] += len(batch)
+        self.bar.update(len(batch))
+
+    def summary(self, seconds: float) -> dict[str, Any]:
+        computed = self.stats["frames_computed"]
+        return dict(
+            path=os.path.abspath(self.path),
+            config_hash=self.chash,
+            devices=int(self.mesh.devices.size),
+            seconds=seconds,
+            frames_per_second=computed / seconds if seconds > 0 else 0.0,
+            **self.stats,
+        )

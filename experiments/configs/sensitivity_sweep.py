@@ -5,7 +5,8 @@ r"""Offline sensitivity sweep settings (``byovla_jax.sweep.runner.run_sweep``).
         --config.dataset.data_dir=tests/fixtures/bridge_debug/1.0.0 --config.frames=all \
         --output_dir=outputs/sweeps
 
-``get_config("kitchenette")`` sweeps the simulator's first frames with the oracle's masks.
+``get_config("kitchenette")`` sweeps the simulator's first frames with the oracle's masks
+(the frames carry them; the ``client_regions`` localizer reads them).
 ``get_config("kitchenette_calibration")`` is the kitchenette protocol's threshold calibration:
 the shipped kitchenette policy probed on the first frames of the 60 training-distribution
 scenes of the calibration split, as the evaluation probes (then
@@ -47,7 +48,7 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.kitchenette.split = ""  # "": legacy seeds; or a protocol split, e.g. "calibration"
 
     c.policy = component_config("analytic", box="top_left", noise_std=0.01)
-    # "source": the regions the frame source provides (the simulator's oracle)
+    # "client_regions": the regions the frame source attached (the kitchenette's oracle)
     c.localizer = component_config("grid", rows=3, cols=3, kind="object")
     c.probe = probe_config_dict()
 
@@ -66,7 +67,7 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
 
     if arg in ("kitchenette", "kitchenette_calibration"):
         c.source = "kitchenette"
-        c.localizer = component_config("source")
+        c.localizer = component_config("client_regions")
     if arg == "kitchenette_calibration":
         from byovla_jax.kitchenette import protocol, render
         from byovla_jax.kitchenette import training as kitchenette

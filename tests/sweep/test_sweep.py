@@ -19,13 +19,15 @@ from byovla_jax import probe
 from byovla_jax.localize.grid import GridLocalizer, grid_masks
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import PureSampler
+from byovla_jax.runs.components import component_config
 from byovla_jax.sweep.frames import FRAME_SOURCES, Frame, iter_frames, select_steps
 from byovla_jax.sweep.results import read_rows, row_key
 from byovla_jax.sweep.runner import frame_key, probe_config, run_sweep
-from byovla_jax.types import Region
+from byovla_jax.types import Region, annotate, frame_info
 from experiments.configs.sensitivity_sweep import get_config as default_config
 
-REPO = pathlib.Path(__file__).resolve().parents[2]
+HERE = pathlib.Path(__file__).resolve().parent
+REPO = HERE.parents[1]
 
 
 class InstructionGainPolicy(BoxStatisticPolicy):
@@ -171,7 +173,7 @@ def test_interrupted_sweep_resumes_without_duplicates_or_gaps(
 
 
 def _toy_frames(config, *, shard_index=0, num_shards=1):
-    """Three 32x32 frames whose source knows their regions (like the simulator's oracle)."""
+    """Three 32x32 frames carrying their regions (as kitchenette frames carry the oracle's)."""
     rng = np.random.default_rng(3)
 
     def frames():
@@ -186,9 +188,9 @@ def _toy_frames(config, *, shard_index=0, num_shards=1):
                 Region("wall", "background", m[2]),
                 Region("mat", "background", m[3]),
             ]
-            if config.dataset.name == "no_regions":
-                regions = None
-            yield Frame("toy", e, 0, img, "pick up the cup", regions)
+            if config.dataset.name != "no_regions":
+                img = annotate(img, regions=regions)
+            yield Frame("toy", e, 0, img, "pick up the cup")
 
     return "toy", 3, frames()
 
@@ -199,7 +201,8 @@ if "toy_truth" not in FRAME_SOURCES:
 
 @pytest.mark.slow
 def test_frame_source_with_its_own_regions(policy, tmp_path):
-    config = _config("", tmp_path / "toy.jsonl", source="toy_truth", **{"localizer.name": "source"})
+    config = _config("", tmp_path / "toy.jsonl", source="toy_truth")
+    config.localizer = component_config("client_regions")
     summary = run_sweep(config, policy=policy)
     rows = list(read_rows(tmp_path / "toy.jsonl"))
     assert summary["frames_computed"] == 3 and len(rows) == 12
@@ -210,7 +213,7 @@ def test_frame_source_with_its_own_regions(policy, tmp_path):
             policy,
             frame_key(0, f.episode, 0),
             f.image,
-            f.regions,
+            frame_info(f.image)["regions"],
             f.instruction,
             probe_config(config),
         )
@@ -218,8 +221,16 @@ def test_frame_source_with_its_own_regions(policy, tmp_path):
         np.testing.assert_allclose(got, want, rtol=1e-5, atol=1e-9)
         assert got[0] > 0 and got[2] > 0 and got[1] == 0 and got[3] == 0  # box: top-left
     config.dataset.name = "no_regions"
-    with pytest.raises(ValueError, match="needs regions from the frame source"):
+    with pytest.raises(ValueError, match="carries no 'regions'") as e:
         run_sweep(config, policy=policy)
+    assert "source 'toy_truth', episode 0, step 0" in " ".join(e.value.__notes__)
+
+
+def test_localizer_source_is_no_localizer(policy, tmp_path):
+    config = _config("", tmp_path / "toy.jsonl", source="toy_truth", **{"localizer.name": "source"})
+    with pytest.raises(ValueError, match="localizer.name = 'client_regions'"):
+        run_sweep(config, policy=policy)
+    assert not (tmp_path / "toy.jsonl").exists()
 
 
 _SHARDED_SCRIPT = """
@@ -245,7 +256,7 @@ def test_sharded_and_unsharded_sweeps_give_the_same_rows(bridge_dir, tmp_path):
         os.environ,
         XLA_FLAGS="--xla_force_host_platform_device_count=4",
         JAX_PLATFORMS="cpu",
-        PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "tests"), str(REPO / "tests" / "runs")]),
+        PYTHONPATH=os.pathsep.join([str(REPO), str(REPO / "tests"), str(HERE)]),
     )
     out = str(tmp_path / "s.jsonl")
     proc = subprocess.run(
@@ -294,12 +305,13 @@ def test_kitchenette_source_gives_oracle_regions():
     assert name == "kitchenette-objects" and n == 3 and [f.episode for f in frames] == [0, 1, 2]
     for f in frames:
         assert f.image.shape == (48, 48, 3) and f.image.dtype == np.uint8
-        kinds = {r.kind for r in f.regions}
-        names = {r.name for r in f.regions}
-        assert kinds == {"object", "background"} and len(names) == len(f.regions)
+        regions = frame_info(f.image)["regions"]
+        kinds = {r.kind for r in regions}
+        names = {r.name for r in regions}
+        assert kinds == {"object", "background"} and len(names) == len(regions)
         # The task's own object and goal are never listed as irrelevant.
         assert not names & {"carrot", "yellow plate", "eggplant", "pot"}, names
-        assert all(r.mask.shape == (48, 48) and r.area > 0 for r in f.regions)
+        assert all(r.mask.shape == (48, 48) and r.area > 0 for r in regions)
     assert frames[0].instruction != frames[1].instruction  # tasks alternate
     # Host 1 of 2 gets episode 1, rendered identically.
     _, n1, share = kitchenette_frames(config, shard_index=1, num_shards=2)
