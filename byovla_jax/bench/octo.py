@@ -90,21 +90,7 @@ def bench_size(name: str, key: jax.Array, rows: list[dict], cfg: OctoBenchConfig
             sampler = policy.pure_sampler("pick up the spoon", cfg.num_samples)
             sample = xla.jit(sampler.fn)
             sample_c = sample.lower(sampler.params, jax.random.key(0), images).compile()
-            obs = {
-                "image_primary": jnp.repeat(images[:, None], w, 1),
-                "pad_mask_dict": {"image_primary": jnp.ones((b, w), bool)},
-            }
-            if cfg.wrist:
-                obs["image_wrist"] = jnp.zeros((b, w, 128, 128, 3), jnp.uint8)
-                obs["pad_mask_dict"]["image_wrist"] = jnp.zeros((b, w), bool)
-            full = model.create_tasks(
-                language={
-                    "input_ids": np.tile([[5, 6, 7, 1] + [0] * 12], (b, 1)),
-                    "attention_mask": np.tile([[1] * 4 + [0] * 12], (b, 1)),
-                }
-            )
-            tasks = jax.tree.map(jnp.asarray, full)
-            pad = jnp.ones((b, w), bool)
+            obs, tasks, pad = _forward_inputs(model, images, w, cfg.wrist)
             fwd = xla.jit(lambda *a: model._run(*a))  # the transformer's own jitted entry
             fwd_c = fwd.lower(model.params, obs, tasks, pad).compile()
             for what, c, args in (
@@ -112,28 +98,46 @@ def bench_size(name: str, key: jax.Array, rows: list[dict], cfg: OctoBenchConfig
                 ("sample", sample_c, (sampler.params, jax.random.key(1), images)),
             ):
                 med, ts = time_call(c, args, cfg.repeats)
-                fl = flops_of(c)
-                row = {
-                    "size": name,
-                    "window": w,
-                    "batch": b,
-                    "what": what,
-                    "num_samples": cfg.num_samples if what == "sample" else None,
-                    "wrist": cfg.wrist,
-                    "median_s": med,
-                    "times_s": ts,
-                    "gflop": None if fl is None else fl / 1e9,
-                    "gflop_per_s": None if fl is None else fl / 1e9 / med,
-                }
-                rows.append(row)
-                tqdm.write(
-                    f"{name:15s} W={w} B={b} {what:8s} {med * 1e3:9.1f} ms  "
-                    + (
-                        ""
-                        if fl is None
-                        else f"{fl / 1e9:8.1f} GFLOP  {fl / 1e9 / med:7.1f} GFLOP/s"
-                    )
-                )
+                rows.append(_row(name, w, b, what, cfg, med, ts, flops_of(c)))
+
+
+def _forward_inputs(model: OctoModel, images: jax.Array, w: int, wrist: bool):
+    """(observations, tasks, timestep pad mask) of B frames repeated over a window of w."""
+    b = images.shape[0]
+    obs = {
+        "image_primary": jnp.repeat(images[:, None], w, 1),
+        "pad_mask_dict": {"image_primary": jnp.ones((b, w), bool)},
+    }
+    if wrist:
+        obs["image_wrist"] = jnp.zeros((b, w, 128, 128, 3), jnp.uint8)
+        obs["pad_mask_dict"]["image_wrist"] = jnp.zeros((b, w), bool)
+    full = model.create_tasks(
+        language={
+            "input_ids": np.tile([[5, 6, 7, 1] + [0] * 12], (b, 1)),
+            "attention_mask": np.tile([[1] * 4 + [0] * 12], (b, 1)),
+        }
+    )
+    return obs, jax.tree.map(jnp.asarray, full), jnp.ones((b, w), bool)
+
+
+def _row(name, w, b, what, cfg: OctoBenchConfig, med, ts, fl) -> dict:
+    """One timing row (printed as it is made)."""
+    gflop = None if fl is None else fl / 1e9
+    row = {
+        "size": name,
+        "window": w,
+        "batch": b,
+        "what": what,
+        "num_samples": cfg.num_samples if what == "sample" else None,
+        "wrist": cfg.wrist,
+        "median_s": med,
+        "times_s": ts,
+        "gflop": gflop,
+        "gflop_per_s": None if fl is None else fl / 1e9 / med,
+    }
+    rate = "" if fl is None else f"{gflop:8.1f} GFLOP  {fl / 1e9 / med:7.1f} GFLOP/s"
+    tqdm.write(f"{name:15s} W={w} B={b} {what:8s} {med * 1e3:9.1f} ms  " + rate)
+    return row
 
 
 def run(cfg: OctoBenchConfig, output_dir: pathlib.Path) -> dict:

@@ -21,7 +21,7 @@ every row, as on a robot mid-episode; or the analytic policy for a quick check):
              accelerator), and the release's 2K batch-1 calls per colour
   step       a full BYOVLA step (``Byovla.act``: probe + OpenCV inpainting + the colour
              search with the default ``RecolorConfig`` + the final act, one sample), every
-             region edited, with its time per stage (``bench_probe_step``); the search's
+             region edited, with its time per stage (``bench/probe_step.py``); the search's
              tau is ``search_tau`` (default inf: the first colour passes)
   probe_transformer, probe_perturb, probe_head   the probe's pieces at R = K = 5 (Octo
              only): its own transformer pass on the R + 1 rows (the sampler's: the
@@ -54,7 +54,7 @@ table, ``probe_times.png``.
         --grid cross --release target --window 2 --output_dir outputs/bench_small_w2
 
 The command line is ``experiments/bench_probe.py``; the summary, table and figure are in
-``bench_probe_report.py``.
+``byovla_jax/bench/probe_report.py``.
 """
 
 from __future__ import annotations
@@ -155,60 +155,9 @@ def _fixed_tokens(text: str, length: int = 16):
 def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchModel:
     """An Octo-sized ``OctoPolicy`` with random weights (primary camera only). With
     ``window`` > 1 the policy has observed ``window - 1`` past frames (a full history)."""
-    from byovla_jax.models.octo import (
-        OctoModel,
-        get_config,
-        make_example_batch,
-        octo_noise,
-        shared_noise,
-        unnormalize,
-    )
-    from byovla_jax.models.octo.octo_module import OctoModule
-    from byovla_jax.policies.octo import OctoPolicy
-
-    config = get_config(name)
-    example = make_example_batch(config, {"image_primary": image_size}, window=window)
-    head = config.head
-    stats = {
-        "bench": {
-            "action": {
-                "mean": np.zeros(head.action_dim),
-                "std": np.ones(head.action_dim),
-                "mask": np.ones(head.action_dim, bool),
-            }
-        }
-    }
-    model = OctoModel.from_config(config, example, jax.random.key(seed), dataset_statistics=stats)
-    # Device arrays once: on an accelerator numpy weights would be transferred on every call.
-    model.params = jax.tree.map(jnp.asarray, model.params)
-    policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench", window=window)
-    rng = np.random.default_rng(seed + 1)
-    for _ in range(window - 1):  # the past frames, before any trace bakes the history in
-        policy.observe(rng.integers(0, 256, (image_size, image_size, 3), dtype=np.uint8))
-
-    @functools.partial(xla.jit, static_argnums=(0, 1))
-    def _forward(encoded, shared, params, images):  # the limit: the transformer on given inputs
-        # encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside).
-        # shared: the instruction's (and history's) tokens once for all rows, as in the sampler.
-        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=encoded)
-        steps = window - 1 if shared else 0
-        out = model.module.apply(
-            {"params": params},
-            method=lambda m: m.octo_transformer(
-                obs, tasks, pad, shared_prefix=shared, shared_steps=steps
-            ),
-        )
-        return out[head.readout_key].tokens
-
-    @xla.jit
-    def _release(params, key, images):  # Octo's own key plumbing: every row its own noise
-        # Token ids, as the release passes them: T5 runs inside, on every row of every call.
-        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=False)
-        shape = (images.shape[0], window, head.action_dim * head.action_horizon)
-        n0, ns = octo_noise(key, shape, head.diffusion_steps)
-        return model.module.apply(
-            {"params": params}, obs, tasks, pad, n0, ns, None, method=OctoModule.sample
-        )
+    model, policy, head = _octo_policy(name, image_size, seed, window)
+    _forward = _octo_forward(model, policy, head, window)
+    _release = _octo_release(model, policy, head, window)
 
     def forward(images):
         return _forward(True, False, model.params, images)
@@ -225,10 +174,84 @@ def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchM
     def limit_flops(images):
         return compiled_flops(_forward, True, False, model.params, images)
 
+    head_fn = _octo_head(model, policy, head, window, forward)
+    n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
+    return BenchModel(
+        name, policy, forward, release_sample, n, forward_t5, limit_flops, head_fn, forward_shared
+    )
+
+
+def _octo_policy(name: str, image_size: int, seed: int, window: int):
+    """(OctoModel with random weights as device arrays, its OctoPolicy with a full history,
+    the diffusion head's config)."""
+    from byovla_jax.models.octo import OctoModel, get_config, make_example_batch
+    from byovla_jax.policies.octo import OctoPolicy
+
+    config = get_config(name)
+    example = make_example_batch(config, {"image_primary": image_size}, window=window)
+    dim = config.head.action_dim
+    stats = {
+        "bench": {
+            "action": {"mean": np.zeros(dim), "std": np.ones(dim), "mask": np.ones(dim, bool)}
+        }
+    }
+    model = OctoModel.from_config(config, example, jax.random.key(seed), dataset_statistics=stats)
+    # Device arrays once: on an accelerator numpy weights would be transferred on every call.
+    model.params = jax.tree.map(jnp.asarray, model.params)
+    policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench", window=window)
+    rng = np.random.default_rng(seed + 1)
+    for _ in range(window - 1):  # the past frames, before any trace bakes the history in
+        policy.observe(rng.integers(0, 256, (image_size, image_size, 3), dtype=np.uint8))
+    return model, policy, config.head
+
+
+def _octo_forward(model, policy, head, window: int):
+    """The limit: the transformer on given inputs, jitted; (encoded, shared) are static.
+
+    encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside).
+    shared: the instruction's (and history's) tokens once for all rows, as in the sampler.
+    """
+    @functools.partial(xla.jit, static_argnums=(0, 1))
+    def _forward(encoded, shared, params, images):
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=encoded)
+        steps = window - 1 if shared else 0
+
+        def transformer(m):
+            return m.octo_transformer(obs, tasks, pad, shared_prefix=shared, shared_steps=steps)
+
+        out = model.module.apply({"params": params}, method=transformer)
+        return out[head.readout_key].tokens
+
+    return _forward
+
+
+def _octo_release(model, policy, head, window: int):
+    """(params, key, images) -> actions with Octo's own key plumbing: every row its own noise."""
+    from byovla_jax.models.octo import octo_noise
+    from byovla_jax.models.octo.octo_module import OctoModule
+
+    @xla.jit
+    def _release(params, key, images):
+        # Token ids, as the release passes them: T5 runs inside, on every row of every call.
+        obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=False)
+        shape = (images.shape[0], window, head.action_dim * head.action_horizon)
+        n0, ns = octo_noise(key, shape, head.diffusion_steps)
+        return model.module.apply(
+            {"params": params}, obs, tasks, pad, n0, ns, None, method=OctoModule.sample
+        )
+
+    return _release
+
+
+def _octo_head(model, policy, head, window: int, forward):
+    """``BenchModel.head``: the sampler's diffusion head alone, K samples per row."""
+    from byovla_jax.models.octo import shared_noise, unnormalize
+    from byovla_jax.models.octo.octo_module import OctoModule
+
     flat = head.action_dim * head.action_horizon
 
     @functools.partial(xla.jit, static_argnums=0)
-    def _head(k, params, stats, key, tokens):  # the sampler's head: K samples per row
+    def _head(k, params, stats, key, tokens):
         n0, ns = shared_noise(key, k, tokens.shape[0], window, flat, head.diffusion_steps)
         a = model.module.apply(
             {"params": params}, tokens, n0, ns, head.action_dim,
@@ -241,10 +264,7 @@ def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchM
         stats = policy.pure_sampler(INSTRUCTION, k).params["stats"]
         return lambda: _head(k, model.params, stats, key, tokens)
 
-    n = sum(x.size for x in jax.tree.leaves(model.params)) / 1e6
-    return BenchModel(
-        name, policy, forward, release_sample, n, forward_t5, limit_flops, head_fn, forward_shared
-    )
+    return head_fn
 
 
 def build_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchModel:
@@ -323,10 +343,11 @@ def _grid(cfg: BenchConfig, kind: str) -> list[tuple[int, int]]:
     return list(dict.fromkeys(pairs + [(r0, k) for k in cfg.samples]))
 
 
-def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
-    key = jax.random.key(cfg.seed)
-    max_r = max(cfg.regions)
-    image, all_regions = bench_scene(max_r, cfg.image_size, cfg.seed)
+Measure = tuple[str, int | None, int | None]  # (what, R, K)
+
+
+def _measures(model: BenchModel, cfg: BenchConfig) -> list[Measure]:
+    """The measurements of one model, in the order they are built and timed."""
     work = [("matmul", None, None)] + [("limit", r, None) for r in cfg.regions]
     if model.forward_t5 is not None:
         work += [("limit_t5", r, None) for r in cfg.regions]
@@ -340,71 +361,130 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
         work += [("probe_transformer", r_step, k_col)]
     work += [("colours", None, k_col), ("colours_batched", None, k_col)]
     work += [("release_colours", None, k_col), ("step", r_step, k_col)]
-    stages: list[dict[str, float]] = []
-    infos: list[list[dict[str, Any]]] = []
+    return work
 
-    def one(what: str, r: int | None, k: int | None) -> tuple[dict[str, Any], Callable[[], Any]]:
-        regions = all_regions[:r] if r else all_regions
+
+@dataclasses.dataclass
+class _Bench:
+    """What the measurements of one model share: the scene, the key, the step's records."""
+
+    model: BenchModel
+    cfg: BenchConfig
+    key: jax.Array
+    image: np.ndarray
+    all_regions: list[Region]
+    stages: list[dict[str, float]] = dataclasses.field(default_factory=list)
+    infos: list[list[dict[str, Any]]] = dataclasses.field(default_factory=list)
+
+    def regions(self, r: int | None) -> list[Region]:
+        return self.all_regions[:r] if r else self.all_regions
+
+    def rows(self, r: int) -> jax.Array:
+        """The frame repeated on R + 1 rows (the probe's batch)."""
+        return jnp.asarray(np.broadcast_to(self.image, (r + 1, *self.image.shape)))
+
+
+# Each builder: (bench, record, R, K) -> the function to time; it may add fields to the record.
+
+
+def _matmul(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    fn, rec["flops"] = matmul_fn(b.cfg.seed)
+    return fn
+
+
+def _limit(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    batch = b.rows(r)
+    if rec["measure"] == "limit_t5":
+        return lambda: b.model.forward_t5(batch)
+    if b.model.limit_flops is not None:
+        rec["flops"] = b.model.limit_flops(batch)
+    return lambda: b.model.forward(batch)
+
+
+def _probe(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    pcfg = probe.ProbeConfig(num_samples=k)
+    regions = b.regions(r)
+    rec["batch_rows"] = pcfg.rows(probe.bucket_size(r, pcfg.buckets))
+
+    def fn():
+        return probe.run_probe(b.model.policy, b.key, b.image, regions, INSTRUCTION, pcfg).deltas
+
+    return fn
+
+
+def _probe_perturb(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    pcfg = probe.ProbeConfig(num_samples=k)
+    img, masks, is_object = probe.prepare_masks(b.image, b.regions(r), pcfg)
+    k_perturb = probe.probe_keys(b.key)[0]
+    return functools.partial(probe._perturb_jit, k_perturb, img, masks, is_object, config=pcfg)
+
+
+def _probe_transformer(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    return functools.partial(b.model.forward_shared, b.rows(r))
+
+
+def _probe_head(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    return b.model.head(k, probe.probe_keys(b.key)[1], b.rows(r))
+
+
+def _release(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    pcfg = probe.ProbeConfig(num_samples=k)
+    rec["batch_rows"] = (r + 1) * k
+    return functools.partial(release_probe, b.model, b.key, b.image, b.regions(r), k, pcfg)
+
+
+def _colours(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    what = rec["measure"]
+    m = b.cfg.candidates if what == "colours_batched" else 1
+    pcfg, rcfg = probe.ProbeConfig(num_samples=k), RecolorConfig(num_candidates=m)
+    if len(b.all_regions) > 1:
+        mask = next(x.mask for x in b.all_regions if x.kind == "background")
+    else:
+        mask = b.all_regions[0].mask
+    rec["colours_per_call"] = m
+    if what == "release_colours":
+        return functools.partial(release_colour, b.model, b.key, b.image, mask, k, pcfg, rcfg)
+    sampler = b.model.policy.pure_sampler(INSTRUCTION, k)
+    return functools.partial(_colour_round, sampler, b.key, b.image, mask, rcfg, pcfg)
+
+
+def _step(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
+    rcfg = RecolorConfig()
+    rec.update(
+        search_tau=b.cfg.search_tau,
+        candidates_per_call=rcfg.batch_size(),
+        max_candidates=rcfg.max_candidates,
+    )
+    return timed_step(
+        b.model.policy, b.regions(r), b.key, b.image, INSTRUCTION, k, rcfg, b.cfg.search_tau,
+        b.stages, b.infos,
+    )  # fmt: skip
+
+
+_BUILDERS: dict[str, Callable[[_Bench, dict[str, Any], Any, Any], Callable[[], Any]]] = {
+    "matmul": _matmul,
+    "limit": _limit,
+    "limit_t5": _limit,
+    "probe": _probe,
+    "probe_perturb": _probe_perturb,
+    "probe_transformer": _probe_transformer,
+    "probe_head": _probe_head,
+    "release": _release,
+    "colours": _colours,
+    "colours_batched": _colours,
+    "release_colours": _colours,
+    "step": _step,
+}
+
+
+def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
+    """Times every measurement of ``model`` (round robin); one record per measurement."""
+    image, all_regions = bench_scene(max(cfg.regions), cfg.image_size, cfg.seed)
+    b = _Bench(model, cfg, jax.random.key(cfg.seed), image, all_regions)
+    items = []
+    for what, r, k in _measures(model, cfg):
         rec: dict[str, Any] = {"model": model.name, "measure": what, "R": r, "K": k}
-        if what == "matmul":
-            fn, rec["flops"] = matmul_fn(cfg.seed)
-        elif what in ("limit", "limit_t5"):
-            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
-            forward = model.forward if what == "limit" else model.forward_t5
-            fn = lambda: forward(batch)  # noqa: E731
-            if what == "limit" and model.limit_flops is not None:
-                rec["flops"] = model.limit_flops(batch)
-        elif what == "probe":
-            pcfg = probe.ProbeConfig(num_samples=k)
-
-            def fn():
-                return probe.run_probe(model.policy, key, image, regions, INSTRUCTION, pcfg).deltas
-
-            rec["batch_rows"] = pcfg.rows(probe.bucket_size(r, pcfg.buckets))
-        elif what == "probe_perturb":
-            pcfg = probe.ProbeConfig(num_samples=k)
-            img, masks, is_object = probe.prepare_masks(image, regions, pcfg)
-            k_perturb = probe.probe_keys(key)[0]
-            fn = lambda: probe._perturb_jit(k_perturb, img, masks, is_object, config=pcfg)  # noqa: E731
-        elif what == "probe_transformer":
-            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
-            fn = lambda: model.forward_shared(batch)  # noqa: E731
-        elif what == "probe_head":
-            batch = jnp.asarray(np.broadcast_to(image, (r + 1, *image.shape)))
-            fn = model.head(k, probe.probe_keys(key)[1], batch)
-        elif what == "release":
-            pcfg = probe.ProbeConfig(num_samples=k)
-            fn = lambda: release_probe(model, key, image, regions, k, pcfg)  # noqa: E731
-            rec["batch_rows"] = (r + 1) * k
-        elif what in ("colours", "colours_batched", "release_colours"):
-            m = cfg.candidates if what == "colours_batched" else 1
-            pcfg, rcfg = probe.ProbeConfig(num_samples=k), RecolorConfig(num_candidates=m)
-            mask = (
-                next(x.mask for x in all_regions if x.kind == "background")
-                if max_r > 1
-                else all_regions[0].mask
-            )
-            if what != "release_colours":
-                sampler = model.policy.pure_sampler(INSTRUCTION, k)
-                fn = lambda: _colour_round(sampler, key, image, mask, rcfg, pcfg)  # noqa: E731
-                rec["colours_per_call"] = m
-            else:
-                fn = lambda: release_colour(model, key, image, mask, k, pcfg, rcfg)  # noqa: E731
-                rec["colours_per_call"] = 1
-        elif what == "step":
-            rcfg = RecolorConfig()
-            fn = timed_step(
-                model.policy, regions, key, image, INSTRUCTION, k, rcfg, cfg.search_tau,
-                stages, infos,
-            )  # fmt: skip
-            rec.update(
-                search_tau=cfg.search_tau,
-                candidates_per_call=rcfg.batch_size(),
-                max_candidates=rcfg.max_candidates,
-            )
-        return rec, fn
-
-    items = [one(what, r, k) for what, r, k in work]
+        items.append((rec, _BUILDERS[what](b, rec, r, k)))
     retraces = time_round_robin(items, cfg.warmup, cfg.repeats, model.name)
     records = [rec for rec, _ in items]
     for rec in records:
@@ -414,9 +494,9 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
         if rec.get("flops"):
             rec["gflops"] = rec["flops"] / rec["median_s"] / 1e9
         if rec["measure"] == "step":
-            rec["stages_s"] = stage_medians(stages, cfg.repeats)
-            rec["colours_tried"] = [i["candidates"] for i in infos[-1]]
-            rec["search_outcomes"] = [i["outcome"] for i in infos[-1]]
+            rec["stages_s"] = stage_medians(b.stages, cfg.repeats)
+            rec["colours_tried"] = [i["candidates"] for i in b.infos[-1]]
+            rec["search_outcomes"] = [i["outcome"] for i in b.infos[-1]]
     return records
 
 

@@ -8,7 +8,7 @@ from typing import Any
 import numpy as np
 
 TARGET_R, TARGET_K = 5, 5
-# Issue 16's targets, as ratios within one run.
+# The benchmark's targets, as ratios within one run.
 TARGETS = {
     "probe_over_limit_<=1.1": ("probe_over_limit", "<=", 1.1),
     "release_over_probe_>=6": ("release_over_probe", ">=", 6.0),
@@ -82,97 +82,116 @@ def _step_summary(recs, limits: dict[int, float]) -> dict[str, Any] | None:
 
 def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     """Ratios and fits per model: probe vs release / limit, linearity in R, flatness in K."""
-    out: dict[str, Any] = {}
-    for name in dict.fromkeys(r["model"] for r in records):
-        recs = [r for r in records if r["model"] == name]
-        get = {(r["measure"], r["R"], r["K"]): r["median_s"] for r in recs}
-        table = []
-        for r in recs:
-            if r["measure"] != "probe":
-                continue
-            lim, rel = get.get(("limit", r["R"], None)), get.get(("release", r["R"], r["K"]))
-            lim_t5 = get.get(("limit_t5", r["R"], None))
-            table.append(
-                {
-                    "R": r["R"],
-                    "K": r["K"],
-                    "probe_s": r["median_s"],
-                    "limit_s": lim,
-                    "limit_t5_s": lim_t5,
-                    "release_s": rel,
-                    "probe_over_limit": r["median_s"] / lim if lim else None,
-                    "probe_over_limit_t5": r["median_s"] / lim_t5 if lim_t5 else None,
-                    "release_over_probe": rel / r["median_s"] if rel else None,
-                    "new_traces": r["new_traces"],
-                }
-            )
-        fits = {}
-        for k in sorted({t["K"] for t in table}):
-            pts = sorted((t["R"], t["probe_s"]) for t in table if t["K"] == k)
-            if len(pts) >= 2:
-                x, y = np.array(pts, float).T
-                slope, icpt = np.polyfit(x, y, 1)
-                resid = y - (slope * x + icpt)
-                fits[str(k)] = {
-                    "slope_s_per_region": slope,
-                    "intercept_s": icpt,
-                    "max_rel_residual": float(np.max(np.abs(resid) / y)),
-                }
-        ks = sorted(t["K"] for t in table if t["R"] == TARGET_R)
-        flat = None
-        if len(ks) >= 2:
-            flat = get[("probe", TARGET_R, ks[-1])] / get[("probe", TARGET_R, ks[0])]
-        per = {
-            m: next((r["per_colour_s"] for r in recs if r["measure"] == m), None)
-            for m in ("colours", "colours_batched", "release_colours")
-        }
-        target = next((t for t in table if (t["R"], t["K"]) == (TARGET_R, TARGET_K)), None)
-        limits = {r["R"]: r["median_s"] for r in recs if r["measure"] == "limit"}
-        matmul = next((r.get("gflops") for r in recs if r["measure"] == "matmul"), None)
-        lim_rec = next(
-            (r for r in recs if r["measure"] == "limit" and r["R"] == TARGET_R),
-            next((r for r in recs if r["measure"] == "limit"), None),
-        )
-        limit_gflops = lim_rec.get("gflops") if lim_rec else None
-        step = _step_summary(recs, limits)
-        pieces = {m: get.get((m, TARGET_R, TARGET_K)) for m in ("probe_perturb", "probe_head")}
-        breakdown = None
-        if target and all(pieces.values()) and target["limit_s"]:
-            # The probe's own transformer pass (prefix shared) where measured, else the limit.
-            passes = get.get(("probe_transformer", TARGET_R, TARGET_K)) or target["limit_s"]
-            breakdown = {
-                "limit": target["limit_s"],
-                "transformer": passes,
-                "head": pieces["probe_head"],
-                "perturb": pieces["probe_perturb"],
-                "rest": target["probe_s"] - passes - sum(pieces.values()),
+    return {
+        name: _model_summary([r for r in records if r["model"] == name])
+        for name in dict.fromkeys(r["model"] for r in records)
+    }
+
+
+def _model_summary(recs: list[dict[str, Any]]) -> dict[str, Any]:
+    get = {(r["measure"], r["R"], r["K"]): r["median_s"] for r in recs}
+    table = _probe_table(recs, get)
+    ks = sorted(t["K"] for t in table if t["R"] == TARGET_R)
+    flat = None
+    if len(ks) >= 2:
+        flat = get[("probe", TARGET_R, ks[-1])] / get[("probe", TARGET_R, ks[0])]
+    per = {
+        m: next((r["per_colour_s"] for r in recs if r["measure"] == m), None)
+        for m in ("colours", "colours_batched", "release_colours")
+    }
+    target = next((t for t in table if (t["R"], t["K"]) == (TARGET_R, TARGET_K)), None)
+    limits = {r["R"]: r["median_s"] for r in recs if r["measure"] == "limit"}
+    matmul = next((r.get("gflops") for r in recs if r["measure"] == "matmul"), None)
+    lim_rec = next(
+        (r for r in recs if r["measure"] == "limit" and r["R"] == TARGET_R),
+        next((r for r in recs if r["measure"] == "limit"), None),
+    )
+    limit_gflops = lim_rec.get("gflops") if lim_rec else None
+    step = _step_summary(recs, limits)
+    ratios = {
+        "probe_over_limit": target["probe_over_limit"] if target else None,
+        "release_over_probe": target["release_over_probe"] if target else None,
+        "step_over_limit": step["over_limit"] if step else None,
+        "limit_over_matmul": limit_gflops / matmul if limit_gflops and matmul else None,
+    }
+    speedup = None
+    if per["release_colours"] and per["colours"]:
+        speedup = per["release_colours"] / per["colours"]
+    return {
+        "limit_gflops": limit_gflops,
+        "limit_gflops_at_R": lim_rec["R"] if lim_rec else None,
+        "matmul_gflops": matmul,
+        "ratios": ratios,
+        "ratios_of_minima": _min_ratios(recs),
+        "ratios_paired": _paired_ratios(recs),
+        "probe_breakdown_s": _breakdown(target, get),
+        "table": table,
+        "linear_fit_in_R": _linear_fits(table),
+        "probe_K_max_over_K_min_at_R5": flat,
+        "colour_search_per_colour_s": per,
+        "colour_speedup": speedup,
+        "step": step,
+        "target": target,
+        "targets_met": _targets(ratios),
+    }
+
+
+def _probe_table(recs, get) -> list[dict[str, Any]]:
+    """One row per probe measurement: its time beside the limit's and the release's."""
+    table = []
+    for r in recs:
+        if r["measure"] != "probe":
+            continue
+        lim, rel = get.get(("limit", r["R"], None)), get.get(("release", r["R"], r["K"]))
+        lim_t5 = get.get(("limit_t5", r["R"], None))
+        table.append(
+            {
+                "R": r["R"],
+                "K": r["K"],
+                "probe_s": r["median_s"],
+                "limit_s": lim,
+                "limit_t5_s": lim_t5,
+                "release_s": rel,
+                "probe_over_limit": r["median_s"] / lim if lim else None,
+                "probe_over_limit_t5": r["median_s"] / lim_t5 if lim_t5 else None,
+                "release_over_probe": rel / r["median_s"] if rel else None,
+                "new_traces": r["new_traces"],
             }
-        ratios = {
-            "probe_over_limit": target["probe_over_limit"] if target else None,
-            "release_over_probe": target["release_over_probe"] if target else None,
-            "step_over_limit": step["over_limit"] if step else None,
-            "limit_over_matmul": limit_gflops / matmul if limit_gflops and matmul else None,
-        }
-        out[name] = {
-            "limit_gflops": limit_gflops,
-            "limit_gflops_at_R": lim_rec["R"] if lim_rec else None,
-            "matmul_gflops": matmul,
-            "ratios": ratios,
-            "ratios_of_minima": _min_ratios(recs),
-            "ratios_paired": _paired_ratios(recs),
-            "probe_breakdown_s": breakdown,
-            "table": table,
-            "linear_fit_in_R": fits,
-            "probe_K_max_over_K_min_at_R5": flat,
-            "colour_search_per_colour_s": per,
-            "colour_speedup": per["release_colours"] / per["colours"]
-            if per["release_colours"] and per["colours"]
-            else None,
-            "step": step,
-            "target": target,
-            "targets_met": _targets(ratios),
-        }
-    return out
+        )
+    return table
+
+
+def _linear_fits(table) -> dict[str, dict[str, float]]:
+    """Per K (with two or more R): the least-squares line of probe time over R."""
+    fits = {}
+    for k in sorted({t["K"] for t in table}):
+        pts = sorted((t["R"], t["probe_s"]) for t in table if t["K"] == k)
+        if len(pts) >= 2:
+            x, y = np.array(pts, float).T
+            slope, icpt = np.polyfit(x, y, 1)
+            resid = y - (slope * x + icpt)
+            fits[str(k)] = {
+                "slope_s_per_region": slope,
+                "intercept_s": icpt,
+                "max_rel_residual": float(np.max(np.abs(resid) / y)),
+            }
+    return fits
+
+
+def _breakdown(target, get) -> dict[str, float] | None:
+    """The probe's time at R = K = 5 in pieces (None unless its pieces were measured)."""
+    pieces = {m: get.get((m, TARGET_R, TARGET_K)) for m in ("probe_perturb", "probe_head")}
+    if not (target and all(pieces.values()) and target["limit_s"]):
+        return None
+    # The probe's own transformer pass (prefix shared) where measured, else the limit.
+    passes = get.get(("probe_transformer", TARGET_R, TARGET_K)) or target["limit_s"]
+    return {
+        "limit": target["limit_s"],
+        "transformer": passes,
+        "head": pieces["probe_head"],
+        "perturb": pieces["probe_perturb"],
+        "rest": target["probe_s"] - passes - sum(pieces.values()),
+    }
 
 
 def _fmt(v, width: int = 9) -> str:
