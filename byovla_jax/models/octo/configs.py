@@ -165,69 +165,15 @@ class OctoConfig:
     def from_model_dict(cls, model: dict[str, Any], base_dir=None) -> OctoConfig:
         """Parses ``config["model"]`` (Octo's ModuleSpec tree); raises on anything unknown."""
         model = copy.deepcopy(model)
-        obs = []
-        for name, spec in model.get("observation_tokenizers", {}).items():
-            if spec.get("name") != "ImageTokenizer":
-                raise ValueError(
-                    f"observation tokenizer {name!r}: unsupported {spec.get('name')!r}"
-                )
-            kw = spec.get("kwargs", {})
-            enc = kw.get("encoder", {})
-            enc_name = enc.get("name") if isinstance(enc, dict) else enc
-            if enc_name not in ("SmallStem16",):
-                raise ValueError(
-                    f"observation tokenizer {name!r}: unsupported encoder {enc_name!r}"
-                )
-            ekw = enc.get("kwargs", {}) if isinstance(enc, dict) else {}
-            if ekw.get("use_film"):
-                raise ValueError("SmallStem16 option use_film=True is not supported")
-            unsupported = {
-                "use_token_learner": bool(kw.get("use_token_learner", False)),
-                "conditioning_type": kw.get("conditioning_type", "none") != "none",
-                "task_film_keys": bool(kw.get("task_film_keys", ())),
-            }
-            for opt, used in unsupported.items():
-                if used:
-                    raise ValueError(f"ImageTokenizer option {opt}={kw[opt]!r} is not supported")
-            obs.append(
-                ImageTokenizerConfig(
-                    name=name,
-                    obs_stack_keys=tuple(kw.get("obs_stack_keys", ())),
-                    task_stack_keys=tuple(kw.get("task_stack_keys", ())),
-                    encoder=enc_name,
-                    patch_size=int(ekw.get("patch_size", 16)),
-                    img_norm_type=ekw.get("img_norm_type", "default"),
-                )
-            )
-        tasks = []
-        for name, spec in model.get("task_tokenizers", {}).items():
-            if spec.get("name") != "LanguageTokenizer":
-                raise ValueError(f"task tokenizer {name!r}: unsupported {spec.get('name')!r}")
-            kw = spec.get("kwargs", {})
-            enc = kw.get("encoder", "t5-base")
-            tasks.append(
-                LanguageTokenizerConfig(
-                    name=name,
-                    encoder=enc,
-                    t5=resolve_t5_config(enc, base_dir),
-                    finetune_encoder=bool(kw.get("finetune_encoder", False)),
-                )
-            )
-        heads = model.get("heads", {})
-        if set(heads) != {"action"} or heads["action"].get("name") != "DiffusionActionHead":
-            raise ValueError(
-                f"only a single DiffusionActionHead named 'action' is supported, got "
-                f"{ {k: v.get('name') for k, v in heads.items()} }"
-            )
-        hkw = dict(heads["action"].get("kwargs", {}))
-        if "pred_horizon" in hkw:  # v1.0 name
-            hkw["action_horizon"] = hkw.pop("pred_horizon")
-        if hkw.pop("use_map", False):
-            raise ValueError("DiffusionActionHead with use_map=True is not supported")
-        known = {f.name for f in dataclasses.fields(DiffusionHeadConfig)}
-        unknown = set(hkw) - known
-        if unknown:
-            raise ValueError(f"unknown DiffusionActionHead kwargs {sorted(unknown)}")
+        obs = [
+            _image_tokenizer_config(name, spec)
+            for name, spec in model.get("observation_tokenizers", {}).items()
+        ]
+        tasks = [
+            _language_tokenizer_config(name, spec, base_dir)
+            for name, spec in model.get("task_tokenizers", {}).items()
+        ]
+        head = _head_config(model.get("heads", {}))
         tk = dict(model.get("transformer_kwargs", {}))
         if tk.get("add_position_embedding", False):
             raise ValueError("transformer add_position_embedding=True is not supported")
@@ -244,7 +190,7 @@ class OctoConfig:
             max_horizon=int(model.get("max_horizon", 10)),
             repeat_task_tokens=bool(model.get("repeat_task_tokens", False)),
             use_correct_attention=bool(model.get("use_correct_attention", False)),
-            head=DiffusionHeadConfig(**hkw),
+            head=head,
         )
 
     def to_model_dict(self) -> dict[str, Any]:
@@ -298,6 +244,71 @@ class OctoConfig:
             },
             "use_correct_attention": self.use_correct_attention,
         }
+
+
+def _image_tokenizer_config(name: str, spec: dict[str, Any]) -> ImageTokenizerConfig:
+    """An ``ImageTokenizer`` ModuleSpec with a SmallStem16 encoder; raises on other options."""
+    if spec.get("name") != "ImageTokenizer":
+        raise ValueError(f"observation tokenizer {name!r}: unsupported {spec.get('name')!r}")
+    kw = spec.get("kwargs", {})
+    enc = kw.get("encoder", {})
+    enc_name = enc.get("name") if isinstance(enc, dict) else enc
+    if enc_name not in ("SmallStem16",):
+        raise ValueError(f"observation tokenizer {name!r}: unsupported encoder {enc_name!r}")
+    ekw = enc.get("kwargs", {}) if isinstance(enc, dict) else {}
+    if ekw.get("use_film"):
+        raise ValueError("SmallStem16 option use_film=True is not supported")
+    unsupported = {
+        "use_token_learner": bool(kw.get("use_token_learner", False)),
+        "conditioning_type": kw.get("conditioning_type", "none") != "none",
+        "task_film_keys": bool(kw.get("task_film_keys", ())),
+    }
+    for opt, used in unsupported.items():
+        if used:
+            raise ValueError(f"ImageTokenizer option {opt}={kw[opt]!r} is not supported")
+    return ImageTokenizerConfig(
+        name=name,
+        obs_stack_keys=tuple(kw.get("obs_stack_keys", ())),
+        task_stack_keys=tuple(kw.get("task_stack_keys", ())),
+        encoder=enc_name,
+        patch_size=int(ekw.get("patch_size", 16)),
+        img_norm_type=ekw.get("img_norm_type", "default"),
+    )
+
+
+def _language_tokenizer_config(
+    name: str, spec: dict[str, Any], base_dir
+) -> LanguageTokenizerConfig:
+    """A ``LanguageTokenizer`` ModuleSpec; its T5 config resolved (``resolve_t5_config``)."""
+    if spec.get("name") != "LanguageTokenizer":
+        raise ValueError(f"task tokenizer {name!r}: unsupported {spec.get('name')!r}")
+    kw = spec.get("kwargs", {})
+    enc = kw.get("encoder", "t5-base")
+    return LanguageTokenizerConfig(
+        name=name,
+        encoder=enc,
+        t5=resolve_t5_config(enc, base_dir),
+        finetune_encoder=bool(kw.get("finetune_encoder", False)),
+    )
+
+
+def _head_config(heads: dict[str, Any]) -> DiffusionHeadConfig:
+    """The one ``DiffusionActionHead`` named "action" (v1.0's ``pred_horizon`` accepted)."""
+    if set(heads) != {"action"} or heads["action"].get("name") != "DiffusionActionHead":
+        raise ValueError(
+            f"only a single DiffusionActionHead named 'action' is supported, got "
+            f"{ {k: v.get('name') for k, v in heads.items()} }"
+        )
+    hkw = dict(heads["action"].get("kwargs", {}))
+    if "pred_horizon" in hkw:  # v1.0 name
+        hkw["action_horizon"] = hkw.pop("pred_horizon")
+    if hkw.pop("use_map", False):
+        raise ValueError("DiffusionActionHead with use_map=True is not supported")
+    known = {f.name for f in dataclasses.fields(DiffusionHeadConfig)}
+    unknown = set(hkw) - known
+    if unknown:
+        raise ValueError(f"unknown DiffusionActionHead kwargs {sorted(unknown)}")
+    return DiffusionHeadConfig(**hkw)
 
 
 # --------------------------------------------------------------------------------------

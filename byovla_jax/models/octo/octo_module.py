@@ -52,6 +52,8 @@ _POS_INIT = nn.initializers.normal(stddev=0.02)
 
 
 class OctoTransformer(nn.Module):
+    """Token groups in, the block transformer's output groups out (steps 1-5 above)."""
+
     config: OctoConfig
 
     @nn.compact
@@ -65,58 +67,19 @@ class OctoTransformer(nn.Module):
         shared_steps: int = 0,
     ):
         c = self.config
-        d = c.token_embedding_size
         b, w = timestep_pad_mask.shape
         if w > c.max_horizon:
             raise ValueError(f"window {w} exceeds max_horizon {c.max_horizon}")
         check_shared_steps(shared_steps, w)  # before any tokenizer runs
         timestep_pad_mask = timestep_pad_mask.astype(bool)
 
-        prefix = []
-        for tc in c.task_tokenizers:
-            g = LanguageTokenizer(tc, name=f"task_tokenizers_{tc.name}")(observations, tasks)
-            if g is None:
-                continue
-            name = f"task_{tc.name}"
-            tok = nn.Dense(d, name=f"{name}_projection")(g.tokens)  # [B, L, d]
-            pos = self.param(f"{name}_pos_embedding", _POS_INIT, (1, *tok.shape[-2:]))
-            tok = tok + pos
-            prefix.append((GroupSpec(name, tok.shape[1], TASK_RULES), TokenGroup(tok, g.mask)))
-
-        timestep = []
-        for oc in c.observation_tokenizers:
-            g = ImageTokenizer(oc, name=f"observation_tokenizers_{oc.name}")(
-                observations, tasks, shared_steps=shared_steps if shared_prefix else 0
-            )
-            if g is None:
-                continue
-            name = f"obs_{oc.name}"
-            tok = nn.Dense(d, name=f"{name}_projection")(g.tokens)  # [B, W, n, d]
-            pos = self.param(
-                f"{name}_pos_embedding", _POS_INIT, (1, c.max_horizon, *tok.shape[-2:])
-            )
-            tok = tok + pos[:, :w]
-            mask = jnp.logical_and(timestep_pad_mask[:, :, None], g.mask)
-            timestep.append((GroupSpec(name, tok.shape[2], OBS_RULES), TokenGroup(tok, mask)))
-
+        prefix = self._task_groups(observations, tasks)
+        timestep = self._observation_groups(
+            observations, tasks, timestep_pad_mask, shared_steps if shared_prefix else 0
+        )
         if c.repeat_task_tokens:
-            for spec, g in list(prefix):
-                tok = jnp.broadcast_to(g.tokens[:, None], (b, w, *g.tokens.shape[1:]))
-                mask = jnp.broadcast_to(g.mask[:, None], (b, w, g.mask.shape[1]))
-                timestep.append(
-                    (GroupSpec(f"obs_{spec.name}", spec.n_tokens, OBS_RULES), TokenGroup(tok, mask))
-                )
-
-        for rname, n in c.readouts:
-            name = f"readout_{rname}"
-            pos = self.param(f"{name}_pos_embedding", _POS_INIT, (1, c.max_horizon, n, d))
-            tok = jnp.zeros((b, w, n, d), jnp.float32) + pos[:, :w]
-            timestep.append(
-                (
-                    GroupSpec(name, n, readout_rules(name)),
-                    TokenGroup(tok, jnp.ones((b, w, n), bool)),
-                )
-            )
+            timestep += _repeated_task_groups(prefix, w)
+        timestep += self._readout_groups(b, w)
 
         out_pre, out_step = BlockTransformer(
             c.num_layers,
@@ -126,24 +89,91 @@ class OctoTransformer(nn.Module):
             c.attention_dropout_rate,
             c.use_correct_attention,
         )(prefix, timestep, train=train, shared_prefix=shared_prefix, shared_steps=shared_steps)
+        return _output_groups(prefix, out_pre, timestep, out_step)
 
-        outputs = {}
-        for (spec, g), y in zip(prefix, out_pre, strict=True):
-            outputs[spec.name] = TokenGroup(y, g.mask)
-        for (spec, g), y in zip(timestep, out_step, strict=True):
-            outputs[spec.name] = TokenGroup(y, g.mask)
-        if prefix:
-            outputs["task"] = TokenGroup(
-                jnp.concatenate([outputs[s.name].tokens for s, _ in prefix], axis=1),
-                jnp.concatenate([outputs[s.name].mask for s, _ in prefix], axis=1),
+    def _task_groups(self, observations, tasks) -> list[tuple[GroupSpec, TokenGroup]]:
+        """Step 1: one prefix group per task tokenizer that finds its inputs."""
+        d = self.config.token_embedding_size
+        prefix = []
+        for tc in self.config.task_tokenizers:
+            g = LanguageTokenizer(tc, name=f"task_tokenizers_{tc.name}")(observations, tasks)
+            if g is None:
+                continue
+            name = f"task_{tc.name}"
+            tok = nn.Dense(d, name=f"{name}_projection")(g.tokens)  # [B, L, d]
+            pos = self.param(f"{name}_pos_embedding", _POS_INIT, (1, *tok.shape[-2:]))
+            tok = tok + pos
+            prefix.append((GroupSpec(name, tok.shape[1], TASK_RULES), TokenGroup(tok, g.mask)))
+        return prefix
+
+    def _observation_groups(
+        self, observations, tasks, timestep_pad_mask, shared_steps: int
+    ) -> list[tuple[GroupSpec, TokenGroup]]:
+        """Step 2: one timestep group per observation tokenizer that finds its inputs."""
+        c = self.config
+        w = timestep_pad_mask.shape[1]
+        groups = []
+        for oc in c.observation_tokenizers:
+            g = ImageTokenizer(oc, name=f"observation_tokenizers_{oc.name}")(
+                observations, tasks, shared_steps=shared_steps
             )
-        obs_names = [s.name for s, _ in timestep if s.name.startswith("obs_")]
-        if obs_names:
-            outputs["obs"] = TokenGroup(
-                jnp.concatenate([outputs[n].tokens for n in obs_names], axis=2),
-                jnp.concatenate([outputs[n].mask for n in obs_names], axis=2),
+            if g is None:
+                continue
+            name = f"obs_{oc.name}"
+            tok = nn.Dense(c.token_embedding_size, name=f"{name}_projection")(g.tokens)
+            pos = self.param(
+                f"{name}_pos_embedding", _POS_INIT, (1, c.max_horizon, *tok.shape[-2:])
             )
-        return outputs
+            tok = tok + pos[:, :w]  # [B, W, n, d]
+            mask = jnp.logical_and(timestep_pad_mask[:, :, None], g.mask)
+            groups.append((GroupSpec(name, tok.shape[2], OBS_RULES), TokenGroup(tok, mask)))
+        return groups
+
+    def _readout_groups(self, b: int, w: int) -> list[tuple[GroupSpec, TokenGroup]]:
+        """Step 4: the readouts, zeros plus their position embeddings, always valid."""
+        c = self.config
+        d = c.token_embedding_size
+        groups = []
+        for rname, n in c.readouts:
+            name = f"readout_{rname}"
+            pos = self.param(f"{name}_pos_embedding", _POS_INIT, (1, c.max_horizon, n, d))
+            tok = jnp.zeros((b, w, n, d), jnp.float32) + pos[:, :w]
+            spec = GroupSpec(name, n, readout_rules(name))
+            groups.append((spec, TokenGroup(tok, jnp.ones((b, w, n), bool))))
+        return groups
+
+
+def _repeated_task_groups(prefix, w: int) -> list[tuple[GroupSpec, TokenGroup]]:
+    """Step 3 (v1.5): the prefix groups tiled over the W timesteps as ``obs_task_<name>``."""
+    groups = []
+    for spec, g in prefix:
+        b = g.tokens.shape[0]
+        tok = jnp.broadcast_to(g.tokens[:, None], (b, w, *g.tokens.shape[1:]))
+        mask = jnp.broadcast_to(g.mask[:, None], (b, w, g.mask.shape[1]))
+        spec = GroupSpec(f"obs_{spec.name}", spec.n_tokens, OBS_RULES)
+        groups.append((spec, TokenGroup(tok, mask)))
+    return groups
+
+
+def _output_groups(prefix, out_pre, timestep, out_step) -> dict[str, TokenGroup]:
+    """Step 5's output: every group by name, plus ``task`` and ``obs`` concatenated."""
+    outputs = {}
+    for (spec, g), y in zip(prefix, out_pre, strict=True):
+        outputs[spec.name] = TokenGroup(y, g.mask)
+    for (spec, g), y in zip(timestep, out_step, strict=True):
+        outputs[spec.name] = TokenGroup(y, g.mask)
+    if prefix:
+        outputs["task"] = TokenGroup(
+            jnp.concatenate([outputs[s.name].tokens for s, _ in prefix], axis=1),
+            jnp.concatenate([outputs[s.name].mask for s, _ in prefix], axis=1),
+        )
+    obs_names = [s.name for s, _ in timestep if s.name.startswith("obs_")]
+    if obs_names:
+        outputs["obs"] = TokenGroup(
+            jnp.concatenate([outputs[n].tokens for n in obs_names], axis=2),
+            jnp.concatenate([outputs[n].mask for n in obs_names], axis=2),
+        )
+    return outputs
 
 
 def language_tokenizer(config: OctoConfig) -> LanguageTokenizerConfig | None:
