@@ -255,12 +255,7 @@ class NeutralRecolor:
             "candidates_per_call": m,
         }
         if not mask.any():
-            return image.copy(), {
-                **info,
-                "outcome": "empty_mask",
-                "edited": False,
-                "why": "mask is empty",
-            }
+            return image.copy(), _outcome(info, "empty_mask", False, "mask is empty")
         sampler = policy.pure_sampler(instruction, probe.num_samples)
         shade = None if cfg.shading == "flat" else _shade_jit(image, mask, cfg.shading)
         best_colour, best_delta = None, np.inf
@@ -286,36 +281,29 @@ class NeutralRecolor:
                 info.update(colour=colours[j].tolist(), delta=float(deltas[j]))
                 why = f"colour {colours[j].tolist()} has Delta {deltas[j]:.3g} < tau {tau:g}"
                 why += f" (candidate {start + j + 1}, round {info['rounds']})"
-                return self.fill(image, mask, colours[j]), {
-                    **info,
-                    "outcome": "passed",
-                    "edited": True,
-                    "why": why,
-                }
+                return self.fill(image, mask, colours[j]), _outcome(info, "passed", True, why)
             if finite.any() and deltas[finite].min() < best_delta:
                 j = int(np.flatnonzero(finite)[np.argmin(deltas[finite])])
                 best_colour, best_delta = colours[j], float(deltas[j])
+        return self._no_colour_passed(image, mask, info, tau, best_colour, best_delta)
+
+    def _no_colour_passed(self, image, mask, info, tau: float, best_colour, best_delta: float):
+        """(image, info) after the budget ran out: the best colour kept, or none painted."""
         tried = (
             f"no colour of {info['candidates']} tried in {info['rounds']} rounds "
             f"reached Delta < tau {tau:g}"
         )
-        if cfg.on_failure == "keep_best" and best_colour is not None:
+        if self.config.on_failure == "keep_best" and best_colour is not None:
             info.update(colour=best_colour.tolist(), delta=best_delta)
             why = f"{tried}; kept the best, {best_colour.tolist()} with Delta {best_delta:.3g}"
-            return self.fill(image, mask, best_colour), {
-                **info,
-                "outcome": "kept_best",
-                "edited": True,
-                "why": why,
-            }
+            return self.fill(image, mask, best_colour), _outcome(info, "kept_best", True, why)
         if best_colour is None:
             tried += " (the policy returned non-finite actions for every candidate)"
-        return image.copy(), {
-            **info,
-            "outcome": "left_unedited",
-            "edited": False,
-            "why": f"{tried}; left unedited",
-        }
+        return image.copy(), _outcome(info, "left_unedited", False, f"{tried}; left unedited")
+
+
+def _outcome(info: dict[str, Any], outcome: str, edited: bool, why: str) -> dict[str, Any]:
+    return {**info, "outcome": outcome, "edited": edited, "why": why}
 
 
 def neutral_search(**kwargs) -> NeutralRecolor:
