@@ -116,6 +116,34 @@ def _load(model: str, video: bool, device: str, dtype: str, local_files_only: bo
     return loaded.to(device).eval()
 
 
+def _check_options(score_threshold, mask_threshold, nms_iou, match_iou, redetect_every) -> None:
+    if not 0.0 <= score_threshold <= 1.0:
+        raise ValueError(f"score_threshold must be in [0, 1], got {score_threshold}")
+    if not 0.0 < mask_threshold < 1.0:
+        raise ValueError(f"mask_threshold must be in (0, 1), got {mask_threshold}")
+    for what, v in (("nms_iou", nms_iou), ("match_iou", match_iou)):
+        if not 0.0 <= v <= 1.0:
+            raise ValueError(f"{what} must be in [0, 1], got {v}")
+    if isinstance(redetect_every, bool) or not isinstance(redetect_every, int):
+        raise ValueError(f"redetect_every must be an int >= 0, got {redetect_every!r}")
+    if redetect_every < 0:
+        raise ValueError(f"redetect_every must be >= 0, got {redetect_every}")
+
+
+def _memory_frames(tracker, tracker_memory: int | None) -> int:
+    """Past frames a tracker session keeps after each track frame, minus 1 (0: no tracker)."""
+    if tracker is None:
+        return 0
+    cfg = tracker.config
+    if tracker_memory is None:
+        return max(cfg.num_maskmem, cfg.max_object_pointers_in_encoder)
+    if not 0 <= tracker_memory < cfg.num_maskmem:
+        raise ValueError(
+            f"tracker_memory must be in [0, {cfg.num_maskmem - 1}], got {tracker_memory}"
+        )
+    return int(tracker_memory) - 1
+
+
 class Sam3Segmenter:
     """SAM3 instance masks for names, tracked through an episode.
 
@@ -160,19 +188,9 @@ class Sam3Segmenter:
         tracker_memory: int | None = None,
         local_files_only: bool = False,
     ):
-        if not 0.0 <= score_threshold <= 1.0:
-            raise ValueError(f"score_threshold must be in [0, 1], got {score_threshold}")
-        if not 0.0 < mask_threshold < 1.0:
-            raise ValueError(f"mask_threshold must be in (0, 1), got {mask_threshold}")
-        for what, v in (("nms_iou", nms_iou), ("match_iou", match_iou)):
-            if not 0.0 <= v <= 1.0:
-                raise ValueError(f"{what} must be in [0, 1], got {v}")
-        if isinstance(redetect_every, bool) or not isinstance(redetect_every, int):
-            raise ValueError(f"redetect_every must be an int >= 0, got {redetect_every!r}")
-        if redetect_every < 0:
-            raise ValueError(f"redetect_every must be >= 0, got {redetect_every}")
+        _check_options(score_threshold, mask_threshold, nms_iou, match_iou, redetect_every)
         import torch
-        from transformers import AutoConfig, AutoTokenizer
+        from transformers import AutoTokenizer
 
         self._torch = torch
         self.device = select_device(device)
@@ -185,15 +203,24 @@ class Sam3Segmenter:
         self.match_iou = float(match_iou)
         self.redetect_every = int(redetect_every)
         self.redetect_on_loss = bool(redetect_on_loss)
+        self.tracks_video = self.redetect_every != 1
         hub = {"local_files_only": local_files_only}
         # A hub id stays as it is; a local folder must exist and hold a config.json (a clear
         # PathError naming it, not a hub lookup of a mistyped path).
         model = hub_id_or_folder(model, "SAM3 model folder")
+        self._load_model(model, dtype, local_files_only)
+        self.memory_frames = _memory_frames(self.tracker, tracker_memory)
+        self.tokenizer = AutoTokenizer.from_pretrained(model, **hub)
+        self._read_processor_settings(model, hub)
+        self.reset()
 
-        model_type = AutoConfig.from_pretrained(model, **hub).model_type
+    def _load_model(self, model: str, dtype: str, local_files_only: bool) -> None:
+        """Sets ``video_model``, ``detector`` and ``tracker`` (None without tracking)."""
+        from transformers import AutoConfig
+
+        model_type = AutoConfig.from_pretrained(model, local_files_only=local_files_only).model_type
         if model_type not in ("sam3", "sam3_video"):
             raise ValueError(f"{model!r} is not a SAM3 checkpoint (model_type {model_type!r})")
-        self.tracks_video = self.redetect_every != 1
         if self.tracks_video and model_type != "sam3_video":
             raise ValueError(
                 f"{model!r} is a SAM3 image checkpoint; tracking needs a SAM3 video checkpoint "
@@ -203,19 +230,9 @@ class Sam3Segmenter:
         self.video_model = loaded if self.tracks_video else None
         self.detector = loaded.detector_model if self.tracks_video else loaded
         self.tracker = loaded.tracker_model if self.tracks_video else None
-        self.memory_frames = 0  # past frames a session keeps after each track frame, minus 1
-        if self.tracker is not None:
-            cfg = self.tracker.config
-            self.memory_frames = max(cfg.num_maskmem, cfg.max_object_pointers_in_encoder)
-            if tracker_memory is not None:
-                if not 0 <= tracker_memory < cfg.num_maskmem:
-                    raise ValueError(
-                        f"tracker_memory must be in [0, {cfg.num_maskmem - 1}], "
-                        f"got {tracker_memory}"
-                    )
-                self.memory_frames = int(tracker_memory) - 1
-        self.tokenizer = AutoTokenizer.from_pretrained(model, **hub)
 
+    def _read_processor_settings(self, model: str, hub: dict) -> None:
+        """Sets ``image_size``, ``mean`` and ``std`` from the checkpoint's processor settings."""
         settings = _image_processor_settings(model, **hub)
         size = (settings.get("size") or {}).get("height") or settings.get("target_size")
         model_size = int(self.detector.config.vision_config.image_size)
@@ -226,7 +243,6 @@ class Sam3Segmenter:
             )
         self.mean = tuple(settings.get("image_mean") or SAM3_MEAN)
         self.std = tuple(settings.get("image_std") or SAM3_STD)
-        self.reset()
 
     # -- episode state -------------------------------------------------------------------
 

@@ -27,6 +27,11 @@ def tiny_tokenizer():
     return tf.CLIPTokenizer(vocab=vocab, merges=[], unk_token="<|endoftext|>")
 
 
+# The tiny models' widths. The tracker needs its width a multiple (> 1) of its hard-coded
+# 64-wide memory.
+_WIDTH, _HEADS, _PATCH = 128, 2, 14
+
+
 def sam3_configs(image_size: int = 56, base: bool = False, vit_layers: int = 2) -> dict:
     """Keyword arguments of ``Sam3Config`` (``detector``) and ``Sam3TrackerVideoConfig``
     (``tracker``): tiny at ``image_size``, or (``base``) the library defaults, which are
@@ -40,11 +45,17 @@ def sam3_configs(image_size: int = 56, base: bool = False, vit_layers: int = 2) 
         }
         vision = {"model_type": "sam3_vision_model", "backbone_config": backbone}
         return {"detector": {"vision_config": vision}, "tracker": {}, "low_res_mask_size": 288}
-    patch = 14
-    tokens = image_size // patch
-    # The tracker needs its width a multiple (> 1) of its hard-coded 64-wide memory.
-    d, heads = 128, 2
-    vision = {
+    vision = _tiny_vision(image_size, vit_layers)
+    return {
+        "detector": _tiny_detector(vision),
+        "tracker": _tiny_tracker(vision, image_size),
+        "low_res_mask_size": 4 * (image_size // _PATCH),
+    }
+
+
+def _tiny_vision(image_size: int, vit_layers: int) -> dict:
+    tokens = image_size // _PATCH
+    return {
         "model_type": "sam3_vision_model",
         "backbone_config": {
             "model_type": "sam3_vit_model",
@@ -53,16 +64,19 @@ def sam3_configs(image_size: int = 56, base: bool = False, vit_layers: int = 2) 
             "num_hidden_layers": vit_layers,
             "num_attention_heads": 2,
             "image_size": image_size,
-            "patch_size": patch,
+            "patch_size": _PATCH,
             "window_size": 2,
             "global_attn_indexes": [vit_layers - 1],
             "pretrain_image_size": 28,
         },
-        "fpn_hidden_size": d,
+        "fpn_hidden_size": _WIDTH,
         "backbone_feature_sizes": [[4 * tokens] * 2, [2 * tokens] * 2, [tokens] * 2],
     }
-    small = {"hidden_size": d, "num_attention_heads": heads, "intermediate_size": 64}
-    detector = {
+
+
+def _tiny_detector(vision: dict) -> dict:
+    small = {"hidden_size": _WIDTH, "num_attention_heads": _HEADS, "intermediate_size": 64}
+    return {
         "vision_config": vision,
         "text_config": {
             "model_type": "clip_text_model",
@@ -80,19 +94,24 @@ def sam3_configs(image_size: int = 56, base: bool = False, vit_layers: int = 2) 
         "geometry_encoder_config": {"num_layers": 1, **small},
         "detr_encoder_config": {"num_layers": 1, **small},
         "detr_decoder_config": {"num_layers": 1, "num_queries": 8, **small},
-        "mask_decoder_config": {"hidden_size": d, "num_attention_heads": heads},
+        "mask_decoder_config": {"hidden_size": _WIDTH, "num_attention_heads": _HEADS},
     }
-    tracker = {
+
+
+def _tiny_tracker(vision: dict, image_size: int) -> dict:
+    tokens = image_size // _PATCH
+    d = _WIDTH
+    return {
         "vision_config": vision,
         "prompt_encoder_config": {
             "hidden_size": d,
             "image_size": image_size,
-            "patch_size": patch,
+            "patch_size": _PATCH,
             "mask_input_channels": 4,
         },
         "mask_decoder_config": {
             "hidden_size": d,
-            "num_attention_heads": heads,
+            "num_attention_heads": _HEADS,
             "mlp_dim": 64,
             "num_hidden_layers": 1,
             "iou_head_hidden_dim": 16,
@@ -111,7 +130,6 @@ def sam3_configs(image_size: int = 56, base: bool = False, vit_layers: int = 2) 
         "num_maskmem": 3,
         "max_object_pointers_in_encoder": 4,
     }
-    return {"detector": detector, "tracker": tracker, "low_res_mask_size": 4 * tokens}
 
 
 def set_tracker_presence(video_model, logit: float) -> None:
