@@ -72,26 +72,7 @@ def plot_gradcam(
 
     if regions:
         flags = list(selected) if selected else [False] * len(regions)
-        axes[2].imshow(dim)
-        cmap = plt.get_cmap("tab10")
-        for n, (r, sel) in enumerate(zip(regions, flags, strict=True)):
-            colour = cmap(n % 10)
-            if sel:
-                fill = np.zeros((*hw, 4), np.float32)
-                fill[r.mask] = (*colour[:3], 0.55)
-                axes[2].imshow(fill)
-            if r.mask.any():
-                axes[2].contour(
-                    r.mask.astype(np.float32), levels=[0.5], colors=[colour], linewidths=1.2
-                )
-                rr, cc = np.nonzero(r.mask)
-                label = f"{r.name}{' (edit)' if sel else ''}"
-                axes[2].text(cc.mean(), rr.mean(), label, color="white", fontsize=7, ha="center",
-                             bbox=dict(facecolor=colour, alpha=0.7, pad=1, linewidth=0))
-        if keep.any() and not keep.all():
-            axes[2].contour(keep.astype(np.float32), levels=[0.5], colors="white",
-                            linewidths=1.0, linestyles="dashed")
-        axes[2].set_title("irrelevant regions x mask (dashed)")
+        _regions_panel(axes[2], dim, keep, regions, flags, plt.get_cmap("tab10"))
 
     for ax in axes:
         ax.set_xticks([])
@@ -104,3 +85,25 @@ def plot_gradcam(
     fig.savefig(path, dpi=dpi)
     plt.close(fig)
     return path
+
+
+def _regions_panel(ax, dim: np.ndarray, keep: np.ndarray, regions, flags, cmap) -> None:
+    """The third panel: every region outlined and named (filled when selected), and the
+    mask's outline dashed, over the dimmed frame."""
+    ax.imshow(dim)
+    for n, (r, sel) in enumerate(zip(regions, flags, strict=True)):
+        colour = cmap(n % 10)
+        if sel:
+            fill = np.zeros((*dim.shape[:2], 4), np.float32)
+            fill[r.mask] = (*colour[:3], 0.55)
+            ax.imshow(fill)
+        if r.mask.any():
+            ax.contour(r.mask.astype(np.float32), levels=[0.5], colors=[colour], linewidths=1.2)
+            rr, cc = np.nonzero(r.mask)
+            label = f"{r.name}{' (edit)' if sel else ''}"
+            ax.text(cc.mean(), rr.mean(), label, color="white", fontsize=7, ha="center",
+                    bbox=dict(facecolor=colour, alpha=0.7, pad=1, linewidth=0))
+    if keep.any() and not keep.all():
+        ax.contour(keep.astype(np.float32), levels=[0.5], colors="white",
+                   linewidths=1.0, linestyles="dashed")
+    ax.set_title("irrelevant regions x mask (dashed)")
