@@ -219,6 +219,37 @@ def _flatten_sequence_example(
     return flat, steps
 
 
+def _num_steps(
+    flat: dict[str, FeatureValue],
+    list_steps: dict[str, int],
+    spec: dict[str, FeatureSpec],
+    wanted: Sequence[str],
+    source: str,
+    offset: int,
+) -> int | None:
+    """The episode's number of steps, on which every wanted per-step feature must agree
+    (None: no wanted feature is per-step)."""
+    counts: dict[str, int] = {}
+    for k in wanted:
+        s = spec[k]
+        if not s.sequence:
+            continue
+        try:
+            n = list_steps.get(k, _count_steps(flat[k], s))
+        except ValueError as e:
+            raise EpisodeDecodeError(source, offset, f"feature {k!r}: {e}") from e
+        if n is not None:
+            counts[k] = n
+    if len(set(counts.values())) > 1:
+        raise EpisodeDecodeError(
+            source, offset, f"per-step features disagree on the number of steps: {counts}"
+        )
+    num_steps = next(iter(counts.values()), None)
+    if num_steps is None and any(spec[k].sequence for k in wanted):
+        raise EpisodeDecodeError(source, offset, "cannot tell the number of steps from the spec")
+    return num_steps
+
+
 def decode_episode(
     payload: bytes,
     spec: dict[str, FeatureSpec],
@@ -255,24 +286,7 @@ def decode_episode(
             source, offset, f"features {missing} not in the record (it has: {sorted(flat)})"
         )
 
-    counts: dict[str, int] = {}
-    for k in wanted:
-        s = spec[k]
-        if not s.sequence:
-            continue
-        try:
-            n = list_steps.get(k, _count_steps(flat[k], s))
-        except ValueError as e:
-            raise EpisodeDecodeError(source, offset, f"feature {k!r}: {e}") from e
-        if n is not None:
-            counts[k] = n
-    if len(set(counts.values())) > 1:
-        raise EpisodeDecodeError(
-            source, offset, f"per-step features disagree on the number of steps: {counts}"
-        )
-    num_steps = next(iter(counts.values()), None)
-    if num_steps is None and any(spec[k].sequence for k in wanted):
-        raise EpisodeDecodeError(source, offset, "cannot tell the number of steps from the spec")
+    num_steps = _num_steps(flat, list_steps, spec, wanted, source, offset)
 
     steps: dict[str, Any] = {}
     metadata: dict[str, Any] = {}
