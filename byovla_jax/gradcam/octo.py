@@ -230,11 +230,37 @@ def octo_target_fns(
       -> f32[] the target with an additive ``perturbation`` f32[B, H, N, N] on the block's
       attention weights (for finite differences).
     """
-    from byovla_jax.models.octo import OctoModule, unnormalize
-
     layer_path = attention.layer_path(sl.layer)
     r0, r1 = sl.rows
     c0, c1 = sl.cols
+    target_and_weights = _target_and_weights(module, sl, action_index, action_dims, frozen_stats)
+
+    @xla.jit
+    def grad_fn(params, observations, tasks, pad, n0, ns):
+        zeros = attention.zero_perturbations(module, observations, tasks, pad)
+        (target, weights), grads = jax.value_and_grad(target_and_weights, has_aux=True)(
+            attention.get(zeros, layer_path), zeros, params, observations, tasks, pad, n0, ns
+        )
+        a = weights[0, :, r0:r1, c0:c1]  # [H, rows, cols]
+        da = grads[0, :, r0:r1, c0:c1]
+        return {"tokens": token_map(a, da, task_axis=sl.task_axis), "target": target,
+                "weights": a, "grads": da}
+
+    @xla.jit
+    def target_fn(params, perturbation, observations, tasks, pad, n0, ns):
+        zeros = attention.zero_perturbations(module, observations, tasks, pad)
+        return target_and_weights(perturbation, zeros, params, observations, tasks, pad, n0, ns)[0]
+
+    return grad_fn, target_fn
+
+
+def _target_and_weights(module, sl: AttentionSlice, action_index, action_dims, frozen_stats):
+    """``(pert_layer, zeros, params, observations, tasks, pad, n0, ns) -> (target, weights)``:
+    the GradCAM target (``octo_target_fns``) with ``pert_layer`` added to the attention
+    weights of ``sl.layer`` (``zeros`` elsewhere), and that block's weights f32[B, H, N, N]."""
+    from byovla_jax.models.octo import OctoModule, unnormalize
+
+    layer_path = attention.layer_path(sl.layer)
     dims = jnp.asarray(action_dims)
     if frozen_stats is not None:
         kind, stats = _thaw_stats(frozen_stats)
@@ -255,23 +281,7 @@ def octo_target_fns(
         weights = attention.layer_weights(state["intermediates"], sl.layer)  # [B, H, N, N]
         return target, weights
 
-    @xla.jit
-    def grad_fn(params, observations, tasks, pad, n0, ns):
-        zeros = attention.zero_perturbations(module, observations, tasks, pad)
-        (target, weights), grads = jax.value_and_grad(target_and_weights, has_aux=True)(
-            attention.get(zeros, layer_path), zeros, params, observations, tasks, pad, n0, ns
-        )
-        a = weights[0, :, r0:r1, c0:c1]  # [H, rows, cols]
-        da = grads[0, :, r0:r1, c0:c1]
-        return {"tokens": token_map(a, da, task_axis=sl.task_axis), "target": target,
-                "weights": a, "grads": da}
-
-    @xla.jit
-    def target_fn(params, perturbation, observations, tasks, pad, n0, ns):
-        zeros = attention.zero_perturbations(module, observations, tasks, pad)
-        return target_and_weights(perturbation, zeros, params, observations, tasks, pad, n0, ns)[0]
-
-    return grad_fn, target_fn
+    return target_and_weights
 
 
 @functools.partial(xla.jit, static_argnames=("out_hw", "sigma_px", "method", "fraction"))
