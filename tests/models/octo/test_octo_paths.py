@@ -69,7 +69,7 @@ def test_shipped_kitchenette_by_every_spelling(monkeypatch, tmp_path):
         model = load()
         assert model.directory == folder, label
         _same_params(ref, model)
-    # The case: from the repository root, the path as written in the docs.
+    # As the docs write it: the relative path, from the repository root.
     monkeypatch.chdir(REPO)
     _same_params(ref, load_octo("byovla_jax/kitchenette/assets/kitchenette_octo"))
 
