@@ -156,6 +156,8 @@ def _sweep_step(
 
 @dataclasses.dataclass
 class _Work:
+    """A frame to probe and its checked, uniquely named regions."""
+
     frame: Frame
     regions: list[Region]
 
@@ -303,14 +305,15 @@ def run_sweep(
     """
     _check_config(config)
     maybe_initialize_distributed(config)
+    policy = _policy(config, policy)
+    if localizer is None:
+        localizer = _localizer(config)
     name, total_episodes, frames = FRAME_SOURCES.get(config.source)(
         config, shard_index=jax.process_index(), num_shards=jax.process_count()
     )
     total = total_episodes if config.frames == "first" else None
     bar = tqdm(total=total, unit="frame", desc=f"sweep {name}", disable=not config.progress)
-    if localizer is None:
-        localizer = _localizer(config)
-    sweep = _Sweep(config, _policy(config, policy), localizer, bar)
+    sweep = _Sweep(config, policy, localizer, bar)
     t0 = time.perf_counter()
     work = itertools.islice(sweep.work(frames), int(config.max_frames) or None)
     for batch in _batches(work, sweep.batch):

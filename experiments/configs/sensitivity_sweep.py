@@ -28,6 +28,8 @@ ARGS = ("kitchenette", "kitchenette_calibration")
 
 
 def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
+    if arg and arg not in ARGS:
+        raise ValueError(f"unknown sweep config {arg!r}; known: {', '.join(ARGS)}")
     c = ml_collections.ConfigDict()
     c.source = "rlds"  # a name in FRAME_SOURCES ("rlds", "kitchenette")
     c.dataset = ml_collections.ConfigDict()
@@ -78,6 +80,4 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
         c.policy = component_config(
             "octo", str(kitchenette.SHIPPED_CHECKPOINT), dataset=kitchenette.DATASET_NAME
         )
-    elif arg:
-        raise ValueError(f"unknown sweep config {arg!r}; known: {', '.join(ARGS)}")
     return c

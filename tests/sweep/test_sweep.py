@@ -320,6 +320,36 @@ def test_kitchenette_source_gives_oracle_regions():
     np.testing.assert_array_equal(f1.image, frames[1].image)
 
 
+@pytest.mark.slow
+def test_kitchenette_config_probes_the_oracle_regions_its_frames_carry(policy, tmp_path):
+    from byovla_jax.kitchenette.frames import kitchenette_frames
+    from byovla_jax.validate import unique_region_names
+
+    config = default_config("kitchenette")
+    assert config.source == "kitchenette" and config.localizer.name == "client_regions"
+    config.kitchenette.update(num_episodes=2, size=32)
+    config.probe.num_samples = 3
+    config.results_path = str(tmp_path / "k.jsonl")
+    config.progress = False
+    summary = run_sweep(config, policy=policy)
+    rows = list(read_rows(tmp_path / "k.jsonl"))
+    _, _, frames = kitchenette_frames(config)
+    n = 0
+    for f in frames:
+        regions = unique_region_names(frame_info(f.image)["regions"])
+        want = probe.sensitivity(
+            policy, frame_key(0, f.episode, 0), f.image, regions, f.instruction,
+            probe_config(config),
+        )  # fmt: skip
+        got = [r for r in rows if r["episode"] == f.episode]
+        assert [r["region"] for r in got] == [r.name for r in regions]
+        np.testing.assert_allclose([r["delta"] for r in got], want, rtol=1e-5, atol=1e-9)
+        n += len(regions)
+    assert summary["frames_computed"] == 2 and summary["rows_written"] == len(rows) == n
+    with pytest.raises(ValueError, match="unknown sweep config 'kitchen'"):
+        default_config("kitchen")
+
+
 def test_split_params_shares_common_leaves_and_stacks_the_rest():
     from byovla_jax.sweep.runner import _split_params
 
