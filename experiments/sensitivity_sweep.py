@@ -7,8 +7,9 @@ r"""Offline sensitivity sweep: Delta for every selected frame x region of an RLD
         --output_dir=outputs/sweeps
 
 Settings: ``experiments/configs/sensitivity_sweep.py`` (``:kitchenette`` sweeps simulated
-frames with the oracle's masks, read by the ``client_regions`` localizer). Rows go to ``<output_dir>/sweep.jsonl``. Rerunning the same
-command resumes: finished rows are kept and not recomputed. Multi-host: add
+frames with the oracle's masks, read by the ``client_regions`` localizer). Rows go to
+``<output_dir>/sweep.jsonl``. Rerunning the same command resumes: finished rows are kept and
+not recomputed. Multi-host: add
 --config.distributed.enabled=true (plus coordinator_address, num_processes, process_id where
 the cluster does not provide them). See ``byovla_jax/sweep/runner.py``.
 """
