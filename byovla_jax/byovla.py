@@ -128,7 +128,14 @@ class ByovlaConfig:
 Selector = Callable[
     [jax.Array, Policy, np.ndarray, list[Region], str, ByovlaConfig], list[RegionResult]
 ]
-SELECTORS: Registry[list[RegionResult]] = Registry("selector")
+SELECTORS: Registry[list[RegionResult]] = Registry(
+    "selector",
+    {
+        "probe": "byovla_jax.byovla:probe_selector",
+        "all": "byovla_jax.byovla:all_selector",
+        "gradcam": "byovla_jax.gradcam.selector:gradcam_selector",
+    },
+)
 
 
 def not_edited(region: Region, tau: float, why: str, extra: dict | None = None) -> RegionResult:
@@ -175,12 +182,14 @@ class _Decision:
 
 def make_selector(spec: PartSpec) -> Selector:
     """The selector ``spec`` names, with its options bound (an unknown option fails here,
-    not inside the robot's fallback at the first probe)."""
+    not inside the robot's fallback at the first probe). A selector that takes
+    ``**options`` checks them with its ``check_options(**options)`` attribute, if any."""
     selector = SELECTORS.get(spec.name)
     if not spec.options:
         return selector
     try:
         inspect.signature(selector).bind_partial(**spec.kwargs)
+        getattr(selector, "check_options", dict)(**spec.kwargs)
     except TypeError as e:
         raise ValueError(
             f"selector {spec.name!r} does not take the options {spec.kwargs}: {e}"

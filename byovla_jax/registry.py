@@ -1,12 +1,25 @@
-"""Name -> factory registries for swappable parts, and the one table of the built-in parts.
+"""Name -> factory registries for swappable parts.
 
-A config names a part by string; an unknown name fails with the closest known names. Every
-built-in part is listed once as ``"module:attribute"``, in ``BUILTINS`` below (the policies
-in ``byovla_jax.factory.POLICY_BUILTINS``, beside their builders): the module
-is imported the first time the name is used, so no module registers itself as a side
-effect of being imported, and a part with heavy or optional dependencies (torch, the
-simulator, GradCAM's Octo plumbing) costs nothing until it is chosen. Code outside the
-package adds parts at run time with ``REGISTRY.register(name)``.
+A config names a part by string; an unknown name fails with the closest known names. Each
+registry is declared beside the parts it holds, with its built-in parts as a table of
+``"module:attribute"`` strings:
+
+    SELECTORS           byovla_jax.byovla             probe, all, gradcam
+    OBJECT_EDITORS      byovla_jax.editors.base       opencv_telea, opencv_ns, lama
+    BACKGROUND_EDITORS  byovla_jax.editors.recolor    neutral_search
+    LOCALIZERS          byovla_jax.localize.base      fixed, client_regions, grid, vlm_grounded,
+                                                      vlm_sam3 (+ the kitchenette's oracle in
+                                                      byovla_jax.kitchenette.oracle.LOCALIZERS)
+    POLICIES            byovla_jax.factory            analytic, octo, kitchenette, openvla
+    FRAME_SOURCES       byovla_jax.sweep.frames       rlds, kitchenette
+
+A module is imported the first time one of its names is used, so no module registers itself
+as a side effect of being imported, and a part with heavy or optional dependencies (torch,
+the simulator, GradCAM's Octo plumbing) costs nothing until it is chosen. The strings obey
+the package's layers like imports do (``tests/test_layers.py`` reads them): a registry names
+only parts at or below its own layer; a higher layer that adds parts makes a child registry
+(``Registry(what, table, parent=LOCALIZERS)``) that also answers its parent's names. Code
+outside the package adds parts at run time with ``REGISTRY.register(name)``.
 """
 
 from __future__ import annotations
@@ -17,36 +30,6 @@ from collections.abc import Callable, Iterator, Mapping
 from typing import Generic, TypeVar
 
 T = TypeVar("T")
-
-# registry name -> {part name: "module:attribute"}. The one place parts are registered.
-BUILTINS: Mapping[str, Mapping[str, str]] = {
-    "selector": {
-        "probe": "byovla_jax.byovla:probe_selector",
-        "all": "byovla_jax.byovla:all_selector",
-        "gradcam": "byovla_jax.gradcam.selector:gradcam_selector",
-    },
-    "object editor": {
-        "opencv_telea": "byovla_jax.editors.inpaint:opencv_telea",
-        "opencv_ns": "byovla_jax.editors.inpaint:opencv_ns",
-        "lama": "byovla_jax.editors.lama_torch:lama",
-    },
-    "background editor": {
-        "neutral_search": "byovla_jax.editors.recolor:neutral_search",
-    },
-    "localizer": {
-        "fixed": "byovla_jax.localize.base:FixedLocalizer",
-        "client_regions": "byovla_jax.localize.client_regions:ClientRegionsLocalizer",
-        "grid": "byovla_jax.localize.grid:GridLocalizer",
-        "vlm_grounded": "byovla_jax.localize.grounded:VlmGroundedLocalizer",
-        "vlm_sam3": "byovla_jax.localize.sam3:VlmSam3Localizer",
-        "oracle": "byovla_jax.kitchenette.oracle:OracleLocalizer",
-    },
-    "frame source": {
-        "rlds": "byovla_jax.sweep.frames:iter_frames",
-        "kitchenette": "byovla_jax.kitchenette.frames:kitchenette_frames",
-    },
-}
-
 
 def resolve(target: str):
     """The object named by ``"package.module:attribute"`` (imports the module)."""
@@ -59,19 +42,28 @@ class Registry(Generic[T]):
 
     Args:
       what: the registry's name ("selector", "localizer", ...).
-      builtins: its built-in parts as ``"module:attribute"`` strings (default:
-        ``BUILTINS[what]``; a table declared beside its registry, such as the policies of
-        ``byovla_jax.factory``, is passed here).
+      builtins: its built-in parts as ``"module:attribute"`` strings.
+      parent: a registry whose names this one also answers (its own names come first and
+        may not repeat the parent's).
     """
 
-    def __init__(self, what: str, builtins: Mapping[str, str] | None = None):
+    def __init__(
+        self,
+        what: str,
+        builtins: Mapping[str, str] | None = None,
+        *,
+        parent: Registry[T] | None = None,
+    ):
         self._what = what
-        table = BUILTINS.get(what, {}) if builtins is None else builtins
-        self._table: dict[str, Callable[..., T] | str] = dict(table)
+        self._parent = parent
+        self._table: dict[str, Callable[..., T] | str] = dict(builtins or {})
+        clash = sorted(set(self._table) & set(parent or ()))
+        if clash:
+            raise ValueError(f"{what} {clash} already in the parent registry")
 
     def register(self, name: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
         def deco(factory: Callable[..., T]) -> Callable[..., T]:
-            if name in self._table:
+            if name in self:
                 raise ValueError(f"{self._what} {name!r} is registered twice")
             self._table[name] = factory
             return factory
@@ -79,13 +71,16 @@ class Registry(Generic[T]):
         return deco
 
     def get(self, name: str) -> Callable[..., T]:
+        if name not in self._table and self._parent is not None and name in self._parent:
+            return self._parent.get(name)
         try:
             entry = self._table[name]
         except KeyError:
-            close = difflib.get_close_matches(name, list(self._table), n=3, cutoff=0.3)
+            known = self.names()
+            close = difflib.get_close_matches(name, known, n=3, cutoff=0.3)
             hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
             raise KeyError(
-                f"unknown {self._what} {name!r}{hint} (known: {', '.join(sorted(self._table))})"
+                f"unknown {self._what} {name!r}{hint} (known: {', '.join(known)})"
             ) from None
         if isinstance(entry, str):
             try:
@@ -102,10 +97,11 @@ class Registry(Generic[T]):
         return self.get(name)(*args, **kwargs)
 
     def names(self) -> list[str]:
-        return sorted(self._table)
+        inherited = self._parent.names() if self._parent is not None else []
+        return sorted({*self._table, *inherited})
 
     def __contains__(self, name: object) -> bool:
-        return name in self._table
+        return name in self._table or (self._parent is not None and name in self._parent)
 
     def __iter__(self) -> Iterator[str]:
-        return iter(sorted(self._table))
+        return iter(self.names())

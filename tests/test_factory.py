@@ -16,7 +16,6 @@ from byovla_jax.policies.octo import OctoPolicy
 def test_every_policy_is_registered_in_the_factory_only():
     assert POLICIES.names() == ["analytic", "kitchenette", "octo", "openvla"]
     assert set(POLICY_BUILTINS) == set(POLICIES.names())
-    assert "policy" not in registry.BUILTINS
 
 
 def test_importing_the_factory_imports_no_heavy_module():
@@ -67,4 +66,19 @@ def test_kitchenette_and_octo_load_the_shipped_checkpoint_and_say_so():
 def test_a_registry_takes_its_builtins_as_a_table():
     table = registry.Registry("thing", {"analytic": "byovla_jax.factory:analytic"})
     assert table.names() == ["analytic"] and table.get("analytic") is POLICIES.get("analytic")
-    assert registry.Registry("localizer").names() == sorted(registry.BUILTINS["localizer"])
+    assert registry.Registry("thing").names() == []
+
+
+def test_a_child_registry_answers_its_parent_names_and_its_own():
+    parent = registry.Registry("thing", {"analytic": "byovla_jax.factory:analytic"})
+    child = registry.Registry("thing", {"octo": "byovla_jax.factory:octo"}, parent=parent)
+    assert child.names() == ["analytic", "octo"] and "analytic" in child and "octo" not in parent
+    assert child.get("analytic") is parent.get("analytic")
+    parent.register("late")(dict)  # added to the parent later: the child sees it too
+    assert child.get("late") is dict
+    with pytest.raises(ValueError, match="registered twice"):
+        child.register("analytic")(dict)
+    with pytest.raises(KeyError, match="did you mean 'octo'"):
+        child.get("octa")
+    with pytest.raises(ValueError, match="already in the parent"):
+        registry.Registry("thing", {"analytic": "x:y"}, parent=parent)

@@ -21,4 +21,11 @@ class ObjectEditor(Protocol):
         ...
 
 
-OBJECT_EDITORS: Registry[ObjectEditor] = Registry("object editor")
+OBJECT_EDITORS: Registry[ObjectEditor] = Registry(
+    "object editor",
+    {
+        "opencv_telea": "byovla_jax.editors.inpaint:opencv_telea",
+        "opencv_ns": "byovla_jax.editors.inpaint:opencv_ns",
+        "lama": "byovla_jax.editors.lama_torch:lama",
+    },
+)

@@ -107,7 +107,9 @@ class RecolorConfig:
         return min(m, self.max_candidates)
 
 
-BACKGROUND_EDITORS: Registry[Any] = Registry("background editor")
+BACKGROUND_EDITORS: Registry[Any] = Registry(
+    "background editor", {"neutral_search": "byovla_jax.editors.recolor:neutral_search"}
+)
 _DEFAULT_PROBE = ProbeConfig()
 
 

@@ -17,7 +17,7 @@ Data flow (paper appendix "GradCAM Calculation"):
     octo.py      the Octo side: ``GradCamConfig``, ``attention_slice``, ``octo_gradcam``
     selector.py  ``select_regions`` and the "gradcam" selector
 
-``SELECTORS`` resolves "gradcam" lazily (``registry.BUILTINS``), so
+``SELECTORS`` (``byovla_jax.byovla``) resolves "gradcam" on first use, so
 ``Byovla(policy, ..., config=ByovlaConfig(selector="gradcam"))`` runs the baseline with
 the same localizer and editors as BYOVLA: the selected regions are edited, the others
 kept. The policy must be an ``OctoPolicy``; anything else fails inside the selector and
@@ -44,8 +44,6 @@ from byovla_jax.gradcam.octo import (
 )
 from byovla_jax.gradcam.selector import (
     gradcam_selector,
-    make_gradcam_selector,
-    register_gradcam_selector,
     select_regions,
 )
 
@@ -59,11 +57,9 @@ __all__ = [
     "freeze_stats",
     "gaussian_blur",
     "gradcam_selector",
-    "make_gradcam_selector",
     "octo_gradcam",
     "octo_target_fns",
     "overlap_fractions",
-    "register_gradcam_selector",
     "select_regions",
     "token_map",
     "top_quarter_mask",

@@ -1,7 +1,8 @@
 """GradCAM as a ``Byovla`` selector: edit the task-irrelevant regions the map points at.
 
-``SELECTORS`` resolves "gradcam" to ``gradcam_selector`` (the paper's baseline with the
-default ``GradCamConfig``) on first use; ``register_gradcam_selector`` adds variants.
+``SELECTORS`` resolves "gradcam" to ``gradcam_selector``: the paper's baseline with the
+default ``GradCamConfig``, or with the settings a config names as the selector's options,
+``ByovlaConfig(selector=PartSpec("gradcam", {"layer": 1}))``.
 """
 
 from __future__ import annotations
@@ -44,30 +45,14 @@ def select_regions(
     return out
 
 
-def make_gradcam_selector(config: GradCamConfig | None = None):
-    """A ``Byovla`` selector ``(key, policy, image, regions, instruction, byovla_config)``
-    that edits the task-irrelevant regions hit by the GradCAM top-quarter mask (default
-    settings: ``GradCamConfig()``)."""
-    config = GradCamConfig() if config is None else config
-
-    def gradcam_selector(key, policy, image, regions, instruction, byovla_config):
-        del byovla_config  # GradCAM's settings come from ``config``
-        cam = octo_gradcam(key, policy, image, instruction, config)
-        return select_regions(cam, regions, config.min_overlap)
-
-    gradcam_selector.gradcam_config = config
-    return gradcam_selector
+def gradcam_selector(key, policy, image, regions, instruction, byovla_config, **options):
+    """A ``Byovla`` selector: edit the task-irrelevant regions hit by the GradCAM top-quarter
+    mask; ``options`` are ``GradCamConfig`` fields (none: the paper's baseline)."""
+    del byovla_config  # GradCAM's settings are its own
+    config = GradCamConfig(**options)
+    cam = octo_gradcam(key, policy, image, instruction, config)
+    return select_regions(cam, regions, config.min_overlap)
 
 
-def register_gradcam_selector(name: str, config: GradCamConfig):
-    """Registers a GradCAM selector with non-default settings in ``SELECTORS`` under
-    ``name`` (for example another layer) and returns it; ``ByovlaConfig(selector=name)``
-    then uses it."""
-    from byovla_jax.byovla import SELECTORS  # the selector table sits above this module
-
-    return SELECTORS.register(name)(make_gradcam_selector(config))
-
-
-# "gradcam": the paper's baseline with the defaults (encoderblock_5 of the released
-# 12-block models, the middle block in general; top quarter; any overlap).
-gradcam_selector = make_gradcam_selector(GradCamConfig())
+# ``Byovla`` checks a config's options with this when it is built (not at the first probe).
+gradcam_selector.check_options = GradCamConfig

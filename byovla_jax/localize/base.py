@@ -24,7 +24,17 @@ class Localizer(Protocol):
     def reset(self) -> None: ...
 
 
-LOCALIZERS: Registry[Localizer] = Registry("localizer")
+LOCALIZERS: Registry[Localizer] = Registry(
+    "localizer",
+    {
+        "fixed": "byovla_jax.localize.base:FixedLocalizer",
+        "client_regions": "byovla_jax.localize.client_regions:ClientRegionsLocalizer",
+        "grid": "byovla_jax.localize.grid:GridLocalizer",
+        "vlm_grounded": "byovla_jax.localize.grounded:VlmGroundedLocalizer",
+        "vlm_sam3": "byovla_jax.localize.sam3:VlmSam3Localizer",
+        "oracle": "byovla_jax.kitchenette.oracle:OracleLocalizer",  # TODO(lead) move
+    },
+)
 
 __all__ = ["LOCALIZERS", "FixedLocalizer", "Localizer", "check_regions"]  # check: ``validate``
 

@@ -43,7 +43,13 @@ class Frame:
 
 
 # name -> (config, *, shard_index, num_shards) -> (dataset name, episodes or None, frames)
-FRAME_SOURCES: Registry = Registry("frame source")
+FRAME_SOURCES: Registry = Registry(
+    "frame source",
+    {
+        "rlds": "byovla_jax.sweep.frames:iter_frames",
+        "kitchenette": "byovla_jax.kitchenette.frames:kitchenette_frames",
+    },
+)
 
 
 def select_steps(spec: str, num_steps: int) -> list[int]:

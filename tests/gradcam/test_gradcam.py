@@ -423,8 +423,7 @@ def test_policy_gradcam_errors(tiny_policy, key):
 def test_gradcam_is_registered_as_a_selector():
     from byovla_jax.byovla import SELECTORS
 
-    sel = SELECTORS.get("gradcam")
-    assert sel.gradcam_config == gradcam.GradCamConfig()  # middle block, top quarter
+    assert SELECTORS.get("gradcam") is gradcam.gradcam_selector
 
 
 @pytest.mark.slow
@@ -433,7 +432,7 @@ def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_po
     from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
     from byovla_jax.localize import FixedLocalizer
 
-    cfg = SELECTORS.get("gradcam").gradcam_config  # block 0 of the tiny model's 2
+    cfg = gradcam.GradCamConfig()  # the selector's default: block 0 of the tiny model's 2
     frame = np.random.default_rng(1).integers(0, 256, (60, 70, 3), dtype=np.uint8)
     # Byovla hands the selector the first half of its split key (documented in byovla.py).
     cam = gradcam.octo_gradcam(jax.random.split(key)[0], tiny_policy, frame, INSTR, cfg)
@@ -466,15 +465,18 @@ def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_po
     assert changed.any() and not changed[~dilate(hit, 1)].any()
 
 
-def test_custom_selector_registration_and_safe_fallback():
-    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+def test_selector_options_and_safe_fallback():
+    from byovla_jax.byovla import Byovla, ByovlaConfig
     from byovla_jax.localize import FixedLocalizer
     from byovla_jax.policies.analytic import BoxStatisticPolicy
+    from byovla_jax.settings import PartSpec
 
-    name = "gradcam_test_layer1"
-    if name not in SELECTORS:
-        gradcam.register_gradcam_selector(name, gradcam.GradCamConfig(layer=1))
-    assert SELECTORS.get(name).gradcam_config.layer == 1
+    with pytest.raises(ValueError, match="does not take the options"):  # not a GradCamConfig field
+        Byovla(
+            BoxStatisticPolicy(),
+            FixedLocalizer([]),
+            config=ByovlaConfig(selector=PartSpec("gradcam", {"layr": 1})),
+        )
     # A non-Octo policy: the selector fails, Byovla keeps the frame and says why.
     frame = np.random.default_rng(2).integers(0, 256, (20, 24, 3), dtype=np.uint8)
     region = Region("cup", "object", _box((20, 24), 2, 6, 2, 6))
