@@ -2,8 +2,9 @@
 
     import byovla_jax as bv
 
-    policy, info = bv.create_policy("octo", "/path/to/octo-base-1.5")
-    byovla = bv.Byovla(policy, bv.LOCALIZERS.create("vlm_grounded", vlm=...), bv.ByovlaConfig())
+    trained = bv.create_policy("octo", "/path/to/octo-base-1.5", dataset="bridge_dataset")
+    localizer = bv.LOCALIZERS.create("vlm_grounded", vlm=vlm)   # VLM names + DINO/SAM2 masks
+    byovla = bv.Byovla(trained.policy, localizer, bv.ByovlaConfig())
     actions, edited, report = byovla.act(jax.random.key(0), frame, "put the carrot on the plate")
 
 Data flow (Algorithm 1 of the paper):
@@ -25,39 +26,44 @@ from typing import TYPE_CHECKING, Any
 
 __version__ = "0.1.0"
 
-# public name -> the module that defines it
+# public name -> "module:attribute" (the layer test reads these like the registries' tables)
 _EXPORTS: dict[str, str] = {
     # Algorithm 1 and its settings
-    "Byovla": "byovla_jax.byovla",
-    "ByovlaConfig": "byovla_jax.byovla",
-    "ProbeConfig": "byovla_jax.probe",
-    "RecolorConfig": "byovla_jax.editors.recolor",
-    "run_probe": "byovla_jax.probe",
+    "Byovla": "byovla_jax.byovla:Byovla",
+    "ByovlaConfig": "byovla_jax.byovla:ByovlaConfig",
+    "SELECTORS": "byovla_jax.byovla:SELECTORS",
+    "PartSpec": "byovla_jax.settings:PartSpec",
+    "ProbeConfig": "byovla_jax.probe:ProbeConfig",
+    "run_probe": "byovla_jax.probe:run_probe",
+    "RecolorConfig": "byovla_jax.editors.recolor:RecolorConfig",
+    "BACKGROUND_EDITORS": "byovla_jax.editors.recolor:BACKGROUND_EDITORS",
     # the shared types
-    "Region": "byovla_jax.types",
-    "RegionResult": "byovla_jax.types",
-    "ProbeReport": "byovla_jax.types",
-    "annotate": "byovla_jax.types",
-    "frame_info": "byovla_jax.types",
-    # policies
-    "Policy": "byovla_jax.policies.base",
-    "JaxPolicy": "byovla_jax.policies.base",
-    "PureSampler": "byovla_jax.policies.base",
-    # the registries: every swappable part by name
-    "SELECTORS": "byovla_jax.byovla",
-    "LOCALIZERS": "byovla_jax.localize.base",
-    "OBJECT_EDITORS": "byovla_jax.editors.base",
-    "BACKGROUND_EDITORS": "byovla_jax.editors.recolor",
+    "Region": "byovla_jax.types:Region",
+    "RegionResult": "byovla_jax.types:RegionResult",
+    "ProbeReport": "byovla_jax.types:ProbeReport",
+    "annotate": "byovla_jax.types:annotate",
+    "frame_info": "byovla_jax.types:frame_info",
+    # policies, and building them by name
+    "Policy": "byovla_jax.policies.base:Policy",
+    "JaxPolicy": "byovla_jax.policies.base:JaxPolicy",
+    "PureSampler": "byovla_jax.policies.base:PureSampler",
+    "POLICIES": "byovla_jax.factory:POLICIES",
+    "TrainedPolicy": "byovla_jax.factory:TrainedPolicy",
+    "create_policy": "byovla_jax.factory:create_policy",
+    # the other registries: every swappable part by name
+    "LOCALIZERS": "byovla_jax.localize.base:LOCALIZERS",
+    "OBJECT_EDITORS": "byovla_jax.editors.base:OBJECT_EDITORS",
 }
 
 __all__ = ["__version__", *_EXPORTS]
 
 
 def __getattr__(name: str) -> Any:
-    module = _EXPORTS.get(name)
-    if module is None:
+    target = _EXPORTS.get(name)
+    if target is None:
         raise AttributeError(f"module 'byovla_jax' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    module, _, attr = target.partition(":")
+    value = getattr(importlib.import_module(module), attr)
     globals()[name] = value  # the next lookup skips this function
     return value
 
@@ -70,7 +76,9 @@ if TYPE_CHECKING:  # what type checkers and IDEs see
     from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
     from byovla_jax.editors.base import OBJECT_EDITORS
     from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig
+    from byovla_jax.factory import POLICIES, TrainedPolicy, create_policy
     from byovla_jax.localize.base import LOCALIZERS
     from byovla_jax.policies.base import JaxPolicy, Policy, PureSampler
     from byovla_jax.probe import ProbeConfig, run_probe
+    from byovla_jax.settings import PartSpec
     from byovla_jax.types import ProbeReport, Region, RegionResult, annotate, frame_info
