@@ -133,19 +133,8 @@ def _segment_distance(p, a, b):
     return jnp.linalg.norm(p - (a + s[..., None] * ab), axis=-1)
 
 
-def reset(key: jax.Array, scene: Scene) -> State:
-    """Initial state of an episode: positions, orientations, lighting (vmappable)."""
-    k_obj, k_goal, k_yaw, k_task_yaw, k_place, k_light, k_ep = named_keys(
-        key, "task_pose", "goal_pose", "yaw", "task_yaw", "placement", "lighting", "camera_noise"
-    )
-    kt = cat.kind_table()
-    radius = jnp.asarray(kt["radius"])
-    task = scene.task
-    obj_slot = jnp.asarray([t.object_slot for t in cat.TASKS])[task]
-    goal_slot = jnp.asarray([t.goal_slot for t in cat.TASKS])[task]
-    slots = jnp.arange(cat.NUM_OBJECTS)
-
-    # Task object: 1-3 cm from its nominal spot in a random direction; goal: +-5 mm.
+def _task_pair_xy(k_obj, k_goal, task) -> tuple[Vec2, Vec2]:
+    """Task object 1-3 cm from its nominal spot in a random direction; goal within +-5 mm."""
     k_r, k_a = named_keys(k_obj, "radius", "angle")
     r = jax.random.uniform(k_r, (), minval=OBJECT_JITTER[0], maxval=OBJECT_JITTER[1])
     ang = jax.random.uniform(k_a, (), maxval=2 * jnp.pi)
@@ -153,16 +142,19 @@ def reset(key: jax.Array, scene: Scene) -> State:
     goal_xy = jnp.asarray(NOMINAL_GOAL_XY)[task] + jax.random.uniform(
         k_goal, (2,), minval=-0.005, maxval=0.005
     )
-    xy = jnp.zeros((cat.NUM_OBJECTS, 2)).at[obj_slot].set(obj_xy).at[goal_slot].set(goal_xy)
-    present = (slots == obj_slot) | (slots == goal_slot)
+    return obj_xy, goal_xy
 
-    # Distractors: first valid of PLACE_CANDIDATES uniform candidates, off the path
-    # (gripper start -> object -> goal) and clear of everything already placed.
+
+def _place_distractors(k_place, scene: Scene, xy, present, obj_xy, goal_xy):
+    """Each requested distractor at the first valid of ``PLACE_CANDIDATES`` uniform candidates:
+    off the path (gripper start -> object -> goal) and clear of everything already placed,
+    largest first (small kinds still find room between big ones). Returns (xy, present)."""
+    radius = jnp.asarray(cat.kind_table()["radius"])
     start_xy = jnp.asarray(GRIPPER_START[:2])
     x0, x1, y0, y1 = PLACE_AREA
     order = jnp.asarray(sorted(cat.DISTRACTOR_SLOTS, key=lambda i: -cat.kind_table()["radius"][i]))
 
-    def place(carry, inp):  # largest first: small kinds still find room between big ones
+    def place(carry, inp):
         xy, present = carry
         slot, k = inp
         u = jax.random.uniform(k, (PLACE_CANDIDATES, 2))
@@ -184,17 +176,15 @@ def reset(key: jax.Array, scene: Scene) -> State:
         xy = xy.at[slot].set(jnp.where(placed, cand[jnp.argmax(valid)], xy[slot]))
         return (xy, present.at[slot].set(placed)), None
 
-    (xy, present), _ = jax.lax.scan(
-        place, (xy, present), (order, jax.vmap(lambda s: jax.random.fold_in(k_place, s))(order))
-    )
+    slot_keys = jax.vmap(lambda s: jax.random.fold_in(k_place, s))(order)
+    (xy, present), _ = jax.lax.scan(place, (xy, present), (order, slot_keys))
+    return xy, present
 
-    yaw = jax.random.uniform(k_yaw, (cat.NUM_OBJECTS,), minval=-jnp.pi, maxval=jnp.pi)
-    # The task object lies roughly across the gripper's path (graspable side-on).
-    yaw = yaw.at[obj_slot].set(jax.random.uniform(k_task_yaw, (), minval=-0.5, maxval=0.5))
-    obj_pos = jnp.concatenate([xy, jnp.zeros((cat.NUM_OBJECTS, 1))], -1)
 
+def _lighting(k_light) -> Vec6:
+    """Brightness, rgb tint (3), light azimuth and texture seed of an episode."""
     kl = named_keys(k_light, "brightness", "tint", "azimuth", "texture")
-    light = jnp.concatenate(
+    return jnp.concatenate(
         [
             jax.random.uniform(kl[0], (1,), minval=0.82, maxval=1.15),  # brightness
             jax.random.uniform(kl[1], (3,), minval=0.93, maxval=1.07),  # colour tint
@@ -202,6 +192,26 @@ def reset(key: jax.Array, scene: Scene) -> State:
             jax.random.uniform(kl[3], (1,), maxval=100.0),  # texture seed
         ]
     )
+
+
+def reset(key: jax.Array, scene: Scene) -> State:
+    """Initial state of an episode: positions, orientations, lighting (vmappable)."""
+    k_obj, k_goal, k_yaw, k_task_yaw, k_place, k_light, k_ep = named_keys(
+        key, "task_pose", "goal_pose", "yaw", "task_yaw", "placement", "lighting", "camera_noise"
+    )
+    task = scene.task
+    obj_slot = jnp.asarray([t.object_slot for t in cat.TASKS])[task]
+    goal_slot = jnp.asarray([t.goal_slot for t in cat.TASKS])[task]
+    slots = jnp.arange(cat.NUM_OBJECTS)
+    obj_xy, goal_xy = _task_pair_xy(k_obj, k_goal, task)
+    xy = jnp.zeros((cat.NUM_OBJECTS, 2)).at[obj_slot].set(obj_xy).at[goal_slot].set(goal_xy)
+    present = (slots == obj_slot) | (slots == goal_slot)
+    xy, present = _place_distractors(k_place, scene, xy, present, obj_xy, goal_xy)
+
+    yaw = jax.random.uniform(k_yaw, (cat.NUM_OBJECTS,), minval=-jnp.pi, maxval=jnp.pi)
+    # The task object lies roughly across the gripper's path (graspable side-on).
+    yaw = yaw.at[obj_slot].set(jax.random.uniform(k_task_yaw, (), minval=-0.5, maxval=0.5))
+    obj_pos = jnp.concatenate([xy, jnp.zeros((cat.NUM_OBJECTS, 1))], -1)
     return State(
         scene=scene,
         present=present,
@@ -212,7 +222,7 @@ def reset(key: jax.Array, scene: Scene) -> State:
         held=jnp.int32(-1),
         hold_offset=jnp.zeros(2),
         t=jnp.int32(0),
-        light=light,
+        light=_lighting(k_light),
         noise_key=jax.random.key_data(k_ep),
     )
 

@@ -21,6 +21,8 @@ pixel grid):
 from __future__ import annotations
 
 import functools
+import operator
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -29,6 +31,7 @@ from jaxtyping import Array, Bool, Float, Int, UInt8
 
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env
+from byovla_jax.types import AnnotatedFrame, annotate
 
 # Shape aliases (L = NUM_LABELS).
 Rays = Float[Array, "H W 3"]
@@ -197,22 +200,22 @@ def _shapes(state: env.State):
     return centre, axes, z_lo, z_hi, yaw, is_box, present, label
 
 
-def _trace(state: env.State, size: int):
-    """Per-pixel label, hit point, normal, albedo (before lighting)."""
-    kt = cat.kind_table()
+def _background_hits(size: int):
+    """Per pixel of the fixed camera: ray directions, where the ray meets the counter plane,
+    and the background it shows (the wall when it passes the wall first)."""
     d = camera_rays(size)  # [H, W, 3]
     cam = jnp.asarray(CAMERA_POS)
     t_table = -cam[2] / d[..., 2]
     p_table = cam + t_table[..., None] * d
-    slope = d[..., :2] / d[..., 2:3]  # horizontal move per unit height along the ray
-    p0 = p_table[..., :2]
     y_wall = env.COUNTER_Y[1]
     t_wall = (y_wall - cam[1]) / jnp.where(d[..., 1] > _EPS, d[..., 1], _EPS)
     on_wall = (d[..., 1] > _EPS) & (p_table[..., 1] > y_wall)
     t_bg = jnp.where(on_wall, t_wall, t_table)
-    p_bg = cam + t_bg[..., None] * d
+    return d, cam, p_table, on_wall, t_bg
 
-    # Background label and albedo.
+
+def _background_albedo(state: env.State, p_bg: Points3, on_wall):
+    """Label and albedo of the background (wall, counter, sink, stove) at its hit points."""
     x, y = p_bg[..., 0], p_bg[..., 1]
     sx0, sx1, sy0, sy1 = env.SINK_BOX
     tx0, tx1, ty0, ty1 = env.STOVE_BOX
@@ -243,16 +246,26 @@ def _trace(state: env.State, size: int):
         [(bg_label == k)[..., None] for k in range(cat.NUM_BACKGROUNDS)],
         [wall_rgb, counter_rgb, sink_rgb, stove_rgb],
     )
-    bg_normal = jnp.where(
-        on_wall[..., None], jnp.array([0.0, -1.0, 0.0]), jnp.array([0.0, 0.0, 1.0])
-    )
+    return bg_label, bg_rgb
 
-    # Objects and gripper parts.
-    centre, axes, z_lo, z_hi, yaw, is_box, present, label = _shapes(state)
+
+class _ShapeHits(NamedTuple):
+    """The nearest shape (object or gripper part) along each pixel's ray."""
+
+    best: Int[Array, "H W"]  # shape index (objects, then the gripper's parts)
+    t_best: Field  # ray parameter of its hit (_INF when no shape is hit)
+    q: Float[Array, "S H W 2"]  # local footprint coordinates of every shape's hit
+    top: Bool[Array, "S H W"]  # the hit is on a shape's top face
+    interior: Bool[Array, "S H W"]  # ... inside an open top (the floor shows)
+
+
+def _shape_hits(p0, slope, d, cam, shapes) -> _ShapeHits:
+    """Hits of every shape's extruded footprint; the nearest one wins (z-buffer)."""
+    kt = cat.kind_table()
+    centre, axes, z_lo, z_hi, yaw, is_box, present, _ = shapes
     hit, z_hit, q = jax.vmap(_extruded_hit, in_axes=(None, None, 0, 0, 0, 0, 0, 0))(
         p0, slope, centre, yaw, axes, z_lo, z_hi, is_box
     )  # [S, H, W], [S, H, W, 2]
-    n_obj = cat.NUM_OBJECTS
     hole = jnp.concatenate([jnp.asarray(kt["hole_frac"]), jnp.zeros(NUM_PARTS)])
     inner = jnp.concatenate([jnp.asarray(kt["inner_frac"]), jnp.zeros(NUM_PARTS)])
     open_top = jnp.concatenate([jnp.asarray(OPEN_TOP), jnp.zeros(NUM_PARTS, bool)])
@@ -264,20 +277,25 @@ def _trace(state: env.State, size: int):
     z_eff = jnp.where(interior, z_lo[:, None, None] + 0.006, z_hit)
     hit = hit & ~in_hole & present[:, None, None]
     t_obj = jnp.where(hit, (z_eff - cam[2]) / d[..., 2], _INF)  # [S, H, W]
-    best = jnp.argmin(t_obj, axis=0)  # [H, W]
-    t_best = jnp.min(t_obj, axis=0)
-    obj_wins = t_best < t_bg
-    take = lambda a: jnp.take_along_axis(a, best[None], axis=0)[0]  # noqa: E731
-    label_map = jnp.where(obj_wins, label[best], bg_label)
+    return _ShapeHits(jnp.argmin(t_obj, axis=0), jnp.min(t_obj, axis=0), q, top, interior)
 
-    # Object albedo at its hit.
-    qx, qy = take(q[..., 0]), take(q[..., 1])
-    top_b, interior_b = take(top), take(interior)
+
+def _take(a, best):
+    """``a[best[h, w], h, w]``: the winning shape's value per pixel."""
+    return jnp.take_along_axis(a, best[None], axis=0)[0]
+
+
+def _shape_albedo(hits: _ShapeHits, axes):
+    """Albedo of the winning shape at its hit: parts, interiors, patterns, gripper grey."""
+    kt = cat.kind_table()
+    n_obj = cat.NUM_OBJECTS
+    best = hits.best
+    qx, qy = _take(hits.q[..., 0], best), _take(hits.q[..., 1], best)
     slot = jnp.minimum(best, n_obj - 1)
     is_gripper = best >= n_obj
     part = qx > jnp.asarray(kt["part_frac"])[slot]
     rgb = jnp.where(part[..., None], jnp.asarray(kt["rgb2"])[slot], jnp.asarray(kt["rgb"])[slot])
-    inner_zone = top_b & (jnp.hypot(qx, qy) < jnp.asarray(kt["inner_frac"])[slot])
+    inner_zone = _take(hits.top, best) & (jnp.hypot(qx, qy) < jnp.asarray(kt["inner_frac"])[slot])
     rgb = jnp.where(inner_zone[..., None], jnp.asarray(kt["rgb3"])[slot], rgb)
     ax_b = axes[best]
     freq = jnp.asarray(kt["pattern_freq"])[slot]
@@ -287,8 +305,15 @@ def _trace(state: env.State, size: int):
     grip_rgb = jnp.where(
         finger[..., None], jnp.array([0.30, 0.30, 0.32]), jnp.array([0.09, 0.09, 0.10])
     )
-    rgb = jnp.where(is_gripper[..., None], grip_rgb, rgb)
-    # Normal: up on top faces, radial (ellipse) or axis (box) on sides.
+    return jnp.where(is_gripper[..., None], grip_rgb, rgb)
+
+
+def _shape_normal(hits: _ShapeHits, axes, yaw, is_box):
+    """Normal of the winning shape at its hit: up on top faces, radial (ellipse) or axis (box)
+    on sides."""
+    best = hits.best
+    qx, qy = _take(hits.q[..., 0], best), _take(hits.q[..., 1], best)
+    ax_b = axes[best]
     c, s = jnp.cos(yaw[best]), jnp.sin(yaw[best])
     box_b = is_box[best]
     nq = jnp.where(
@@ -304,12 +329,30 @@ def _trace(state: env.State, size: int):
     ny = s * nq[..., 0] + c * nq[..., 1]
     side_n = jnp.stack([nx, ny, jnp.zeros_like(nx)], -1)
     side_n = side_n / jnp.maximum(jnp.linalg.norm(side_n, axis=-1, keepdims=True), _EPS)
-    obj_normal = jnp.where((top_b | interior_b)[..., None], jnp.array([0.0, 0.0, 1.0]), side_n)
-    rgb = jnp.where(interior_b[..., None], rgb * 0.55, rgb)
+    flat = (_take(hits.top, best) | _take(hits.interior, best))[..., None]
+    return jnp.where(flat, jnp.array([0.0, 0.0, 1.0]), side_n)
 
+
+def _trace(state: env.State, size: int):
+    """Per-pixel label, hit point, normal, albedo (before lighting)."""
+    d, cam, p_table, on_wall, t_bg = _background_hits(size)
+    slope = d[..., :2] / d[..., 2:3]  # horizontal move per unit height along the ray
+    p0 = p_table[..., :2]
+    p_bg = cam + t_bg[..., None] * d
+    bg_label, bg_rgb = _background_albedo(state, p_bg, on_wall)
+    bg_normal = jnp.where(
+        on_wall[..., None], jnp.array([0.0, -1.0, 0.0]), jnp.array([0.0, 0.0, 1.0])
+    )
+    shapes = _shapes(state)
+    _, axes, _, _, yaw, is_box, _, label = shapes
+    hits = _shape_hits(p0, slope, d, cam, shapes)
+    obj_wins = hits.t_best < t_bg
+    label_map = jnp.where(obj_wins, label[hits.best], bg_label)
+    rgb = _shape_albedo(hits, axes)
+    rgb = jnp.where(_take(hits.interior, hits.best)[..., None], rgb * 0.55, rgb)
     albedo = jnp.where(obj_wins[..., None], rgb, bg_rgb)
-    normal = jnp.where(obj_wins[..., None], obj_normal, bg_normal)
-    t_fin = jnp.where(obj_wins, t_best, t_bg)
+    normal = jnp.where(obj_wins[..., None], _shape_normal(hits, axes, yaw, is_box), bg_normal)
+    t_fin = jnp.where(obj_wins, hits.t_best, t_bg)
     point = cam + t_fin[..., None] * d
     return label_map, point, normal, albedo
 
@@ -345,6 +388,29 @@ def render_with_labels(state: env.State, size: int = DEFAULT_SIZE):
 def render(state: env.State, size: int = DEFAULT_SIZE) -> ImageArray:
     """The camera image of one state (uint8 RGB)."""
     return render_with_labels(state, size)[0]
+
+
+def frame(state: env.State, size: int = DEFAULT_SIZE) -> AnnotatedFrame:
+    """The camera image of one unbatched state, carrying that state and its label map
+    (``frame_info(f)["state"]``, ``["labels"]``: what the simulator oracle reads)."""
+    image, label_map = render_with_labels(state, size)
+    return annotate(np.asarray(image), state=jax.device_get(state), labels=np.asarray(label_map))
+
+
+def frames(states: env.State, images, label_maps) -> list[AnnotatedFrame]:
+    """The frames of a batch already rendered (images uint8[B, H, W, 3], label maps
+    int[B, H, W] of ``states``, a State of [B] arrays), each carrying its own state."""
+    host = jax.device_get(states)
+    images, label_maps = np.asarray(images), np.asarray(label_maps)
+    return [
+        annotate(images[b], state=unbatch(host, b), labels=label_maps[b])
+        for b in range(len(images))
+    ]
+
+
+def unbatch(states: env.State, index: int) -> env.State:
+    """Row ``index`` of a batch of states (host or device arrays)."""
+    return jax.tree.map(operator.itemgetter(index), states)
 
 
 def labels(state: env.State, size: int = DEFAULT_SIZE) -> LabelMap:
