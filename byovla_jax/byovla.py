@@ -265,124 +265,148 @@ class Byovla(Policy):
     def _edit(
         self, key, image: np.ndarray, instruction: str, allow_probe: bool
     ) -> tuple[np.ndarray, ProbeReport]:
+        """One frame: localize, decide (probe now, or reuse the last probe's decisions), apply."""
         cfg = self.config
         frame, image = image, np.asarray(image)  # the localizer reads what the frame carries
         if cfg.fold_in_step:
             key = jax.random.fold_in(key, self._step)
         k_select, k_background = jax.random.split(key)
         report = ProbeReport(step=self._step, probed=False)
-        try:
-            regions = unique_region_names(
-                check_regions(self.localizer.localize(frame, instruction), image.shape)
-            )
-        except Exception as err:  # noqa: BLE001 - documented robot fallback
-            self._fail(report, "localizer", err)
+        regions = self._localize(frame, image.shape, instruction, report)
+        if regions is None:
             return image.copy(), report
-        if not regions:
-            report.notes.append("no task-irrelevant regions found; nothing to edit")
         present = [r for r in regions if r.area > 0]
-        results: dict[str, RegionResult] = {}
-        for r in regions:
-            if r.area == 0:
-                why = "mask is empty in this frame; nothing to perturb or edit"
-                results[r.name] = not_edited(r, cfg.tau(r.kind), why)
+        why = "mask is empty in this frame; nothing to perturb or edit"
+        results = {r.name: not_edited(r, cfg.tau(r.kind), why) for r in regions if r.area == 0}
         probing = allow_probe and self._probe_due() and bool(present)
         if probing:
-            report.probed = True
-            try:
-                chosen = self.selector(k_select, self.policy, image, present, instruction, cfg)
-                if len(chosen) != len(present):
-                    raise ValueError(
-                        f"selector returned {len(chosen)} results for {len(present)} regions"
-                    )
-            except Exception as err:  # noqa: BLE001 - documented robot fallback
-                self._fail(report, f"selector {cfg.selector!r}", err)
-                why = "not edited: the selector failed (see notes)"
-                chosen = [not_edited(r, cfg.tau(r.kind), why) for r in present]
-            else:
-                self._decisions = {
-                    (r.name, r.kind): _Decision(c, self._step)
-                    for r, c in zip(present, chosen, strict=True)
-                }
-                self._probed_at = self._step
-            for r, c in zip(present, chosen, strict=True):
-                results[r.name] = dataclasses.replace(
-                    c, name=r.name, kind=r.kind, extra=dict(c.extra)
-                )
+            results.update(self._select(k_select, image, present, instruction, report))
         else:
-            for r in present:
-                d = self._decisions.get((r.name, r.kind))
-                if d is None:
-                    last = (
-                        "no probe yet"
-                        if self._probed_at is None
-                        else f"the last probe, step {self._probed_at}"
-                    )
-                    why = f"not present at {last}; not edited until the next probe"
-                    results[r.name] = not_edited(r, cfg.tau(r.kind), why)
-                else:
-                    results[r.name] = dataclasses.replace(
-                        d.result,
-                        edited=False,
-                        why=f"{d.result.why} (decided at step {d.step})",
-                        extra={**d.result.extra, "decided_at": d.step},
-                    )
+            results.update({r.name: self._reuse(r) for r in present})
         edited = self._apply(k_background, image, present, results, probing, report, instruction)
         report.regions = [results[r.name] for r in regions]
         return edited, report
 
+    def _localize(self, frame, shape, instruction: str, report) -> list[Region] | None:
+        """The frame's regions, checked and uniquely named; None when the localizer failed."""
+        try:
+            regions = unique_region_names(
+                check_regions(self.localizer.localize(frame, instruction), shape)
+            )
+        except Exception as err:  # noqa: BLE001 - documented robot fallback
+            self._fail(report, "localizer", err)
+            return None
+        if not regions:
+            report.notes.append("no task-irrelevant regions found; nothing to edit")
+        return regions
+
+    def _select(self, key, image, present, instruction, report) -> dict[str, RegionResult]:
+        """The selector's decisions on this frame's present regions (the probe frame); they
+        are kept for the frames until the next probe unless the selector failed."""
+        cfg = self.config
+        report.probed = True
+        try:
+            chosen = self.selector(key, self.policy, image, present, instruction, cfg)
+            if len(chosen) != len(present):
+                raise ValueError(
+                    f"selector returned {len(chosen)} results for {len(present)} regions"
+                )
+        except Exception as err:  # noqa: BLE001 - documented robot fallback
+            self._fail(report, f"selector {cfg.selector!r}", err)
+            why = "not edited: the selector failed (see notes)"
+            chosen = [not_edited(r, cfg.tau(r.kind), why) for r in present]
+        else:
+            self._decisions = {
+                (r.name, r.kind): _Decision(c, self._step)
+                for r, c in zip(present, chosen, strict=True)
+            }
+            self._probed_at = self._step
+        return {
+            r.name: dataclasses.replace(c, name=r.name, kind=r.kind, extra=dict(c.extra))
+            for r, c in zip(present, chosen, strict=True)
+        }
+
+    def _reuse(self, region: Region) -> RegionResult:
+        """The last probe's decision for ``region`` (between probes); not edited if none."""
+        d = self._decisions.get((region.name, region.kind))
+        if d is None:
+            at = self._probed_at
+            last = "no probe yet" if at is None else f"the last probe, step {at}"
+            why = f"not present at {last}; not edited until the next probe"
+            return not_edited(region, self.config.tau(region.kind), why)
+        return dataclasses.replace(
+            d.result,
+            edited=False,
+            why=f"{d.result.why} (decided at step {d.step})",
+            extra={**d.result.extra, "decided_at": d.step},
+        )
+
     def _apply(self, key, image, present, results, probing, report, instruction) -> np.ndarray:
         """Inpaints the selected objects (one call, union mask), then recolours backgrounds."""
-        edited = image
-        objects = [r for r in present if r.kind == "object" and results[r.name].sensitive]
-        if objects:
-            union = np.logical_or.reduce([r.mask for r in objects])
-            try:
-                edited = np.asarray(
-                    check_images(self.object_editor(edited, union), name="edited", batched=False)
-                )
-            except Exception as err:  # noqa: BLE001 - documented robot fallback
-                self._fail(report, "object editor", err)
-                for r in objects:
-                    results[r.name].why += "; not edited: the object editor failed (see notes)"
-            else:
-                for r in objects:
-                    results[r.name].edited = True
-        for i, r in enumerate(
-            x for x in present if x.kind == "background" and results[x.name].sensitive
-        ):
+        edited = self._inpaint(image, present, results, report)
+        backgrounds = [x for x in present if x.kind == "background" and results[x.name].sensitive]
+        for i, r in enumerate(backgrounds):
             res, decision = results[r.name], self._decisions.get((r.name, r.kind))
             if not probing and decision is not None and decision.colour is not None:
-                fill = getattr(self.background_editor, "fill", None) or functools.partial(
-                    fill_colour, shading=self.config.recolor.shading
-                )
-                edited = fill(edited, r.mask, decision.colour)
-                res.edited = True
-                res.why += f"; painted the colour {decision.colour} found at step {decision.step}"
-                continue
-            if not probing:  # the search found no colour at the probe: leave it
+                edited = self._repaint(edited, r, res, decision)
+            elif not probing:  # the search found no colour at the probe: leave it
                 res.why += "; no colour was found at the probe, not edited"
-                continue
-            try:
-                out, info = self.background_editor(
-                    jax.random.fold_in(key, i),
-                    self.policy,
-                    edited,
-                    r.mask,
-                    instruction,
-                    tau=self.config.tau(r.kind),
-                    probe=self.config.probe,
-                )
-            except Exception as err:  # noqa: BLE001 - documented robot fallback
-                self._fail(report, "background editor", err)
-                res.why += "; not edited: the background editor failed (see notes)"
-                continue
-            edited = np.asarray(check_images(out, name="recoloured", batched=False))
-            res.edited = bool(info.get("edited", True))
-            res.why += f"; {info.get('why', 'recoloured')}"
-            res.extra["recolor"] = info
-            if info.get("outcome") not in ("passed", None):
-                report.notes.append(f"background {r.name!r}: {info['why']}")
-            if decision is not None:
-                decision.colour = info.get("colour") if res.edited else None
+            else:
+                k = jax.random.fold_in(key, i)
+                edited = self._recolour(k, edited, r, res, decision, report, instruction)
+        return edited
+
+    def _inpaint(self, image, present, results, report) -> np.ndarray:
+        """The selected object regions removed by the object editor (one call, union mask)."""
+        objects = [r for r in present if r.kind == "object" and results[r.name].sensitive]
+        if not objects:
+            return image
+        union = np.logical_or.reduce([r.mask for r in objects])
+        try:
+            edited = np.asarray(
+                check_images(self.object_editor(image, union), name="edited", batched=False)
+            )
+        except Exception as err:  # noqa: BLE001 - documented robot fallback
+            self._fail(report, "object editor", err)
+            for r in objects:
+                results[r.name].why += "; not edited: the object editor failed (see notes)"
+            return image
+        for r in objects:
+            results[r.name].edited = True
+        return edited
+
+    def _repaint(self, edited, region: Region, res: RegionResult, decision: _Decision):
+        """Between probes: the background painted the colour its search found at the probe."""
+        fill = getattr(self.background_editor, "fill", None) or functools.partial(
+            fill_colour, shading=self.config.recolor.shading
+        )
+        edited = fill(edited, region.mask, decision.colour)
+        res.edited = True
+        res.why += f"; painted the colour {decision.colour} found at step {decision.step}"
+        return edited
+
+    def _recolour(self, key, edited, region, res, decision, report, instruction) -> np.ndarray:
+        """On a probe frame: the background editor's colour search for one region."""
+        try:
+            out, info = self.background_editor(
+                key,
+                self.policy,
+                edited,
+                region.mask,
+                instruction,
+                tau=self.config.tau(region.kind),
+                probe=self.config.probe,
+            )
+        except Exception as err:  # noqa: BLE001 - documented robot fallback
+            self._fail(report, "background editor", err)
+            res.why += "; not edited: the background editor failed (see notes)"
+            return edited
+        edited = np.asarray(check_images(out, name="recoloured", batched=False))
+        res.edited = bool(info.get("edited", True))
+        res.why += f"; {info.get('why', 'recoloured')}"
+        res.extra["recolor"] = info
+        if info.get("outcome") not in ("passed", None):
+            report.notes.append(f"background {region.name!r}: {info['why']}")
+        if decision is not None:
+            decision.colour = info.get("colour") if res.edited else None
         return edited

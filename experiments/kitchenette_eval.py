@@ -26,8 +26,9 @@ import pathlib
 from absl import app, flags
 from ml_collections import config_flags
 
+from byovla_jax.kitchenette import evaluation as kitchenette_eval
+from byovla_jax.kitchenette import report as kitchenette_report
 from byovla_jax.runs import cli
-from byovla_jax.kitchenette import evaluation as kitchenette_eval, report as kitchenette_report
 
 CONFIG_FILE = pathlib.Path(__file__).parent / "configs" / "kitchenette_eval.py"
 

@@ -26,9 +26,9 @@ from absl import app, flags
 from ml_collections import config_flags
 
 from byovla_jax import paths
+from byovla_jax.kitchenette import training as kitchenette
 from byovla_jax.rng import named_keys
 from byovla_jax.runs import cli
-from byovla_jax.kitchenette import training as kitchenette
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", str(pathlib.Path(__file__).parent / "configs" / "train_kitchenette.py")

@@ -259,7 +259,8 @@ OBJECT_NAMES: tuple[str, ...] = tuple(k.name for k in OBJECTS)
 NUM_OBJECTS = len(OBJECTS)
 NUM_TASK_SLOTS = 4
 # Every non-task slot can be present in a scene; which ones a scene may hold is the protocol's
-# business (``byovla_jax.kitchenette.protocol``): the paper's kinds for testing, the clutter for training.
+# business (``byovla_jax.kitchenette.protocol``): the paper's kinds for testing, the clutter
+# for training.
 DISTRACTOR_SLOTS: tuple[int, ...] = tuple(range(NUM_TASK_SLOTS, NUM_OBJECTS))
 PAPER_DISTRACTOR_SLOTS: tuple[int, ...] = tuple(
     range(NUM_TASK_SLOTS, NUM_OBJECTS - len(TRAIN_CLUTTER))

@@ -26,8 +26,8 @@ import jax.numpy as jnp
 import numpy as np
 from jaxtyping import Array, Bool, Float, Int
 
-from byovla_jax.rng import named_keys
 from byovla_jax.kitchenette import catalogue as cat
+from byovla_jax.rng import named_keys
 
 # Shape aliases (N = NUM_OBJECTS slots, T = steps).
 IntScalar = Int[Array, ""]

@@ -9,9 +9,32 @@ import ml_collections
 import numpy as np
 
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, protocol, render
+from byovla_jax.kitchenette import env, protocol, render, trials
 from byovla_jax.kitchenette.oracle import oracle_regions
 from byovla_jax.sweep.frames import Frame
+
+# The splits whose frames come from the training distribution (``protocol.training_scene``).
+TRAINING_SPLITS = ("train", "calibration")
+
+
+def seeded_state(seed: int, episode: int, condition: str) -> env.State:
+    """Frame source episode ``episode`` with no protocol split: not a protocol trial.
+
+    Its key is ``fold_in(key(seed), episode)``, split into a scene key and a reset key (the
+    protocol's trials use one root key for both, ``trials.episode_state``); the scene is
+    ``condition``'s. Task ``episode % len(TASKS)``.
+    """
+    k_scene, k_reset = jax.random.split(jax.random.fold_in(jax.random.key(int(seed)), episode))
+    task = trials.trial_task(episode)
+    return env.reset(k_reset, trials.episode_scene(k_scene, task, condition))
+
+
+def source_state(split: str, seed: int, episode: int, condition: str) -> env.State:
+    """The state at reset of the frame source's episode ``episode`` (``kitchenette_frames``)."""
+    if not split:
+        return seeded_state(seed, episode, condition)
+    kind = trials.TRAINING if split in TRAINING_SPLITS else condition
+    return trials.trial_state(split, episode, seed, kind)
 
 
 def kitchenette_frames(
@@ -19,13 +42,12 @@ def kitchenette_frames(
 ) -> tuple[str, int | None, Iterator[Frame]]:
     """First frames of simulated episodes with their oracle regions.
 
-    Episode e uses task ``e % len(TASKS)``. With ``kitchenette.split`` empty its key is
-    ``fold_in(key(kitchenette.seed), e)`` (split into scene and reset keys) and its scene
-    is ``kitchenette.condition``'s. With a protocol split ("calibration", "screening", ...)
-    the frame is that of the protocol's episode e of run ``seed`` in that split, as the
-    evaluation resets it: the training distribution for "train" and "calibration"
-    (``protocol.training_scene``), else ``condition``'s test scene. The frames are the same
-    on every run.
+    Episode e uses task ``e % len(TASKS)``. With ``kitchenette.split`` empty its state is
+    ``seeded_state(kitchenette.seed, e, kitchenette.condition)``. With a protocol split
+    ("calibration", "screening", ...) it is the protocol's trial e of run ``seed`` in that
+    split, as the evaluation resets it (``trials.trial_state``): the training distribution
+    for "train" and "calibration" (``protocol.training_scene``), else ``condition``'s test
+    scene. The frames are the same on every run.
     """
     k = config.kitchenette
     n = int(k.num_episodes)
@@ -36,29 +58,18 @@ def kitchenette_frames(
         raise ValueError(
             f"unknown kitchenette.split {split!r}; known: '', {', '.join(protocol.SEED_RANGES)}"
         )
-    training = split in ("train", "calibration")
+    training = split in TRAINING_SPLITS
     name = f"kitchenette-{split}" if training else f"kitchenette-{k.condition}"
     if split and not training:
         name += f"-{split}"
 
-    def scene_and_reset_keys(e: int):
-        if split:
-            key = protocol.episode_keys(split, [e], int(k.seed))[0]
-            return key, key  # the base scene and the reset share the trial's root key
-        return jax.random.split(jax.random.fold_in(jax.random.key(int(k.seed)), e))
-
     def frames() -> Iterator[Frame]:
         for e in range(shard_index, n, num_shards):
-            k_scene, k_reset = scene_and_reset_keys(e)
-            task = e % len(cat.TASKS)
-            if training:
-                scene = protocol.training_scene(k_scene, task)
-            else:
-                scene = protocol.sample_scene(k_scene, task, k.condition)
-            state = env.reset(k_reset, scene)
+            state = source_state(split, int(k.seed), e, k.condition)
             image, labels = render.render_with_labels(state, int(k.size))
             state = jax.device_get(state)
             regions = oracle_regions(state, int(k.size), label_map=np.asarray(labels))
-            yield Frame(name, e, 0, np.asarray(image), cat.TASKS[task].instruction, regions)
+            instruction = cat.TASKS[trials.trial_task(e)].instruction
+            yield Frame(name, e, 0, np.asarray(image), instruction, regions)
 
     return name, len(range(shard_index, n, num_shards)), frames()

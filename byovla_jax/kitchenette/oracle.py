@@ -14,8 +14,16 @@ detector below threshold). Degradation is seeded and repeatable. ``relevant_surf
 names background surfaces (of ``catalogue.BACKGROUNDS``, e.g. "counter") the oracle treats
 as task-relevant: they are never listed (the ``byovla_support_relevant`` ablation).
 
-Use: ``loc.observe(state)`` before every ``localize(image, instruction)`` so the oracle
-knows the frame; or call :func:`oracle_regions` directly.
+The simulator hands the oracle its truth through the frame: a rendered frame carries its
+state (``render.frame``: ``types.annotate(image, state=<one unbatched host state>,
+labels=<int[H, W]>)``), and ``OracleLocalizer.localize(frame, instruction)`` reads it, as
+any localizer reads the frame it is given. Built by name with keyword options like every
+localizer (the ``OracleConfig`` fields):
+
+    loc = LOCALIZERS.create("oracle", miss_prob=0.1, relevant_surfaces=("counter",))
+    regions = loc.localize(render.frame(state, 64), instruction)
+
+Or call :func:`oracle_regions` on a state directly.
 """
 
 from __future__ import annotations
@@ -28,7 +36,7 @@ import numpy as np
 
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render
-from byovla_jax.types import Region
+from byovla_jax.types import Region, frame_info
 from byovla_jax.validate import check_images, check_regions
 
 
@@ -130,14 +138,23 @@ def oracle_regions(
 
 
 class OracleLocalizer:
-    """Localizer protocol over the simulator's truth; ``observe(state)`` each frame."""
+    """Localizer protocol over the simulator's truth, read from the frame it is given.
 
-    def __init__(self, config: OracleConfig = OracleConfig(), size: int = render.DEFAULT_SIZE):
-        self.config = config
-        self.size = size
+    Args:
+      config: the oracle's settings; or give them as keyword ``options`` (the
+        ``OracleConfig`` fields, e.g. ``miss_prob=0.1``), as ``LOCALIZERS.create`` does.
+
+    ``localize(frame, instruction)`` needs a frame that carries its simulator state
+    (``frame_info(frame)["state"]``, one unbatched state; ``["labels"]``, its int[H, W]
+    label map, is optional and saves a render). ``reset()`` starts an episode: the regions
+    the episode's "VLM" misses (``miss_prob``) are drawn again on its first frame.
+    """
+
+    def __init__(self, config: OracleConfig | None = None, **options):
+        if config is not None and options:
+            raise ValueError("OracleLocalizer takes an OracleConfig or its fields, not both")
+        self.config = config if config is not None else _config_from_options(options)
         self._episode = -1
-        self._state = None
-        self._labels = None
         self._missed: frozenset[str] | None = None
         self.reset()
 
@@ -145,33 +162,56 @@ class OracleLocalizer:
         self._episode += 1
         self._rng = np.random.default_rng([self.config.seed, self._episode])
         self._missed = None
-        self._state = None
-
-    def observe(self, state: env.State, label_map: np.ndarray | None = None) -> None:
-        """Sets the frame to localize (one unbatched state; optionally its labels)."""
-        if np.ndim(state.t) != 0:
-            raise ValueError("OracleLocalizer.observe takes one unbatched state")
-        self._state = jax.device_get(state)
-        self._labels = None if label_map is None else np.asarray(label_map)
 
     def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
         check_images(image, name="image", batched=False)
-        if self._state is None:
-            raise ValueError("OracleLocalizer.localize called before observe(state)")
-        if image.shape[:2] != (self.size, self.size):
-            raise ValueError(
-                f"image is {image.shape[:2]}, the oracle renders {self.size}x{self.size}"
-            )
+        state, labels = _frame_truth(image)
         if self._missed is None:  # the episode's "VLM" names regions once
-            listed = irrelevant_labels(self._state, tuple(self.config.relevant_surfaces))
+            listed = irrelevant_labels(state, tuple(self.config.relevant_surfaces))
             names = [n for _, n, _ in listed]
             self._missed = frozenset(n for n in names if self._rng.random() < self.config.miss_prob)
         regions = oracle_regions(
-            self._state,
-            self.size,
+            state,
+            image.shape[0],
             config=self.config,
             rng=self._rng,
             missed=self._missed,
-            label_map=self._labels,
+            label_map=labels,
         )
         return check_regions(regions, image.shape)
+
+
+def _config_from_options(options: dict) -> OracleConfig:
+    """The ``OracleConfig`` of keyword options (lists become tuples: config files give lists)."""
+    fields = {f.name for f in dataclasses.fields(OracleConfig)}
+    unknown = sorted(set(options) - fields)
+    if unknown:
+        raise ValueError(
+            f"unknown oracle option(s) {', '.join(unknown)}; known: {', '.join(sorted(fields))}"
+        )
+    surfaces = options.get("relevant_surfaces", ())
+    if isinstance(surfaces, list):
+        options = {**options, "relevant_surfaces": tuple(surfaces)}
+    return OracleConfig(**options)
+
+
+def _frame_truth(image) -> tuple[env.State, np.ndarray | None]:
+    """The (host) state and label map a rendered frame carries; ValueError without a state."""
+    info = frame_info(image)
+    state = info.get("state")
+    if state is None:
+        raise ValueError(
+            "the oracle reads the simulator state the frame carries, and this frame carries "
+            "none: give it a rendered frame (render.frame(state, size), or types.annotate("
+            "image, state=<one unbatched state>, labels=<int[H, W]>))"
+        )
+    if np.ndim(state.t) != 0:
+        raise ValueError("the frame's state must be one unbatched simulator state")
+    labels = info.get("labels")
+    if labels is not None:
+        labels = np.asarray(labels)
+        if labels.shape != image.shape[:2]:
+            raise ValueError(f"the frame's labels are {labels.shape}, its image {image.shape[:2]}")
+    elif image.shape[0] != image.shape[1]:
+        raise ValueError(f"the simulator renders square frames; this one is {image.shape[:2]}")
+    return jax.device_get(state), labels

@@ -27,9 +27,9 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from byovla_jax.rng import named_key, named_keys
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env
+from byovla_jax.rng import named_key, named_keys
 
 CONDITIONS = ("nominal", "objects", "background", "support")
 HORIZON = 60  # control steps per evaluation episode

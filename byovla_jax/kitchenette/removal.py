@@ -15,7 +15,7 @@ all rows: Spearman's rank correlation of the two Deltas, the agreement of the tw
 at tau, and the precision / recall of the probe's, GradCAM's and BYOVLA\\Sens's selections
 against "removal Delta >= tau" (the region matters).
 
-    rows = removal_rows(octo_policy, config, ["objects", "background", "support"])
+    rows = removal_rows(octo_policy, config, ["objects", "background", "support"], [0, 1])
     summary = summarize(rows)
 """
 
@@ -31,11 +31,11 @@ from tqdm.auto import tqdm
 
 from byovla_jax import probe, xla
 from byovla_jax.byovla import SELECTORS, ByovlaConfig
+from byovla_jax.kitchenette import catalogue as cat
+from byovla_jax.kitchenette import env, protocol, render, trials
+from byovla_jax.kitchenette.oracle import irrelevant_labels, oracle_regions
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
-from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, protocol, render
-from byovla_jax.kitchenette.oracle import irrelevant_labels, oracle_regions
 from byovla_jax.stats import selection_scores, spearman
 
 DISTRACTION_CONDITIONS = ("objects", "background", "support")
@@ -132,17 +132,18 @@ def frame_rows(policy, root, state, size: int, instruction: str, config) -> list
 
 
 def removal_rows(octo_policy, config, conditions: Sequence[str], indices, progress=True):
-    """Rows of every distraction condition's first frames for trials ``indices``."""
+    """Rows of every distraction condition's first frames for trials ``indices``
+    (``trials.trial_state`` of ``config.split`` and ``config.seed``)."""
     size = octo_policy.image_size[0]
     conditions = [c for c in conditions if c in DISTRACTION_CONDITIONS]
-    keys = protocol.episode_keys(config.split, list(indices), config.seed)
+    keys = trials.trial_keys(config.split, indices, config.seed)
     rows = []
     total = len(conditions) * len(indices)
     with tqdm(total=total, desc="removal analysis (first frames)", disable=not progress) as bar:
         for condition in conditions:
             for i, root in zip(indices, keys, strict=True):
-                task = i % len(cat.TASKS)
-                state = env.reset(root, protocol.sample_scene(root, task, condition))
+                task = trials.trial_task(i)
+                state = trials.trial_state(config.split, i, config.seed, condition)
                 for r in frame_rows(octo_policy, root, state, size, cat.INSTRUCTIONS[task], config):
                     rows.append({"trial": int(i), "condition": condition, "task": task, **r})
                 bar.update(1)

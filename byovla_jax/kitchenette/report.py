@@ -10,13 +10,16 @@ import subprocess
 import numpy as np
 
 from byovla_jax.kitchenette.methods import METHOD_LABELS
-from byovla_jax.kitchenette.removal import format_summary, plot_scatter
 from byovla_jax.kitchenette.protocol import VARIANTS
+from byovla_jax.kitchenette.removal import format_summary, plot_scatter
 from byovla_jax.stats import mcnemar_exact
 
 
 def example_record(method, condition, image, edited, report, localizer, instruction) -> dict:
+    """The example figure's record of one probed frame: the frame (as the localizer got it,
+    e.g. carrying its simulator state), its edit, and the per-region Delta map."""
     regions = {r.name: r for r in localizer.localize(image, instruction)}
+    image = np.asarray(image)
     delta = np.full(image.shape[:2], np.nan, np.float32)
     items = []
     for r in report.regions:

@@ -2,6 +2,7 @@
 
     robot = KitchenetteRobot(seed=0, task=0, condition="objects", max_steps=60)
     obs = robot.observation()        # {"observation/image", "prompt", "regions"} (oracle)
+    frame = robot.frame()            # the camera image, carrying the simulator state
     robot.execute(actions)           # f32[T, A] open loop; stops at success or max_steps
 
 Episodes are driven by :func:`run_episode` with one of two actors, so the only difference
@@ -10,41 +11,41 @@ between them is where the policy runs:
     remote_actor(client, seed)       every step through an openpi ``WebsocketClientPolicy``
                                      (the oracle's regions travel with the observation)
     in_process_actor(spec, policy, seed)
-                                     ``Byovla`` + ``OracleLocalizer`` in this process (the
-                                     kitchenette evaluation's wiring), step keys
+                                     ``Byovla`` + an ``OracleLocalizer`` in this process,
+                                     reading the state the frame carries (the kitchenette
+                                     evaluation's wiring), step keys
                                      ``session.step_key(seed, t)`` as the server uses them
 
-The scene of (seed, task, condition) is the evaluation's: root key ``k = key(seed)``,
-``sim.protocol.sample_scene(k, task, condition)`` and ``env.reset(k, scene)``, so seed
-``wire.episode_seed("evaluation", i)`` with task ``i % 2`` gives evaluation trial i's
-scene (the policy's keys are the server's ``step_key``, not the evaluation's).
+The scene of (seed, task, condition) is the evaluation's: ``trials.root_state(seed, task,
+condition)``, the episode with root key ``key(seed)``; so seed ``wire.episode_seed(
+"evaluation", i)`` with task ``i % 2`` gives evaluation trial i's state
+(``trials.trial_state("evaluation", i, 0, condition)``; the policy's keys are the server's
+``step_key``, not the evaluation's).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import numpy as np
 
-from byovla_jax.serving import wire
-from byovla_jax.serving.session import ByovlaSpec, step_key
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, render
+from byovla_jax.kitchenette import env, render, trials
 from byovla_jax.kitchenette import protocol as kitchen
 from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer
+from byovla_jax.serving import wire
+from byovla_jax.serving.session import ByovlaSpec, step_key
+from byovla_jax.types import AnnotatedFrame
 
 CONDITIONS = kitchen.CONDITIONS
 
 
-@functools.partial(jax.jit, static_argnums=(1, 2))
-def _scene(key, task: int, condition: str):
-    return env.reset(key, kitchen.sample_scene(key, task, condition))
-
-
-_render = jax.jit(render.render_with_labels, static_argnums=1)
-_step = jax.jit(lambda s, a: (lambda n: (n, env.success(n)))(env.step(s, a)))
+@jax.jit
+def _step(state: env.State, action) -> tuple[env.State, jax.Array]:
+    """One control step and whether the episode succeeded at it."""
+    nxt = env.step(state, action)
+    return nxt, env.success(nxt)
 
 
 class KitchenetteRobot:
@@ -67,12 +68,10 @@ class KitchenetteRobot:
             raise ValueError(f"task must be in [0, {len(cat.TASKS)}), got {task}")
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-        self.state = _scene(jax.random.key(seed), task, condition)
+        self.state = trials.root_state(seed, task, condition)
         self.task, self.condition, self.size, self.max_steps = task, condition, size, max_steps
         self.instruction = cat.INSTRUCTIONS[task]
-        self.oracle = OracleLocalizer(
-            oracle or OracleConfig(), size=size
-        )  # the robot's own perception
+        self.oracle = OracleLocalizer(oracle or OracleConfig())  # the robot's own perception
         self.send_regions = send_regions
         self.steps, self.success = 0, False
 
@@ -80,19 +79,18 @@ class KitchenetteRobot:
     def done(self) -> bool:
         return self.success or self.steps >= self.max_steps
 
-    def frame(self) -> tuple[np.ndarray, np.ndarray]:
-        """uint8[H, W, 3] camera image and int[H, W] labels of the current state."""
-        image, labels = _render(self.state, self.size)
-        return np.asarray(image), np.asarray(labels)
+    def frame(self) -> AnnotatedFrame:
+        """The uint8[H, W, 3] camera image of the current state, carrying that state and its
+        int[H, W] labels (``render.frame``: what the oracle reads)."""
+        return render.frame(self.state, self.size)
 
     def observation(self) -> dict:
-        image, labels = self.frame()
-        obs = {wire.OBS_IMAGE: image, wire.PROMPT: self.instruction}
+        """What the robot sends a policy server: image, prompt and (``send_regions``) the
+        regions its oracle finds on the frame."""
+        frame = self.frame()
+        obs = {wire.OBS_IMAGE: np.asarray(frame), wire.PROMPT: self.instruction}
         if self.send_regions:
-            self.oracle.observe(self.state, labels)
-            obs[wire.REGIONS] = wire.regions_to_wire(
-                self.oracle.localize(image, self.instruction)
-            )
+            obs[wire.REGIONS] = wire.regions_to_wire(self.oracle.localize(frame, self.instruction))
         return obs
 
     def execute(self, actions) -> None:
@@ -108,9 +106,8 @@ class KitchenetteRobot:
             self.success = bool(ok)
 
     def object_goal_cm(self) -> float:
-        o, g = cat.TASKS[self.task].object_slot, cat.TASKS[self.task].goal_slot
-        pos = np.asarray(self.state.obj_pos)
-        return float(np.linalg.norm(pos[o, :2] - pos[g, :2]) * 100)
+        """Horizontal distance of the task object from its goal, in cm."""
+        return float(trials.object_goal_distance(self.state) * 100)
 
 
 @dataclasses.dataclass
@@ -158,22 +155,23 @@ def remote_actor(client, seed: int):
 
 
 def in_process_actor(spec: ByovlaSpec | None, policy, seed: int):
-    """The same episode without a server: ``Byovla`` with the simulator oracle."""
+    """The same episode without a server: ``Byovla`` with the simulator oracle (the robot's
+    oracle settings), which reads the state each frame carries."""
     wrapper = None
 
     def act(t: int, robot: KitchenetteRobot):
         nonlocal wrapper
-        image, labels = robot.frame()
+        frame = robot.frame()
         key = step_key(seed, t)
         if spec is None:
             if t == 0:
                 policy.reset()
-            out = np.asarray(policy.sample_actions(key, image[None], robot.instruction, 1))
+            image = np.asarray(frame)[None]
+            out = np.asarray(policy.sample_actions(key, image, robot.instruction, 1))
             return out[0, 0], None
         if t == 0:
-            wrapper = spec.wrap(policy, OracleLocalizer(robot.oracle.config, size=robot.size))
-        wrapper.localizer.observe(robot.state, labels)
-        actions, _, report = wrapper.act(key, image, robot.instruction, 1)
+            wrapper = spec.wrap(policy, OracleLocalizer(robot.oracle.config))
+        actions, _, report = wrapper.act(key, frame, robot.instruction, 1)
         return actions[0], report.to_dict()
 
     return act

@@ -22,6 +22,7 @@ from __future__ import annotations
 import dataclasses
 import functools
 import json
+import operator
 import pathlib
 import time
 
@@ -33,7 +34,10 @@ import optax
 from tqdm.auto import tqdm
 
 from byovla_jax import paths
-from byovla_jax.models.octo import OctoModel, load_octo, make_example_batch
+from byovla_jax.kitchenette import catalogue as cat
+from byovla_jax.kitchenette import env, expert, protocol, render
+from byovla_jax.kitchenette.policy import DATASET_NAME, SHIPPED_CHECKPOINT, load_model  # noqa: F401 - re-exported
+from byovla_jax.models.octo import OctoModel, make_example_batch
 from byovla_jax.models.octo.configs import (
     DiffusionHeadConfig,
     ImageTokenizerConfig,
@@ -42,10 +46,7 @@ from byovla_jax.models.octo.configs import (
     T5Config,
 )
 from byovla_jax.rng import named_keys
-from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, expert, protocol, render
 
-from byovla_jax.kitchenette.policy import DATASET_NAME, SHIPPED_CHECKPOINT, load_model
 TEXT_LENGTH = 16
 PAD, UNK, EOS = "<pad>", "<unk>", "</s>"
 
@@ -56,7 +57,7 @@ PAD, UNK, EOS = "<pad>", "<unk>", "</s>"
 
 def build_tokenizer():
     """A word-level tokenizer over the task vocabulary (HF ``PreTrainedTokenizerFast``)."""
-    from tokenizers import Tokenizer, models, pre_tokenizers, processors
+    from tokenizers import Tokenizer, models, normalizers, pre_tokenizers, processors
     from transformers import PreTrainedTokenizerFast
 
     words = sorted(
@@ -72,8 +73,6 @@ def build_tokenizer():
     tok.post_processor = processors.TemplateProcessing(
         single=f"$A {EOS}", special_tokens=[(EOS, 1)]
     )
-    from tokenizers import normalizers
-
     tok.normalizer = normalizers.Lowercase()
     return PreTrainedTokenizerFast(
         tokenizer_object=tok,
@@ -292,13 +291,79 @@ def batch_indices(seed: int, step: int, n: int, batch_size: int) -> np.ndarray:
     return np.random.default_rng([seed, step]).integers(0, n, batch_size)
 
 
-def _checkpoint_manager(workdir, config):
-    import orbax.checkpoint as ocp
+def _update_fn(model: OctoModel, tx, lang):
+    """The jitted training step ``(params, opt_state, key, images, actions, action_mask,
+    task_ids) -> (params, opt_state, loss)``: Octo's diffusion loss, the task ids selecting
+    rows of ``lang`` (the tokenized instructions)."""
 
-    options = ocp.CheckpointManagerOptions(
-        max_to_keep=2, keep_period=config.milestone_every, create=True
-    )
-    return ocp.CheckpointManager(paths.local_path(workdir) / "state", options=options)
+    def loss_fn(params, key, obs, tasks, act, apm):
+        loss, _ = model.diffusion_loss(params, key, obs, tasks, act[:, None], apm)
+        return loss
+
+    @jax.jit
+    def update(params, opt_state, key, img, act, am, tid):
+        b = img.shape[0]
+        obs = {
+            "image_primary": img[:, None],
+            "timestep_pad_mask": jnp.ones((b, 1), bool),
+            "pad_mask_dict": {"image_primary": jnp.ones((b, 1), bool)},
+        }
+        apm = jnp.broadcast_to(am[:, None, :, None], (b, 1, *act.shape[1:]))
+        tasks = jax.tree.map(operator.itemgetter(tid), lang)
+        loss, grads = jax.value_and_grad(loss_fn)(params, key, obs, tasks, act, apm)
+        updates, opt_state = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), opt_state, loss
+
+    return update
+
+
+class _Saver:
+    """The training state and loss log in ``workdir`` (orbax), and when they are due."""
+
+    def __init__(self, workdir, config: ml_collections.ConfigDict):
+        import orbax.checkpoint as ocp
+
+        self.config = config
+        options = ocp.CheckpointManagerOptions(
+            max_to_keep=2, keep_period=config.milestone_every, create=True
+        )
+        self.manager = ocp.CheckpointManager(workdir / "state", options=options)
+        self.workdir = workdir
+        self.log_path = workdir / "train_log.json"
+        self.last = time.time()
+
+    def restore(self, state: dict) -> tuple[dict, int, list[dict]]:
+        """(state, step, log rows before it) of the latest saved step."""
+        import orbax.checkpoint as ocp
+
+        latest = self.manager.latest_step()
+        if latest is None:
+            raise FileNotFoundError(f"no saved training state under {self.workdir}/state to resume")
+        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state)
+        state = self.manager.restore(latest, args=ocp.args.StandardRestore(abstract))
+        log = []
+        if self.log_path.exists():
+            log = [r for r in json.loads(self.log_path.read_text()) if r["step"] < latest]
+        return state, latest, log
+
+    def due(self, done: int) -> bool:
+        """Every ``checkpoint_every`` and ``milestone_every`` steps, every
+        ``checkpoint_minutes`` minutes, and at the last step."""
+        c = self.config
+        return (
+            done % c.checkpoint_every == 0
+            or done % c.milestone_every == 0
+            or time.time() - self.last > 60 * c.checkpoint_minutes
+            or done == c.num_steps
+        )
+
+    def save(self, step: int, state: dict, log: list[dict]) -> None:
+        import orbax.checkpoint as ocp
+
+        self.manager.save(step, args=ocp.args.StandardSave(state), force=True)
+        self.manager.wait_until_finished()
+        self.log_path.write_text(json.dumps(log))
+        self.last = time.time()
 
 
 def train(
@@ -319,74 +384,27 @@ def train(
     saved step; batches and diffusion noise depend on (seed, step) only, so a resumed run
     follows the uninterrupted one. ``workdir`` may be relative, ``~`` or a ``Path``.
     """
-    workdir = paths.local_path(workdir) if workdir is not None else None
     stats = model.dataset_statistics[DATASET_NAME]["action"]
     actions = normalize_actions(data["actions"], stats)  # [N, h, 7]
     images, amask, task_ids = data["images"], data["action_mask"], data["task"]
-    lang = jax.tree.map(
-        jnp.asarray, model.create_tasks(texts=list(cat.INSTRUCTIONS))
-    )  # rows = task ids
     n = len(images)
     if n < config.batch_size:
         raise ValueError(f"only {n} demonstration frames for batch size {config.batch_size}")
-
+    lang = jax.tree.map(jnp.asarray, model.create_tasks(texts=list(cat.INSTRUCTIONS)))  # row: task
     tx = _optimizer(model, config)
     state = {"params": jax.tree.map(jnp.asarray, model.params)}
     state["opt_state"] = tx.init(state["params"])
-    manager = _checkpoint_manager(workdir, config) if workdir is not None else None
-    log_path = workdir / "train_log.json" if workdir is not None else None
+    saver = _Saver(paths.local_path(workdir), config) if workdir is not None else None
     start, log = 0, []
     if resume:
-        if manager is None:
+        if saver is None:
             raise ValueError("resume=True needs a workdir holding a saved training state")
-        latest = manager.latest_step()
-        if latest is None:
-            raise FileNotFoundError(f"no saved training state under {workdir}/state to resume")
-        import orbax.checkpoint as ocp
-
-        abstract = jax.tree.map(ocp.utils.to_shape_dtype_struct, state)
-        state = manager.restore(latest, args=ocp.args.StandardRestore(abstract))
-        start = latest
-        if log_path.exists():
-            log = [r for r in json.loads(log_path.read_text()) if r["step"] < start]
-
-    def batch_tasks(tid):
-        return jax.tree.map(lambda x: x[tid], lang)
-
-    @jax.jit
-    def update(params, opt_state, key, img, act, am, tid):
-        b = img.shape[0]
-        obs = {
-            "image_primary": img[:, None],
-            "timestep_pad_mask": jnp.ones((b, 1), bool),
-            "pad_mask_dict": {"image_primary": jnp.ones((b, 1), bool)},
-        }
-        apm = jnp.broadcast_to(am[:, None, :, None], (b, 1, *act.shape[1:]))
-
-        def loss_fn(p):
-            loss, _ = model.diffusion_loss(p, key, obs, batch_tasks(tid), act[:, None], apm)
-            return loss
-
-        loss, grads = jax.value_and_grad(loss_fn)(params)
-        updates, opt_state = tx.update(grads, opt_state, params)
-        return optax.apply_updates(params, updates), opt_state, loss
-
-    def save_state(step):
-        import orbax.checkpoint as ocp
-
-        manager.save(step, args=ocp.args.StandardSave(state), force=True)
-        manager.wait_until_finished()
-        log_path.write_text(json.dumps(log))
-
-    t0 = last_save = time.time()
+        state, start, log = saver.restore(state)
+    update = _update_fn(model, tx, lang)
+    t0 = time.time()
     elapsed0 = log[-1]["elapsed_s"] if log else 0.0
-    bar = tqdm(
-        range(start, config.num_steps),
-        desc="train",
-        disable=not progress,
-        initial=start,
-        total=config.num_steps,
-    )
+    steps = range(start, config.num_steps)
+    bar = tqdm(steps, desc="train", disable=not progress, initial=start, total=config.num_steps)
     for i in bar:
         idx = batch_indices(config.seed, i, n, config.batch_size)
         params, opt_state, loss = update(
@@ -402,15 +420,8 @@ def train(
         if i % config.log_every == 0 or i == config.num_steps - 1:
             log.append({"step": i, "loss": float(loss), "elapsed_s": elapsed0 + time.time() - t0})
             bar.set_postfix(loss=f"{log[-1]['loss']:.4f}")
-        done = i + 1
-        if manager is not None and (
-            done % config.checkpoint_every == 0
-            or done % config.milestone_every == 0
-            or time.time() - last_save > 60 * config.checkpoint_minutes
-            or done == config.num_steps
-        ):
-            save_state(done)
-            last_save = time.time()
+        if saver is not None and saver.due(i + 1):
+            saver.save(i + 1, state, log)
     model.params = jax.device_get(state["params"])
     return TrainResult(model, model.params, [r["loss"] for r in log], time.time() - t0, log)
 

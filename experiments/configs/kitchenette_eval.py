@@ -10,6 +10,7 @@ Thresholds, K and the oracle's noise default to the library's own defaults
 """
 
 import ml_collections
+from ml_collections.config_dict import placeholder
 
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import evaluation as kitchenette_eval
@@ -38,18 +39,29 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.num_samples = byovla.probe.num_samples  # K of the probe
     c.full_probe_every = 4  # policy calls between probes of byovla_full
     c.object_editor = "opencv_telea"
-    # "oracle" (the simulator's labels), or a localizer of LOCALIZERS by name, e.g.
-    # "vlm_sam3" or "vlm_grounded" on the rendered frames, one per episode, built with
-    # ``localizer_options``: a JSON object of its constructor arguments (a VLM server and
-    # checkpoints needed; see byovla_jax/localize/).
-    c.localizer = "oracle"
-    c.localizer_options = ""
-    c.oracle_miss_prob = oracle.miss_prob
-    c.oracle_dilate_px = oracle.dilate_px
-    c.oracle_erode_px = oracle.erode_px
+    # The episodes' localizer, built by name like every localizer (one per episode):
+    # LOCALIZERS.create(name, **options). "oracle": the simulator's truth, read from the frames
+    # (byovla_jax/kitchenette/oracle.py), with its noise here; an option left None is the
+    # method's own setting (relevant_surfaces: byovla_support_relevant treats the counter as
+    # relevant; seed: the run's seed). Another localizer replaces the options, e.g.
+    #   --config.localizer.name=vlm_sam3 \
+    #   --config.localizer.options='{"segmenter_kwargs": {"model": "/path/to/sam3"}}'
+    # (a VLM server and checkpoints needed; see byovla_jax/localize/).
+    c.localizer = ml_collections.ConfigDict(
+        {
+            "name": "oracle",
+            "options": {
+                "miss_prob": oracle.miss_prob,
+                "dilate_px": oracle.dilate_px,
+                "erode_px": oracle.erode_px,
+                "relevant_surfaces": placeholder(tuple),
+                "seed": placeholder(int),
+            },
+        }
+    )
     c.example_size = 64
     # After the cells: probe Delta vs the counterfactual removal Delta of every distraction
-    # region on each trial's first frame (runs/kitchenette_removal.py; results "removal").
+    # region on each trial's first frame (byovla_jax/kitchenette/removal.py; results "removal").
     c.removal_analysis = True
     if arg == "smoke":
         c.trials = 2

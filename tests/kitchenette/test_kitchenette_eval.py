@@ -10,9 +10,9 @@ import jax
 import numpy as np
 import pytest
 
-from byovla_jax.kitchenette import evaluation as evaluate
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render
+from byovla_jax.kitchenette import evaluation as evaluate
 from byovla_jax.kitchenette import policy as sim_policy
 from experiments.configs import kitchenette_eval as eval_configs
 

@@ -9,8 +9,7 @@ import pytest
 from absl import app
 
 from byovla_jax import paths
-from byovla_jax.kitchenette import policy
-from byovla_jax.kitchenette import training
+from byovla_jax.kitchenette import policy, training
 from experiments import train_kitchenette_policy as script
 
 

@@ -4,9 +4,9 @@ import jax
 import numpy as np
 import pytest
 
-from byovla_jax.models.octo import load_octo
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import training as policy
+from byovla_jax.models.octo import load_octo
 from experiments.configs import train_kitchenette
 
 

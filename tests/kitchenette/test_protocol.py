@@ -6,9 +6,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from byovla_jax.rng import name_id, named_key, named_keys
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, expert, protocol, render
+from byovla_jax.rng import name_id, named_key, named_keys
 
 
 @pytest.fixture(scope="module")

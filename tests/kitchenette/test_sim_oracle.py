@@ -4,10 +4,11 @@ import jax
 import numpy as np
 import pytest
 
-from byovla_jax.localize.base import LOCALIZERS
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render
 from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer, oracle_regions
+from byovla_jax.localize.base import LOCALIZERS
+from byovla_jax.types import annotate
 
 SIZE = 40
 
@@ -36,17 +37,36 @@ def test_oracle_names_everything_but_the_task_pair(state):
         np.testing.assert_array_equal(r.mask, lab == label)
 
 
-def test_localizer_protocol_and_registry(state):
-    loc = LOCALIZERS.create("oracle", size=SIZE)
-    assert isinstance(loc, OracleLocalizer)
-    img = np.asarray(render.render(state, SIZE))
-    with pytest.raises(ValueError, match="before observe"):
-        loc.localize(img, cat.INSTRUCTIONS[1])
-    loc.observe(state)
-    regions = loc.localize(img, cat.INSTRUCTIONS[1])
+def test_localizer_reads_the_state_the_frame_carries(state):
+    loc = LOCALIZERS.create("oracle")
+    assert isinstance(loc, OracleLocalizer) and loc.config == OracleConfig()
+    frame = render.frame(state, SIZE)
+    regions = loc.localize(frame, cat.INSTRUCTIONS[1])
+    assert [r.name for r in regions] == [r.name for r in oracle_regions(state, SIZE)]
     assert len(regions) == 9
-    with pytest.raises(ValueError, match="renders"):
-        loc.localize(np.zeros((SIZE + 1, SIZE + 1, 3), np.uint8), cat.INSTRUCTIONS[1])
+    # Without its label map the oracle renders the labels itself: the same masks.
+    bare = annotate(np.asarray(frame), state=jax.device_get(state))
+    for a, b in zip(loc.localize(bare, "x"), regions, strict=True):
+        np.testing.assert_array_equal(a.mask, b.mask)
+    with pytest.raises(ValueError, match="carries none"):
+        loc.localize(np.asarray(frame), cat.INSTRUCTIONS[1])
+    with pytest.raises(ValueError, match="labels are"):
+        loc.localize(annotate(frame, labels=np.zeros((SIZE, SIZE + 1), int)), "x")
+    batch = jax.tree.map(lambda x: np.stack([x, x]), jax.device_get(state))
+    with pytest.raises(ValueError, match="unbatched"):
+        loc.localize(annotate(frame, state=batch), "x")
+
+
+def test_oracle_is_built_from_keyword_options(state):
+    loc = LOCALIZERS.create("oracle", miss_prob=1.0, relevant_surfaces=["counter"], seed=3)
+    assert loc.config == OracleConfig(miss_prob=1.0, relevant_surfaces=("counter",), seed=3)
+    assert loc.localize(render.frame(state, SIZE), "x") == []
+    with pytest.raises(ValueError, match="unknown oracle option.*size"):
+        OracleLocalizer(size=SIZE)
+    with pytest.raises(ValueError, match="not both"):
+        OracleLocalizer(OracleConfig(), miss_prob=0.5)
+    with pytest.raises(ValueError, match="miss_prob"):
+        OracleLocalizer(miss_prob=2.0)
 
 
 def test_degradation_dilate_erode_miss(state):
@@ -67,16 +87,14 @@ def test_degradation_dilate_erode_miss(state):
     # Backgrounds keep their exact masks.
     np.testing.assert_array_equal(grown["sink"], exact["sink"])
     # Missed regions: with miss_prob=1 the episode names nothing.
-    loc = OracleLocalizer(OracleConfig(miss_prob=1.0), size=SIZE)
-    loc.observe(state)
-    assert loc.localize(np.asarray(render.render(state, SIZE)), "x") == []
+    loc = OracleLocalizer(OracleConfig(miss_prob=1.0))
+    assert loc.localize(render.frame(state, SIZE), "x") == []
 
     # Partial misses are decided once per episode and repeat with the seed.
     def episode_names(seed):
-        loc = OracleLocalizer(OracleConfig(miss_prob=0.5, seed=seed), size=SIZE)
-        loc.observe(state)
-        img = np.asarray(render.render(state, SIZE))
-        return [r.name for r in loc.localize(img, "x")], [r.name for r in loc.localize(img, "x")]
+        loc = OracleLocalizer(OracleConfig(miss_prob=0.5, seed=seed))
+        frame = render.frame(state, SIZE)
+        return [r.name for r in loc.localize(frame, "x")], [r.name for r in loc.localize(frame, "x")]
 
     a1, a2 = episode_names(3)
     assert a1 == a2 and (a1, a2) == episode_names(3)
@@ -95,9 +113,8 @@ def test_relevant_surfaces_are_never_listed(state):
     names = {r.name for r in oracle_regions(state, SIZE, config=cfg)}
     assert "wooden counter" not in names
     assert {"yellow tiles", "sink", "stove", "orange"} <= names
-    loc = OracleLocalizer(cfg, size=SIZE)
-    loc.observe(state)
-    assert "wooden counter" not in {r.name for r in loc.localize(render.render(state, SIZE), "x")}
+    loc = OracleLocalizer(cfg)
+    assert "wooden counter" not in {r.name for r in loc.localize(render.frame(state, SIZE), "x")}
     with pytest.raises(ValueError, match="relevant_surfaces"):
         OracleConfig(relevant_surfaces=("table",))
     with pytest.raises(ValueError, match="relevant_surfaces"):
