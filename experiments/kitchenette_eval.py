@@ -1,6 +1,6 @@
 """The kitchenette benchmark: closed-loop success of the raw policy and BYOVLA variants.
 
-    python experiments/kitchenette_eval.py                       # default: 50 trials per cell
+    python experiments/kitchenette_eval.py                       # default: 100 trials per cell
     python experiments/kitchenette_eval.py --smoke               # into outputs/kitchenette_smoke
     python experiments/kitchenette_eval.py --methods=vla,byovla --conditions=objects \
         --trials=100 --config.max_steps=80 --output_dir=outputs/kitchenette_objects
@@ -10,8 +10,13 @@ overridden with ``--config.<field>=``). ``--smoke`` is short for ``--config=<tha
 file>:smoke``; ``--methods``, ``--conditions``, ``--trials`` and ``--seed`` are short for
 ``--config.<same name>=`` (giving both for one field is an error), as are ``--split``
 (``screening`` runs the protocol's screening seeds) and ``--trial_indices=3,17`` (re-runs
-those trials of every cell, with the same per-episode outcome as in the full run). Writes
-results.json, results.md, success_rates.png and example_frames.png to ``--output_dir``
+those trials of every cell, with the same per-episode outcome as in the full run). The
+episodes' localizer is ``--config.localizer.name`` (the simulator's oracle by default) built
+with ``--config.localizer.options`` (one option: ``--config.localizer.options.miss_prob=0.1``;
+another localizer with its options as a whole: ``--config.localizer.name=grid
+--config.localizer.options='{"rows": 2, "cols": 2}'``). Writes
+results.json, results.md, example.npz, success_rates.png, example_frames.png and
+delta_scatter.png to ``--output_dir``
 (default ``outputs/kitchenette``; ``outputs/kitchenette_smoke`` with ``--smoke``, which
 never writes into the main results folder). JAX picks the device; ``--platform=cpu``
 forces the CPU. The logic lives in

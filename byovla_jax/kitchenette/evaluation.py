@@ -60,6 +60,7 @@ from byovla_jax.kitchenette.methods import (
     byovla_config,
     oracle_config,
 )
+from byovla_jax.kitchenette.oracle import OracleConfig
 from byovla_jax.kitchenette.policy import load_policy
 from byovla_jax.kitchenette.report import (
     checkpoint_hash,
@@ -181,14 +182,15 @@ def localizer_options(method: str, config) -> dict:
     unset = [k for k, v in options.items() if v is None]
     if not unset:
         return options
-    settings = dataclasses.asdict(oracle_config(method, config))
-    unknown = [k for k in unset if k not in settings]
+    known = [f.name for f in dataclasses.fields(OracleConfig)]
+    unknown = [k for k in unset if k not in known]
     if unknown:
         raise ValueError(
             f"config.localizer.options {', '.join(unknown)} left None, but a method sets only "
-            f"{', '.join(settings)}: give a value"
+            f"{', '.join(known)}: give a value"
         )
-    return {**options, **{k: settings[k] for k in unset}}
+    settings = oracle_config(method, config)
+    return {**options, **{k: getattr(settings, k) for k in unset}}
 
 
 def episode_localizer(method: str, config) -> Localizer:

@@ -96,9 +96,9 @@ def oracle_config(method: str, config) -> OracleConfig:
     """The oracle localizer's settings for ``method`` (the config's noise + the variant's)."""
     spec = METHODS[method]
     return OracleConfig(
-        miss_prob=config.localizer.options.miss_prob,
-        dilate_px=config.localizer.options.dilate_px,
-        erode_px=config.localizer.options.erode_px,
+        miss_prob=config.localizer.options.get("miss_prob", OracleConfig.miss_prob),
+        dilate_px=config.localizer.options.get("dilate_px", OracleConfig.dilate_px),
+        erode_px=config.localizer.options.get("erode_px", OracleConfig.erode_px),
         relevant_surfaces=spec.relevant_surfaces if spec is not None else (),
         seed=config.seed,
     )

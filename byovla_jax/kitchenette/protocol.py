@@ -10,9 +10,10 @@ saw in that form; BYOVLA is then asked to restore it.
   task-object poses as ``env.reset`` jitters them, and 0-3 clutter objects from the
   training catalogue (``catalogue.TRAIN_CLUTTER``).
 * Held-out test distractions (``sample_scene``), never rendered in training:
-  ``objects``: 5-7 of the paper's ten distractor kinds; ``background``: the paper's wall
-  distractions (yellow tiles, brown bricks), on the wall only; ``support``: the counter the
-  task happens on changed to a held-out look (a separate condition, not ``background``).
+  ``objects``: 9-10 of the paper's distractor kinds; ``background``: a dark wall (black
+  paint, dark slate tiles; the paper's yellow tiles and brown bricks were screened out, see
+  ``CHANGES``), on the wall only; ``support``: the counter the task happens on changed to
+  a held-out look (a separate condition, not ``background``).
   ``nominal``: the nominal look with no clutter. For the localizer the counter stays a
   task-irrelevant background, as in the paper's own few-shot exemplars.
 * Pairing: trial i has one base scene (task-object pose, lighting, camera noise, policy

@@ -91,7 +91,9 @@ def build_tokenizer():
 def _demo_batch(keys, tasks, steps, horizon, size, noise_std):
     """Expert episodes: frames [B, T, H, W, 3], label chunks [B, T, h, 7], masks, success.
 
-    Each episode's scene comes from the protocol's training distribution.
+    Each episode's scene comes from the protocol's training distribution, drawn from the
+    stream "scene" of its root key and reset with the stream "reset" (the shipped
+    checkpoint's data; evaluation trials use the root key for both, ``trials.py``).
     """
 
     def one(key, task):

@@ -3,8 +3,8 @@
 Robots that localize themselves (the kitchenette's oracle, a perception stack of their own)
 send ``regions`` with every observation; the server attaches them to the frame
 (``types.annotate(image, regions=...)``) and hands it to BYOVLA, which passes it to this
-localizer. A dataset that knows its frames' regions (the sweep's kitchenette source) does
-the same. By name: ``LOCALIZERS.create("client_regions")``.
+localizer. A dataset that knows its frames' regions can attach them the same way. By name:
+``LOCALIZERS.create("client_regions")``.
 
     loc = ClientRegionsLocalizer()
     loc.localize(annotate(image, regions=regions), instruction)   # -> those regions, checked

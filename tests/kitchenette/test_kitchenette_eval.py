@@ -7,6 +7,7 @@ import subprocess
 import sys
 
 import jax
+import ml_collections
 import numpy as np
 import pytest
 
@@ -72,6 +73,9 @@ def test_cli_rejects_bad_flags(tmp_path):
         (["--methods=vla,nope"], "unknown method"),
         (["--conditions=sideways"], "unknown condition"),
         (["--trials=0"], "trials must be a positive int"),
+        # Both override forms reach the nested localizer settings.
+        (["--config.localizer.name=sam4"], "unknown localizer 'sam4'"),
+        (['--config.localizer.options={"rows": None}'], "rows left None"),
     ]:
         r = subprocess.run(
             [
@@ -87,6 +91,60 @@ def test_cli_rejects_bad_flags(tmp_path):
             timeout=120,
         )
         assert r.returncode != 0 and msg in r.stderr, r.stderr[-2000:]
+
+
+def test_every_localizer_is_built_by_name_from_its_options():
+    from byovla_jax.kitchenette.methods import oracle_config
+    from byovla_jax.kitchenette.oracle import OracleLocalizer
+    from byovla_jax.localize.base import FixedLocalizer
+
+    c = eval_configs.get_config("smoke")
+    c.seed = 3
+    c.localizer.options.miss_prob = 0.25
+    for method in ("byovla", "byovla_support_relevant"):
+        loc = evaluate.episode_localizer(method, c)
+        # The oracle of each method is the one the methods module describes.
+        assert isinstance(loc, OracleLocalizer) and loc.config == oracle_config(method, c)
+    options = evaluate.localizer_options("byovla_support_relevant", c)
+    assert options["relevant_surfaces"] == ("counter",) and options["seed"] == 3
+    assert options["miss_prob"] == 0.25
+    c.localizer.options.seed = 7  # an option given is kept
+    assert evaluate.localizer_options("byovla", c)["seed"] == 7 and c.seed == 3
+    c.localizer = ml_collections.ConfigDict({"name": "fixed", "options": {"regions": []}})
+    evaluate.validate(c)
+    assert evaluate.localizer_options("byovla_support_relevant", c) == {"regions": []}
+    assert isinstance(evaluate.episode_localizer("byovla", c), FixedLocalizer)
+
+
+@pytest.mark.parametrize(
+    "localizer,match",
+    [
+        ("oracle", r"config.localizer must be \{name, options\}"),
+        ({"name": "sam4", "options": {}}, "unknown localizer 'sam4'"),
+        ({"name": "oracle", "options": {"tint": None}}, "tint left None"),
+    ],
+)
+def test_bad_localizer_settings_are_clear_errors(localizer, match):
+    c = eval_configs.get_config("smoke")
+    del c["localizer"]
+    c.localizer = localizer
+    with pytest.raises(ValueError, match=match):
+        evaluate.validate(c)
+
+
+@pytest.mark.slow
+def test_replot_reads_results_saved_with_the_old_localizer_fields(tmp_path):
+    import shutil
+
+    saved = REPO / "experiments" / "results" / "kitchenette"
+    config = json.loads((saved / "results.json").read_text())["config"]
+    assert "localizer_options" in config and "oracle_miss_prob" in config  # the old shape
+    copy = tmp_path / "copy"
+    shutil.copytree(saved, copy)
+    (copy / "results.md").unlink()
+    table = evaluate.replot(copy)
+    assert table in (copy / "results.md").read_text()
+    assert (copy / "results.md").read_text() == (saved / "results.md").read_text()
 
 
 @pytest.fixture(scope="module")

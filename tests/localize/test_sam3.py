@@ -414,7 +414,6 @@ def test_scripts_accept_the_localizer_by_name(checkpoints):
     from config options, like any registered localizer."""
     from byovla_jax.kitchenette import evaluation as kitchenette_eval
     from byovla_jax.runs.components import build_localizer
-    from byovla_jax.kitchenette.oracle import OracleConfig
     from experiments.configs import kitchenette_eval as eval_config
 
     options = {
@@ -428,16 +427,16 @@ def test_scripts_accept_the_localizer_by_name(checkpoints):
     loc = build_localizer("vlm_sam3", options)
     assert isinstance(loc, VlmSam3Localizer) and loc.segmenter.redetect_every == 16
     config = eval_config.get_config("smoke")
-    config.localizer = "vlm_sam3"
-    config.localizer_options = json.dumps(options)
+    config.localizer.name = "vlm_sam3"
+    config.localizer.options = options
     kitchenette_eval.validate(config)
-    episode = kitchenette_eval._episode_localizer(config, OracleConfig(), 64)
+    episode = kitchenette_eval.episode_localizer("byovla", config)
     assert isinstance(episode, VlmSam3Localizer)
     assert episode.segmenter.detector is loc.segmenter.detector  # weights loaded once
-    config.localizer_options = "[1]"
-    with pytest.raises(ValueError, match="JSON object"):
+    config.localizer.options = {**options, "vlm_kwargs": None}
+    with pytest.raises(ValueError, match="vlm_kwargs left None"):
         kitchenette_eval.validate(config)
-    config.localizer = "sam4"
+    config.localizer.name = "sam4"
     with pytest.raises(ValueError, match="unknown localizer 'sam4'"):
         kitchenette_eval.validate(config)
 
