@@ -21,12 +21,12 @@ Every method sees the same scenes and the same policy noise (paired comparison):
 keys are streams of its root key, so its outcome depends on (split, seed, condition, trial)
 only, not on the other trials beside it.
 
-Methods (``kitchenette_methods``): ``vla`` (raw policy), ``byovla`` (probe once, edit Delta >=
+Methods (``methods.py``): ``vla`` (raw policy), ``byovla`` (probe once, edit Delta >=
 tau), ``byovla_nosens`` (edit every irrelevant region), ``byovla_full`` (probe every
 ``full_probe_every`` policy calls), ``gradcam`` (the "gradcam" selector), and the declared
 variants ``byovla_tau_cal``, ``byovla_support_relevant``, ``byovla_shade``.
 
-After the cells, the removal analysis (``kitchenette_removal``) compares each first frame's
+After the cells, the removal analysis (``removal.py``) compares each first frame's
 probe Deltas with the counterfactual effect of removing each distraction.
 
 Settings: ``experiments/configs/kitchenette_eval.py`` (``get_config()``; ``"smoke"`` for a
@@ -77,6 +77,7 @@ __all__ = [
     "CONDITIONS",
     "METHOD_LABELS",
     "available_methods",
+    "episode_localizer",
     "load_policy",
     "localizer_options",
     "run",

@@ -17,7 +17,7 @@ between them is where the policy runs:
                                      ``session.step_key(seed, t)`` as the server uses them
 
 The scene of (seed, task, condition) is the evaluation's: ``trials.root_state(seed, task,
-condition)``, the episode with root key ``key(seed)``; so seed ``wire.episode_seed(
+condition)``, the episode with root key ``key(seed)``; so seed ``protocol.episode_seed(
 "evaluation", i)`` with task ``i % 2`` gives evaluation trial i's state
 (``trials.trial_state("evaluation", i, 0, condition)``; the policy's keys are the server's
 ``step_key``, not the evaluation's).

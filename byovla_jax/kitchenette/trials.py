@@ -16,13 +16,13 @@ Who uses which convention:
 * the evaluation (``evaluation.py``) and the removal analysis (``removal.py``):
   ``trial_states`` / ``trial_state``;
 * the simulated robot (``robot.py``) is given the integer episode seed, ``seed =
-  protocol.episode_seed(split, i, run)`` (what a robot client sends), and uses
-  ``episode_state(jax.random.key(seed), task, condition)``: with task ``i % 2`` that is
-  trial i's state;
+  protocol.episode_seed(split, i, run)`` (what a robot client sends), and the task, and
+  uses ``root_state(seed, task, condition)``, the episode of root key
+  ``jax.random.key(seed)``: with task ``i % 2`` that is trial i's state;
 * the sweep's frame source (``frames.py``) with a protocol split uses ``trial_state``
   (``condition="training"`` draws the scene from the training distribution,
   ``protocol.training_scene``, still reset with the root key); with no split its frames are
-  not protocol trials and draw scene and reset from two keys of ``key(seed)`` (see there);
+  not protocol trials: scene and reset keys split from ``fold_in(key(seed), e)`` (see there);
 * the training demos (``training.py``) draw the scene and the reset from the named streams
   ``"scene"`` and ``"reset"`` of a train-split root key (the shipped checkpoint's data).
 

@@ -94,7 +94,8 @@ def test_degradation_dilate_erode_miss(state):
     def episode_names(seed):
         loc = OracleLocalizer(OracleConfig(miss_prob=0.5, seed=seed))
         frame = render.frame(state, SIZE)
-        return [r.name for r in loc.localize(frame, "x")], [r.name for r in loc.localize(frame, "x")]
+        first, second = loc.localize(frame, "x"), loc.localize(frame, "x")
+        return [r.name for r in first], [r.name for r in second]
 
     a1, a2 = episode_names(3)
     assert a1 == a2 and (a1, a2) == episode_names(3)
