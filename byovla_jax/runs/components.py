@@ -3,7 +3,7 @@
     policy:    ``{name, path, options}``: ``byovla_jax.factory.create_policy(name, path,
                **options)`` ("analytic", "octo", "kitchenette", "openvla")
     localizer: ``{name, options}``: any name in ``LOCALIZERS`` ("grid", "fixed",
-               "vlm_grounded", "oracle", ...)
+               "vlm_grounded", ...)
 
 ``settings_config(ByovlaConfig())`` is how a config file holds a settings dataclass.
 
