@@ -3,7 +3,7 @@
 Bottom to top (see docs/architecture.md); a module may import its own layer and the layers
 below it, never one above:
 
-    shared      types, registry, validate, paths, stats, rng, xla
+    shared      types, registry, validate, paths, stats, rng, xla, settings
     data        reading datasets
     pieces      perturb, probe, models, policies, localize, editors, gradcam
     algorithm   byovla (Algorithm 1), viz
@@ -37,14 +37,15 @@ MAX_FUNCTION_LINES = 60  # body lines, docstring excluded
 _K = "byovla_jax.kitchenette"
 LAYERS: dict[str, tuple[str, ...]] = {
     "shared": tuple(
-        f"byovla_jax.{m}" for m in ("types", "registry", "validate", "paths", "stats", "rng", "xla")
+        f"byovla_jax.{m}"
+        for m in ("types", "registry", "validate", "paths", "stats", "rng", "xla", "settings")
     ),
     "data": ("byovla_jax.data",),
     "pieces": tuple(
         f"byovla_jax.{m}"
         for m in ("perturb", "probe", "models", "policies", "localize", "editors", "gradcam")
     ),
-    "algorithm": ("byovla_jax.byovla", "byovla_jax.settings", "byovla_jax.viz"),
+    "algorithm": ("byovla_jax.byovla", "byovla_jax.viz"),
     # the kitchenette package's own modules are the simulator unless named below
     "simulator": (_K,),
     "factory": ("byovla_jax.factory", "byovla_jax"),
@@ -52,6 +53,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "runners": (
         "byovla_jax.runs", "byovla_jax.sweep", "byovla_jax.bench", f"{_K}.evaluation",
         f"{_K}.methods", f"{_K}.removal", f"{_K}.report", f"{_K}.curve", f"{_K}.frames",
+        f"{_K}.episodes",
     ),
     "serving": ("byovla_jax.serving", f"{_K}.robot"),
     "scripts": ("experiments",),
