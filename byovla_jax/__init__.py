@@ -72,13 +72,19 @@ def __dir__() -> list[str]:
     return sorted(__all__)
 
 
-if TYPE_CHECKING:  # what type checkers and IDEs see
-    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
-    from byovla_jax.editors.base import OBJECT_EDITORS
-    from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig
-    from byovla_jax.factory import POLICIES, TrainedPolicy, create_policy
-    from byovla_jax.localize.base import LOCALIZERS
-    from byovla_jax.policies.base import JaxPolicy, Policy, PureSampler
-    from byovla_jax.probe import ProbeConfig, run_probe
-    from byovla_jax.settings import PartSpec
-    from byovla_jax.types import ProbeReport, Region, RegionResult, annotate, frame_info
+if TYPE_CHECKING:  # what type checkers and IDEs see (the names of __all__)
+    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig  # noqa: F401
+    from byovla_jax.editors.base import OBJECT_EDITORS  # noqa: F401
+    from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig  # noqa: F401
+    from byovla_jax.factory import POLICIES, TrainedPolicy, create_policy  # noqa: F401
+    from byovla_jax.localize.base import LOCALIZERS  # noqa: F401
+    from byovla_jax.policies.base import JaxPolicy, Policy, PureSampler  # noqa: F401
+    from byovla_jax.probe import ProbeConfig, run_probe  # noqa: F401
+    from byovla_jax.settings import PartSpec  # noqa: F401
+    from byovla_jax.types import (  # noqa: F401
+        ProbeReport,
+        Region,
+        RegionResult,
+        annotate,
+        frame_info,
+    )

@@ -373,7 +373,7 @@ class Byovla(Policy):
                     f"selector returned {len(chosen)} results for {len(present)} regions"
                 )
         except Exception as err:  # noqa: BLE001 - documented robot fallback
-            self._fail(report, f"selector {cfg.selector!r}", err)
+            self._fail(report, f"selector {cfg.selector.name!r}", err)
             why = "not edited: the selector failed (see notes)"
             chosen = [not_edited(r, cfg.tau(r.kind), why) for r in present]
         else:

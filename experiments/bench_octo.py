@@ -13,8 +13,8 @@ import pathlib
 
 from absl import app, flags
 
-from byovla_jax.runs import cli
 from byovla_jax.bench.octo import OctoBenchConfig, run
+from byovla_jax.runs import cli
 
 _SIZES = flags.DEFINE_list("sizes", ["octo-small-1.5", "octo-base-1.5"], "Named Octo configs.")
 _BATCHES = flags.DEFINE_list("batches", ["1", "6"], "Batch sizes (R + 1 for R regions).")

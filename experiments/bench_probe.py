@@ -19,8 +19,8 @@ import pathlib
 
 from absl import app, flags
 
-from byovla_jax.runs import cli
 from byovla_jax.bench.probe import BenchConfig, run
+from byovla_jax.runs import cli
 
 __all__ = ["BenchConfig", "run"]
 

@@ -12,6 +12,7 @@ import pathlib
 from absl import app, flags
 
 from byovla_jax.bench.sam3 import Sam3BenchConfig, run
+from byovla_jax.runs import cli
 
 _D = Sam3BenchConfig()
 _SIZES = flags.DEFINE_list("sizes", list(_D.sizes), "tiny and/or base")
@@ -45,4 +46,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

@@ -24,11 +24,11 @@ import jax
 import numpy as np
 from absl import app, flags
 
-from byovla_jax.runs import cli
-from byovla_jax.kitchenette import robot as kitchenette
-from byovla_jax.serving import wire
 from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.kitchenette import robot as kitchenette
 from byovla_jax.probe import ProbeConfig
+from byovla_jax.runs import cli
+from byovla_jax.serving import wire
 from byovla_jax.serving.policies import build_served
 from byovla_jax.serving.server import PolicyServer
 from byovla_jax.serving.session import ByovlaSpec, ServedPolicy
@@ -189,4 +189,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

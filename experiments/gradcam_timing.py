@@ -13,8 +13,8 @@ import pathlib
 
 from absl import app, flags
 
-from byovla_jax.runs import cli
 from byovla_jax.bench.gradcam import run
+from byovla_jax.runs import cli
 
 _SIZE = flags.DEFINE_enum("size", "small", ["tiny", "small", "base"], "transformer size")
 _IMAGE_SIZE = flags.DEFINE_integer("image_size", 256, "model input size (square)")

@@ -16,6 +16,7 @@ from absl import app, flags
 
 from byovla_jax.kitchenette import curve as kitchenette_curve
 from byovla_jax.kitchenette import training as kitchenette
+from byovla_jax.runs import cli
 
 _WORKDIR = flags.DEFINE_string("workdir", None, "the training run's --workdir", required=True)
 _CHECKPOINT = flags.DEFINE_string(
@@ -40,4 +41,4 @@ def main(argv):
 
 
 if __name__ == "__main__":
-    app.run(main)
+    cli.run(main)

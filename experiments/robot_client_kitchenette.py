@@ -21,8 +21,8 @@ import time
 import numpy as np
 from absl import app, flags
 
-from byovla_jax.runs import cli
 from byovla_jax.kitchenette import robot as kitchenette
+from byovla_jax.runs import cli
 
 _HOST = flags.DEFINE_string("host", "127.0.0.1", "policy server host")
 _PORT = flags.DEFINE_integer("port", 8000, "policy server port")

@@ -180,7 +180,10 @@ def test_inference_never_imports_training():
 
 def test_the_package_never_imports_experiments():
     bad = sorted(
-        f"{m} imports {i}" for m, imports in MODULES.items() for i in imports if _in(i, "experiments")
+        f"{m} imports {i}"
+        for m, imports in MODULES.items()
+        for i in imports
+        if _in(i, "experiments")
     )
     assert bad == []
 
@@ -195,7 +198,8 @@ def _function_lengths(path: pathlib.Path):
         if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
             n = node.end_lineno - node.lineno + 1
             first = node.body[0]
-            if isinstance(first, ast.Expr) and isinstance(getattr(first, "value", None), ast.Constant):
+            docstring = isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant)
+            if docstring:
                 n -= first.end_lineno - first.lineno + 1
             yield node.name, node.lineno, n
 

@@ -11,8 +11,8 @@ import pytest
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-from byovla_jax.sweep.calibrate import run_calibration  # noqa: E402
 from byovla_jax.kitchenette.removal import summarize  # noqa: E402
+from byovla_jax.sweep.calibrate import run_calibration  # noqa: E402
 from byovla_jax.sweep.results import ResultsFile  # noqa: E402
 
 REPO = pathlib.Path(__file__).resolve().parents[1]

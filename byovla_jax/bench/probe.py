@@ -74,9 +74,6 @@ import numpy as np
 from tqdm import tqdm
 
 from byovla_jax import probe, xla
-from byovla_jax.editors.recolor import RecolorConfig, colour_round
-from byovla_jax.policies.analytic import BoxStatisticPolicy
-from byovla_jax.policies.base import Policy
 from byovla_jax.bench.probe_release import release_colour, release_probe
 from byovla_jax.bench.probe_report import TARGET_K, TARGET_R, plot, print_table, summarise
 from byovla_jax.bench.probe_step import (
@@ -86,6 +83,9 @@ from byovla_jax.bench.probe_step import (
     stage_medians,
     timed_step,
 )
+from byovla_jax.editors.recolor import RecolorConfig, colour_round
+from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.policies.base import Policy
 from byovla_jax.types import Region
 
 INSTRUCTION = "put the carrot on the plate"

@@ -7,7 +7,7 @@ default); backgrounds are recoloured by a bounded neutral-colour search
 
 from byovla_jax.editors.base import OBJECT_EDITORS, ObjectEditor
 from byovla_jax.editors.inpaint import OpenCVInpainter
-from byovla_jax.editors.lama_torch import LamaEditor  # registers "lama"; torch loads lazily
+from byovla_jax.editors.lama_torch import LamaEditor  # torch is imported when one is built
 from byovla_jax.editors.recolor import BACKGROUND_EDITORS, NeutralRecolor, RecolorConfig
 
 __all__ = [

@@ -50,6 +50,7 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax.byovla import Byovla
+from byovla_jax.factory import create_policy
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import protocol, trials
 from byovla_jax.kitchenette import removal as kitchenette_removal
@@ -71,7 +72,6 @@ from byovla_jax.kitchenette.report import (
 from byovla_jax.localize.base import Localizer
 from byovla_jax.paths import PathError
 from byovla_jax.stats import wilson_interval
-from byovla_jax.factory import create_policy
 
 __all__ = [
     "CONDITIONS",

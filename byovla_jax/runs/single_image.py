@@ -22,11 +22,11 @@ import ml_collections
 import numpy as np
 
 from byovla_jax.byovla import Byovla, ByovlaConfig
+from byovla_jax.factory import create_policy
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
-from byovla_jax.sweep.analysis import plot_region_heatmap, region_heatmap, save_figure
-from byovla_jax.factory import create_policy
 from byovla_jax.runs.components import build_localizer
+from byovla_jax.sweep.analysis import plot_region_heatmap, region_heatmap, save_figure
 from byovla_jax.types import Region
 from byovla_jax.validate import unique_region_names
 

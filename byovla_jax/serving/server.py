@@ -42,8 +42,8 @@ import websockets
 from websockets.asyncio.server import ServerConnection, serve
 
 from byovla_jax.serving import wire
-from byovla_jax.serving.wire import ProtocolError
 from byovla_jax.serving.session import ServedPolicy, Session
+from byovla_jax.serving.wire import ProtocolError
 
 log = logging.getLogger(__name__)
 ERROR_PREFIX = "byovla-jax server: "

@@ -19,7 +19,6 @@ import dataclasses
 from collections.abc import Iterator
 
 import cv2
-import jax
 import ml_collections
 import numpy as np
 

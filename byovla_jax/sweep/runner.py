@@ -39,8 +39,8 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import json
 import itertools
+import json
 import os
 import time
 from collections.abc import Iterable, Iterator, Sequence
@@ -54,9 +54,9 @@ from jax.sharding import Mesh, NamedSharding, PartitionSpec
 from tqdm.auto import tqdm
 
 from byovla_jax import probe, xla
+from byovla_jax.factory import create_policy
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy, PureSampler
-from byovla_jax.factory import create_policy
 from byovla_jax.runs.components import build_localizer
 from byovla_jax.sweep.frames import FRAME_SOURCES, Frame
 from byovla_jax.sweep.results import ResultsFile, RowKey, row_key

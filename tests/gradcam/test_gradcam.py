@@ -428,7 +428,7 @@ def test_gradcam_is_registered_as_a_selector():
 
 @pytest.mark.slow
 def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_policy, key):
-    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+    from byovla_jax.byovla import Byovla, ByovlaConfig
     from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
     from byovla_jax.localize import FixedLocalizer
 

@@ -5,12 +5,10 @@ import pytest
 
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.editors.recolor import RecolorConfig
-from byovla_jax.kitchenette import methods
+from byovla_jax.kitchenette import catalogue as cat
+from byovla_jax.kitchenette import env, methods, protocol, removal, render
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.settings import PartSpec
-from byovla_jax.kitchenette import removal
-from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, protocol, render
 from experiments.configs import kitchenette_eval as eval_configs
 
 

@@ -6,8 +6,7 @@ import pytest
 
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render
-from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer, oracle_regions
-from byovla_jax.kitchenette.oracle import LOCALIZERS
+from byovla_jax.kitchenette.oracle import LOCALIZERS, OracleConfig, OracleLocalizer, oracle_regions
 from byovla_jax.types import annotate
 
 SIZE = 40

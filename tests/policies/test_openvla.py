@@ -39,7 +39,6 @@ from transformers.models.clip.image_processing_pil_clip import CLIPImageProcesso
 from byovla_jax.policies import openvla as ov  # noqa: E402
 
 
-
 @pytest.fixture(scope="module")
 def llava():
     """(model, processor) for a tiny Llava with a 32064 vocabulary."""

@@ -370,8 +370,8 @@ def test_split_params_shares_common_leaves_and_stacks_the_rest():
 
 @pytest.mark.slow
 def test_kitchenette_calibration_split_gives_the_protocols_training_scenes():
-    from byovla_jax.kitchenette.frames import kitchenette_frames
     from byovla_jax.kitchenette import env, protocol, render
+    from byovla_jax.kitchenette.frames import kitchenette_frames
 
     config = default_config()
     config.kitchenette.update(num_episodes=2, size=32, split="calibration", seed=0)

@@ -17,10 +17,10 @@ import numpy as np
 import pytest
 
 from byovla_jax import paths
+from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
 from byovla_jax.models.octo import load_octo, save_octo
 from byovla_jax.models.octo.checkpoint import flatten
 from byovla_jax.policies.octo import OctoPolicy
-from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
 
 REPO = pathlib.Path(__file__).resolve().parents[3]
 

@@ -71,7 +71,10 @@ def test_efficient_sampler_equals_naive_loop(tiny_model, word_tokenizer, images,
                 noise=(n0[i], ns[:, i]),
                 unnormalization_statistics=stats,
             )
-            np.testing.assert_allclose(got[:, i], want, rtol=1e-5, atol=1e-5, err_msg=f"sample {i}")
+            # The two paths are different XLA programs (the policy's compiles without CPU
+            # YNNPACK fusions, ``xla.jit``): after 20 denoising steps one element of 84 differs
+            # by up to 1.8e-5; a wrong noise or history would move them by ~0.1.
+            np.testing.assert_allclose(got[:, i], want, rtol=1e-5, atol=5e-5, err_msg=f"sample {i}")
 
 
 def _t5_calls(fn, *args) -> int:
