@@ -31,7 +31,7 @@ _EXPORTS: dict[str, str] = {
     # Algorithm 1 and its settings
     "Byovla": "byovla_jax.byovla:Byovla",
     "ByovlaConfig": "byovla_jax.byovla:ByovlaConfig",
-    "SELECTORS": "byovla_jax.byovla:SELECTORS",
+    "SELECTORS": "byovla_jax.selectors:SELECTORS",
     "PartSpec": "byovla_jax.settings:PartSpec",
     "ProbeConfig": "byovla_jax.probe:ProbeConfig",
     "run_probe": "byovla_jax.probe:run_probe",
@@ -73,12 +73,13 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # what type checkers and IDEs see
-    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+    from byovla_jax.byovla import Byovla, ByovlaConfig
     from byovla_jax.editors.base import OBJECT_EDITORS
     from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig
     from byovla_jax.factory import POLICIES, TrainedPolicy, create_policy
     from byovla_jax.localize.base import LOCALIZERS
     from byovla_jax.policies.base import JaxPolicy, Policy, PureSampler
     from byovla_jax.probe import ProbeConfig, run_probe
+    from byovla_jax.selectors import SELECTORS
     from byovla_jax.settings import PartSpec
     from byovla_jax.types import ProbeReport, Region, RegionResult, annotate, frame_info

@@ -10,6 +10,8 @@ Per frame:
     background_editor(key, policy, image, mask, tau=...)                 (neutral colour search)
     policy.sample_actions(edited image)
 
+The selectors and their registry ``SELECTORS`` are in ``selectors.py``.
+
 The probe runs on the first frame of an episode (``probe_every=None``) or every N frames.
 Between probes the decisions are cached by region name (and kind) and re-applied to each new
 frame with that frame's masks from the localizer: selected objects are inpainted again,
@@ -33,7 +35,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import inspect
 from collections.abc import Callable
 from typing import Any
 
@@ -44,8 +45,13 @@ from byovla_jax.editors.base import OBJECT_EDITORS, ObjectEditor
 from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig, fill_colour
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
-from byovla_jax.probe import ProbeConfig, run_probe
-from byovla_jax.registry import Registry
+from byovla_jax.probe import ProbeConfig
+from byovla_jax.selectors import (
+    SELECTORS,  # noqa: F401 - re-exported, a public name
+    Selector,
+    make_selector,
+    not_edited,
+)
 from byovla_jax.settings import PartSpec, fields_from_dict, fields_to_dict
 from byovla_jax.types import ProbeReport, Region, RegionResult
 from byovla_jax.validate import (
@@ -125,76 +131,11 @@ class ByovlaConfig:
         return fields_from_dict(cls, d, {"probe": ProbeConfig.from_dict})
 
 
-Selector = Callable[
-    [jax.Array, Policy, np.ndarray, list[Region], str, ByovlaConfig], list[RegionResult]
-]
-SELECTORS: Registry[list[RegionResult]] = Registry(
-    "selector",
-    {
-        "probe": "byovla_jax.byovla:probe_selector",
-        "all": "byovla_jax.byovla:all_selector",
-        "gradcam": "byovla_jax.gradcam.selector:gradcam_selector",
-    },
-)
-
-
-def not_edited(region: Region, tau: float, why: str, extra: dict | None = None) -> RegionResult:
-    """The decision "leave this region as it is" (not probed or no usable Delta)."""
-    return RegionResult(region.name, region.kind, None, tau, False, False, why, dict(extra or {}))
-
-
-def probe_selector(
-    key, policy, image, regions, instruction, config: ByovlaConfig
-) -> list[RegionResult]:
-    """BYOVLA: edit the regions whose Delta (Eq. 1, one batched probe) reaches tau."""
-    result = run_probe(policy, key, image, regions, instruction, config.probe)
-    out = []
-    for region, delta in zip(regions, result.deltas.tolist(), strict=True):
-        tau = config.tau(region.kind)
-        extra = {"batch_rows": result.batch_rows, "jitted": result.jitted}
-        if not np.isfinite(delta):
-            why = "the policy returned non-finite actions during the probe; not edited"
-            out.append(not_edited(region, tau, why, extra))
-            continue
-        sensitive = delta >= tau
-        why = f"Delta {delta:.3g} {'>=' if sensitive else '<'} tau {tau:g}"
-        out.append(RegionResult(region.name, region.kind, delta, tau, sensitive, False, why, extra))
-    return out
-
-
-def all_selector(
-    key, policy, image, regions, instruction, config: ByovlaConfig
-) -> list[RegionResult]:
-    """BYOVLA\\Sens: edit every task-irrelevant region, no probe."""
-    del key, policy, image, instruction
-    why = "selector 'all' edits every task-irrelevant region"
-    return [
-        RegionResult(r.name, r.kind, None, config.tau(r.kind), True, False, why) for r in regions
-    ]
-
-
 @dataclasses.dataclass
 class _Decision:
     result: RegionResult  # as decided at the probe
     step: int
     colour: list[int] | None = None  # background colour found by the search
-
-
-def make_selector(spec: PartSpec) -> Selector:
-    """The selector ``spec`` names, with its options bound (an unknown option fails here,
-    not inside the robot's fallback at the first probe). A selector that takes
-    ``**options`` checks them with its ``check_options(**options)`` attribute, if any."""
-    selector = SELECTORS.get(spec.name)
-    if not spec.options:
-        return selector
-    try:
-        inspect.signature(selector).bind_partial(**spec.kwargs)
-        getattr(selector, "check_options", dict)(**spec.kwargs)
-    except TypeError as e:
-        raise ValueError(
-            f"selector {spec.name!r} does not take the options {spec.kwargs}: {e}"
-        ) from e
-    return functools.partial(selector, **spec.kwargs)
 
 
 def for_policy(config: ByovlaConfig, policy: Policy) -> ByovlaConfig:

@@ -4,7 +4,7 @@ A config names a part by string; an unknown name fails with the closest known na
 registry is declared beside the parts it holds, with its built-in parts as a table of
 ``"module:attribute"`` strings:
 
-    SELECTORS           byovla_jax.byovla             probe, all, gradcam
+    SELECTORS           byovla_jax.selectors          probe, all, gradcam
     OBJECT_EDITORS      byovla_jax.editors.base       opencv_telea, opencv_ns, lama
     BACKGROUND_EDITORS  byovla_jax.editors.recolor    neutral_search
     LOCALIZERS          byovla_jax.localize.base      fixed, client_regions, grid, vlm_grounded,

@@ -5,12 +5,13 @@ import numpy as np
 import pytest
 from scene_utils import CountingPolicy, scene_regions, textured_image
 
-from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
 from byovla_jax.editors.recolor import RecolorConfig
 from byovla_jax.localize import FixedLocalizer
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.probe import ProbeConfig
+from byovla_jax.selectors import SELECTORS
 from byovla_jax.settings import PartSpec
 from byovla_jax.types import Region, RegionResult
 

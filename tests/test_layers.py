@@ -6,7 +6,7 @@ below it, never one above:
     shared      types, registry, validate, paths, stats, rng, xla, settings
     data        reading datasets
     pieces      perturb, probe, models, policies, localize, editors, gradcam
-    algorithm   byovla (Algorithm 1), viz
+    algorithm   byovla (Algorithm 1), selectors, viz
     simulator   the kitchenette's simulator, oracle, protocol, trials and policy loader
                 (every module of ``byovla_jax.kitchenette`` not named in a layer above)
     factory     the policy factory, the public API (``byovla_jax/__init__.py``)
@@ -45,7 +45,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
         f"byovla_jax.{m}"
         for m in ("perturb", "probe", "models", "policies", "localize", "editors", "gradcam")
     ),
-    "algorithm": ("byovla_jax.byovla", "byovla_jax.viz"),
+    "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.viz"),
     # the kitchenette package's own modules are the simulator unless named below
     "simulator": (_K,),
     "factory": ("byovla_jax.factory", "byovla_jax"),
@@ -99,7 +99,7 @@ TARGETS = {_module_name(p): _targets(ast.parse(p.read_text())) for p in FILES}
 
 def _layer(module: str) -> int | None:
     """The layer of ``module``: its longest matching prefix (``byovla_jax`` alone is the API;
-    a name may be an attribute, ``byovla_jax.byovla.SELECTORS``, and counts as its module)."""
+    a name may be an attribute, ``byovla_jax.selectors.SELECTORS``, and counts as its module)."""
     best, best_len = None, -1
     for i, name in enumerate(ORDER):
         for prefix in LAYERS[name]:
@@ -118,7 +118,7 @@ def test_the_walk_sees_the_package_and_its_registry_strings():
     assert "byovla_jax.byovla" in MODULES and "byovla_jax.sweep.runner" in MODULES
     assert "byovla_jax.probe" in MODULES["byovla_jax.byovla"]
     # the selector table names GradCAM's selector: a string the walk reads as an import
-    assert "byovla_jax.gradcam.selector" in MODULES["byovla_jax.byovla"]
+    assert "byovla_jax.gradcam.selector" in MODULES["byovla_jax.selectors"]
 
 
 def test_every_module_has_a_layer():

@@ -17,7 +17,7 @@ Data flow (paper appendix "GradCAM Calculation"):
     octo.py      the Octo side: ``GradCamConfig``, ``attention_slice``, ``octo_gradcam``
     selector.py  ``select_regions`` and the "gradcam" selector
 
-``SELECTORS`` (``byovla_jax.byovla``) resolves "gradcam" on first use, so
+``SELECTORS`` (``byovla_jax.selectors``) resolves "gradcam" on first use, so
 ``Byovla(policy, ..., config=ByovlaConfig(selector="gradcam"))`` runs the baseline with
 the same localizer and editors as BYOVLA: the selected regions are edited, the others
 kept. The policy must be an ``OctoPolicy``; anything else fails inside the selector and

@@ -16,9 +16,10 @@ from __future__ import annotations
 
 import dataclasses
 
-from byovla_jax.byovla import SELECTORS, ByovlaConfig
+from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import protocol
 from byovla_jax.kitchenette.oracle import OracleConfig
+from byovla_jax.selectors import SELECTORS
 
 
 @dataclasses.dataclass(frozen=True)

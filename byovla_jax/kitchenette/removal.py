@@ -30,12 +30,13 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax import probe, xla
-from byovla_jax.byovla import SELECTORS, ByovlaConfig
+from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, protocol, render, trials
 from byovla_jax.kitchenette.oracle import irrelevant_labels, oracle_regions
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
+from byovla_jax.selectors import SELECTORS
 from byovla_jax.stats import selection_scores, spearman
 
 DISTRACTION_CONDITIONS = ("objects", "background", "support")

@@ -421,16 +421,17 @@ def test_policy_gradcam_errors(tiny_policy, key):
 
 
 def test_gradcam_is_registered_as_a_selector():
-    from byovla_jax.byovla import SELECTORS
+    from byovla_jax.selectors import SELECTORS
 
     assert SELECTORS.get("gradcam") is gradcam.gradcam_selector
 
 
 @pytest.mark.slow
 def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_policy, key):
-    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig
+    from byovla_jax.byovla import Byovla, ByovlaConfig
     from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
     from byovla_jax.localize import FixedLocalizer
+    from byovla_jax.selectors import SELECTORS
 
     cfg = gradcam.GradCamConfig()  # the selector's default: block 0 of the tiny model's 2
     frame = np.random.default_rng(1).integers(0, 256, (60, 70, 3), dtype=np.uint8)
