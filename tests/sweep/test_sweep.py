@@ -20,9 +20,10 @@ from byovla_jax.localize.grid import GridLocalizer, grid_masks
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import PureSampler
 from byovla_jax.runs.components import component_config
+from byovla_jax.sweep.batching import frame_key
 from byovla_jax.sweep.frames import FRAME_SOURCES, Frame, iter_frames, select_steps
 from byovla_jax.sweep.results import read_rows, row_key
-from byovla_jax.sweep.runner import frame_key, probe_config, run_sweep
+from byovla_jax.sweep.runner import probe_config, run_sweep
 from byovla_jax.types import Region, annotate, frame_info
 from experiments.configs.sensitivity_sweep import get_config as default_config
 
@@ -352,7 +353,7 @@ def test_kitchenette_config_probes_the_oracle_regions_its_frames_carry(policy, t
 
 
 def test_split_params_shares_common_leaves_and_stacks_the_rest():
-    from byovla_jax.sweep.runner import _split_params
+    from byovla_jax.sweep.batching import _split_params
 
     weights = np.ones((3, 5), np.float32)
     params = [
