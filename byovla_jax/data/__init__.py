@@ -3,6 +3,7 @@
 tfrecord.py       framing + masked CRC32C checks (crc.py)
 example_proto.py  protobuf wire format of tf.train.Example / SequenceExample
 features.py       the TFDS features.json spec, flattened
+values.py         one feature's values decoded following its spec (images, text, tensors)
 rlds.py           spec-driven decoding into Episode, streaming over shards
 """
 
