@@ -42,11 +42,11 @@ one: detector and tracker share its ViT).
 Torch and transformers are imported lazily. The official SAM3 image processor imports
 torchvision, which cannot sit beside the pinned CPU torch, so pre/post-processing is done
 in the project (``tests/localize/test_sam3.py`` checks it against the processor's own code).
+The checkpoint is loaded, and the segmenter's options checked, in ``sam3_loading.py``.
 """
 
 from __future__ import annotations
 
-import functools
 import logging
 import math
 from collections.abc import Sequence
@@ -71,6 +71,7 @@ from byovla_jax.localize.sam3_instances import (  # re-exported
     mask_iou,
     nms_masks,
 )
+from byovla_jax.localize.sam3_loading import check_options, load_sam3, tracker_memory_frames
 from byovla_jax.localize.sam3_tracker import TrackerStream
 from byovla_jax.localize.sam_processing import square_pixels, upsample
 from byovla_jax.paths import hub_id_or_folder
@@ -99,49 +100,7 @@ SAM3_STD = (0.5, 0.5, 0.5)
 
 
 # --------------------------------------------------------------------------------------
-# The model (torch, lazily)
-
-
-@functools.cache
-def _load(model: str, video: bool, device: str, dtype: str, local_files_only: bool):
-    """``Sam3VideoModel`` (video) or ``Sam3Model``, on ``device`` in eval mode; loaded once
-    per process, so the per-episode segmenters of a batched evaluation share the weights."""
-    import torch
-    from transformers import Sam3Model, Sam3VideoModel
-
-    cls = Sam3VideoModel if video else Sam3Model
-    loaded = cls.from_pretrained(
-        model, dtype=getattr(torch, dtype), local_files_only=local_files_only
-    )
-    return loaded.to(device).eval()
-
-
-def _check_options(score_threshold, mask_threshold, nms_iou, match_iou, redetect_every) -> None:
-    if not 0.0 <= score_threshold <= 1.0:
-        raise ValueError(f"score_threshold must be in [0, 1], got {score_threshold}")
-    if not 0.0 < mask_threshold < 1.0:
-        raise ValueError(f"mask_threshold must be in (0, 1), got {mask_threshold}")
-    for what, v in (("nms_iou", nms_iou), ("match_iou", match_iou)):
-        if not 0.0 <= v <= 1.0:
-            raise ValueError(f"{what} must be in [0, 1], got {v}")
-    if isinstance(redetect_every, bool) or not isinstance(redetect_every, int):
-        raise ValueError(f"redetect_every must be an int >= 0, got {redetect_every!r}")
-    if redetect_every < 0:
-        raise ValueError(f"redetect_every must be >= 0, got {redetect_every}")
-
-
-def _memory_frames(tracker, tracker_memory: int | None) -> int:
-    """Past frames a tracker session keeps after each track frame, minus 1 (0: no tracker)."""
-    if tracker is None:
-        return 0
-    cfg = tracker.config
-    if tracker_memory is None:
-        return max(cfg.num_maskmem, cfg.max_object_pointers_in_encoder)
-    if not 0 <= tracker_memory < cfg.num_maskmem:
-        raise ValueError(
-            f"tracker_memory must be in [0, {cfg.num_maskmem - 1}], got {tracker_memory}"
-        )
-    return int(tracker_memory) - 1
+# The segmenter
 
 
 class Sam3Segmenter:
@@ -188,7 +147,7 @@ class Sam3Segmenter:
         tracker_memory: int | None = None,
         local_files_only: bool = False,
     ):
-        _check_options(score_threshold, mask_threshold, nms_iou, match_iou, redetect_every)
+        check_options(score_threshold, mask_threshold, nms_iou, match_iou, redetect_every)
         import torch
         from transformers import AutoTokenizer
 
@@ -209,7 +168,7 @@ class Sam3Segmenter:
         # PathError naming it, not a hub lookup of a mistyped path).
         model = hub_id_or_folder(model, "SAM3 model folder")
         self._load_model(model, dtype, local_files_only)
-        self.memory_frames = _memory_frames(self.tracker, tracker_memory)
+        self.memory_frames = tracker_memory_frames(self.tracker, tracker_memory)
         self.tokenizer = AutoTokenizer.from_pretrained(model, **hub)
         self._read_processor_settings(model, hub)
         self.reset()
@@ -226,7 +185,7 @@ class Sam3Segmenter:
                 f"{model!r} is a SAM3 image checkpoint; tracking needs a SAM3 video checkpoint "
                 "(model_type 'sam3_video', e.g. facebook/sam3), or pass redetect_every=1"
             )
-        loaded = _load(model, self.tracks_video, self.device, dtype, local_files_only)
+        loaded = load_sam3(model, self.tracks_video, self.device, dtype, local_files_only)
         self.video_model = loaded if self.tracks_video else None
         self.detector = loaded.detector_model if self.tracks_video else loaded
         self.tracker = loaded.tracker_model if self.tracks_video else None
