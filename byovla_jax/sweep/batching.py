@@ -4,8 +4,9 @@
                   e), s)``, so a frame's Deltas do not depend on its batch or the devices
     local_mesh    a 1-D named mesh ("items") over this process's devices
     BatchProber   Deltas for batches of ``Work`` (a frame and its regions): frames sharded over
-                  the mesh, regions padded to a common bucket, one policy call per frame in
-                  ``_sweep_step`` (a host loop for a policy without a pure sampler)
+                  the mesh, regions padded to a common bucket, ONE jitted step per batch
+                  (``_sweep_step``: per frame, vmapped, the probe's Rp + 1 rows and Eq. 1);
+                  a host loop for a policy without a pure sampler
 
 Frames with different instructions share a batch: ``_split_params`` passes the sampler's
 params leaves that are the same for all frames once (replicated) and stacks the others
