@@ -31,7 +31,7 @@ _EXPORTS: dict[str, str] = {
     # Algorithm 1 and its settings
     "Byovla": "byovla_jax.byovla:Byovla",
     "ByovlaConfig": "byovla_jax.byovla:ByovlaConfig",
-    "SELECTORS": "byovla_jax.byovla:SELECTORS",
+    "SELECTORS": "byovla_jax.selectors:SELECTORS",
     "PartSpec": "byovla_jax.settings:PartSpec",
     "ProbeConfig": "byovla_jax.probe:ProbeConfig",
     "run_probe": "byovla_jax.probe:run_probe",
@@ -73,13 +73,14 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # what type checkers and IDEs see (the names of __all__)
-    from byovla_jax.byovla import SELECTORS, Byovla, ByovlaConfig  # noqa: F401
+    from byovla_jax.byovla import Byovla, ByovlaConfig  # noqa: F401
     from byovla_jax.editors.base import OBJECT_EDITORS  # noqa: F401
     from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig  # noqa: F401
     from byovla_jax.factory import POLICIES, TrainedPolicy, create_policy  # noqa: F401
     from byovla_jax.localize.base import LOCALIZERS  # noqa: F401
     from byovla_jax.policies.base import JaxPolicy, Policy, PureSampler  # noqa: F401
     from byovla_jax.probe import ProbeConfig, run_probe  # noqa: F401
+    from byovla_jax.selectors import SELECTORS  # noqa: F401
     from byovla_jax.settings import PartSpec  # noqa: F401
     from byovla_jax.types import (  # noqa: F401
         ProbeReport,

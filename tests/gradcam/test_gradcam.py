@@ -421,7 +421,7 @@ def test_policy_gradcam_errors(tiny_policy, key):
 
 
 def test_gradcam_is_registered_as_a_selector():
-    from byovla_jax.byovla import SELECTORS
+    from byovla_jax.selectors import SELECTORS
 
     assert SELECTORS.get("gradcam") is gradcam.gradcam_selector
 
