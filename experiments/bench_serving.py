@@ -1,23 +1,38 @@
-r"""Round-trip overhead of serving: socket + serialisation per step against the policy's time.
+r"""Serving on CPU: throughput with concurrent robots, and the round-trip overhead per step.
 
-    python experiments/bench_serving.py --episodes=4 --max_steps=24 \
+    python experiments/bench_serving.py --mode=throughput --clients=1,2,4,8 --steps=30 \
+        --platform=cpu --out=experiments/results/serving_cpu/throughput.json
+    python experiments/bench_serving.py --mode=overhead --episodes=4 --max_steps=24 \
         --out=experiments/results/serving_cpu/results.json
 
-Starts a ``PolicyServer`` on 127.0.0.1 in this process and drives kitchenette episodes
-through the real ``openpi-client``, for the raw kitchenette Octo and for it in BYOVLA (the
-oracle's regions sent with every observation). Per step it records the client's round trip
-(``infer`` wall time) and the server's own ``policy_ms`` (BYOVLA + policy on the worker),
-``decode_ms`` (msgpack + checks) and ``queue_ms``; overhead = round trip - policy_ms. Each mode
-runs its episodes twice and times the second pass (the first compiles the probe for each
-scene's number of regions).
+``--mode=throughput``: steps/s of the kitchenette policy served to 1, 2, 4, 8 concurrent
+openpi clients, each its own process (so clients do not share the server's interpreter),
+all with one instruction (they batch), each repeating its first kitchenette frame (another
+scene per client) with the oracle's regions after one episode start (seed = client index).
+Raw policy with the default batching, raw with ``max_batch=1`` (one by one: the baseline,
+and what one robot alone gets without batching), and BYOVLA (stepped one by one). Every
+batch shape is compiled before the timing; throughput = all clients' timed steps / (last
+end - first start).
+
+``--mode=overhead``: starts a ``PolicyServer`` on 127.0.0.1 in this process and drives
+kitchenette episodes through the real ``openpi-client``, for the raw kitchenette Octo and
+for it in BYOVLA (the oracle's regions sent with every observation). Per step it records
+the client's round trip (``infer`` wall time) and the server's own ``policy_ms`` (BYOVLA +
+policy on the worker), ``decode_ms`` (msgpack + checks) and ``queue_ms``; overhead = round
+trip - policy_ms. Each mode runs its episodes twice and times the second pass (the first
+compiles the probe for each scene's number of regions).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import pathlib
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 
 import jax
@@ -29,16 +44,22 @@ from byovla_jax.kitchenette import robot as kitchenette
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.runs import cli
 from byovla_jax.serving import wire
+from byovla_jax.serving.batching import DEFAULT_MAX_BATCH, step_batch
 from byovla_jax.serving.policies import build_served
 from byovla_jax.serving.server import PolicyServer
 from byovla_jax.serving.session import ByovlaSpec, ServedPolicy
 
+_MODE = flags.DEFINE_enum("mode", "throughput", ["throughput", "overhead"], "what to measure")
+_CLIENTS = flags.DEFINE_list("clients", ["1", "2", "4", "8"], "throughput: concurrent clients")
+_STEPS = flags.DEFINE_integer("steps", 30, "throughput: timed steps per client")
+_WARM = flags.DEFINE_integer("warm_steps", 3, "throughput: untimed steps per client first")
 _EPISODES = flags.DEFINE_integer("episodes", 4, "timed episodes per mode (after one warm-up)")
 _MAX_STEPS = flags.DEFINE_integer("max_steps", 24, "environment steps per episode")
 _CONDITION = flags.DEFINE_enum("condition", "objects", kitchenette.CONDITIONS, "scene condition")
 _NUM_SAMPLES = flags.DEFINE_integer("num_samples", None, "probe K (default: the kitchenette's)")
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
-_OUT = flags.DEFINE_string("out", "outputs/bench_serving/results.json", "JSON output")
+_OUT = flags.DEFINE_string("out", "outputs/bench_serving/throughput.json", "JSON output")
+CLIENT_TIMEOUT_S = 600  # any wait on a client process (start, warm-up, the timed steps)
 
 
 def _stats(xs) -> dict:
@@ -143,24 +164,203 @@ def bench_mode(served: ServedPolicy, episodes: int, max_steps: int, condition: s
     return out
 
 
-def main(argv):
-    if len(argv) > 1:
-        raise app.UsageError(f"unexpected arguments: {argv[1:]}")
-    cli.force_platform(_PLATFORM.value)
-    spec = ByovlaSpec(ByovlaConfig(probe=ProbeConfig(num_samples=_NUM_SAMPLES.value)))
-    byovla = build_served("kitchenette", byovla=spec)
-    raw = ServedPolicy(byovla.policy, "kitchenette")
+# ----------------------------------------------------------------------------- throughput
+
+_CLIENT = r"""
+import json, os, sys, time
+import numpy as np
+from openpi_client.websocket_client_policy import WebsocketClientPolicy
+port, npz, seed, warm, steps, folder, timeout = sys.argv[1:]
+d = np.load(npz)
+obs = {"observation/image": d["image"], "prompt": str(d["prompt"])}
+if "masks" in d:
+    obs["regions"] = [{"name": str(n), "kind": str(k), "mask": m}
+                      for n, k, m in zip(d["names"], d["kinds"], d["masks"])]
+c = WebsocketClientPolicy("127.0.0.1", int(port))
+c.infer({**obs, "episode_start": True, "seed": int(seed)})
+for _ in range(int(warm)):
+    c.infer(obs)
+open(os.path.join(folder, f"ready{seed}"), "w").close()
+deadline = time.monotonic() + float(timeout)
+while not os.path.exists(os.path.join(folder, "go")):
+    if time.monotonic() > deadline:
+        sys.exit("no go signal")
+    time.sleep(0.002)
+rtts, batches, start = [], [], time.time()
+for _ in range(int(steps)):
+    t = time.perf_counter()
+    reply = c.infer(obs)
+    rtts.append((time.perf_counter() - t) * 1000)
+    batches.append(reply["server_timing"].get("batch", 1))
+print(json.dumps({"start": start, "end": time.time(), "rtt_ms": rtts, "batch": batches}))
+"""
+
+
+def _client_frames(folder: str, n: int, condition: str, regions: bool) -> list[str]:
+    """Client b's observation (the first frame of kitchenette scene b, task 0) as an .npz."""
+    paths = []
+    for b in range(n):
+        obs = kitchenette.KitchenetteRobot(b, 0, condition, send_regions=regions).observation()
+        arrays = {"image": obs[wire.OBS_IMAGE], "prompt": np.asarray(obs[wire.PROMPT])}
+        if regions and obs[wire.REGIONS]:
+            rs = obs[wire.REGIONS]
+            arrays.update(
+                names=np.asarray([r["name"] for r in rs]),
+                kinds=np.asarray([r["kind"] for r in rs]),
+                masks=np.stack([r["mask"] for r in rs]),
+            )
+        paths.append(os.path.join(folder, f"client{b}.npz"))
+        np.savez(paths[-1], **arrays)
+    return paths
+
+
+def _compile_batches(served: ServedPolicy, frame: str, max_batch: int) -> None:
+    """Runs every padded batch shape once (1, 2, 4, ... rows) so no timed step compiles."""
+    d = np.load(frame)
+    obs = wire.parse_observation({wire.OBS_IMAGE: d["image"], wire.PROMPT: str(d["prompt"])})
+    rows = 1
+    while rows <= max_batch:
+        sessions = [served.new_session() for _ in range(rows)]
+        for reply in step_batch(sessions, [obs] * rows):
+            if isinstance(reply, Exception):
+                raise reply
+        rows *= 2
+
+
+def _wait_ready(folder: str, n: int, procs) -> None:
+    deadline = time.monotonic() + CLIENT_TIMEOUT_S
+    while not all(os.path.exists(os.path.join(folder, f"ready{b}")) for b in range(n)):
+        failed = [p for p in procs if p.poll() is not None]
+        if failed:
+            raise RuntimeError(f"a client exited during its warm-up: {failed[0].stderr.read()}")
+        if time.monotonic() > deadline:
+            raise RuntimeError(f"the clients were not ready within {CLIENT_TIMEOUT_S} s")
+        time.sleep(0.01)
+
+
+def run_clients(port: int, frames: list[str], n: int, folder: str) -> list[dict]:
+    """n client processes: warm up, start together, time ``--steps`` steps each."""
+    run = tempfile.mkdtemp(dir=folder)
+    procs = [
+        subprocess.Popen(
+            [
+                sys.executable,
+                "-c",
+                _CLIENT,
+                str(port),
+                frames[b],
+                str(b),
+                str(_WARM.value),
+                str(_STEPS.value),
+                run,
+                str(CLIENT_TIMEOUT_S),
+            ],
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        for b in range(n)
+    ]
+    try:
+        _wait_ready(run, n, procs)
+        open(os.path.join(run, "go"), "w").close()
+        outs = []
+        for p in procs:
+            stdout, stderr = p.communicate(timeout=CLIENT_TIMEOUT_S)
+            if p.returncode:
+                raise RuntimeError(f"a client failed: {stderr[-2000:]}")
+            outs.append(json.loads(stdout.strip().splitlines()[-1]))
+        return outs
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.communicate(timeout=30)
+
+
+def _throughput_row(outs: list[dict]) -> dict:
+    wall = max(o["end"] for o in outs) - min(o["start"] for o in outs)
+    steps = sum(len(o["rtt_ms"]) for o in outs)
+    rtts = [r for o in outs for r in o["rtt_ms"]]
+    batches = [b for o in outs for b in o["batch"]]
+    return {
+        "clients": len(outs),
+        "steps": steps,
+        "wall_s": wall,
+        "steps_per_s": steps / wall,
+        "rtt_ms": _stats(rtts),
+        "mean_batch": float(np.mean(batches)),
+    }
+
+
+def bench_throughput(served: ServedPolicy, frames, counts, folder: str, **server_options):
+    rows = []
+    with PolicyServer(served, "127.0.0.1", 0, **server_options).start() as server:
+        for n in counts:
+            row = _throughput_row(run_clients(server.port, frames, n, folder))
+            rows.append(row)
+            print(
+                f"{served.name} byovla={served.byovla is not None} {server_options}: {n} "
+                f"clients {row['steps_per_s']:.1f} steps/s, rtt median "
+                f"{row['rtt_ms']['median']:.1f} ms, mean batch {row['mean_batch']:.2f}",
+                flush=True,
+            )
+        rows.append({"server_batches": server.stats()["batches"]})
+    return rows
+
+
+def _machine() -> dict:
+    return {
+        "platform": platform.platform(),
+        "cpus": os.cpu_count(),
+        "load_average_1min": os.getloadavg()[0],
+        "jax_backend": jax.default_backend(),
+    }
+
+
+def main_throughput(byovla: ServedPolicy, raw: ServedPolicy, out: pathlib.Path) -> dict:
+    counts = sorted({int(c) for c in _CLIENTS.value})
+    folder = tempfile.mkdtemp(prefix="bench_serving_")
+    frames = _client_frames(folder, max(counts), _CONDITION.value, regions=True)
+    t0 = time.perf_counter()
+    _compile_batches(raw, frames[0], DEFAULT_MAX_BATCH)
+    print(f"compiled the batch shapes in {time.perf_counter() - t0:.1f} s", flush=True)
     results = {
-        "machine": {
-            "platform": platform.platform(),
-            "cpus": os.cpu_count(),
-            "jax_backend": jax.default_backend(),
+        "machine": _machine(),
+        "settings": {
+            "clients": counts,
+            "steps": _STEPS.value,
+            "warm_steps": _WARM.value,
+            "condition": _CONDITION.value,
+            "num_samples": byovla.byovla.config.probe.num_samples,
         },
+        "modes": {
+            "raw": bench_throughput(raw, frames, counts, folder),
+            "raw_max_batch_1": bench_throughput(raw, frames, counts, folder, max_batch=1),
+            "byovla": bench_throughput(byovla, frames, counts, folder),
+        },
+    }
+    results["machine"]["load_average_1min_after"] = os.getloadavg()[0]
+    out.write_text(json.dumps(results, indent=1))
+    print(f"{'mode':16s} {'clients':>7s} {'steps/s':>8s} {'x one':>6s} {'rtt med ms':>10s}")
+    for mode, rows in results["modes"].items():
+        base = rows[0]["steps_per_s"]
+        for r in rows[:-1]:
+            print(
+                f"{mode:16s} {r['clients']:7d} {r['steps_per_s']:8.1f} "
+                f"{r['steps_per_s'] / base:6.2f} {r['rtt_ms']['median']:10.1f}"
+            )
+    return results
+
+
+def main_overhead(byovla: ServedPolicy, raw: ServedPolicy, out: pathlib.Path) -> dict:
+    results = {
+        "machine": _machine(),
         "settings": {
             "episodes": _EPISODES.value,
             "max_steps": _MAX_STEPS.value,
             "condition": _CONDITION.value,
-            "num_samples": spec.config.probe.num_samples,
+            "num_samples": byovla.byovla.config.probe.num_samples,
         },
         "modes": {},
     }
@@ -168,8 +368,6 @@ def main(argv):
         results["modes"][name] = bench_mode(
             served, _EPISODES.value, _MAX_STEPS.value, _CONDITION.value
         )
-    out = pathlib.Path(_OUT.value)
-    out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(json.dumps(results, indent=1))
     print(
         f"{'mode':7s} {'frames':13s} {'rtt ms':>8s} {'policy ms':>10s} {'overhead ms':>12s} "
@@ -185,6 +383,22 @@ def main(argv):
             )
     for mode, r in results["modes"].items():
         print(f"{mode}: serialisation alone {r['codec_ms']['total']:.3f} ms per step")
+    return results
+
+
+def main(argv):
+    if len(argv) > 1:
+        raise app.UsageError(f"unexpected arguments: {argv[1:]}")
+    cli.force_platform(_PLATFORM.value)
+    config = ByovlaConfig()
+    if _NUM_SAMPLES.value is not None:
+        config = dataclasses.replace(config, probe=ProbeConfig(num_samples=_NUM_SAMPLES.value))
+    spec = ByovlaSpec(config)
+    byovla = build_served("kitchenette", byovla=spec)
+    raw = ServedPolicy(byovla.policy, "kitchenette")
+    out = pathlib.Path(_OUT.value)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    (main_throughput if _MODE.value == "throughput" else main_overhead)(byovla, raw, out)
     print(f"medians; results in {out}")
 
 

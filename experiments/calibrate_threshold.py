@@ -5,6 +5,13 @@ r"""Chooses the sensitivity threshold tau from sweep results: third quartile and
         --labels outputs/kitchenette/innocuous.jsonl --alpha 0.1 \
         --output_dir outputs/sweeps      # writes outputs/sweeps/tau.json
 
+``--results`` is a results file, a folder of them or a glob: a multi-host sweep's
+per-process files (``sweep.jsonl.p{i}-of-{n}``) are read together, as one sweep:
+
+    python experiments/calibrate_threshold.py --results=outputs/sweeps \
+        --output_dir=outputs/sweeps
+    python experiments/calibrate_threshold.py --results='outputs/sweeps/sweep.jsonl.p*-of-4'
+
 Without --labels (and without an ``innocuous`` field in the rows) only the quartile rule
 is reported. See ``byovla_jax/sweep/calibrate.py`` for the rules and their guarantees.
 """
@@ -19,7 +26,9 @@ from absl import flags
 from byovla_jax.runs import cli
 from byovla_jax.sweep.calibrate import run_calibration
 
-_RESULTS = flags.DEFINE_string("results", None, "Sweep results (JSONL).", required=True)
+_RESULTS = flags.DEFINE_string(
+    "results", None, "Sweep results: a JSONL file, a folder of them or a glob.", required=True
+)
 _OUTPUT_DIR = flags.DEFINE_string("output_dir", None, "Folder of tau.json (the thresholds).")
 _LABELS = flags.DEFINE_string("labels", None, "Innocuous-region labels (JSONL or JSON list).")
 _ALPHA = flags.DEFINE_float("alpha", 0.1, "Conformal level: P(innocuous region flagged) <= alpha.")

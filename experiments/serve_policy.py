@@ -13,7 +13,9 @@ metadata announces them. A robot connects with
 ``openpi_client.websocket_client_policy.WebsocketClientPolicy(host, port, api_key)``, reads
 the metadata (image keys and size, action shape, BYOVLA settings) and sends
 ``{"observation/image": uint8 [H, W, 3], "prompt": str, "regions": [...]}`` per step; see
-``byovla_jax/serving/`` and the README. Ctrl-C stops the server.
+``byovla_jax/serving/`` and the README. Requests of concurrent robots are batched
+(``--max_batch``, ``--max_wait_ms``; ``byovla_jax/serving/batching.py``). Ctrl-C stops the
+server.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from byovla_jax.factory import POLICIES
 from byovla_jax.paths import PathError
 from byovla_jax.runs import cli
 from byovla_jax.serving import policies
+from byovla_jax.serving.batching import DEFAULT_MAX_BATCH, DEFAULT_MAX_WAIT_MS
 from byovla_jax.serving.server import DEFAULT_MAX_FRAME_BYTES, PolicyServer
 from byovla_jax.serving.session import ByovlaSpec, ServedPolicy
 
@@ -52,6 +55,12 @@ _SEED = flags.DEFINE_integer("seed", 0, "seed of episodes whose start sends none
 _IMAGE_KEY = flags.DEFINE_string("image_key", "observation/image", "observation key of the image")
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 _MAX_FRAME = flags.DEFINE_integer("max_frame_bytes", DEFAULT_MAX_FRAME_BYTES, "frame size limit")
+_MAX_BATCH = flags.DEFINE_integer(
+    "max_batch", DEFAULT_MAX_BATCH, "most robots' requests in one model step (1: no batching)"
+)
+_MAX_WAIT = flags.DEFINE_float(
+    "max_wait_ms", DEFAULT_MAX_WAIT_MS, "how long a batch waits for more robots' requests"
+)
 
 
 def _message(e: Exception) -> str:
@@ -101,9 +110,18 @@ def main(argv):
     api_key = (
         _API_KEY.value if _API_KEY.value is not None else os.environ.get("BYOVLA_SERVER_API_KEY")
     )
-    server = PolicyServer(
-        served, _HOST.value, _PORT.value, api_key=api_key, max_frame_bytes=_MAX_FRAME.value
-    )
+    try:
+        server = PolicyServer(
+            served,
+            _HOST.value,
+            _PORT.value,
+            api_key=api_key,
+            max_frame_bytes=_MAX_FRAME.value,
+            max_batch=_MAX_BATCH.value,
+            max_wait_ms=_MAX_WAIT.value,
+        )
+    except ValueError as e:
+        raise app.UsageError(str(e)) from None
     print(json.dumps(server.metadata(), indent=1, default=str), flush=True)
     server.serve_forever()
 

@@ -4,6 +4,9 @@
     session.py      ServedPolicy (what is served, the metadata), ByovlaSpec (the BYOVLA
                     settings and localizer) and Session (per connection)
     server.py       PolicyServer: websockets, API key, one model worker, error text frames
+    batching.py     ModelWorker (the one model thread: gathers concurrent robots' requests,
+                    bounded wait and size) and step_batch (one batched policy call for raw
+                    sessions; BYOVLA sessions one by one)
     policies.py     build_served: a policy of ``byovla_jax.factory`` by name, optionally in
                     BYOVLA (default localizer: ``localize.client_regions``, the robot's
                     own regions)

@@ -16,8 +16,12 @@ exists), then the metadata frame is sent, then each binary frame is answered in 
                         RuntimeError); the connection and its episode stay usable
 
 Concurrency: connections are asyncio tasks; every session call (all model work) runs on ONE
-worker thread, first come first served, so sessions never run the model at once and a
-client that is slow to send or to read only waits for itself. A connection that closes,
+worker thread (``batching.ModelWorker``), first come first served, so sessions never run the
+model at once and a client that is slow to send or to read only waits for itself.
+Observations of several robots are batched: the worker gathers the ones waiting, and those
+that arrive within ``max_wait_ms`` (default 5), up to ``max_batch`` (default 8), into one
+``batching.step_batch``; it waits no longer once every open session has a request in, so
+one robot alone is never delayed (``max_batch=1``: no batching). A connection that closes,
 cleanly or not, drops its session. ``GET /healthz`` answers 200 "OK".
 
 Frames: a frame over ``max_frame_bytes`` is refused with an error text frame and the
@@ -28,7 +32,6 @@ default) closes that connection with code 1009, since it is not even read.
 from __future__ import annotations
 
 import asyncio
-import concurrent.futures
 import hmac
 import http
 import itertools
@@ -42,6 +45,7 @@ import websockets
 from websockets.asyncio.server import ServerConnection, serve
 
 from byovla_jax.serving import wire
+from byovla_jax.serving.batching import DEFAULT_MAX_BATCH, DEFAULT_MAX_WAIT_MS, ModelWorker
 from byovla_jax.serving.session import ServedPolicy, Session
 from byovla_jax.serving.wire import ProtocolError
 
@@ -62,6 +66,8 @@ class PolicyServer:
         api_key: str | None = None,
         max_frame_bytes: int = DEFAULT_MAX_FRAME_BYTES,
         hard_max_frame_bytes: int | None = None,
+        max_batch: int = DEFAULT_MAX_BATCH,
+        max_wait_ms: float = DEFAULT_MAX_WAIT_MS,
     ):
         self.served, self.host, self.port = served, host, int(port)
         self.api_key = api_key or None
@@ -69,9 +75,9 @@ class PolicyServer:
         self.hard_max_frame_bytes = int(hard_max_frame_bytes or 4 * self.max_frame_bytes)
         if self.hard_max_frame_bytes < self.max_frame_bytes:
             raise ValueError("hard_max_frame_bytes must be >= max_frame_bytes")
-        self._worker = concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="byovla-model")
         self._ids = itertools.count()
         self.sessions: dict[int, Session] = {}  # open connections (event loop thread only)
+        self._worker = ModelWorker(max_batch, max_wait_ms, lambda: len(self.sessions))
         self.counts = {"connections": 0, "refused": 0, "requests": 0, "errors": 0, "steps": 0}
         self._loop: asyncio.AbstractEventLoop | None = None
         self._stop: asyncio.Event | None = None
@@ -85,11 +91,17 @@ class PolicyServer:
         return {
             **self.served.metadata(),
             "max_frame_bytes": self.max_frame_bytes,
+            "max_prompt_bytes": wire.MAX_PROMPT_BYTES,
+            "batching": {
+                "max_batch": self._worker.max_batch,
+                "max_wait_ms": self._worker.max_wait_ms,
+            },
             "api_key_required": self.api_key is not None,
         }
 
     def stats(self) -> dict:
-        return {"open_sessions": len(self.sessions), **self.counts}
+        """Counters, and ``batches``: how many batches of each size ran."""
+        return {"open_sessions": len(self.sessions), **self.counts, "batches": self._worker.batches}
 
     def serve_forever(self) -> None:
         """Serves in this thread until SIGINT / SIGTERM."""
@@ -117,7 +129,7 @@ class PolicyServer:
             self._thread.join(timeout)
             if self._thread.is_alive():
                 raise RuntimeError(f"the server thread did not stop within {timeout} s")
-        self._worker.shutdown(wait=True, cancel_futures=True)
+        self._worker.close(timeout)
 
     def __enter__(self) -> PolicyServer:
         return self
@@ -173,7 +185,7 @@ class PolicyServer:
         return None
 
     async def _run(self, fn, *args):
-        return await self._loop.run_in_executor(self._worker, fn, *args)
+        return await asyncio.wrap_future(self._worker.call(fn, *args))
 
     async def _handler(self, ws: ServerConnection) -> None:
         sid = next(self._ids)
@@ -206,22 +218,18 @@ class PolicyServer:
         try:
             request = wire.decode_request(message, self.max_frame_bytes)
             if wire.CTRL in request:
-                if not isinstance(request[wire.CTRL], str):
-                    raise ProtocolError(f"{wire.CTRL!r} must be a string")
+                name = request[wire.CTRL]
+                if not isinstance(name, str) or len(name.encode()) > wire.MAX_NAME_BYTES:
+                    raise ProtocolError(
+                        f"{wire.CTRL!r} must be a string of at most {wire.MAX_NAME_BYTES} bytes"
+                    )
                 return wire.pack(await self._run(session.control, request))
             obs = wire.parse_observation(request, self.served.image_key)
             t1 = time.perf_counter()
-            queued = [0.0]
-
-            def work():
-                queued[0] = time.perf_counter()
-                return session.step(obs)
-
-            reply = await self._run(work)
+            reply = await asyncio.wrap_future(self._worker.step(session, obs))
             self.counts["steps"] += 1
             timing = reply["server_timing"]
             timing["decode_ms"] = (t1 - t0) * 1000
-            timing["queue_ms"] = (queued[0] - t1) * 1000
             timing["infer_ms"] = (time.perf_counter() - t1) * 1000  # openpi's name
             if prev_total_ms is not None:
                 timing["prev_total_ms"] = prev_total_ms

@@ -19,6 +19,10 @@ seed and frames give the same actions as an in-process ``Byovla.act`` loop with 
 Isolation. Each session holds ``copy.copy(policy)`` (shared weights and caches, its own
 episode state such as Octo's frame history), its own localizer and its own ``Byovla``.
 Sessions are not thread safe: the server runs every session call on its one model worker.
+
+Batching. ``step`` is ``begin_step`` (episode fields, the key), the policy, ``finish_step``
+(the reply); ``batching.step_batch`` runs the policy of several raw sessions in one call
+between the two (``batchable``: a pure sampler and no per-session frame history).
 """
 
 from __future__ import annotations
@@ -111,6 +115,11 @@ def _image_size(policy: Policy) -> tuple[int, int]:
     return (int(size), int(size)) if np.ndim(size) == 0 else tuple(int(s) for s in size)[:2]
 
 
+def _has_history(policy: Policy) -> bool:
+    """True for a policy that keeps frames between steps (Octo with ``window > 1``)."""
+    return hasattr(policy, "observe") and int(getattr(policy, "window", 1)) > 1
+
+
 class ServedPolicy:
     """A policy (optionally wrapped in BYOVLA) and the settings the server announces.
 
@@ -140,6 +149,8 @@ class ServedPolicy:
         self.seed = wire.parse_seed(seed, "seed")
         self.info = dict(info or {})
         self.image_size = _image_size(policy)
+        # Raw steps of several sessions share one call where it is correct (batching.py).
+        self.batchable = not _has_history(policy) and policy.pure_sampler("warm up", 1) is not None
         # One call on a black frame: the action shape of any policy (and a compiled sampler).
         dummy = np.zeros((1, *self.image_size, 3), np.uint8)
         out = np.asarray(policy.sample_actions(jax.random.key(0), dummy, "warm up", 1))
@@ -260,8 +271,17 @@ class Session:
 
     # ------------------------------------------------------------------ one step
 
-    def step(self, obs: Observation) -> dict:
-        """Runs the policy (through BYOVLA) on one observation; returns the reply map."""
+    @property
+    def batchable(self) -> bool:
+        """True when this session's steps may share one batched policy call with other
+        sessions' (``batching.step_batch``): a raw policy with a pure sampler and no
+        per-session frame history."""
+        return self.wrapper is None and self.served.batchable
+
+    def begin_step(self, obs: Observation) -> bool:
+        """Checks the observation's episode fields, starts an episode where it asks (or at
+        the first frame); returns whether the episode is new (the step's key is
+        ``step_key(episode.seed, episode.step)``)."""
         new = self.episode is None or obs.episode_start
         if not new and obs.seed is not None and obs.seed != self.episode.seed:
             raise ProtocolError(
@@ -271,9 +291,13 @@ class Session:
             )
         if new:
             self.start_episode(obs.seed)
-        ep = self.episode
+        return new
+
+    def step(self, obs: Observation) -> dict:
+        """Runs the policy (through BYOVLA) on one observation; returns the reply map."""
+        new = self.begin_step(obs)
         t0 = time.perf_counter()
-        key = step_key(ep.seed, ep.step)
+        key = step_key(self.episode.seed, self.episode.step)
         report = None
         if self.wrapper is not None:
             frame = annotate(obs.image, regions=obs.regions)  # for client_regions
@@ -289,14 +313,20 @@ class Session:
         else:
             chunk = np.asarray(self.policy.sample_actions(key, obs.image[None], obs.prompt, 1))
             chunk, edited = chunk[0, 0], obs.image
+        timing = {"policy_ms": (time.perf_counter() - t0) * 1000, "batch_rows": 1}
+        return self.finish_step(obs, new, chunk, edited, report, timing)
+
+    def finish_step(self, obs: Observation, new: bool, chunk, edited, report, timing) -> dict:
+        """The reply of a step whose actions are ``chunk`` f32[T, A] (the frame acted on:
+        ``edited``); advances the episode."""
         if hasattr(self.policy, "observe"):  # policies with a frame history (Octo window > 1)
             self.policy.observe(edited)
-        policy_ms = (time.perf_counter() - t0) * 1000
+        ep = self.episode
         reply = {
             "actions": np.ascontiguousarray(chunk, np.float32),
             "byovla": report,
             "episode": {"id": ep.id, "step": ep.step, "seed": ep.seed, "new": bool(new)},
-            "server_timing": {"policy_ms": policy_ms},
+            "server_timing": dict(timing),
         }
         if obs.return_edited:
             reply["edited_image"] = np.ascontiguousarray(edited, np.uint8)

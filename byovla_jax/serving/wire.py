@@ -20,14 +20,18 @@ Requests (after decoding): a control message ``{"__ctrl__": "episode_start" | "e
 observation, checked by :func:`parse_observation`:
 
     OBS_IMAGE ("observation/image")  uint8 [H, W, 3]            required (the key is a setting)
-    PROMPT    ("prompt")             str (or UTF-8 bytes)        required, not empty
+    PROMPT    ("prompt")             str (or UTF-8 bytes)        required, not empty, at most
+                                     MAX_PROMPT_BYTES (4096) bytes in UTF-8
     REGIONS   ("regions")            list of {"name": str, "kind": "object"|"background",
                                      "mask": bool or uint8 0/1 [H, W]}   optional
     EPISODE_START ("episode_start")  bool: this observation starts a new episode
     SEED      ("seed")               int in [0, 2**31): the episode's seed (at its start only)
     RETURN_EDITED ("return_edited")  bool: the reply carries the edited frame
 
-Any other key (``observation/state``, wrist cameras, ...) is ignored.
+Any other key (``observation/state``, wrist cameras, ...) is ignored. Every input is bounded:
+the frame (the server's ``max_frame_bytes``), the prompt (``MAX_PROMPT_BYTES``), the regions
+(``MAX_REGIONS``, names of at most ``MAX_NAME_BYTES``), arrays (``MAX_ARRAY_NDIM``) and the
+control message's name (``MAX_NAME_BYTES``).
 """
 
 from __future__ import annotations
@@ -56,6 +60,8 @@ EPISODE_START_CTRL = "episode_start"
 EPISODE_END_CTRL = "episode_end"
 SEED_RANGE = (0, 2**31)
 MAX_REGIONS = 256
+MAX_PROMPT_BYTES = 4096  # an instruction is a sentence; the T5 tokenizer keeps 16-64 tokens
+MAX_NAME_BYTES = 256  # a region's name, a control message's name
 MAX_ARRAY_NDIM = 16
 _ARRAY_KINDS = "biuf"  # bool, signed, unsigned, float: nothing that can carry objects
 
@@ -180,7 +186,14 @@ class Observation:
     return_edited: bool = False
 
 
-def _text(value, key: str) -> str:
+def _text(value, key: str, limit: int = MAX_NAME_BYTES) -> str:
+    size = len(value) if isinstance(value, bytes) else None
+    if isinstance(value, str):
+        size = len(value.encode("utf-8", "surrogatepass"))
+    if size is not None and size > limit:
+        raise ProtocolError(
+            f"{key!r} has {size} bytes (UTF-8), more than this server's limit of {limit}"
+        )
     if isinstance(value, bytes):
         try:
             value = value.decode("utf-8")
@@ -263,7 +276,7 @@ def parse_observation(request: Mapping, image_key: str = OBS_IMAGE) -> Observati
         check_images(image, name=repr(image_key), batched=False)
     except ValueError as e:
         raise ProtocolError(str(e)) from e
-    prompt = _text(request[PROMPT], PROMPT)
+    prompt = _text(request[PROMPT], PROMPT, MAX_PROMPT_BYTES)
     if not prompt.strip():
         raise ProtocolError(f"{PROMPT!r} is empty")
     regions = None

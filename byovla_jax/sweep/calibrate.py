@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from byovla_jax.sweep.results import read_rows
+from byovla_jax.sweep.results import read_results
 
 
 def _finite(deltas: Iterable[float | None]) -> np.ndarray:
@@ -203,9 +203,13 @@ def run_calibration(
 ) -> dict[str, Any]:
     """Reads sweep results, computes both thresholds, writes them as JSON (when asked).
 
+    ``results_path``: a results file, a folder or a glob (the per-process files of a
+    multi-host sweep: ``results.read_results``).
+
     Infinite thresholds (never flag) are written as null; ``note`` says why.
     """
-    rows = select_rows(list(read_rows(results_path)), policy, config_hash)
+    files, rows = read_results(results_path)
+    rows = select_rows(rows, policy, config_hash)
     innocuous = None
     label_key = None
     if labels_path:
@@ -220,6 +224,7 @@ def run_calibration(
     report.update(
         {
             "results": os.fspath(results_path),
+            "results_files": files,
             "labels": os.fspath(labels_path) if labels_path else None,
             "policy": rows[0]["policy"],
             "config_hash": rows[0]["config_hash"],

@@ -9,18 +9,25 @@ Rows are appended and flushed in batches. A sweep killed mid-write can leave a p
 last line; ``ResultsFile`` cuts it off before appending again, and ``read_rows`` skips it,
 so a resumed sweep neither duplicates nor loses a row. ``row_key`` is the identity used
 to tell which work items are done.
+
+A multi-process sweep writes one file per process (``<path>.p{i}-of-{n}``);
+``read_results`` reads a file, a folder or a glob of them as one sweep (every process's file
+present, no row in two files).
 """
 
 from __future__ import annotations
 
+import glob
 import json
 import math
 import os
+import re
 from collections.abc import Iterable, Iterator
 from typing import Any
 
 REQUIRED_FIELDS = ("dataset", "episode", "step", "region", "kind", "delta", "policy", "config_hash")
 RowKey = tuple[str, int, int, str, str, str]
+_PROCESS_FILE = re.compile(r"^(?P<base>.+)\.p(?P<index>\d+)-of-(?P<count>\d+)$")
 
 
 def row_key(row: dict[str, Any]) -> RowKey:
@@ -104,3 +111,68 @@ class ResultsFile:
                 f.flush()
                 os.fsync(f.fileno())
         return len(lines)
+
+
+def results_files(spec: str | os.PathLike) -> list[str]:
+    """The results files ``spec`` names, sorted: a file, a glob pattern, or a folder (its
+    ``*.jsonl`` files and per-process files ``*.jsonl.p{i}-of-{n}``).
+
+    Raises FileNotFoundError when it names none, ValueError when the per-process files of a
+    sweep are incomplete (a process that did not finish, or a file left elsewhere).
+    """
+    spec = os.fspath(spec)
+    if os.path.isdir(spec):
+        names = sorted(os.listdir(spec))
+        files = [
+            os.path.join(spec, n)
+            for n in names
+            if n.endswith(".jsonl")
+            or ((m := _PROCESS_FILE.match(n)) is not None and m["base"].endswith(".jsonl"))
+        ]
+    elif any(c in spec for c in "*?["):
+        files = sorted(f for f in glob.glob(spec) if os.path.isfile(f))
+    else:
+        files = [spec] if os.path.isfile(spec) else []
+    if not files:
+        raise FileNotFoundError(
+            f"no sweep results at {spec!r} (give a .jsonl file, a folder of them or a glob)"
+        )
+    _check_process_files(files)
+    return files
+
+
+def _check_process_files(files: list[str]) -> None:
+    shares: dict[tuple[str, int], set[int]] = {}
+    for f in files:
+        m = _PROCESS_FILE.match(f)
+        if m:
+            shares.setdefault((m["base"], int(m["count"])), set()).add(int(m["index"]))
+    for (base, count), have in sorted(shares.items()):
+        missing = sorted(set(range(count)) - have)
+        if missing:
+            raise ValueError(
+                f"{base}: the results of processes {missing} of {count} are missing "
+                f"(expected {base}.p{{i}}-of-{count} for i < {count})"
+            )
+
+
+def read_results(spec: str | os.PathLike) -> tuple[list[str], list[dict[str, Any]]]:
+    """(files, rows): the rows of every file of ``results_files(spec)``, as one sweep.
+
+    Raises ValueError for a row without the required fields or a row key in two files
+    (e.g. a one-process and a multi-process sweep of one config in one folder).
+    """
+    files = results_files(spec)
+    rows: list[dict[str, Any]] = []
+    seen: dict[RowKey, str] = {}
+    for f in files:
+        for row in read_rows(f):
+            missing = [k for k in REQUIRED_FIELDS if k not in row]
+            if missing:
+                raise ValueError(f"{f}: a row lacks {missing}; is it a sweep results file?")
+            k = row_key(row)
+            if k in seen:
+                raise ValueError(f"row {k} is in both {seen[k]} and {f}; read one sweep at a time")
+            seen[k] = f
+            rows.append(row)
+    return files, rows

@@ -31,9 +31,11 @@ regions=...)``); the ``"client_regions"`` localizer reads them back.
 Resuming: rows already in the results file (same dataset, episode, step, region and config
 hash) are not recomputed; a frame whose rows are all present is skipped.
 
-Multi-host: with ``distributed.enabled`` the process calls ``jax.distributed.initialize``,
-takes every ``process_count``-th episode, shards over its local devices and writes its own
-results file (suffix ``.p{index}-of-{count}``); concatenating the files gives the sweep.
+Multi-host: with ``distributed.enabled`` the process calls ``jax.distributed.initialize``
+(bounded by ``distributed.initialization_timeout_s``), takes every ``process_count``-th
+episode, shards over its local devices and writes its own results file (suffix
+``.p{index}-of-{count}``); together the files hold the rows of a one-process sweep
+(``calibrate_threshold.py`` reads them all from a glob or their folder).
 """
 
 from __future__ import annotations
@@ -103,7 +105,10 @@ def maybe_initialize_distributed(config: ml_collections.ConfigDict) -> None:
             num_processes=int(d.num_processes),
             process_id=int(d.process_id),
         )
-    jax.distributed.initialize(**kwargs)
+    timeout = int(d.get("initialization_timeout_s", 300))
+    if timeout < 1:
+        raise ValueError(f"distributed.initialization_timeout_s must be >= 1, got {timeout}")
+    jax.distributed.initialize(**kwargs, initialization_timeout=timeout)
 
 
 def run_sweep(

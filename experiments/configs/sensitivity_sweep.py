@@ -67,6 +67,7 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.distributed.coordinator_address = ""
     c.distributed.num_processes = 1
     c.distributed.process_id = 0
+    c.distributed.initialization_timeout_s = 300  # joining the coordinator gives up after this
 
     if arg in ("kitchenette", "kitchenette_calibration"):
         c.source = "kitchenette"

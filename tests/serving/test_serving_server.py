@@ -78,6 +78,8 @@ def test_metadata_on_connect(server, byovla_served):
     assert c["object_editor"]["name"] == "opencv_telea" and b["regions_key"] == "regions"
     assert meta["episode"]["ctrl"] == ["episode_start", "episode_end"]
     assert meta["max_frame_bytes"] == MAX_FRAME_BYTES and meta["api_key_required"] is False
+    assert meta["max_prompt_bytes"] == wire.MAX_PROMPT_BYTES
+    assert meta["batching"] == {"max_batch": 8, "max_wait_ms": 5.0}
 
 
 @pytest.mark.slow  # about 35 s on 2 CPU cores, most of it compiling the probe
@@ -203,6 +205,12 @@ BAD_REQUESTS = {
     "seed-range": (observation(seed=-1), "'seed' must be in [0, 2147483648)"),
     "flag-type": (observation(episode_start="yes"), "'episode_start' must be a bool"),
     "ctrl-type": ({"__ctrl__": 3}, "'__ctrl__' must be a string"),
+    "ctrl-long": ({"__ctrl__": "x" * 300}, "must be a string of at most 256 bytes"),
+    "prompt-long": (
+        observation(prompt="put the cup " * 400),
+        f"'prompt' has 4800 bytes (UTF-8), more than this server's limit of "
+        f"{wire.MAX_PROMPT_BYTES}",
+    ),
 }
 
 

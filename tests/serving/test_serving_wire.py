@@ -88,3 +88,17 @@ def test_parse_observation_reads_regions_and_flags():
     assert obs.prompt == "wipe" and obs.episode_start and obs.seed == 7
     assert [(r.name, r.kind, r.area) for r in obs.regions] == [("cup", "object", 1)]
     assert wire.parse_observation({"observation/image": image, "prompt": "x"}).regions is None
+
+
+def test_every_text_input_is_bounded():
+    image = np.zeros((4, 5, 3), np.uint8)
+    limit = wire.MAX_PROMPT_BYTES
+    ok = wire.parse_observation({"observation/image": image, "prompt": "é" * (limit // 2)})
+    assert len(ok.prompt.encode()) == limit  # the limit itself is accepted
+    for prompt in ("x" * 2**20, "é" * (limit // 2 + 1), b"x" * (limit + 1)):
+        with pytest.raises(ProtocolError, match=f"'prompt' has .* limit of {limit}"):
+            wire.parse_observation({"observation/image": image, "prompt": prompt})
+    mask = np.ones((4, 5), bool)
+    long_name = [{"name": "c" * (wire.MAX_NAME_BYTES + 1), "kind": "object", "mask": mask}]
+    with pytest.raises(ProtocolError, match=r"regions\[0\]\.name' has 257 bytes"):
+        wire.parse_observation({"observation/image": image, "prompt": "x", "regions": long_name})

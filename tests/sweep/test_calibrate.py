@@ -18,7 +18,7 @@ from byovla_jax.sweep.calibrate import (
     quartile_tau,
     run_calibration,
 )
-from byovla_jax.sweep.results import ResultsFile
+from byovla_jax.sweep.results import ResultsFile, read_results, row_key
 
 REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
 
@@ -143,3 +143,53 @@ def test_run_calibration_with_label_file_and_cli(tmp_path):
     )
     assert proc.returncode == 0, proc.stderr
     assert json.loads(out2.read_text())["policy"] == "octo"
+
+
+def test_calibration_reads_per_process_files_from_a_folder_or_a_glob(tmp_path):
+    rows = _rows()
+    one = tmp_path / "one" / "sweep.jsonl"
+    ResultsFile(one).append(rows)
+    multi = tmp_path / "multi"
+    for i in range(2):  # as a 2-process sweep writes them: process i has episodes i, i + 2
+        ResultsFile(multi / f"sweep.jsonl.p{i}-of-2").append(
+            [r for r in rows if r["episode"] % 2 == i]
+        )
+    (multi / "tau.json").write_text("{}")  # other files in the folder are not read
+    expected = run_calibration(str(one))
+    for spec in (multi, multi / "sweep.jsonl.p*-of-2"):
+        files, read = read_results(spec)
+        names = [os.path.basename(f) for f in files]
+        assert names == ["sweep.jsonl.p0-of-2", "sweep.jsonl.p1-of-2"]
+        assert sorted(map(row_key, read)) == sorted(map(row_key, rows))
+        proc = subprocess.run(
+            [
+                sys.executable,
+                str(REPO / "experiments" / "calibrate_threshold.py"),
+                f"--results={spec}",
+                f"--output_dir={tmp_path / 'out'}",
+            ],
+            capture_output=True,
+            text=True,
+            timeout=60,
+            cwd=REPO,
+            env={**os.environ, "PYTHONPATH": str(REPO)},
+        )
+        assert proc.returncode == 0, proc.stderr
+        saved = json.loads((tmp_path / "out" / "tau.json").read_text())
+        assert saved["num_rows"] == len(rows) and len(saved["results_files"]) == 2
+        assert saved["quartile"] == expected["quartile"]  # the same rows, in another order
+
+
+def test_reading_results_refuses_incomplete_or_overlapping_sweeps(tmp_path):
+    rows = _rows()
+    ResultsFile(tmp_path / "sweep.jsonl.p0-of-3").append(rows[:3])
+    ResultsFile(tmp_path / "sweep.jsonl.p2-of-3").append(rows[3:])
+    with pytest.raises(ValueError, match=r"processes \[1\] of 3 are missing"):
+        read_results(tmp_path)
+    ResultsFile(tmp_path / "sweep.jsonl.p1-of-3").append(rows[:1])
+    with pytest.raises(ValueError, match="is in both .*p0-of-3 and .*p1-of-3"):
+        read_results(tmp_path)
+    with pytest.raises(FileNotFoundError, match="no sweep results at"):
+        read_results(tmp_path / "nothing*.jsonl")
+    with pytest.raises(FileNotFoundError, match="no sweep results at"):
+        run_calibration(str(tmp_path / "missing.jsonl"))
