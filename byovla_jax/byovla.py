@@ -51,8 +51,10 @@ from byovla_jax.selectors import (
     Selector,
     make_selector,
     not_edited,
+    probe_selector,
 )
 from byovla_jax.settings import PartSpec, fields_from_dict, fields_to_dict
+from byovla_jax.step import FrameInFlight, act_batch, edit_batch
 from byovla_jax.types import ProbeReport, Region, RegionResult
 from byovla_jax.validate import (
     check_images,
@@ -209,27 +211,20 @@ class Byovla(Policy):
     # ------------------------------------------------------------------ public API
 
     def edit(self, key: jax.Array, image, instruction: str) -> tuple[np.ndarray, ProbeReport]:
-        """rho(o_t): the edited frame and the report of this frame (advances the frame index)."""
+        """rho(o_t): the edited frame and the report of this frame (advances the frame index);
+        the one-episode case of ``step.edit_batch``."""
         check_images(image, name="image", batched=False)
         check_instruction(instruction)
-        edited, report = self._edit(key, image, instruction, allow_probe=True)
-        self._step += 1
-        return edited, report
+        return edit_batch([self], [key], [image], [instruction])[0]
 
     def act(
         self, key: jax.Array, image, instruction: str, num_samples: int = 1
     ) -> tuple[np.ndarray, np.ndarray, ProbeReport]:
-        """Edits the frame, then samples f32[K, T, A] actions from the policy on the edit."""
+        """Edits the frame, then samples f32[K, T, A] actions from the policy on the edit; the
+        one-episode case of ``step.act_batch``."""
+        check_images(image, name="image", batched=False)
         check_instruction(instruction)
-        num_samples = check_num_samples(num_samples)
-        k_edit, k_act = jax.random.split(key)
-        edited, report = self.edit(k_edit, image, instruction)
-        actions = np.asarray(
-            self.policy.sample_actions(k_act, edited[None], instruction, num_samples)
-        )[0]
-        if not np.all(np.isfinite(actions)):
-            report.notes.append("the policy returned non-finite actions on the edited image")
-        return actions, edited, report
+        return act_batch([self], [key], [image], [instruction], num_samples)[0]
 
     def sample_actions(self, key, images, instruction, num_samples):
         """Policy contract: the B rows are frames of the current step of one episode.
@@ -268,26 +263,46 @@ class Byovla(Policy):
         self, key, image: np.ndarray, instruction: str, allow_probe: bool
     ) -> tuple[np.ndarray, ProbeReport]:
         """One frame: localize, decide (probe now, or reuse the last probe's decisions), apply."""
+        frame = self._begin(key, image, instruction, allow_probe)
+        if frame.probing:
+            self._select(frame)
+        return self._finish(frame)
+
+    def _begin(self, key, image, instruction: str, allow_probe: bool) -> FrameInFlight:
+        """A frame's regions and, off a probe frame, the decisions reused for them."""
         cfg = self.config
-        frame, image = image, np.asarray(image)  # the localizer reads what the frame carries
         if cfg.fold_in_step:
             key = jax.random.fold_in(key, self._step)
         k_select, k_background = jax.random.split(key)
-        report = ProbeReport(step=self._step, probed=False)
-        regions = self._localize(frame, image.shape, instruction, report)
-        if regions is None:
-            return image.copy(), report
-        present = [r for r in regions if r.area > 0]
+        f = FrameInFlight(k_select, k_background, np.asarray(image), instruction)
+        f.report = ProbeReport(step=self._step, probed=False)
+        # the localizer reads what the frame carries (``types.frame_info``)
+        f.regions = self._localize(image, f.image.shape, instruction, f.report)
+        if f.regions is None:
+            return f
+        f.present = [r for r in f.regions if r.area > 0]
         why = "mask is empty in this frame; nothing to perturb or edit"
-        results = {r.name: not_edited(r, cfg.tau(r.kind), why) for r in regions if r.area == 0}
-        probing = allow_probe and self._probe_due() and bool(present)
-        if probing:
-            results.update(self._select(k_select, image, present, instruction, report))
-        else:
-            results.update({r.name: self._reuse(r) for r in present})
-        edited = self._apply(k_background, image, present, results, probing, report, instruction)
-        report.regions = [results[r.name] for r in regions]
-        return edited, report
+        f.results = {r.name: not_edited(r, cfg.tau(r.kind), why) for r in f.regions if r.area == 0}
+        f.probing = allow_probe and self._probe_due() and bool(f.present)
+        if not f.probing:
+            f.results.update({r.name: self._reuse(r) for r in f.present})
+        return f
+
+    def _finish(self, f: FrameInFlight) -> tuple[np.ndarray, ProbeReport]:
+        """The frame edited with its decisions, and its report."""
+        if f.regions is None:  # the localizer failed: act on the unedited frame
+            return f.image.copy(), f.report
+        edited = self._apply(
+            f.k_background, f.image, f.present, f.results, f.probing, f.report, f.instruction
+        )
+        f.report.regions = [f.results[r.name] for r in f.regions]
+        return edited, f.report
+
+    @property
+    def batches_probe(self) -> bool:
+        """Whether this wrapper's selector is the plain probe (``probe_selector``), which a
+        batched step runs for many episodes in one call."""
+        return self.selector is probe_selector
 
     def _localize(self, frame, shape, instruction: str, report) -> list[Region] | None:
         """The frame's regions, checked and uniquely named; None when the localizer failed."""
@@ -302,31 +317,42 @@ class Byovla(Policy):
             report.notes.append("no task-irrelevant regions found; nothing to edit")
         return regions
 
-    def _select(self, key, image, present, instruction, report) -> dict[str, RegionResult]:
-        """The selector's decisions on this frame's present regions (the probe frame); they
-        are kept for the frames until the next probe unless the selector failed."""
-        cfg = self.config
-        report.probed = True
+    def _select(self, f: FrameInFlight) -> None:
+        """Runs the selector on a probe frame's present regions (``_accept`` its decisions)."""
         try:
-            chosen = self.selector(key, self.policy, image, present, instruction, cfg)
-            if len(chosen) != len(present):
-                raise ValueError(
-                    f"selector returned {len(chosen)} results for {len(present)} regions"
-                )
+            chosen = self.selector(
+                f.k_select, self.policy, f.image, f.present, f.instruction, self.config
+            )
         except Exception as err:  # noqa: BLE001 - documented robot fallback
-            self._fail(report, f"selector {cfg.selector.name!r}", err)
-            why = "not edited: the selector failed (see notes)"
-            chosen = [not_edited(r, cfg.tau(r.kind), why) for r in present]
+            self._reject(f, err)
         else:
-            self._decisions = {
-                (r.name, r.kind): _Decision(c, self._step)
-                for r, c in zip(present, chosen, strict=True)
-            }
-            self._probed_at = self._step
-        return {
-            r.name: dataclasses.replace(c, name=r.name, kind=r.kind, extra=dict(c.extra))
-            for r, c in zip(present, chosen, strict=True)
+            self._accept(f, chosen)
+
+    def _accept(self, f: FrameInFlight, chosen: list[RegionResult]) -> None:
+        """A probe frame's decisions: kept for the frames until the next probe."""
+        if len(chosen) != len(f.present):
+            n, m = len(chosen), len(f.present)
+            return self._reject(f, ValueError(f"selector returned {n} results for {m} regions"))
+        f.report.probed = True
+        self._decisions = {
+            (r.name, r.kind): _Decision(c, self._step)
+            for r, c in zip(f.present, chosen, strict=True)
         }
+        self._probed_at = self._step
+        f.results.update(
+            {
+                r.name: dataclasses.replace(c, name=r.name, kind=r.kind, extra=dict(c.extra))
+                for r, c in zip(f.present, chosen, strict=True)
+            }
+        )
+
+    def _reject(self, f: FrameInFlight, err: Exception) -> None:
+        """The selector failed on a probe frame: its regions stay unedited (robot fallback)."""
+        cfg = self.config
+        f.report.probed = True
+        self._fail(f.report, f"selector {cfg.selector.name!r}", err)
+        why = "not edited: the selector failed (see notes)"
+        f.results.update({r.name: not_edited(r, cfg.tau(r.kind), why) for r in f.present})
 
     def _reuse(self, region: Region) -> RegionResult:
         """The last probe's decision for ``region`` (between probes); not edited if none."""

@@ -52,7 +52,14 @@ def probe_selector(
     key, policy, image, regions, instruction, config: ByovlaConfig
 ) -> list[RegionResult]:
     """BYOVLA: edit the regions whose Delta (Eq. 1, one batched probe) reaches tau."""
-    result = run_probe(policy, key, image, regions, instruction, config.probe)
+    return probe_decisions(
+        regions, run_probe(policy, key, image, regions, instruction, config.probe), config
+    )
+
+
+def probe_decisions(regions, result, config: ByovlaConfig) -> list[RegionResult]:
+    """The probe selector's decision per region from a probe's ``ProbeResult``: edit where
+    Delta >= tau; a non-finite Delta leaves the region as it is."""
     out = []
     for region, delta in zip(regions, result.deltas.tolist(), strict=True):
         tau = config.tau(region.kind)

@@ -43,9 +43,11 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "data": ("byovla_jax.data",),
     "pieces": tuple(
         f"byovla_jax.{m}"
-        for m in ("perturb", "probe", "models", "policies", "localize", "editors", "gradcam")
+        for m in (
+            "perturb", "probe", "batched", "models", "policies", "localize", "editors", "gradcam"
+        )
     ),
-    "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.viz"),
+    "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.step", "byovla_jax.viz"),
     # the kitchenette package's own modules are the simulator unless named below
     "simulator": (_K,),
     "factory": ("byovla_jax.factory", "byovla_jax"),

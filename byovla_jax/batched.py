@@ -1,0 +1,224 @@
+"""Many frames at once: the probe and the act over frames of different episodes, one call each.
+
+    run_probe_batch(policy, keys, images, regions, instructions, config) -> [ProbeResult]
+        every frame's R_f + 1 probe rows (padded to one bucket Rp) in ONE jitted call of the
+        policy's pure sampler, vmapped over the frames; frame f gets its own key (common
+        random numbers within a frame, as ``probe.run_probe``), its own instruction
+    sample_rows(policy, keys, images, instructions, K) -> f32[B, K, T, A]
+        one sampler call for B frames, row b with its own key and instruction
+
+Frames with different instructions share a call: ``split_params`` passes the sampler's
+params leaves that are the same for every frame once and stacks the others (the
+instruction's tokens), so the weights are not copied per frame. The number of frames is
+padded up to a bucket (``probe.bucket_size``) with copies of the last one (their results
+are dropped), so a batch that shrinks as episodes end does not compile again for every
+size. A policy without a pure sampler (torch) is called frame by frame.
+
+Each frame's result equals its single-frame call (``probe.run_probe``,
+``policy.sample_actions``) up to float rounding: the frames are independent rows of one
+vmapped program (XLA may round a row by its place in the batch, about 1e-6 on Deltas).
+"""
+
+from __future__ import annotations
+
+import functools
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from byovla_jax import probe, xla
+from byovla_jax.policies.base import Policy, PureSampler
+from byovla_jax.types import Region
+from byovla_jax.validate import check_instruction
+
+SplitParams = tuple[Any, tuple[Any, ...], tuple[Any, ...], tuple[bool, ...]]
+_DEFAULT_PROBE = probe.ProbeConfig()
+
+
+def split_params(
+    params_list: Sequence[Any], always_stack: frozenset[int] = frozenset()
+) -> SplitParams:
+    """(treedef, shared leaves, stacked leaves, per-leaf "is stacked") of per-frame params.
+
+    A leaf is shared when it is the same object for every frame, or a small array equal
+    for every frame; otherwise (and for leaf indices in ``always_stack``) it is stacked.
+    """
+    flat = [jax.tree_util.tree_flatten(p) for p in params_list]
+    treedef = flat[0][1]
+    for _, td in flat[1:]:
+        if td != treedef:
+            raise ValueError("the policy's sampler params differ in structure between frames")
+    shared, stacked, is_stacked = [], [], []
+    for i, leaf0 in enumerate(flat[0][0]):
+        leaves = [f[0][i] for f in flat]
+        if i not in always_stack and _same(leaves):
+            shared.append(leaf0)
+            is_stacked.append(False)
+        else:
+            stacked.append(jnp.stack([jnp.asarray(x) for x in leaves]))
+            is_stacked.append(True)
+    return treedef, tuple(shared), tuple(stacked), tuple(is_stacked)
+
+
+def _same(leaves: Sequence[Any]) -> bool:
+    first = leaves[0]
+    if all(x is first for x in leaves):
+        return True
+    return all(
+        np.shape(x) == np.shape(first) and np.size(x) <= 1 << 16 and np.array_equal(x, first)
+        for x in leaves
+    )
+
+
+def merge_params(treedef, shared, stacked_row, is_stacked):
+    """One frame's params from the shared leaves and that frame's row of the stacked ones."""
+    it_shared, it_stacked = iter(shared), iter(stacked_row)
+    leaves = [next(it_stacked) if s else next(it_shared) for s in is_stacked]
+    return jax.tree_util.tree_unflatten(treedef, leaves)
+
+
+@functools.partial(xla.jit, static_argnames=("fn", "config", "treedef", "is_stacked"))
+def probe_deltas_frames(
+    fn, shared, stacked, keys, images, masks, is_object, *, config, treedef, is_stacked
+):
+    """f32[F, Rp] Deltas of F frames: ``probe.probe_deltas`` vmapped over the frames (their
+    sharding, if any, follows the inputs')."""
+
+    def one(stacked_f, key, image, m, obj):
+        params = merge_params(treedef, shared, stacked_f, is_stacked)
+        return probe.probe_deltas(fn, params, key, image, m, obj, config=config)  # [Rp]
+
+    return jax.vmap(one)(stacked, keys, images, masks, is_object)
+
+
+def _frame_order(n: int, buckets) -> list[int]:
+    """Indices of the frames of a padded batch: 0..n-1, then copies of the last frame."""
+    return list(range(n)) + [n - 1] * (probe.bucket_size(n, buckets) - n)
+
+
+def _samplers(policy: Policy, instructions: Sequence[str], num_samples: int):
+    samplers = [policy.pure_sampler(i, num_samples) for i in instructions]
+    if any(s is None for s in samplers) or len({id(s.fn) for s in samplers}) > 1:
+        return None
+    for s in samplers:
+        if s.num_samples != num_samples:
+            raise ValueError(
+                f"policy's pure sampler draws {s.num_samples} samples, asked for {num_samples}"
+            )
+    return samplers
+
+
+def _stack_masks(prepared, order, rp: int):
+    h, w = prepared[0][0].shape[:2]
+    masks = np.zeros((len(order), rp, h, w), bool)
+    is_object = np.zeros((len(order), rp), bool)
+    for j, i in enumerate(order):
+        _, m, o = prepared[i]
+        masks[j, : m.shape[0]], is_object[j, : o.shape[0]] = m, o
+    return masks, is_object
+
+
+def run_probe_batch(
+    policy: Policy,
+    keys: Sequence[jax.Array],
+    images: Sequence[np.ndarray],
+    regions: Sequence[Sequence[Region]],
+    instructions: Sequence[str],
+    config: probe.ProbeConfig = _DEFAULT_PROBE,
+) -> list[probe.ProbeResult]:
+    """``probe.run_probe`` of every frame f (key, image, regions, instruction f), the frames
+    of one shape in one jitted call; see the module docstring. Raises ValueError on
+    malformed input, as ``run_probe`` does."""
+    n = len(images)
+    if not (len(keys) == len(regions) == len(instructions) == n) or n == 0:
+        raise ValueError(
+            f"keys, images, regions and instructions must be as many (>= 1), got "
+            f"{len(keys)}, {n}, {len(regions)}, {len(instructions)}"
+        )
+    for text in instructions:
+        check_instruction(text)
+    prepared = [probe.prepare_masks(img, r, config) for img, r in zip(images, regions, strict=True)]
+    samplers = _samplers(policy, instructions, config.samples_per_row)
+    shapes = {p[0].shape for p in prepared}
+    if samplers is None or len(shapes) > 1:  # host policy, or frames of several sizes
+        return [
+            probe.run_probe(policy, k, img, r, text, config)
+            for k, img, r, text in zip(keys, images, regions, instructions, strict=True)
+        ]
+    return _jax_probe(samplers, keys, prepared, [len(r) for r in regions], config)
+
+
+def _jax_probe(samplers: Sequence[PureSampler], keys, prepared, counts, config):
+    order = _frame_order(len(prepared), config.buckets)
+    rp = max(p[1].shape[0] for p in prepared)  # every frame's own bucket fits in the largest
+    masks, is_object = _stack_masks(prepared, order, rp)
+    images = np.stack([prepared[i][0] for i in order])
+    treedef, shared, stacked, is_stacked = split_params([samplers[i].params for i in order])
+    deltas = probe_deltas_frames(
+        samplers[0].fn,
+        shared,
+        stacked,
+        jnp.stack([keys[i] for i in order]),
+        images,
+        masks,
+        is_object,
+        config=config,
+        treedef=treedef,
+        is_stacked=is_stacked,
+    )
+    deltas = np.asarray(deltas, np.float32)
+    return [
+        probe.ProbeResult(deltas[f, :num], config.rows(rp), rp, True)
+        for f, num in enumerate(counts)
+    ]
+
+
+@functools.partial(xla.jit, static_argnames=("fn", "treedef", "is_stacked"))
+def _sample_rows(fn, shared, stacked, keys, images, *, treedef, is_stacked):
+    def one(stacked_b, key, image):
+        params = merge_params(treedef, shared, stacked_b, is_stacked)
+        return fn(params, key, image[None])[0]  # [K, T, A]
+
+    return jax.vmap(one)(stacked, keys, images)
+
+
+def sample_rows(
+    policy: Policy,
+    keys: Sequence[jax.Array],
+    images: np.ndarray,
+    instructions: Sequence[str],
+    num_samples: int,
+    buckets: Sequence[int] | None = probe.DEFAULT_BUCKETS,
+) -> np.ndarray:
+    """f32[B, K, T, A]: row b is ``policy.sample_actions(keys[b], images[b][None],
+    instructions[b], K)[0]``, all rows in one call of a JAX policy's sampler (B padded up to
+    a bucket of ``buckets``; None: exactly B rows)."""
+    n = len(images)
+    if not (len(keys) == len(instructions) == n) or n == 0:
+        raise ValueError(
+            f"keys, images and instructions must be as many (>= 1), got "
+            f"{len(keys)}, {n}, {len(instructions)}"
+        )
+    samplers = _samplers(policy, instructions, num_samples)
+    if samplers is None:
+        return np.stack(
+            [
+                np.asarray(policy.sample_actions(k, img[None], text, num_samples))[0]
+                for k, img, text in zip(keys, images, instructions, strict=True)
+            ]
+        )
+    order = _frame_order(n, buckets)
+    treedef, shared, stacked, is_stacked = split_params([samplers[i].params for i in order])
+    actions = _sample_rows(
+        samplers[0].fn,
+        shared,
+        stacked,
+        jnp.stack([keys[i] for i in order]),
+        jnp.asarray(np.stack([images[i] for i in order])),
+        treedef=treedef,
+        is_stacked=is_stacked,
+    )
+    return np.asarray(actions)[:n]
