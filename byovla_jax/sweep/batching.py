@@ -5,10 +5,11 @@
     local_mesh    a 1-D named mesh ("items") over this process's devices
     BatchProber   Deltas for batches of ``Work`` (a frame and its regions): frames sharded over
                   the mesh, regions padded to a common bucket, ONE jitted step per batch
-                  (``_sweep_step``: per frame, vmapped, the probe's Rp + 1 rows and Eq. 1);
+                  (``batched.probe_deltas_frames``: per frame, vmapped, the probe's Rp + 1
+                  rows and Eq. 1: the same program as a batched BYOVLA step's probe);
                   a host loop for a policy without a pure sampler
 
-Frames with different instructions share a batch: ``_split_params`` passes the sampler's
+Frames with different instructions share a batch: ``batched.split_params`` passes the sampler's
 params leaves that are the same for all frames once (replicated) and stacks the others
 (sharded with the frames). ``runner.py`` runs the sweep around it.
 """
@@ -18,14 +19,14 @@ from __future__ import annotations
 import dataclasses
 import functools
 from collections.abc import Sequence
-from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from byovla_jax import probe, xla
+from byovla_jax import probe
+from byovla_jax.batched import probe_deltas_frames, split_params
 from byovla_jax.policies.base import Policy, PureSampler
 from byovla_jax.sweep.frames import Frame
 from byovla_jax.types import Region
@@ -53,55 +54,6 @@ def local_mesh(num_devices: int = 0) -> Mesh:
 
 
 # ----------------------------------------------------------------------------- batched step
-
-
-def _split_params(
-    params_list: Sequence[Any], always_stack: frozenset[int] = frozenset()
-) -> tuple[Any, tuple[Any, ...], tuple[Any, ...], tuple[bool, ...]]:
-    """(treedef, shared leaves, stacked leaves, per-leaf "is stacked") of per-frame params.
-
-    A leaf is shared when it is the same object for every frame, or a small array equal
-    for every frame; otherwise (and for leaf indices in ``always_stack``) it is stacked.
-    """
-    flat = [jax.tree_util.tree_flatten(p) for p in params_list]
-    treedef = flat[0][1]
-    for _, td in flat[1:]:
-        if td != treedef:
-            raise ValueError("the policy's sampler params differ in structure between frames")
-    shared, stacked, is_stacked = [], [], []
-    for i, leaf0 in enumerate(flat[0][0]):
-        leaves = [f[0][i] for f in flat]
-        same = i not in always_stack and (
-            all(x is leaf0 for x in leaves)
-            or all(
-                np.shape(x) == np.shape(leaf0)
-                and np.size(x) <= 1 << 16
-                and np.array_equal(x, leaf0)
-                for x in leaves
-            )
-        )
-        if same:
-            shared.append(leaf0)
-            is_stacked.append(False)
-        else:
-            stacked.append(jnp.stack([jnp.asarray(x) for x in leaves]))
-            is_stacked.append(True)
-    return treedef, tuple(shared), tuple(stacked), tuple(is_stacked)
-
-
-@functools.partial(xla.jit, static_argnames=("fn", "config", "treedef", "is_stacked"))
-def _sweep_step(
-    fn, shared, stacked, keys, images, masks, is_object, *, config, treedef, is_stacked
-):
-    """f32[F, Rp] Deltas for F frames; the frame axis is sharded by the inputs' sharding."""
-
-    def one(stacked_f, key, image, m, obj):
-        it_shared, it_stacked = iter(shared), iter(stacked_f)
-        leaves = [next(it_stacked) if s else next(it_shared) for s in is_stacked]
-        params = jax.tree_util.tree_unflatten(treedef, leaves)
-        return probe.probe_deltas(fn, params, key, image, m, obj, config=config)  # [Rp]
-
-    return jax.vmap(one)(stacked, keys, images, masks, is_object)
 
 
 @dataclasses.dataclass
@@ -189,12 +141,12 @@ class BatchProber:
             jnp.asarray([work[i].frame.episode for i in order]),
             jnp.asarray([work[i].frame.step for i in order]),
         )
-        treedef, shared, stacked, is_stacked = _split_params(
+        treedef, shared, stacked, is_stacked = split_params(
             [samplers[i].params for i in order], self._always_stack
         )
         self._always_stack |= {i for i, st in enumerate(is_stacked) if st}
         put = functools.partial(jax.device_put, device=self.items)
-        deltas = _sweep_step(
+        deltas = probe_deltas_frames(
             samplers[0].fn,
             jax.device_put(shared, self.replicated),
             tuple(put(x) for x in stacked),

@@ -353,7 +353,7 @@ def test_kitchenette_config_probes_the_oracle_regions_its_frames_carry(policy, t
 
 
 def test_split_params_shares_common_leaves_and_stacks_the_rest():
-    from byovla_jax.sweep.batching import _split_params
+    from byovla_jax.batched import split_params as _split_params
 
     weights = np.ones((3, 5), np.float32)
     params = [
