@@ -12,7 +12,9 @@ params leaves that are the same for every frame once and stacks the others (the
 instruction's tokens), so the weights are not copied per frame. The number of frames is
 padded up to a bucket (``probe.bucket_size``) with copies of the last one (their results
 are dropped), so a batch that shrinks as episodes end does not compile again for every
-size. A policy without a pure sampler (torch) is called frame by frame.
+size. A policy without a pure sampler (torch) is called frame by frame, and a single frame
+goes through ``probe.run_probe`` / ``policy.sample_actions`` themselves, so one episode's
+step computes exactly what the per-episode code does.
 
 Each frame's result equals its single-frame call (``probe.run_probe``,
 ``policy.sample_actions``) up to float rounding: the frames are independent rows of one
@@ -143,7 +145,7 @@ def run_probe_batch(
     prepared = [probe.prepare_masks(img, r, config) for img, r in zip(images, regions, strict=True)]
     samplers = _samplers(policy, instructions, config.samples_per_row)
     shapes = {p[0].shape for p in prepared}
-    if samplers is None or len(shapes) > 1:  # host policy, or frames of several sizes
+    if samplers is None or len(shapes) > 1 or n == 1:  # host policy, sizes differ, or one frame
         return [
             probe.run_probe(policy, k, img, r, text, config)
             for k, img, r, text in zip(keys, images, regions, instructions, strict=True)
@@ -203,7 +205,7 @@ def sample_rows(
             f"{len(keys)}, {n}, {len(instructions)}"
         )
     samplers = _samplers(policy, instructions, num_samples)
-    if samplers is None:
+    if samplers is None or n == 1:
         return np.stack(
             [
                 np.asarray(policy.sample_actions(k, img[None], text, num_samples))[0]

@@ -15,10 +15,12 @@ frame and instruction. The step runs the stages for all of them together:
                        instruction (``batched.sample_rows``), grouped by policy
 
 Episodes that are not probed this frame cost only their edit and their row of the act.
-``Byovla.edit`` / ``Byovla.act`` are the B = 1 case of this code. An episode's Deltas,
-decisions and actions equal its own ``Byovla.act`` loop up to float rounding (the rows of
-one vmapped program; about 1e-6 on a Delta), with its own key: common random numbers within
-an episode, independent noise between episodes. A failing batched probe falls back for every
+``Byovla.edit`` / ``Byovla.act`` are the B = 1 case of this code (one frame's probe and act
+are the plain ``probe.run_probe`` and ``policy.sample_actions``). An episode's Deltas,
+decisions and actions in a batch equal its own ``Byovla.act`` loop up to float rounding (the
+rows of one vmapped program; about 1e-6 on a Delta), with its own key: common random
+numbers within an episode, independent noise between episodes. The background colour
+searches still run episode by episode. A failing batched probe falls back for every
 episode of its group (each report says why); the other stages fail per episode.
 """
 

@@ -4,10 +4,9 @@
     records = batch.run(n_calls=15)      # [{trial, task, success, object_goal_cm, ...}]
 
 Every call renders the B frames (each carrying its simulator state, ``render.frames``),
-edits the running episodes' frames in one BYOVLA step (``step.edit_batch``: each episode
-its own ``Byovla``, ``wrappers[b]``; their probes in one policy call), samples one chunk for
-all B frames in one policy call (``Actor``: independent diffusion noise per episode) and
-executes it open loop (``_execute``: a finished episode stays frozen). The
+edits each running episode's frame with its own ``Byovla`` (``wrappers[b]``), samples one
+chunk for all B frames in one policy call (``Actor``: independent diffusion noise per
+episode) and executes it open loop (``_execute``: a finished episode stays frozen). The
 evaluation (``evaluation.run_cell``) runs one batch per task of a cell.
 """
 
@@ -24,7 +23,6 @@ from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render, trials
 from byovla_jax.kitchenette.report import example_record
 from byovla_jax.rng import named_key
-from byovla_jax.step import edit_batch
 
 # Batched simulation pieces (jitted once per batch shape)
 
@@ -129,41 +127,35 @@ class EpisodeBatch:
         return self.records()
 
     def frames(self, q: int, example: dict | None = None) -> np.ndarray:
-        """uint8[B, H, W, 3]: the rendered frames of call q, the running episodes' edited
-        together, in one BYOVLA step (``step.edit_batch``)."""
+        """uint8[B, H, W, 3]: the rendered frames of call q, each running episode's edited."""
         images, labels = map(np.asarray, _render_batch(self.states, self.size))
         if self.wrappers is None:
             return images
-        frames = render.frames(self.states, images, labels)
-        running = [b for b in range(self.n) if not bool(self.done[b])]
-        keys = [jax.random.fold_in(self.edit_keys[b], q) for b in running]
-        outs = edit_batch(
-            [self.wrappers[b] for b in running],
-            keys,
-            [frames[b] for b in running],
-            [self.instruction] * len(running),
-        )
         edited = images.copy()
-        for b, (out, report) in zip(running, outs, strict=True):
-            edited[b] = out
-            self.fallbacks[b] += report.fallback is not None
-            if example is not None and not example and report.probed and q == 0:
-                self._example(example, b, frames[b], out, report)
+        for b, frame in enumerate(render.frames(self.states, images, labels)):
+            if not bool(self.done[b]):
+                edited[b] = self.edit(b, q, frame, example)
         return edited
 
-    def _example(self, example: dict, b: int, frame, edited, report) -> None:
-        """The run's example: episode b's first probed frame (``report.example_record``)."""
-        example.update(
-            example_record(
-                self.method,
-                self.condition,
-                frame,
-                edited,
-                report,
-                self.wrappers[b].localizer,
-                self.instruction,
+    def edit(self, b: int, q: int, frame, example: dict | None) -> np.ndarray:
+        """Episode b's BYOVLA on its frame of call q (records the run's example frame)."""
+        wrapper = self.wrappers[b]
+        key = jax.random.fold_in(self.edit_keys[b], q)
+        edited, report = wrapper.edit(key, frame, self.instruction)
+        self.fallbacks[b] += report.fallback is not None
+        if example is not None and not example and report.probed and q == 0:
+            example.update(
+                example_record(
+                    self.method,
+                    self.condition,
+                    frame,
+                    edited,
+                    report,
+                    wrapper.localizer,
+                    self.instruction,
+                )
             )
-        )
+        return edited
 
     def records(self) -> list[dict]:
         """Per episode: trial, task, success, object-goal distance (cm), fallback frames."""
