@@ -96,6 +96,15 @@ def probe_deltas_frames(
     return jax.vmap(one)(stacked, keys, images, masks, is_object)
 
 
+def check_same_length(**sequences: Sequence) -> int:
+    """The common length (>= 1) of ``sequences``, or ValueError naming each one's length."""
+    lengths = {name: len(s) for name, s in sequences.items()}
+    if len(set(lengths.values())) != 1 or 0 in lengths.values():
+        got = ", ".join(f"{name} {n}" for name, n in lengths.items())
+        raise ValueError(f"{', '.join(lengths)} must be as many (>= 1), got {got}")
+    return next(iter(lengths.values()))
+
+
 def _frame_order(n: int, buckets) -> list[int]:
     """Indices of the frames of a padded batch: 0..n-1, then copies of the last frame."""
     return list(range(n)) + [n - 1] * (probe.bucket_size(n, buckets) - n)
@@ -134,22 +143,17 @@ def run_probe_batch(
     """``probe.run_probe`` of every frame f (key, image, regions, instruction f), the frames
     of one shape in one jitted call; see the module docstring. Raises ValueError on
     malformed input, as ``run_probe`` does."""
-    n = len(images)
-    if not (len(keys) == len(regions) == len(instructions) == n) or n == 0:
-        raise ValueError(
-            f"keys, images, regions and instructions must be as many (>= 1), got "
-            f"{len(keys)}, {n}, {len(regions)}, {len(instructions)}"
-        )
+    n = check_same_length(keys=keys, images=images, regions=regions, instructions=instructions)
     for text in instructions:
         check_instruction(text)
-    prepared = [probe.prepare_masks(img, r, config) for img, r in zip(images, regions, strict=True)]
-    samplers = _samplers(policy, instructions, config.samples_per_row)
-    shapes = {p[0].shape for p in prepared}
-    if samplers is None or len(shapes) > 1 or n == 1:  # host policy, sizes differ, or one frame
+    one_size = len({np.shape(img) for img in images}) == 1
+    samplers = _samplers(policy, instructions, config.samples_per_row) if n > 1 else None
+    if samplers is None or not one_size:  # one frame, a host policy, or frames of two sizes
         return [
             probe.run_probe(policy, k, img, r, text, config)
             for k, img, r, text in zip(keys, images, regions, instructions, strict=True)
         ]
+    prepared = [probe.prepare_masks(img, r, config) for img, r in zip(images, regions, strict=True)]
     return _jax_probe(samplers, keys, prepared, [len(r) for r in regions], config)
 
 
@@ -198,14 +202,9 @@ def sample_rows(
     """f32[B, K, T, A]: row b is ``policy.sample_actions(keys[b], images[b][None],
     instructions[b], K)[0]``, all rows in one call of a JAX policy's sampler (B padded up to
     a bucket of ``buckets``; None: exactly B rows)."""
-    n = len(images)
-    if not (len(keys) == len(instructions) == n) or n == 0:
-        raise ValueError(
-            f"keys, images and instructions must be as many (>= 1), got "
-            f"{len(keys)}, {n}, {len(instructions)}"
-        )
-    samplers = _samplers(policy, instructions, num_samples)
-    if samplers is None or n == 1:
+    n = check_same_length(keys=keys, images=images, instructions=instructions)
+    samplers = _samplers(policy, instructions, num_samples) if n > 1 else None
+    if samplers is None:
         return np.stack(
             [
                 np.asarray(policy.sample_actions(k, img[None], text, num_samples))[0]

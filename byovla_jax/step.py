@@ -33,7 +33,7 @@ from typing import TYPE_CHECKING
 import jax
 import numpy as np
 
-from byovla_jax.batched import run_probe_batch, sample_rows
+from byovla_jax.batched import check_same_length, run_probe_batch, sample_rows
 from byovla_jax.selectors import probe_decisions
 from byovla_jax.types import ProbeReport
 from byovla_jax.validate import check_images, check_instruction, check_num_samples
@@ -60,12 +60,7 @@ class FrameInFlight:
 
 
 def _checked(wrappers, keys, frames, instructions) -> None:
-    n = len(wrappers)
-    if not (len(keys) == len(frames) == len(instructions) == n) or n == 0:
-        raise ValueError(
-            f"wrappers, keys, frames and instructions must be as many (>= 1), got "
-            f"{n}, {len(keys)}, {len(frames)}, {len(instructions)}"
-        )
+    n = check_same_length(wrappers=wrappers, keys=keys, frames=frames, instructions=instructions)
     if len({id(w) for w in wrappers}) != n:
         raise ValueError("an episode appears twice in one step: each needs its own Byovla")
     for frame, text in zip(frames, instructions, strict=True):
