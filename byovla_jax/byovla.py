@@ -19,6 +19,11 @@ selected backgrounds are painted the colour found at the probe. A region that wa
 present at the last probe is left alone until the next one. Several regions with the same
 name get unique names in order of appearance ("cup", "cup#2").
 
+Editors see the frame as the caller passed it: the object editor gets it (an ``AnnotatedFrame``
+keeps what it carries, e.g. a simulator's state), and each background editor gets what the
+stage before returned, uncopied (``np.asanyarray``), so an editor may hand on a frame that
+carries its own edit. The frame returned by ``edit`` is a plain ``np.ndarray``.
+
 Safe fallback: invalid input (not a uint8 [H, W, 3] image, an empty instruction) raises
 ValueError. A failure inside a stage (localizer, probe, editor) or a non-finite Delta does
 not stop the robot: the affected regions stay unedited, the report says why, and
@@ -285,9 +290,9 @@ class Byovla(Policy):
             results.update(self._select(k_select, image, present, instruction, report))
         else:
             results.update({r.name: self._reuse(r) for r in present})
-        edited = self._apply(k_background, image, present, results, probing, report, instruction)
+        edited = self._apply(k_background, frame, present, results, probing, report, instruction)
         report.regions = [results[r.name] for r in regions]
-        return edited, report
+        return np.asarray(edited), report
 
     def _localize(self, frame, shape, instruction: str, report) -> list[Region] | None:
         """The frame's regions, checked and uniquely named; None when the localizer failed."""
@@ -365,7 +370,7 @@ class Byovla(Policy):
             return image
         union = np.logical_or.reduce([r.mask for r in objects])
         try:
-            edited = np.asarray(
+            edited = np.asanyarray(
                 check_images(self.object_editor(image, union), name="edited", batched=False)
             )
         except Exception as err:  # noqa: BLE001 - documented robot fallback
@@ -382,7 +387,7 @@ class Byovla(Policy):
         fill = getattr(self.background_editor, "fill", None) or functools.partial(
             fill_colour, shading=self.config.recolor.shading
         )
-        edited = fill(edited, region.mask, decision.colour)
+        edited = np.asanyarray(fill(edited, region.mask, decision.colour))
         res.edited = True
         res.why += f"; painted the colour {decision.colour} found at step {decision.step}"
         return edited
@@ -403,7 +408,7 @@ class Byovla(Policy):
             self._fail(report, "background editor", err)
             res.why += "; not edited: the background editor failed (see notes)"
             return edited
-        edited = np.asarray(check_images(out, name="recoloured", batched=False))
+        edited = np.asanyarray(check_images(out, name="recoloured", batched=False))
         res.edited = bool(info.get("edited", True))
         res.why += f"; {info.get('why', 'recoloured')}"
         res.extra["recolor"] = info

@@ -16,7 +16,7 @@ with ``--config.localizer.options`` (one option: ``--config.localizer.options.mi
 another localizer with its options as a whole: ``--config.localizer.name=grid
 --config.localizer.options='{"rows": 2, "cols": 2}'``). Writes
 results.json, results.md, example.npz, success_rates.png, example_frames.png and
-delta_scatter.png to ``--output_dir``
+delta_scatter.png and removal_sets_frames.png to ``--output_dir``
 (default ``outputs/kitchenette``; ``outputs/kitchenette_smoke`` with ``--smoke``, which
 never writes into the main results folder). JAX picks the device; ``--platform=cpu``
 forces the CPU. The logic lives in
@@ -81,7 +81,7 @@ def main(argv):
                 print(f"rewrote the results block of {_README.value}")
         except (FileNotFoundError, ValueError) as e:
             raise app.UsageError(str(e)) from None
-        figures = "success_rates, example_frames, delta_scatter"
+        figures = "success_rates, example_frames, delta_scatter, removal_sets_frames"
         print(f"redrew results.md and the figures ({figures}) in {out}")
         return
     config = _CONFIG.value

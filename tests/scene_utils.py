@@ -67,3 +67,22 @@ class CountingPolicy(Policy):
 
             self._fns[num_samples] = fn
         return PureSampler(self._fns[num_samples], inner.params, num_samples)
+
+
+def paper_and_small_frames(seed: int = 0):
+    """A 640 x 480 frame (the paper's camera) and its 64 x 48 downscale, each textured at
+    random and holding the same disc (radius 1/8 of the width, at the frame's centre, drawn
+    at each frame's pixel centres): ((image, mask) at 640 px, (image, mask) at 64 px)."""
+    out = []
+    for w, h in ((640, 480), (64, 48)):
+        yy, xx = np.mgrid[:h, :w] + 0.5
+        mask = np.hypot(xx - w / 2, yy - h / 2) <= w / 8
+        out.append((textured_image(seed, (h, w)), mask))
+    return out[0], out[1]
+
+
+def edit_tolerance(mask: np.ndarray, grown: float) -> float:
+    """A pixel's width along the boundary of ``mask`` grown by ``grown`` px, as a fraction
+    of the frame: the perimeter of the grown disc (in pixels) over the frame's pixels."""
+    radius = np.sqrt(mask.sum() / np.pi) + grown
+    return 2 * np.pi * radius / mask.size

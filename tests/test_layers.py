@@ -52,8 +52,8 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "training": (f"{_K}.training",),
     "runners": (
         "byovla_jax.runs", "byovla_jax.sweep", "byovla_jax.bench", f"{_K}.evaluation",
-        f"{_K}.methods", f"{_K}.removal", f"{_K}.report", f"{_K}.curve", f"{_K}.frames",
-        f"{_K}.episodes",
+        f"{_K}.methods", f"{_K}.removal", f"{_K}.removal_summary", f"{_K}.report",
+        f"{_K}.curve", f"{_K}.frames", f"{_K}.episodes",
     ),
     "serving": ("byovla_jax.serving", f"{_K}.robot"),
     "scripts": ("experiments",),

@@ -7,7 +7,8 @@ TorchScript export of big-lama.
 
 Data flow of one call, ``editor(image uint8[H, W, 3], mask bool[H, W]) -> uint8[H, W, 3]``::
 
-    mask -> dilated by 10 px (as the OpenCV editor does), so soft edges and shadows go too
+    mask -> dilated by the paper's 10 px at 640 px width, scaled to the frame's width
+            (``inpaint.DILATION_FRAC``, as the OpenCV editor), so soft edges and shadows go too
     image -> f32[1, 3, H, W] in [0, 1]; mask -> f32[1, 1, H, W] in {0, 1}
     both padded (symmetric, bottom/right) to multiples of 8   # [1, C, H8, W8]
     module(image, mask) -> f32[1, 3, H8, W8] in [0, 1]        # the TorchScript contract
@@ -31,7 +32,7 @@ from typing import Any
 import numpy as np
 
 from byovla_jax import paths
-from byovla_jax.editors.inpaint import check_mask, dilate
+from byovla_jax.editors.inpaint import DILATION_FRAC, FrameScale, check_mask, dilate
 from byovla_jax.validate import check_images
 
 LAMA_PATH_ENV = "BYOVLA_LAMA_PATH"
@@ -56,19 +57,29 @@ class LamaEditor:
       path: the TorchScript file (``torch.jit.save`` / ``torch.jit.trace`` export); str or
         Path, absolute, relative to the current directory or ``~``.
       device: torch device; default CUDA when available, else CPU.
-      dilation: pixels the mask is grown by before filling (10, as the OpenCV editor).
+      dilation: pixels the mask is grown by before filling, on every frame; None (default):
+        ``dilation_frac`` of the frame's width.
+      dilation_frac: the dilation as a fraction of the width (None: the paper's 10 px at
+        640 px, ``inpaint.DILATION_FRAC``; ``inpaint.scaled_pixels`` rounds it per frame).
     """
 
-    def __init__(self, path: str | os.PathLike, *, device: Any = None, dilation: int = 10):
+    def __init__(
+        self,
+        path: str | os.PathLike,
+        *,
+        device: Any = None,
+        dilation: int | None = None,
+        dilation_frac: float | None = None,
+    ):
         import torch
 
-        if dilation < 0:
-            raise ValueError(f"dilation must be >= 0, got {dilation}")
+        if dilation is not None and not isinstance(dilation, (int, np.integer)):
+            raise ValueError(f"dilation must be an int number of pixels, got {dilation!r}")
+        self.dilation_scale = FrameScale("dilation", dilation, dilation_frac, DILATION_FRAC, 0)
         self.path = paths.checked_file(path, "LaMa TorchScript file", hint=_GET_LAMA)
         if device is None:
             device = "cuda" if torch.cuda.is_available() else "cpu"
         self.device = torch.device(device)
-        self.dilation = int(dilation)
         try:
             with warnings.catch_warnings():  # big-lama ships as TorchScript (deprecated in 2.13)
                 warnings.filterwarnings("ignore", "`torch.jit", DeprecationWarning)
@@ -80,6 +91,12 @@ class LamaEditor:
             ) from e
         self.module.eval()
 
+    @property
+    def dilation(self) -> int | None:
+        """The explicit dilation in pixels (None: a fraction of the width)."""
+        p = self.dilation_scale.pixels
+        return None if p is None else int(p)
+
     def __call__(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
         import torch
 
@@ -87,7 +104,7 @@ class LamaEditor:
         mask = check_mask(mask, image.shape)  # [H, W]
         if not mask.any():
             return image.copy()
-        grown = dilate(mask, self.dilation)
+        grown = dilate(mask, int(self.dilation_scale.at(image.shape[1])))
         h, w = mask.shape
         img = pad_to_multiple(image.transpose(2, 0, 1).astype(np.float32) / 255.0)  # [3, H8, W8]
         msk = pad_to_multiple(grown[None].astype(np.float32))  # [1, H8, W8]
@@ -109,7 +126,10 @@ class LamaEditor:
 
 
 def lama(
-    path: str | os.PathLike | None = None, device: Any = None, dilation: int = 10
+    path: str | os.PathLike | None = None,
+    device: Any = None,
+    dilation: int | None = None,
+    dilation_frac: float | None = None,
 ) -> LamaEditor:
     """The LaMa editor; ``path`` defaults to the ``BYOVLA_LAMA_PATH`` environment variable."""
     path = path if path is not None else os.environ.get(LAMA_PATH_ENV)
@@ -118,4 +138,4 @@ def lama(
             f"the 'lama' editor needs a big-lama TorchScript file: pass path= or set "
             f"{LAMA_PATH_ENV}"
         )
-    return LamaEditor(path, device=device, dilation=dilation)
+    return LamaEditor(path, device=device, dilation=dilation, dilation_frac=dilation_frac)

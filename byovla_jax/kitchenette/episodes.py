@@ -114,10 +114,7 @@ class EpisodeBatch:
         Returns ``records()``.
         """
         for q in range(n_calls):
-            frames = self.frames(q, example)
-            call_keys = jax.vmap(functools.partial(jax.random.fold_in, data=q))(self.policy_keys)
-            chunks = self.actor(call_keys, frames)
-            self.states, self.done = _execute(self.states, jnp.asarray(chunks), self.done)
+            self.step(q, example)
             if progress is not None:
                 progress.update(self.n)
             if bool(self.done.all()):  # every episode succeeded: skip the remaining calls
@@ -125,6 +122,13 @@ class EpisodeBatch:
                     progress.update(self.n * (n_calls - q - 1))
                 break
         return self.records()
+
+    def step(self, q: int, example: dict | None = None) -> None:
+        """Policy call q: the frames (edited), one chunk per episode, executed open loop."""
+        frames = self.frames(q, example)
+        call_keys = jax.vmap(functools.partial(jax.random.fold_in, data=q))(self.policy_keys)
+        chunks = self.actor(call_keys, frames)
+        self.states, self.done = _execute(self.states, jnp.asarray(chunks), self.done)
 
     def frames(self, q: int, example: dict | None = None) -> np.ndarray:
         """uint8[B, H, W, 3]: the rendered frames of call q, each running episode's edited."""
@@ -172,3 +176,30 @@ class EpisodeBatch:
             }
             for i, d, x, f in zip(self.idx, done, dist, self.fallbacks, strict=True)
         ]
+
+
+def raw_states(octo_policy, split: str, seed: int, condition: str, idx, calls) -> dict:
+    """{(trial, q): state}: the raw policy's state at the start of policy call q, for each
+    call of ``calls`` and each trial of ``idx`` whose episode is still running then.
+
+    The episodes are the evaluation's ``vla`` episodes (the same keys; an episode does not
+    depend on the others of its batch), run to the last call asked for. States are host
+    arrays, unbatched (``render.unbatch``).
+    """
+    calls = sorted({int(q) for q in calls})
+    out: dict[tuple[int, int], env.State] = {}
+    for task in range(len(cat.TASKS)):
+        sub = [i for i in idx if trials.trial_task(i) == task]
+        if not sub or not calls:
+            continue
+        batch = EpisodeBatch(octo_policy, split, seed, condition, sub)
+        for q in range(calls[-1] + 1):
+            if q in calls:
+                host, done = jax.device_get(batch.states), np.asarray(batch.done)
+                out.update(
+                    {(i, q): render.unbatch(host, b) for b, i in enumerate(sub) if not done[b]}
+                )
+            if q == calls[-1] or bool(batch.done.all()):
+                break
+            batch.step(q)
+    return out

@@ -24,16 +24,20 @@ only, not on the other trials beside it.
 Methods (``methods.py``): ``vla`` (raw policy), ``byovla`` (probe once, edit Delta >=
 tau), ``byovla_nosens`` (edit every irrelevant region), ``byovla_full`` (probe every
 ``full_probe_every`` policy calls), ``gradcam`` (the "gradcam" selector), and the declared
-variants ``byovla_tau_cal``, ``byovla_support_relevant``, ``byovla_shade``.
+variants ``byovla_tau_cal``, ``byovla_support_relevant``, ``byovla_shade``, and the
+diagnostic ``byovla_oracle_edit`` and ``byovla_nosens_oracle_edit`` (the simulator's
+oracle editor on BYOVLA's selection, and on every region).
 
-After the cells, the removal analysis (``removal.py``) compares each first frame's
-probe Deltas with the counterfactual effect of removing each distraction.
+After the cells, the removal analysis (``removal.py``) compares the probe Deltas of each
+first frame, and of later frames of the raw policy's episodes, with the counterfactual
+effect of removing each distraction (and all object distractions together).
 
 Settings: ``experiments/configs/kitchenette_eval.py`` (``get_config()``; ``"smoke"`` for a
 run of seconds). Outputs in ``output_dir``: ``results.json`` (cells, episodes, removal rows,
 config), ``results.md`` (the tables), ``success_rates.png`` (bar chart with 95% Wilson
 intervals), ``example_frames.png`` (original, per-region Delta, edited frame),
-``delta_scatter.png`` (probe against removal Delta) and ``example.npz``.
+``delta_scatter.png`` (probe against removal Delta), ``removal_sets_frames.png`` (later
+frames and object sets) and ``example.npz``.
 """
 
 from __future__ import annotations
@@ -59,6 +63,7 @@ from byovla_jax.kitchenette.methods import (
     METHOD_LABELS,
     available_methods,
     byovla_config,
+    editors,
     oracle_config,
 )
 from byovla_jax.kitchenette.oracle import LOCALIZERS, OracleConfig
@@ -143,6 +148,11 @@ def validate(config) -> tuple[list[str], list[str]]:
         raise ValueError(f"max_steps must be >= 1, got {config.max_steps}")
     if config.full_probe_every < 1:
         raise ValueError(f"full_probe_every must be >= 1, got {config.full_probe_every}")
+    kitchenette_removal.later_calls(
+        1,
+        config.get("removal_later_every", kitchenette_removal.LATER_EVERY),
+        config.get("removal_later_frames", kitchenette_removal.LATER_FRAMES),
+    )  # ValueError for bad settings of the removal analysis' later frames
     _check_localizer(config)
     for method in methods:
         localizer_options(method, config)
@@ -207,8 +217,9 @@ def _policy(config):
 
 
 def _wrapper(policy, method: str, config, localizer: Localizer) -> Byovla:
-    """One episode's BYOVLA around ``policy`` for ``method``."""
-    return Byovla(policy, localizer, byovla_config(method, config))
+    """One episode's BYOVLA around ``policy`` for ``method`` (the oracle-edit variants with
+    the oracle's editors, ``methods.editors``)."""
+    return Byovla(policy, localizer, byovla_config(method, config), **editors(method))
 
 
 def trial_indices(config) -> list[int]:
@@ -328,7 +339,8 @@ def _print_summary(cells, workdir: pathlib.Path, seconds: float) -> None:
     print(
         f"{len(cells)} cells in {seconds:.0f} s; results in "
         f"{workdir / 'results.md'} and results.json, figures in "
-        f"{workdir / 'success_rates.png'}, example_frames.png and delta_scatter.png"
+        f"{workdir / 'success_rates.png'}, example_frames.png, delta_scatter.png and "
+        "removal_sets_frames.png (with the removal analysis)"
     )
 
 

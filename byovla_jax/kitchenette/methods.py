@@ -8,6 +8,13 @@
     byovla_tau_cal           BYOVLA with ``protocol.TAU_CAL`` (the paper's calibration)
     byovla_support_relevant  BYOVLA; the oracle treats the counter as task-relevant
     byovla_shade             BYOVLA; the background editor keeps the region's shading
+    byovla_oracle_edit       BYOVLA's probe and selection; the oracle editor re-renders the
+                             selected regions (objects removed, surfaces nominal)
+    byovla_nosens_oracle_edit  every task-irrelevant region oracle-edited (no probe)
+
+The oracle-edit variants (``oracle_edit.py``) take their editors from ``editors(method)``
+in place of the config's ``object_editor`` / ``background_editor``; everything else is the
+config's, as for ``byovla`` and ``byovla_nosens``.
 
 The variants are declared in ``protocol.VARIANTS`` (before any result on the policy).
 """
@@ -19,6 +26,7 @@ import dataclasses
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import protocol
 from byovla_jax.kitchenette.oracle import OracleConfig
+from byovla_jax.kitchenette.oracle_edit import oracle_editors
 from byovla_jax.selectors import SELECTORS
 
 
@@ -31,6 +39,7 @@ class MethodSpec:
     calibrated_tau: bool = False  # thresholds from ``protocol.TAU_CAL``
     relevant_surfaces: tuple[str, ...] = ()  # oracle: surfaces treated as task-relevant
     shading: str = "flat"  # background editor's fill
+    oracle_edit: bool = False  # the simulator's oracle editors instead of the config's
 
 
 METHODS: dict[str, MethodSpec | None] = {
@@ -42,6 +51,8 @@ METHODS: dict[str, MethodSpec | None] = {
     "byovla_tau_cal": MethodSpec("probe", calibrated_tau=True),
     "byovla_support_relevant": MethodSpec("probe", relevant_surfaces=("counter",)),
     "byovla_shade": MethodSpec("probe", shading="keep"),
+    "byovla_oracle_edit": MethodSpec("probe", oracle_edit=True),
+    "byovla_nosens_oracle_edit": MethodSpec("all", oracle_edit=True),
 }
 assert set(METHODS) == set(protocol.METHODS) | set(protocol.VARIANTS), "protocol and methods"
 
@@ -54,6 +65,8 @@ METHOD_LABELS = {
     "byovla_tau_cal": "BYOVLA (calibrated tau)",
     "byovla_support_relevant": "BYOVLA (counter relevant)",
     "byovla_shade": "BYOVLA (shading kept)",
+    "byovla_oracle_edit": "BYOVLA (oracle edit)",
+    "byovla_nosens_oracle_edit": "BYOVLA\\Sens (oracle edit)",
 }
 
 
@@ -93,6 +106,17 @@ def byovla_config(method: str, config) -> ByovlaConfig:
         probe_every=config.full_probe_every if spec.probe_every else None,
         background_editor=base.background_editor.with_options(shading=spec.shading),
     )
+
+
+def editors(method: str) -> dict:
+    """The ready-made editors ``Byovla`` takes for ``method`` (``object_editor=``,
+    ``background_editor=``): the oracle pair for the oracle-edit variants, else none (the
+    config's editors)."""
+    spec = METHODS[method]
+    if spec is None or not spec.oracle_edit:
+        return {}
+    objects, surfaces = oracle_editors()
+    return {"object_editor": objects, "background_editor": surfaces}
 
 
 def oracle_config(method: str, config) -> OracleConfig:

@@ -168,7 +168,7 @@ class OracleLocalizer:
 
     def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
         check_images(image, name="image", batched=False)
-        state, labels = _frame_truth(image)
+        state, labels = frame_truth(image)
         if self._missed is None:  # the episode's "VLM" names regions once
             listed = irrelevant_labels(state, tuple(self.config.relevant_surfaces))
             names = [n for _, n, _ in listed]
@@ -198,7 +198,7 @@ def _config_from_options(options: dict) -> OracleConfig:
     return OracleConfig(**options)
 
 
-def _frame_truth(image) -> tuple[env.State, np.ndarray | None]:
+def frame_truth(image) -> tuple[env.State, np.ndarray | None]:
     """The (host) state and label map a rendered frame carries; ValueError without a state."""
     info = frame_info(image)
     state = info.get("state")

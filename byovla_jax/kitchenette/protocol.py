@@ -100,6 +100,14 @@ VARIANTS = {
     "task-relevant by the localizer (ablation)",
     "byovla_shade": "BYOVLA whose background editor keeps the region's shading: the neutral "
     "colour multiplied by the local luminance ratio, so shadows (the gripper's) survive",
+    # Kitchenette v3: diagnostic variants that decompose BYOVLA's gap to the raw policy's
+    # nominal success (declared before any evaluation-split episode of them).
+    "byovla_oracle_edit": "BYOVLA's probe and selection, with the simulator's oracle editor: "
+    "each selected object removed from the scene state (present false) and each selected "
+    "wall / counter re-rendered in its nominal look (NOMINAL_WALL, NOMINAL_COUNTER), on "
+    "every frame; how good is BYOVLA's selection when its edits are perfect?",
+    "byovla_nosens_oracle_edit": "BYOVLA\\Sens with the oracle editor: every task-irrelevant "
+    "region oracle-edited (no probe); what would perfect editing of everything give?",
 }
 # Set once, from the calibration sweep (before any byovla_tau_cal episode): third quartile of
 # Delta over the first frames of the 60 calibration-split scenes, per region kind

@@ -11,7 +11,7 @@ import numpy as np
 
 from byovla_jax.kitchenette.methods import METHOD_LABELS
 from byovla_jax.kitchenette.protocol import VARIANTS
-from byovla_jax.kitchenette.removal import format_summary, plot_scatter
+from byovla_jax.kitchenette.removal_summary import format_summary, plot_scatter
 from byovla_jax.stats import mcnemar_exact
 
 
@@ -135,6 +135,47 @@ def format_table(cells: list[dict], methods, conditions) -> str:
     return "\n".join(lines)
 
 
+def decomposition(cells: list[dict], conditions) -> list[dict]:
+    """BYOVLA's gap per distraction condition, split by the oracle-edit variants (points).
+
+    gap = raw nominal - BYOVLA; editing = BYOVLA (oracle edit) - BYOVLA, the part an oracle
+    edit of BYOVLA's own selection closes; selection = BYOVLA\\Sens (oracle edit) - BYOVLA
+    (oracle edit), the part closed by oracle-editing every region instead; rest = raw
+    nominal - BYOVLA\\Sens (oracle edit), what even that leaves. A condition lacking a cell
+    is left out.
+    """
+    by = {(c["method"], c["condition"]): 100 * c["rate"] for c in cells}
+    out = []
+    for cond in conditions:
+        keys = [("vla", "nominal"), ("byovla", cond), ("byovla_oracle_edit", cond),
+                ("byovla_nosens_oracle_edit", cond)]  # fmt: skip
+        if cond == "nominal" or any(k not in by for k in keys):
+            continue
+        nominal, byovla, oracle, everything = (by[k] for k in keys)
+        out.append({"condition": cond, "gap": nominal - byovla, "editing": oracle - byovla,
+                    "selection": everything - oracle, "rest": nominal - everything})  # fmt: skip
+    return out
+
+
+def format_decomposition(rows: list[dict]) -> str:
+    """The decomposition as a Markdown table (points of success rate; shares of the gap)."""
+    lines = [
+        "| condition | gap (raw nominal - BYOVLA) | closed by oracle editing of BYOVLA's "
+        "selection | closed by oracle-editing every region (selection) | left |",
+        "|---|---|---|---|---|",
+    ]
+
+    def pts(x, gap):
+        share = f" ({x / gap:.0%} of the gap)" if gap > 0 else ""
+        return f"{x:+.0f}{share}"
+
+    for r in rows:
+        g = r["gap"]
+        lines.append(f"| {r['condition']} | {g:+.0f} | {pts(r['editing'], g)} | "
+                     f"{pts(r['selection'], g)} | {pts(r['rest'], g)} |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def plot_bars(cells, methods, conditions, path):
     import matplotlib
 
@@ -151,6 +192,8 @@ def plot_bars(cells, methods, conditions, path):
         "byovla_tau_cal": "#17becf",
         "byovla_support_relevant": "#8c564b",
         "byovla_shade": "#aec7e8",
+        "byovla_oracle_edit": "#e377c2",
+        "byovla_nosens_oracle_edit": "#f7b6d2",
     }
     fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(conditions) * max(1, len(methods)) / 3, 3.2))
     width = 0.8 / len(methods)
@@ -249,12 +292,21 @@ def write_outputs(results: dict, output_dir, example: dict | None = None) -> str
     md = table + "\n"
     if tests:
         md += "\nPaired comparisons (same trials):\n\n" + format_tests(tests) + "\n"
+    parts = decomposition(cells, conditions)
+    if parts:
+        md += (
+            "\nBYOVLA's gap to the raw policy's nominal success, decomposed with the oracle "
+            "editor (percentage points; editing + selection + left = gap):\n\n"
+            + format_decomposition(parts) + "\n"
+        )
     removal = results.get("removal")
     if removal is not None:
         md += (
-            "\nDoes the probe measure what matters? First-frame regions of the distraction "
-            "conditions: probe Delta against the removal Delta (the region removed, or the "
-            "surface in its nominal look); selections scored against removal Delta >= tau:"
+            "\nDoes the probe measure what matters? Regions of the distraction conditions' "
+            "first frames (then of later frames of the raw policy's episodes, and every "
+            "frame's object regions as one set): probe Delta against the removal Delta (the "
+            "region removed, or the surface in its nominal look); selections scored against "
+            "removal Delta >= tau:"
             "\n\n" + format_summary(removal["summary"]) + "\n"
         )
         plot_scatter(removal["rows"], out / "delta_scatter.png")

@@ -62,13 +62,20 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     )
     c.example_size = 64
     # After the cells: probe Delta vs the counterfactual removal Delta of every distraction
-    # region on each trial's first frame (byovla_jax/kitchenette/removal.py; results "removal").
+    # region (and of all object regions together) on each trial's first frame
+    # (byovla_jax/kitchenette/removal.py; results "removal") ...
     c.removal_analysis = True
+    # ... and on later frames of the raw policy's own episodes: the state at the start of every
+    # removal_later_every-th policy call, at most removal_later_frames per trial (0: none).
+    c.removal_later_every = 4
+    c.removal_later_frames = 3
     if arg == "smoke":
         c.trials = 2
         c.max_steps = 8
         c.byovla.probe.num_samples = 2
         c.full_probe_every = 1
+        c.removal_later_every = 1  # the smoke run's one later frame: policy call 1
+        c.removal_later_frames = 1
     elif arg:
         raise ValueError(f"unknown kitchenette_eval config {arg!r}; known: {', '.join(ARGS)}")
     return c

@@ -1,10 +1,16 @@
 import jax
 import numpy as np
 import pytest
-from scene_utils import CountingPolicy, box_mask, textured_image
+from scene_utils import (
+    CountingPolicy,
+    box_mask,
+    edit_tolerance,
+    paper_and_small_frames,
+    textured_image,
+)
 
 from byovla_jax.editors import BACKGROUND_EDITORS, OBJECT_EDITORS, NeutralRecolor, RecolorConfig
-from byovla_jax.editors.inpaint import OpenCVInpainter, dilate
+from byovla_jax.editors.inpaint import OpenCVInpainter, dilate, scaled_pixels
 from byovla_jax.editors.recolor import AUTO_BATCH, colour_round, draw_colours
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.probe import ProbeConfig
@@ -26,12 +32,47 @@ def test_inpainting_removes_an_object_from_a_flat_scene(name):
     img = np.full((31, 37, 3), 90, np.uint8)
     obj = box_mask(10, 18, 12, 22, (31, 37))
     img[obj] = (220, 30, 30)
-    editor = OBJECT_EDITORS.create(name, dilation=2)
+    editor = OBJECT_EDITORS.create(name, dilation=2, radius=3.0)  # explicit pixels
     out = editor(img, obj)
     assert out.dtype == np.uint8 and out.shape == img.shape
     np.testing.assert_allclose(out[obj], 90, atol=3)  # the red square is gone
     far = ~dilate(obj, 2)
     np.testing.assert_array_equal(out[far], img[far])  # nothing outside the dilated mask moved
+
+
+def test_pixel_sizes_are_the_papers_at_640_px_scaled_to_the_width():
+    editor = OpenCVInpainter()
+    assert editor.pixels(640) == (3.0, 10) and editor.pixels(256) == (1.0, 4)
+    assert editor.pixels(64) == (1.0, 1) and editor.pixels(1280) == (6.0, 20)
+    assert scaled_pixels(10 / 640, 32) == 1  # 0.5 px rounds up; never below one pixel
+    assert scaled_pixels(10 / 640, 96) == 2 and scaled_pixels(1e-4, 64) == 1
+    explicit = OpenCVInpainter(radius=5.0, dilation=0)  # pixels on every frame
+    assert explicit.pixels(64) == explicit.pixels(640) == (5.0, 0)
+    assert (explicit.radius, explicit.dilation) == (5.0, 0)
+    frac = OBJECT_EDITORS.create("opencv_ns", dilation_frac=0.05, radius_frac=0.01)
+    assert frac.pixels(640) == (6.0, 32) and (frac.radius, frac.dilation) == (None, None)
+    with pytest.raises(ValueError, match="not both"):
+        OpenCVInpainter(dilation=3, dilation_frac=0.01)
+    with pytest.raises(ValueError, match="dilation must be"):
+        OpenCVInpainter(dilation=-1)
+    with pytest.raises(ValueError, match="radius_frac must be in"):
+        OpenCVInpainter(radius_frac=0.0)
+
+
+@pytest.mark.parametrize("name", ["opencv_telea", "opencv_ns"])
+def test_a_frame_and_its_downscale_lose_the_same_fraction_to_an_edit(name):
+    editor = OBJECT_EDITORS.create(name)
+    (big, big_mask), (small, small_mask) = paper_and_small_frames()
+    fractions = []
+    for image, mask in ((big, big_mask), (small, small_mask)):
+        changed = np.any(editor(image, mask) != image, axis=-1)
+        grown = dilate(mask, editor.pixels(image.shape[1])[1])
+        assert not (changed & ~grown).any()  # the edit stays in the dilated mask
+        assert changed[grown].mean() > 0.95  # and fills it (a random texture is not kept)
+        fractions.append(changed.mean())
+    # The same share of the frame is lost at both sizes, up to one 64-px pixel's width along
+    # the grown disc's boundary (1.9% of the frame); 10 px at 64 px would lose 34%, not 8%.
+    assert abs(fractions[0] - fractions[1]) <= edit_tolerance(small_mask, 1)
 
 
 def test_inpainter_input_checks_and_empty_mask():

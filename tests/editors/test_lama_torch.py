@@ -57,12 +57,13 @@ def _scene(h=37, w=45):
 
 
 def test_fills_dilated_mask_at_frame_resolution_and_keeps_the_rest(column_file):
-    editor = OBJECT_EDITORS.create("lama", path=column_file, device="cpu")
+    editor = OBJECT_EDITORS.create("lama", path=column_file, device="cpu", dilation=10)
     image, mask = _scene()
     out = editor(image, mask)
     assert out.shape == image.shape and out.dtype == np.uint8
     changed = np.any(out != image, axis=-1)
-    # the 10 px dilation (elliptical, as the OpenCV editor): 10 px away is filled, 11 px is not
+    # an explicit 10 px dilation (elliptical, as the OpenCV editor): 10 px away is filled,
+    # 11 px is not
     assert changed[18, 20] and changed[18, 30] and changed[28, 20] and changed[18, 10]
     assert not changed[18, 31] and not changed[29, 20] and not changed[18, 9]
     assert not changed[0, 0] and not changed[36, 44]
@@ -70,6 +71,33 @@ def test_fills_dilated_mask_at_frame_resolution_and_keeps_the_rest(column_file):
     ys, xs = np.nonzero(changed)
     np.testing.assert_array_equal(out[ys, xs, 0], np.round(255 * xs / 48).astype(np.uint8))
     np.testing.assert_array_equal(out[~changed], image[~changed])
+
+
+def test_a_frame_and_its_downscale_lose_the_same_fraction_to_the_fill(column_file):
+    from scene_utils import edit_tolerance, paper_and_small_frames
+
+    editor = OBJECT_EDITORS.create("lama", path=column_file, device="cpu")
+    fractions = []
+    for image, mask in paper_and_small_frames():
+        changed = np.any(editor(image, mask) != image, axis=-1)
+        grown = dilate(mask, editor.dilation_scale.at(image.shape[1]))
+        assert not (changed & ~grown).any()  # only the dilated mask is filled
+        fractions.append(changed.mean())
+    # 10 px of dilation at 640 px, 1 px at 64 px: the same share of the frame is filled, up
+    # to one 64-px pixel's width along the grown disc's boundary (1.9% of the frame); a
+    # dilation of 10 px at 64 px would fill 34% of it, not 8%.
+    (_, mask_small) = paper_and_small_frames()[1]
+    assert abs(fractions[0] - fractions[1]) <= edit_tolerance(mask_small, 1)
+    assert editor.dilation_scale.at(640) == 10 and editor.dilation_scale.at(64) == 1
+
+
+def test_explicit_pixels_override_the_fraction_and_both_are_refused(column_file):
+    assert lama_torch.LamaEditor(column_file, device="cpu", dilation=4).dilation_scale.at(640) == 4
+    assert lama_torch.LamaEditor(column_file, device="cpu", dilation_frac=0.1).dilation is None
+    with pytest.raises(ValueError, match="not both"):
+        lama_torch.LamaEditor(column_file, device="cpu", dilation=4, dilation_frac=0.1)
+    with pytest.raises(ValueError, match="dilation must be"):
+        lama_torch.LamaEditor(column_file, device="cpu", dilation=2.5)
 
 
 def test_module_is_loaded_once(column_file, monkeypatch):
@@ -170,4 +198,5 @@ def test_real_big_lama_removes_an_object():
     assert out.shape == image.shape
     redness = out[mask][:, 0].astype(int) - out[mask][:, 1].astype(int)
     assert redness.mean() < 40  # the red box is gone
-    np.testing.assert_array_equal(out[~dilate(mask, 10)], image[~dilate(mask, 10)])
+    grown = dilate(mask, editor.dilation_scale.at(w))  # 10 px at 640 px: 3 px at 164 px
+    np.testing.assert_array_equal(out[~grown], image[~grown])

@@ -167,7 +167,12 @@ def test_shipped_checkpoint_loads_and_acts(shipped_policy):
     assert (a[..., 0, 6] >= 0.7).mean() >= 2 / 3
 
 
-FIGURES = ("success_rates.png", "example_frames.png", "delta_scatter.png")
+FIGURES = (
+    "success_rates.png",
+    "example_frames.png",
+    "delta_scatter.png",
+    "removal_sets_frames.png",
+)
 
 
 @pytest.fixture(scope="module")
@@ -199,17 +204,29 @@ def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
         assert (out / png).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     # The example comes from a probed frame with per-region Deltas.
     assert saved["example_regions"] and all("delta" in r for r in saved["example_regions"])
-    # The removal analysis: one row per distraction region of each trial's first frame.
+    # The removal analysis: one row per distraction region of each trial's first frame ...
     rows = saved["removal"]["rows"]
-    assert {r["condition"] for r in rows} == {"objects", "background", "support"}
-    assert {(r["condition"], r["trial"]) for r in rows} == {
+    first = [r for r in rows if r["frame"] == "first" and r["kind"] != "object_set"]
+    assert {r["condition"] for r in first} == {"objects", "background", "support"}
+    assert {(r["condition"], r["trial"]) for r in first} == {
         (k, i) for k in ("objects", "background", "support") for i in range(c.trials)
     }
     for r in rows:
         assert r["removal_delta"] >= 0 and r["probe_delta"] >= 0
         assert r["removal_matters"] == (r["removal_delta"] >= r["tau"])
-    assert [r["kind"] for r in rows if r["condition"] != "objects"] == ["background"] * 4
-    assert saved["removal"]["summary"]["all"]["n"] == len(rows)
+    assert [r["kind"] for r in first if r["condition"] != "objects"] == ["background"] * 4
+    assert saved["removal"]["summary"]["all"]["n"] == len(first)
+    # ... one set of all object regions per objects frame, and the later frame (call 1).
+    frames = {(r["trial"], r["call"]) for r in rows if r["condition"] == "objects"}
+    for trial, call in frames:
+        here = [
+            r for r in rows if (r["condition"], r["trial"], r["call"]) == ("objects", trial, call)
+        ]
+        (s,) = [r for r in here if r["kind"] == "object_set"]
+        assert sorted(s["members"]) == sorted(r["region"] for r in here if r["kind"] == "object")
+    assert {r["call"] for r in rows if r["frame"] == "later"} == {1}
+    assert saved["removal"]["summary"]["object_sets"]["first"]["n"] == c.trials
+    assert "later_frames" in saved["removal"]["summary"]
     assert "Spearman" in table and "removal" in table
 
 

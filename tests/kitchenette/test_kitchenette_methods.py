@@ -7,6 +7,7 @@ from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.editors.recolor import RecolorConfig
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, methods, protocol, removal, render
+from byovla_jax.kitchenette.oracle_edit import OracleObjectEditor, OracleSurfaceEditor
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.settings import PartSpec
 from experiments.configs import kitchenette_eval as eval_configs
@@ -76,6 +77,9 @@ def test_every_method_runs_with_the_settings_of_the_committed_episodes():
         "byovla_tau_cal": _settings(cal, "probe"),
         "byovla_support_relevant": _settings(tau, "probe"),
         "byovla_shade": _settings(tau, "probe", shading="keep"),
+        # The config's settings; the oracle's editors come from methods.editors.
+        "byovla_oracle_edit": _settings(tau, "probe"),
+        "byovla_nosens_oracle_edit": _settings(tau, "all"),
     }
     c = eval_configs.get_config()
     assert set(want) | {"vla"} == set(methods.METHODS)
@@ -86,6 +90,29 @@ def test_every_method_runs_with_the_settings_of_the_committed_episodes():
     assert methods.byovla_config("byovla_full", smoke) == _settings(
         tau, "probe", probe_every=1, num_samples=2
     )
+
+
+def test_the_oracle_edit_variants_are_declared_and_build_with_the_oracles_editors():
+    from byovla_jax.byovla import Byovla
+    from byovla_jax.kitchenette.evaluation import episode_localizer
+    from byovla_jax.policies.analytic import BoxStatisticPolicy
+
+    c = eval_configs.get_config()
+    for method, selector in (("byovla_oracle_edit", "probe"), ("byovla_nosens_oracle_edit", "all")):
+        assert method in protocol.VARIANTS and method in c.methods.split(",")
+        assert "oracle" in protocol.VARIANTS[method] and method in methods.METHOD_LABELS
+        eds = methods.editors(method)
+        byovla = Byovla(
+            BoxStatisticPolicy("top_left"),
+            episode_localizer(method, c),
+            methods.byovla_config(method, c),
+            **eds,
+        )
+        assert isinstance(byovla.object_editor, OracleObjectEditor)
+        assert isinstance(byovla.background_editor, OracleSurfaceEditor)
+        assert byovla.config.selector.name == selector and byovla.config.probe_every is None
+    for method in ("vla", "byovla", "byovla_nosens", "byovla_shade"):
+        assert methods.editors(method) == {}
 
 
 def test_the_config_settings_reach_every_method():
@@ -138,3 +165,33 @@ def test_counterfactual_changes_only_the_region(condition):
         assert not (diff & ~grown).sum() > 0.02 * diff.size, (condition, label)
         changed += 1
     assert changed >= (9 if condition == "objects" else 1)
+
+
+def _cell(method, condition, successes, n=20):
+    return {"method": method, "condition": condition, "successes": successes, "trials": n,
+            "rate": successes / n, "ci_low": 0.0, "ci_high": 1.0}  # fmt: skip
+
+
+def test_report_decomposes_the_gap_and_tests_the_oracle_rows():
+    from byovla_jax.kitchenette import report
+
+    cells = [_cell("vla", "nominal", 18), _cell("byovla", "objects", 12),
+             _cell("byovla_oracle_edit", "objects", 14),
+             _cell("byovla_nosens_oracle_edit", "objects", 17),
+             _cell("byovla", "background", 10)]  # fmt: skip
+    (row,) = report.decomposition(cells, ["nominal", "objects", "background"])
+    assert row["condition"] == "objects"  # background lacks its oracle rows: left out
+    assert (row["gap"], row["editing"], row["selection"], row["rest"]) == pytest.approx(
+        (30, 10, 15, 5)
+    )
+    table = report.format_decomposition([row])
+    assert "| objects | +30 | +10 (33% of the gap) | +15 (50% of the gap) | +5 (17% of" in table
+    methods_run = ["vla", "byovla", "byovla_oracle_edit", "byovla_nosens_oracle_edit"]
+    episodes = {
+        f"{m}/objects": [{"trial": i, "success": (i + k) % 3 > 0} for i in range(6)]
+        for k, m in enumerate(methods_run)
+    }
+    pairs = {(t["a"], t["b"]) for t in report.paired_tests(episodes, methods_run, ["objects"])}
+    for variant in ("byovla_oracle_edit", "byovla_nosens_oracle_edit"):
+        assert (f"{variant}/objects", "byovla/objects") in pairs
+        assert (f"{variant}/objects", "vla/objects") in pairs
