@@ -245,3 +245,19 @@ def test_sequential_and_batched_searches_choose_the_same_colour_and_image(key, o
         results.append(out)
     for out in results[1:]:
         np.testing.assert_array_equal(out, results[0])
+
+
+def test_the_scale_options_travel_in_a_byovla_config_as_configs_and_the_server_give_them():
+    import json
+
+    from byovla_jax.byovla import ByovlaConfig
+    from byovla_jax.settings import PartSpec
+
+    spec = PartSpec("opencv_ns", {"dilation_frac": 0.02, "radius": 2.0})
+    written = json.dumps(ByovlaConfig(object_editor=spec).to_dict())  # a config file's form
+    again = ByovlaConfig.from_dict(json.loads(written))
+    editor = again.object_editor.create(OBJECT_EDITORS)
+    assert editor.pixels(640) == (2.0, 13) and editor.pixels(64) == (2.0, 1)  # 12.8 -> 13
+    assert ByovlaConfig().object_editor.create(OBJECT_EDITORS).pixels(640) == (3.0, 10)
+    with pytest.raises(ValueError, match="not both"):
+        PartSpec("opencv_telea", {"dilation": 4, "dilation_frac": 0.02}).create(OBJECT_EDITORS)
