@@ -19,6 +19,11 @@ selected backgrounds are painted the colour found at the probe. A region that wa
 present at the last probe is left alone until the next one. Several regions with the same
 name get unique names in order of appearance ("cup", "cup#2").
 
+Editors see the frame as the caller passed it: the object editor gets it (an ``AnnotatedFrame``
+keeps what it carries, e.g. a simulator's state), and each background editor gets what the
+stage before returned, uncopied (``np.asanyarray``), so an editor may hand on a frame that
+carries its own edit. The frame returned by ``edit`` is a plain ``np.ndarray``.
+
 Safe fallback: invalid input (not a uint8 [H, W, 3] image, an empty instruction) raises
 ValueError. A failure inside a stage (localizer, probe, editor) or a non-finite Delta does
 not stop the robot: the affected regions stay unedited, the report says why, and
@@ -274,9 +279,9 @@ class Byovla(Policy):
         if cfg.fold_in_step:
             key = jax.random.fold_in(key, self._step)
         k_select, k_background = jax.random.split(key)
-        f = FrameInFlight(k_select, k_background, np.asarray(image), instruction)
+        f = FrameInFlight(k_select, k_background, np.asarray(image), instruction, frame=image)
         f.report = ProbeReport(step=self._step, probed=False)
-        # the localizer reads what the frame carries (``types.frame_info``)
+        # the localizer and the object editor read what the frame carries (``types.frame_info``)
         f.regions = self._localize(image, f.image.shape, instruction, f.report)
         if f.regions is None:
             return f
@@ -293,10 +298,10 @@ class Byovla(Policy):
         if f.regions is None:  # the localizer failed: act on the unedited frame
             return f.image.copy(), f.report
         edited = self._apply(
-            f.k_background, f.image, f.present, f.results, f.probing, f.report, f.instruction
+            f.k_background, f.frame, f.present, f.results, f.probing, f.report, f.instruction
         )
         f.report.regions = [f.results[r.name] for r in f.regions]
-        return edited, f.report
+        return np.asarray(edited), f.report
 
     @property
     def batches_probe(self) -> bool:
@@ -391,7 +396,7 @@ class Byovla(Policy):
             return image
         union = np.logical_or.reduce([r.mask for r in objects])
         try:
-            edited = np.asarray(
+            edited = np.asanyarray(
                 check_images(self.object_editor(image, union), name="edited", batched=False)
             )
         except Exception as err:  # noqa: BLE001 - documented robot fallback
@@ -408,7 +413,7 @@ class Byovla(Policy):
         fill = getattr(self.background_editor, "fill", None) or functools.partial(
             fill_colour, shading=self.config.recolor.shading
         )
-        edited = fill(edited, region.mask, decision.colour)
+        edited = np.asanyarray(fill(edited, region.mask, decision.colour))
         res.edited = True
         res.why += f"; painted the colour {decision.colour} found at step {decision.step}"
         return edited
@@ -429,7 +434,7 @@ class Byovla(Policy):
             self._fail(report, "background editor", err)
             res.why += "; not edited: the background editor failed (see notes)"
             return edited
-        edited = np.asarray(check_images(out, name="recoloured", batched=False))
+        edited = np.asanyarray(check_images(out, name="recoloured", batched=False))
         res.edited = bool(info.get("edited", True))
         res.why += f"; {info.get('why', 'recoloured')}"
         res.extra["recolor"] = info

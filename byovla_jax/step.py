@@ -57,6 +57,7 @@ class FrameInFlight:
     present: list[Region] = dataclasses.field(default_factory=list)
     results: dict[str, RegionResult] = dataclasses.field(default_factory=dict)
     probing: bool = False
+    frame: np.ndarray | None = None  # the frame as passed (an ``AnnotatedFrame`` keeps its info)
 
 
 def _checked(wrappers, keys, frames, instructions) -> None:
