@@ -90,19 +90,20 @@ def _extruded_hit(p0, slope, centre, yaw, axes, z_lo, z_hi, is_box):
     """Highest height in [z_lo, z_hi] where the ray is inside an extruded footprint.
 
     The ray's horizontal position at height z is ``p0 + z * slope`` ([H, W, 2] each).
-    Returns (hit bool[H,W], z_hit f32[H,W], local coords at the hit f32[H,W,2]).
+    Returns (hit bool[H,W], z_hit f32[H,W], local coords at the hit (qx, qy) f32[H,W] each).
+    Every quantity is a separate [H, W] field (no trailing axis of 2: fast on a CPU).
     """
     c, s = jnp.cos(yaw), jnp.sin(yaw)
 
-    def to_local(v):  # world -> local frame, scaled by the semi-axes (elementwise: fast on CPU)
-        return jnp.stack([c * v[..., 0] + s * v[..., 1], -s * v[..., 0] + c * v[..., 1]], -1) / axes
+    def to_local(vx, vy):  # world -> local frame, scaled by the semi-axes
+        return (c * vx + s * vy) / axes[0], (-s * vx + c * vy) / axes[1]
 
-    q0 = to_local(p0 - centre)  # [H, W, 2]
-    q1 = to_local(slope)
+    q0x, q0y = to_local(p0[..., 0] - centre[0], p0[..., 1] - centre[1])
+    q1x, q1y = to_local(slope[..., 0], slope[..., 1])
     # Ellipse: |q0 + z q1|^2 <= 1  <=>  a z^2 + 2 b z + g <= 0.
-    a = jnp.sum(q1 * q1, -1)
-    b = jnp.sum(q0 * q1, -1)
-    g = jnp.sum(q0 * q0, -1) - 1.0
+    a = q1x * q1x + q1y * q1y
+    b = q0x * q1x + q0y * q1y
+    g = (q0x * q0x + q0y * q0y) - 1.0
     disc = b * b - a * g
     sq = jnp.sqrt(jnp.maximum(disc, 0.0))
     safe_a = jnp.where(a > _EPS, a, 1.0)
@@ -110,20 +111,24 @@ def _extruded_hit(p0, slope, centre, yaw, axes, z_lo, z_hi, is_box):
     e_hi = jnp.where(a > _EPS, (-b + sq) / safe_a, jnp.where(g <= 0, _INF, -_INF))
     e_lo = jnp.where((a > _EPS) & (disc < 0), _INF, e_lo)
     # Box: |q0_i + z q1_i| <= 1 for both axes.
-    safe_q1 = jnp.where(jnp.abs(q1) > _EPS, q1, 1.0)
+    (x_lo, x_hi), (y_lo, y_hi) = _slab(q0x, q1x), _slab(q0y, q1y)
+    lo = jnp.maximum(jnp.where(is_box, jnp.maximum(x_lo, y_lo), e_lo), z_lo)
+    hi = jnp.minimum(jnp.where(is_box, jnp.minimum(x_hi, y_hi), e_hi), z_hi)
+    hit = lo <= hi
+    z_hit = jnp.where(hit, hi, 0.0)
+    return hit, z_hit, (q0x + z_hit * q1x, q0y + z_hit * q1y)
+
+
+def _slab(q0, q1):
+    """Heights (lo, hi) where ``|q0 + z q1| <= 1`` along one local axis."""
+    moving = jnp.abs(q1) > _EPS
+    safe_q1 = jnp.where(moving, q1, 1.0)
     r1 = (-1.0 - q0) / safe_q1
     r2 = (1.0 - q0) / safe_q1
     inside_const = jnp.abs(q0) <= 1.0
-    ax_lo = jnp.where(jnp.abs(q1) > _EPS, jnp.minimum(r1, r2), jnp.where(inside_const, -_INF, _INF))
-    ax_hi = jnp.where(jnp.abs(q1) > _EPS, jnp.maximum(r1, r2), jnp.where(inside_const, _INF, -_INF))
-    b_lo = jnp.max(ax_lo, -1)
-    b_hi = jnp.min(ax_hi, -1)
-    lo = jnp.maximum(jnp.where(is_box, b_lo, e_lo), z_lo)
-    hi = jnp.minimum(jnp.where(is_box, b_hi, e_hi), z_hi)
-    hit = lo <= hi
-    z_hit = jnp.where(hit, hi, 0.0)
-    q = q0 + z_hit[..., None] * q1
-    return hit, z_hit, q
+    lo = jnp.where(moving, jnp.minimum(r1, r2), jnp.where(inside_const, -_INF, _INF))
+    hi = jnp.where(moving, jnp.maximum(r1, r2), jnp.where(inside_const, _INF, -_INF))
+    return lo, hi
 
 
 def _hash_noise(p: Points2, seed) -> Float[Array, ...]:
@@ -254,7 +259,8 @@ class _ShapeHits(NamedTuple):
 
     best: Int[Array, "H W"]  # shape index (objects, then the gripper's parts)
     t_best: Field  # ray parameter of its hit (_INF when no shape is hit)
-    q: Float[Array, "S H W 2"]  # local footprint coordinates of every shape's hit
+    qx: Field  # [S, H, W] local footprint coordinates of every shape's hit
+    qy: Field
     top: Bool[Array, "S H W"]  # the hit is on a shape's top face
     interior: Bool[Array, "S H W"]  # ... inside an open top (the floor shows)
 
@@ -263,21 +269,21 @@ def _shape_hits(p0, slope, d, cam, shapes) -> _ShapeHits:
     """Hits of every shape's extruded footprint; the nearest one wins (z-buffer)."""
     kt = cat.kind_table()
     centre, axes, z_lo, z_hi, yaw, is_box, present, _ = shapes
-    hit, z_hit, q = jax.vmap(_extruded_hit, in_axes=(None, None, 0, 0, 0, 0, 0, 0))(
+    hit, z_hit, (qx, qy) = jax.vmap(_extruded_hit, in_axes=(None, None, 0, 0, 0, 0, 0, 0))(
         p0, slope, centre, yaw, axes, z_lo, z_hi, is_box
-    )  # [S, H, W], [S, H, W, 2]
+    )  # [S, H, W] each
     hole = jnp.concatenate([jnp.asarray(kt["hole_frac"]), jnp.zeros(NUM_PARTS)])
     inner = jnp.concatenate([jnp.asarray(kt["inner_frac"]), jnp.zeros(NUM_PARTS)])
     open_top = jnp.concatenate([jnp.asarray(OPEN_TOP), jnp.zeros(NUM_PARTS, bool)])
     top = jnp.abs(z_hit - z_hi[:, None, None]) < 1e-6
-    r_local = jnp.linalg.norm(q, axis=-1)
+    r_local = jnp.sqrt(qx * qx + qy * qy)
     in_hole = top & (r_local < hole[:, None, None])
     interior = top & open_top[:, None, None] & (r_local < inner[:, None, None])
     # An open top shows its floor: the hit moves down, so whatever stands inside is in front.
     z_eff = jnp.where(interior, z_lo[:, None, None] + 0.006, z_hit)
     hit = hit & ~in_hole & present[:, None, None]
     t_obj = jnp.where(hit, (z_eff - cam[2]) / d[..., 2], _INF)  # [S, H, W]
-    return _ShapeHits(jnp.argmin(t_obj, axis=0), jnp.min(t_obj, axis=0), q, top, interior)
+    return _ShapeHits(jnp.argmin(t_obj, axis=0), jnp.min(t_obj, axis=0), qx, qy, top, interior)
 
 
 def _take(a, best):
@@ -290,7 +296,7 @@ def _shape_albedo(hits: _ShapeHits, axes):
     kt = cat.kind_table()
     n_obj = cat.NUM_OBJECTS
     best = hits.best
-    qx, qy = _take(hits.q[..., 0], best), _take(hits.q[..., 1], best)
+    qx, qy = _take(hits.qx, best), _take(hits.qy, best)
     slot = jnp.minimum(best, n_obj - 1)
     is_gripper = best >= n_obj
     part = qx > jnp.asarray(kt["part_frac"])[slot]
@@ -312,7 +318,7 @@ def _shape_normal(hits: _ShapeHits, axes, yaw, is_box):
     """Normal of the winning shape at its hit: up on top faces, radial (ellipse) or axis (box)
     on sides."""
     best = hits.best
-    qx, qy = _take(hits.q[..., 0], best), _take(hits.q[..., 1], best)
+    qx, qy = _take(hits.qx, best), _take(hits.qy, best)
     ax_b = axes[best]
     c, s = jnp.cos(yaw[best]), jnp.sin(yaw[best])
     box_b = is_box[best]
