@@ -59,7 +59,7 @@ from byovla_jax.selectors import (
     probe_selector,
 )
 from byovla_jax.settings import PartSpec, fields_from_dict, fields_to_dict
-from byovla_jax.step import FrameInFlight, act_batch, edit_batch
+from byovla_jax.step import FrameInFlight, SearchJob, act_batch, edit_batch, finish_all
 from byovla_jax.types import ProbeReport, Region, RegionResult
 from byovla_jax.validate import (
     check_images,
@@ -271,7 +271,7 @@ class Byovla(Policy):
         frame = self._begin(key, image, instruction, allow_probe)
         if frame.probing:
             self._select(frame)
-        return self._finish(frame)
+        return finish_all([self], [frame])[0]
 
     def _begin(self, key, image, instruction: str, allow_probe: bool) -> FrameInFlight:
         """A frame's regions and, off a probe frame, the decisions reused for them."""
@@ -293,15 +293,70 @@ class Byovla(Policy):
             f.results.update({r.name: self._reuse(r) for r in f.present})
         return f
 
-    def _finish(self, f: FrameInFlight) -> tuple[np.ndarray, ProbeReport]:
-        """The frame edited with its decisions, and its report."""
+    def _edit_objects(self, f: FrameInFlight) -> None:
+        """The first edit stage: the selected objects inpainted (``f.edited``), and the
+        sensitive backgrounds queued for the next (``f.backgrounds``)."""
         if f.regions is None:  # the localizer failed: act on the unedited frame
-            return f.image.copy(), f.report
-        edited = self._apply(
-            f.k_background, f.frame, f.present, f.results, f.probing, f.report, f.instruction
-        )
-        f.report.regions = [f.results[r.name] for r in f.regions]
-        return np.asarray(edited), f.report
+            f.edited, f.backgrounds = f.image.copy(), []
+            return
+        f.edited = self._inpaint(f.frame, f.present, f.results, f.report)
+        backgrounds = [
+            x for x in f.present if x.kind == "background" and f.results[x.name].sensitive
+        ]
+        f.backgrounds = list(enumerate(backgrounds))
+
+    def _next_search(self, f: FrameInFlight) -> SearchJob | None:
+        """Applies the queued backgrounds that need no search (between probes: the colour
+        found at the probe); returns the next one that does (on a probe frame), or None."""
+        while f.backgrounds:
+            i, r = f.backgrounds[0]
+            res, decision = f.results[r.name], self._decisions.get((r.name, r.kind))
+            if f.probing:
+                key = jax.random.fold_in(f.k_background, i)
+                return SearchJob(key, r, self.config.tau(r.kind))
+            if decision is not None and decision.colour is not None:
+                f.edited = self._repaint(f.edited, r, res, decision)
+            else:  # the search found no colour at the probe: leave it
+                res.why += "; no colour was found at the probe, not edited"
+            f.backgrounds.pop(0)
+        return None
+
+    def _search(self, f: FrameInFlight, job: SearchJob) -> None:
+        """One background's colour search on its own (the editor's call)."""
+        try:
+            out = self.background_editor(
+                job.key, self.policy, f.edited, job.region.mask, f.instruction,
+                tau=job.tau, probe=self.config.probe,
+            )  # fmt: skip
+        except Exception as err:  # noqa: BLE001 - documented robot fallback
+            self._searched(f, job, err)
+        else:
+            self._searched(f, job, out)
+
+    def _searched(self, f: FrameInFlight, job: SearchJob, outcome) -> None:
+        """A background's search came back: ``(image, info)``, or the exception it raised."""
+        region, report = job.region, f.report
+        res, decision = f.results[region.name], self._decisions.get((region.name, region.kind))
+        f.backgrounds.pop(0)
+        if isinstance(outcome, Exception):
+            self._fail(report, "background editor", outcome)
+            res.why += "; not edited: the background editor failed (see notes)"
+            return
+        out, info = outcome
+        f.edited = np.asanyarray(check_images(out, name="recoloured", batched=False))
+        res.edited = bool(info.get("edited", True))
+        res.why += f"; {info.get('why', 'recoloured')}"
+        res.extra["recolor"] = info
+        if info.get("outcome") not in ("passed", None):
+            report.notes.append(f"background {region.name!r}: {info['why']}")
+        if decision is not None:
+            decision.colour = info.get("colour") if res.edited else None
+
+    def _close(self, f: FrameInFlight) -> tuple[np.ndarray, ProbeReport]:
+        """The frame edited with its decisions, and its report."""
+        if f.regions is not None:
+            f.report.regions = [f.results[r.name] for r in f.regions]
+        return np.asarray(f.edited), f.report
 
     @property
     def batches_probe(self) -> bool:
@@ -374,21 +429,6 @@ class Byovla(Policy):
             extra={**d.result.extra, "decided_at": d.step},
         )
 
-    def _apply(self, key, image, present, results, probing, report, instruction) -> np.ndarray:
-        """Inpaints the selected objects (one call, union mask), then recolours backgrounds."""
-        edited = self._inpaint(image, present, results, report)
-        backgrounds = [x for x in present if x.kind == "background" and results[x.name].sensitive]
-        for i, r in enumerate(backgrounds):
-            res, decision = results[r.name], self._decisions.get((r.name, r.kind))
-            if not probing and decision is not None and decision.colour is not None:
-                edited = self._repaint(edited, r, res, decision)
-            elif not probing:  # the search found no colour at the probe: leave it
-                res.why += "; no colour was found at the probe, not edited"
-            else:
-                k = jax.random.fold_in(key, i)
-                edited = self._recolour(k, edited, r, res, decision, report, instruction)
-        return edited
-
     def _inpaint(self, image, present, results, report) -> np.ndarray:
         """The selected object regions removed by the object editor (one call, union mask)."""
         objects = [r for r in present if r.kind == "object" and results[r.name].sensitive]
@@ -416,30 +456,4 @@ class Byovla(Policy):
         edited = np.asanyarray(fill(edited, region.mask, decision.colour))
         res.edited = True
         res.why += f"; painted the colour {decision.colour} found at step {decision.step}"
-        return edited
-
-    def _recolour(self, key, edited, region, res, decision, report, instruction) -> np.ndarray:
-        """On a probe frame: the background editor's colour search for one region."""
-        try:
-            out, info = self.background_editor(
-                key,
-                self.policy,
-                edited,
-                region.mask,
-                instruction,
-                tau=self.config.tau(region.kind),
-                probe=self.config.probe,
-            )
-        except Exception as err:  # noqa: BLE001 - documented robot fallback
-            self._fail(report, "background editor", err)
-            res.why += "; not edited: the background editor failed (see notes)"
-            return edited
-        edited = np.asanyarray(check_images(out, name="recoloured", batched=False))
-        res.edited = bool(info.get("edited", True))
-        res.why += f"; {info.get('why', 'recoloured')}"
-        res.extra["recolor"] = info
-        if info.get("outcome") not in ("passed", None):
-            report.notes.append(f"background {region.name!r}: {info['why']}")
-        if decision is not None:
-            decision.colour = info.get("colour") if res.edited else None
         return edited

@@ -31,6 +31,7 @@ from typing import Generic, TypeVar
 
 T = TypeVar("T")
 
+
 def resolve(target: str):
     """The object named by ``"package.module:attribute"`` (imports the module)."""
     module, _, attr = target.partition(":")

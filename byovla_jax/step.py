@@ -10,7 +10,11 @@ frame and instruction. The step runs the stages for all of them together:
                        policy and probe settings: every probe row of all of them (R_b + 1
                        per episode, padded to one bucket) in ONE jitted policy call
                        (``batched.run_probe_batch``); any other selector per episode
-    edit               each episode's frame edited with its decisions (``Byovla._finish``)
+    edit               each episode's frame edited with its decisions (``finish_all``): the
+                       objects, then the backgrounds in order; the k-th colour search of all
+                       the episodes on a probe frame as one ``search_batch`` (one policy call
+                       per round of colours for all of them), grouped by editor settings,
+                       policy and instruction
     act                ONE policy call for the B edited frames, row b with its own key and
                        instruction (``batched.sample_rows``), grouped by policy
 
@@ -19,9 +23,9 @@ Episodes that are not probed this frame cost only their edit and their row of th
 are the plain ``probe.run_probe`` and ``policy.sample_actions``). An episode's Deltas,
 decisions and actions in a batch equal its own ``Byovla.act`` loop up to float rounding (the
 rows of one vmapped program; about 1e-6 on a Delta), with its own key: common random
-numbers within an episode, independent noise between episodes. The background colour
-searches still run episode by episode. A failing batched probe falls back for every
-episode of its group (each report says why); the other stages fail per episode.
+numbers within an episode, independent noise between episodes. A failing batched probe
+falls back for every episode of its group (each report says why), as does a failing batched
+colour search; the other stages fail per episode.
 """
 
 from __future__ import annotations
@@ -58,6 +62,17 @@ class FrameInFlight:
     results: dict[str, RegionResult] = dataclasses.field(default_factory=dict)
     probing: bool = False
     frame: np.ndarray | None = None  # the frame as passed (an ``AnnotatedFrame`` keeps its info)
+    edited: np.ndarray | None = None  # the edit so far (``Byovla._edit_objects`` on)
+    backgrounds: list[tuple[int, Region]] = dataclasses.field(default_factory=list)  # queued
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchJob:
+    """One background's colour search on a probe frame (``Byovla._next_search``)."""
+
+    key: jax.Array
+    region: Region
+    tau: float
 
 
 def _checked(wrappers, keys, frames, instructions) -> None:
@@ -103,6 +118,58 @@ def _select_all(wrappers: Sequence[Byovla], flights: Sequence[FrameInFlight]) ->
             w._accept(f, probe_decisions(f.present, result, w.config))
 
 
+def _search_group(w: Byovla, f: FrameInFlight) -> tuple | None:
+    """Searches that one ``search_batch`` call can run together: same editor type and
+    settings, policy, instruction and probe settings (None: this editor searches alone)."""
+    editor = w.background_editor
+    if not hasattr(editor, "search_batch"):
+        return None
+    config = getattr(editor, "config", None)
+    return (type(editor), config, id(w.policy), f.instruction, w.config.probe)
+
+
+def _search_all(wrappers, flights, jobs: list[tuple[int, SearchJob]]) -> None:
+    """Runs one background search of each episode in ``jobs``: grouped (``_search_group``)
+    into one ``search_batch`` each, the others one by one."""
+    groups: dict[tuple, list[tuple[int, SearchJob]]] = {}
+    for i, job in jobs:
+        group = _search_group(wrappers[i], flights[i])
+        if group is None:
+            wrappers[i]._search(flights[i], job)
+        else:
+            groups.setdefault(group, []).append((i, job))
+    for members in groups.values():
+        w0, f0 = wrappers[members[0][0]], flights[members[0][0]]
+        try:
+            outs = w0.background_editor.search_batch(
+                [job.key for _, job in members],
+                w0.policy,
+                [flights[i].edited for i, _ in members],
+                [job.region.mask for _, job in members],
+                f0.instruction,
+                [job.tau for _, job in members],
+                w0.config.probe,
+            )
+        except Exception as err:  # noqa: BLE001 - documented robot fallback, per episode
+            outs = [err] * len(members)
+        for (i, job), out in zip(members, outs, strict=True):
+            wrappers[i]._searched(flights[i], job, out)
+
+
+def finish_all(wrappers, flights) -> list[tuple[np.ndarray, ProbeReport]]:
+    """Every episode's frame edited with its decisions, and its report: the objects, then
+    the backgrounds in order, the k-th colour search of every episode in one batch."""
+    for w, f in zip(wrappers, flights, strict=True):
+        w._edit_objects(f)
+    while True:
+        jobs = [(i, job) for i, (w, f) in enumerate(zip(wrappers, flights, strict=True))
+                if (job := w._next_search(f)) is not None]  # fmt: skip
+        if not jobs:
+            break
+        _search_all(wrappers, flights, jobs)
+    return [w._close(f) for w, f in zip(wrappers, flights, strict=True)]
+
+
 def edit_batch(
     wrappers: Sequence[Byovla],
     keys: Sequence[jax.Array],
@@ -116,7 +183,7 @@ def edit_batch(
         for w, k, frame, text in zip(wrappers, keys, frames, instructions, strict=True)
     ]
     _select_all(wrappers, flights)
-    out = [w._finish(f) for w, f in zip(wrappers, flights, strict=True)]
+    out = finish_all(wrappers, flights)
     for w in wrappers:
         w._step += 1
     return out

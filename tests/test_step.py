@@ -42,10 +42,11 @@ def _wrappers(policy, episodes, config):
 
 CONFIG = ByovlaConfig(
     tau_object=0.002,
-    tau_background=0.001,
+    tau_background=0.0,  # every background is searched (and none passes: the best is kept)
     probe_every=2,  # a probe, a reuse, a probe
     probe=ProbeConfig(num_samples=3),
     object_editor={"name": "opencv_telea", "options": {"dilation": 1}},
+    background_editor={"name": "neutral_search", "options": {"max_rounds": 2}},
 )
 
 
@@ -56,6 +57,9 @@ def _compare(batched, alone):
     assert r_b.probed == r_1.probed and r_b.fallback is None and r_1.fallback is None
     for x, y in zip(r_b.regions, r_1.regions, strict=True):
         assert (x.name, x.sensitive, x.edited) == (y.name, y.sensitive, y.edited)
+        if "recolor" in y.extra:  # the colour search's choice (a batched one, or alone)
+            got, want = x.extra["recolor"], y.extra["recolor"]
+            assert (got["colour"], got["rounds"]) == (want["colour"], want["rounds"])
         if x.delta is None:
             assert y.delta is None
         else:
@@ -63,19 +67,25 @@ def _compare(batched, alone):
 
 
 @pytest.mark.parametrize("num_regions", [(1, 3, 5), (2, 2)])
-def test_each_episode_of_a_batch_equals_its_own_loop(num_regions):
+@pytest.mark.parametrize("shared_instruction", [False, True])
+def test_each_episode_of_a_batch_equals_its_own_loop(num_regions, shared_instruction):
+    """With one instruction, the episodes' colour searches run as one batch too."""
     policy = BoxStatisticPolicy("top_left", statistic="std", gain=0.1, noise_std=0.01)
     episodes = [_episode(s, n) for s, n in enumerate(num_regions)]
     together = _wrappers(policy, episodes, CONFIG)
     alone = _wrappers(policy, episodes, CONFIG)
     keys = [jax.random.key(10 + b) for b in range(len(episodes))]
-    texts = [f"task {b}" for b in range(len(episodes))]
+    texts = ["task" if shared_instruction else f"task {b}" for b in range(len(episodes))]
+    searched = 0
     for t in range(3):
         step_keys = [jax.random.fold_in(k, t) for k in keys]
         frames = [f for f, _ in episodes]
         batched = act_batch(together, step_keys, frames, texts, 2)
         for b, w in enumerate(alone):
             _compare(batched[b], w.act(step_keys[b], frames[b], texts[b], 2))
+        searched += sum("recolor" in r.extra for _, _, rep in batched for r in rep.regions)
+    with_background = sum(any(r.kind == "background" for r in rs) for _, rs in episodes)
+    assert searched >= 2 * with_background  # each searched a colour at both probes
     assert [r.probed for _, _, r in batched] == [True] * len(episodes)  # t = 2: probed again
     assert any(r.edited for _, _, rep in batched for r in rep.regions)  # the test edits
 

@@ -218,8 +218,52 @@ def fill_colour(image: np.ndarray, mask: np.ndarray, colour, shading: str = "fla
     return out
 
 
+@functools.partial(xla.jit, static_argnames=("fn", "size", "recolor", "probe"))
+def colour_rounds(
+    fn, params, keys, starts, images, masks, shades, *, size: int, recolor: RecolorConfig,
+    probe: ProbeConfig,
+):  # fmt: skip
+    """``colour_round`` for J searches at once (keys [J], starts [J], images [J, H, W, 3],
+    masks [J, H, W], shades [J, H, W] or None) in one jitted call of 2 J M rows:
+    (colours uint8[J, M, 3], Deltas f32[J, M]). Search j's candidates are those of its own
+    ``colour_round`` (same keys), up to float rounding."""
+
+    def one(key, start, image, mask, shade):
+        colours, pairs, k_policy = _candidates(
+            key, start, image, mask, shade, size, recolor, probe.noise_std
+        )
+        return colours, pairs, k_policy
+
+    colours, pairs, k_policy = jax.vmap(one)(keys, starts, images, masks, shades)
+    j, m = pairs.shape[:2]
+    flat_pairs, flat_keys = pairs.reshape(j * m, *pairs.shape[2:]), k_policy.reshape(j * m)
+    actions = jax.vmap(fn, in_axes=(None, 0, 0))(params, flat_keys, flat_pairs)
+    check_actions(actions.shape[1:], 2, probe.num_samples, "the pure sampler")
+    return colours, candidate_deltas(actions, probe).reshape(j, m)
+
+
+SEARCH_BUCKETS = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)  # searches per batched round, padded up
+
+
+@dataclasses.dataclass
+class _Search:
+    """One region's bounded search between rounds (``NeutralRecolor.search_batch``)."""
+
+    key: jax.Array
+    image: np.ndarray
+    mask: np.ndarray
+    tau: float
+    shade: Any
+    info: dict[str, Any]
+    start: int = 0
+    best_colour: Any = None
+    best_delta: float = np.inf
+    result: tuple[np.ndarray, dict[str, Any]] | None = None
+
+
 class NeutralRecolor:
-    """The bounded colour search; ``__call__`` returns (image, info).
+    """The bounded colour search; ``__call__`` returns (image, info), ``search_batch`` runs
+    several regions' searches together (one policy call per round for all of them).
 
     ``info`` (JSON-serialisable) holds: outcome ("passed", "kept_best", "left_unedited",
     "empty_mask"), edited, colour, delta, rounds (policy calls of M colours), candidates
@@ -244,53 +288,102 @@ class NeutralRecolor:
         tau: float,
         probe: ProbeConfig = _DEFAULT_PROBE,
     ) -> tuple[np.ndarray, dict[str, Any]]:
-        image = np.asarray(check_images(image, name="image", batched=False))
-        mask = check_mask(mask, image.shape)
+        return self.search_batch([key], policy, [image], [mask], instruction, [tau], probe)[0]
+
+    def search_batch(
+        self, keys, policy: Policy, images, masks, instruction: str, taus, probe=_DEFAULT_PROBE
+    ) -> list[tuple[np.ndarray, dict[str, Any]]]:
+        """The searches of J regions (one per key, image, mask and tau) with one policy and
+        instruction: round r evaluates the r-th M colours of every search still running in
+        ONE policy call (padded to ``SEARCH_BUCKETS``); one search alone runs
+        ``colour_round``. Each result is what ``__call__`` gives for that region alone, up to
+        float rounding of the batched call (about 1e-6 on a Delta)."""
         cfg = self.config
         m, total = cfg.batch_size(), cfg.max_candidates
-        info: dict[str, Any] = {
-            "colour": None,
-            "delta": None,
-            "rounds": 0,
-            "candidates": 0,
-            "policy_calls": 0,
-            "candidates_per_call": m,
-        }
-        if not mask.any():
-            return image.copy(), _outcome(info, "empty_mask", False, "mask is empty")
+        searches = [self._begin(*job, m) for job in zip(keys, images, masks, taus, strict=True)]
         sampler = policy.pure_sampler(instruction, probe.num_samples)
-        shade = None if cfg.shading == "flat" else _shade_jit(image, mask, cfg.shading)
-        best_colour, best_delta = None, np.inf
         for start in range(0, total, m):
+            running = [s for s in searches if s.result is None]
+            if not running:
+                break
             size = min(m, total - start)
-            if sampler is not None:
-                colours, deltas = colour_round(
-                    sampler.fn, sampler.params, key, np.int32(start), image, mask, shade,
-                    size=size, recolor=cfg, probe=probe,
-                )  # fmt: skip
+            if sampler is not None and len(running) > 1:
+                rounds = self._batched_round(sampler, running, start, size, probe)
+            elif sampler is not None:
+                s = running[0]
+                rounds = [colour_round(
+                    sampler.fn, sampler.params, s.key, np.int32(start), s.image, s.mask,
+                    s.shade, size=size, recolor=cfg, probe=probe,
+                )]  # fmt: skip
             else:
-                colours, deltas = _host_round(
-                    policy, instruction, key, np.int32(start), image, mask, shade, size, cfg, probe
-                )
-            colours, deltas = np.asarray(colours), np.asarray(deltas, np.float64)
-            info["rounds"] += 1
-            info["policy_calls"] += 1
-            info["candidates"] += size
-            finite = np.isfinite(deltas)
-            passing = np.flatnonzero(finite & (deltas < tau))
-            if passing.size:
-                j = int(passing[0])
-                info.update(colour=colours[j].tolist(), delta=float(deltas[j]))
-                why = f"colour {colours[j].tolist()} has Delta {deltas[j]:.3g} < tau {tau:g}"
-                why += f" (candidate {start + j + 1}, round {info['rounds']})"
-                return self.fill(image, mask, colours[j]), _outcome(info, "passed", True, why)
-            if finite.any() and deltas[finite].min() < best_delta:
-                j = int(np.flatnonzero(finite)[np.argmin(deltas[finite])])
-                best_colour, best_delta = colours[j], float(deltas[j])
-        return self._no_colour_passed(image, mask, info, tau, best_colour, best_delta)
+                rounds = [
+                    _host_round(
+                        policy,
+                        instruction,
+                        s.key,
+                        np.int32(start),
+                        s.image,
+                        s.mask,
+                        s.shade,
+                        size,
+                        cfg,
+                        probe,
+                    )  # fmt: skip
+                    for s in running
+                ]
+            for s, (colours, deltas) in zip(running, rounds, strict=True):
+                self._update(s, np.asarray(colours), np.asarray(deltas, np.float64), size)
+        return [s.result or self._no_colour_passed(s) for s in searches]
 
-    def _no_colour_passed(self, image, mask, info, tau: float, best_colour, best_delta: float):
+    def _begin(self, key, image, mask, tau, m: int) -> _Search:
+        image = np.asarray(check_images(image, name="image", batched=False))
+        mask = check_mask(mask, image.shape)
+        info: dict[str, Any] = {"colour": None, "delta": None, "rounds": 0, "candidates": 0,
+                                "policy_calls": 0, "candidates_per_call": m}  # fmt: skip
+        shading = self.config.shading
+        shade = None if shading == "flat" or not mask.any() else _shade_jit(image, mask, shading)
+        s = _Search(key, image, mask, float(tau), shade, info)
+        if not mask.any():
+            s.result = image.copy(), _outcome(info, "empty_mask", False, "mask is empty")
+        return s
+
+    def _batched_round(self, sampler, running: list[_Search], start: int, size: int, probe):
+        """One round of every running search in one call: [(colours, Deltas)] per search."""
+        j = len(running)
+        n = next((b for b in SEARCH_BUCKETS if b >= j), j)
+        pad = running + [running[0]] * (n - j)  # padding rows repeat search 0; dropped
+        shades = None if pad[0].shade is None else jnp.stack([s.shade for s in pad])
+        colours, deltas = colour_rounds(
+            sampler.fn, sampler.params, jnp.stack([s.key for s in pad]),
+            jnp.full(n, start, jnp.int32), np.stack([s.image for s in pad]),
+            np.stack([s.mask for s in pad]), shades, size=size, recolor=self.config,
+            probe=probe,
+        )  # fmt: skip
+        colours, deltas = np.asarray(colours), np.asarray(deltas)
+        return [(colours[i], deltas[i]) for i in range(j)]
+
+    def _update(self, s: _Search, colours, deltas, size: int) -> None:
+        """Takes the first passing colour of a round, else remembers the best one."""
+        info = s.info
+        info["rounds"] += 1
+        info["policy_calls"] += 1
+        info["candidates"] += size
+        finite = np.isfinite(deltas)
+        passing = np.flatnonzero(finite & (deltas < s.tau))
+        if passing.size:
+            j = int(passing[0])
+            info.update(colour=colours[j].tolist(), delta=float(deltas[j]))
+            why = f"colour {colours[j].tolist()} has Delta {deltas[j]:.3g} < tau {s.tau:g}"
+            why += f" (candidate {s.start + j + 1}, round {info['rounds']})"
+            s.result = self.fill(s.image, s.mask, colours[j]), _outcome(info, "passed", True, why)
+        elif finite.any() and deltas[finite].min() < s.best_delta:
+            j = int(np.flatnonzero(finite)[np.argmin(deltas[finite])])
+            s.best_colour, s.best_delta = colours[j], float(deltas[j])
+        s.start += size
+
+    def _no_colour_passed(self, s: _Search):
         """(image, info) after the budget ran out: the best colour kept, or none painted."""
+        info, tau, best_colour, best_delta = s.info, s.tau, s.best_colour, s.best_delta
         tried = (
             f"no colour of {info['candidates']} tried in {info['rounds']} rounds "
             f"reached Delta < tau {tau:g}"
@@ -298,10 +391,10 @@ class NeutralRecolor:
         if self.config.on_failure == "keep_best" and best_colour is not None:
             info.update(colour=best_colour.tolist(), delta=best_delta)
             why = f"{tried}; kept the best, {best_colour.tolist()} with Delta {best_delta:.3g}"
-            return self.fill(image, mask, best_colour), _outcome(info, "kept_best", True, why)
+            return self.fill(s.image, s.mask, best_colour), _outcome(info, "kept_best", True, why)
         if best_colour is None:
             tried += " (the policy returned non-finite actions for every candidate)"
-        return image.copy(), _outcome(info, "left_unedited", False, f"{tried}; left unedited")
+        return s.image.copy(), _outcome(info, "left_unedited", False, f"{tried}; left unedited")
 
 
 def _outcome(info: dict[str, Any], outcome: str, edited: bool, why: str) -> dict[str, Any]:

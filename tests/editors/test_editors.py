@@ -261,3 +261,29 @@ def test_the_scale_options_travel_in_a_byovla_config_as_configs_and_the_server_g
     assert ByovlaConfig().object_editor.create(OBJECT_EDITORS).pixels(640) == (3.0, 10)
     with pytest.raises(ValueError, match="not both"):
         PartSpec("opencv_telea", {"dilation": 4, "dilation_frac": 0.02}).create(OBJECT_EDITORS)
+
+
+@pytest.mark.parametrize("shading", ["flat", "keep"])
+def test_search_batch_gives_each_region_its_own_search(shading):
+    """Several regions' searches in one call per round: each result is the one-region
+    search's (same colour, outcome, rounds, painted pixels; Delta to float rounding), with
+    regions that pass at different rounds, one that never passes and an empty mask."""
+    img = textured_image()
+    policy = BoxStatisticPolicy("top_left", gain=0.05)
+    search = NeutralRecolor(RecolorConfig(num_candidates=2, max_rounds=3, shading=shading))
+    masks = [box_mask(0, 29, 0, 20), box_mask(0, 10, 0, 10), box_mask(5, 25, 2, 18),
+             np.zeros(img.shape[:2], bool)]  # fmt: skip
+    taus = [0.002, 0.0005, 1e-9, 0.001]
+    keys = [jax.random.key(s) for s in range(len(masks))]
+    together = search.search_batch(keys, policy, [img] * 4, masks, INSTR, taus, PROBE)
+    outcomes = set()
+    for k, m, tau, (out, info) in zip(keys, masks, taus, together, strict=True):
+        want_out, want = search(k, policy, img, m, INSTR, tau=tau, probe=PROBE)
+        assert {x: info[x] for x in ("outcome", "colour", "rounds", "candidates", "edited")} == {
+            x: want[x] for x in ("outcome", "colour", "rounds", "candidates", "edited")
+        }
+        if want["delta"] is not None:
+            assert abs(info["delta"] - want["delta"]) <= 1e-6
+        np.testing.assert_array_equal(out, want_out)
+        outcomes.add(info["outcome"])
+    assert {"empty_mask", "kept_best"} <= outcomes and len(outcomes) >= 3
