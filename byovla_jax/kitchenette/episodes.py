@@ -4,7 +4,8 @@
     records = batch.run(n_calls=15)      # [{trial, task, success, object_goal_cm, ...}]
 
 Every call renders the B frames (each carrying its simulator state, ``render.frames``),
-edits each running episode's frame with its own ``Byovla`` (``wrappers[b]``), samples one
+edits the running episodes' frames together, each with its own ``Byovla`` (``wrappers[b]``:
+one batched step, ``step.edit_batch``), samples one
 chunk for all B frames in one policy call (``Actor``: independent diffusion noise per
 episode) and executes it open loop (``_execute``: a finished episode stays frozen). The
 evaluation (``evaluation.run_cell``) runs one batch per task of a cell.
@@ -23,6 +24,7 @@ from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render, trials
 from byovla_jax.kitchenette.report import example_record
 from byovla_jax.rng import named_key
+from byovla_jax.step import edit_batch
 
 # Batched simulation pieces (jitted once per batch shape)
 
@@ -131,34 +133,39 @@ class EpisodeBatch:
         self.states, self.done = _execute(self.states, jnp.asarray(chunks), self.done)
 
     def frames(self, q: int, example: dict | None = None) -> np.ndarray:
-        """uint8[B, H, W, 3]: the rendered frames of call q, each running episode's edited."""
+        """uint8[B, H, W, 3]: the rendered frames of call q, the running episodes' edited
+        together (``step.edit_batch``: their probes in one policy call, their colour searches
+        in one per round)."""
         images, labels = map(np.asarray, _render_batch(self.states, self.size))
         if self.wrappers is None:
             return images
         edited = images.copy()
-        for b, frame in enumerate(render.frames(self.states, images, labels)):
-            if not bool(self.done[b]):
-                edited[b] = self.edit(b, q, frame, example)
-        return edited
-
-    def edit(self, b: int, q: int, frame, example: dict | None) -> np.ndarray:
-        """Episode b's BYOVLA on its frame of call q (records the run's example frame)."""
-        wrapper = self.wrappers[b]
-        key = jax.random.fold_in(self.edit_keys[b], q)
-        edited, report = wrapper.edit(key, frame, self.instruction)
-        self.fallbacks[b] += report.fallback is not None
-        if example is not None and not example and report.probed and q == 0:
-            example.update(
-                example_record(
-                    self.method,
-                    self.condition,
-                    frame,
-                    edited,
-                    report,
-                    wrapper.localizer,
-                    self.instruction,
+        running = np.flatnonzero(~np.asarray(self.done))
+        if not running.size:
+            return edited
+        frames = render.frames(self.states, images, labels)
+        keys = [jax.random.fold_in(self.edit_keys[b], q) for b in running]
+        out = edit_batch(
+            [self.wrappers[b] for b in running],
+            keys,
+            [frames[b] for b in running],
+            [self.instruction] * running.size,
+        )
+        for b, (image, report) in zip(running, out, strict=True):
+            edited[b] = image
+            self.fallbacks[b] += report.fallback is not None
+            if example is not None and not example and report.probed and q == 0:
+                example.update(
+                    example_record(
+                        self.method,
+                        self.condition,
+                        frames[b],
+                        image,
+                        report,
+                        self.wrappers[b].localizer,
+                        self.instruction,
+                    )
                 )
-            )
         return edited
 
     def records(self) -> list[dict]:
