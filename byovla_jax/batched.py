@@ -60,7 +60,7 @@ def split_params(
             shared.append(leaf0)
             is_stacked.append(False)
         else:
-            stacked.append(jnp.stack([jnp.asarray(x) for x in leaves]))
+            stacked.append(jnp.stack(jax.device_put(leaves)))  # host leaves cross explicitly
             is_stacked.append(True)
     return treedef, tuple(shared), tuple(stacked), tuple(is_stacked)
 
@@ -70,7 +70,9 @@ def _same(leaves: Sequence[Any]) -> bool:
     if all(x is first for x in leaves):
         return True
     return all(
-        np.shape(x) == np.shape(first) and np.size(x) <= 1 << 16 and np.array_equal(x, first)
+        np.shape(x) == np.shape(first)
+        and np.size(x) <= 1 << 16
+        and np.array_equal(jax.device_get(x), jax.device_get(first))
         for x in leaves
     )
 
@@ -162,6 +164,7 @@ def _jax_probe(samplers: Sequence[PureSampler], keys, prepared, counts, config):
     rp = max(p[1].shape[0] for p in prepared)  # every frame's own bucket fits in the largest
     masks, is_object = _stack_masks(prepared, order, rp)
     images = np.stack([prepared[i][0] for i in order])
+    images, masks, is_object = jax.device_put((images, masks, is_object))  # explicitly
     treedef, shared, stacked, is_stacked = split_params([samplers[i].params for i in order])
     deltas = probe_deltas_frames(
         samplers[0].fn,
@@ -175,7 +178,7 @@ def _jax_probe(samplers: Sequence[PureSampler], keys, prepared, counts, config):
         treedef=treedef,
         is_stacked=is_stacked,
     )
-    deltas = np.asarray(deltas, np.float32)
+    deltas = np.asarray(jax.device_get(deltas), np.float32)
     return [
         probe.ProbeResult(deltas[f, :num], config.rows(rp), rp, True)
         for f, num in enumerate(counts)
@@ -207,7 +210,9 @@ def sample_rows(
     if samplers is None:
         return np.stack(
             [
-                np.asarray(policy.sample_actions(k, img[None], text, num_samples))[0]
+                np.asarray(jax.device_get(policy.sample_actions(k, img[None], text, num_samples)))[
+                    0
+                ]
                 for k, img, text in zip(keys, images, instructions, strict=True)
             ]
         )
@@ -218,8 +223,8 @@ def sample_rows(
         shared,
         stacked,
         jnp.stack([keys[i] for i in order]),
-        jnp.asarray(np.stack([images[i] for i in order])),
+        jax.device_put(np.stack([images[i] for i in order])),  # the frames cross explicitly
         treedef=treedef,
         is_stacked=is_stacked,
     )
-    return np.asarray(actions)[:n]
+    return np.asarray(jax.device_get(actions))[:n]

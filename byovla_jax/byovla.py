@@ -51,6 +51,7 @@ from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig, fill_c
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig
+from byovla_jax.rng import fold_in
 from byovla_jax.selectors import (
     SELECTORS,  # noqa: F401 - re-exported, a public name
     Selector,
@@ -245,7 +246,7 @@ class Byovla(Policy):
         edited, reports = [], []
         for b, frame in enumerate(images):
             out, report = self._edit(
-                jax.random.fold_in(k_edit, b), frame, instruction, allow_probe=b == 0
+                fold_in(k_edit, b), frame, instruction, allow_probe=b == 0
             )
             edited.append(out)
             reports.append(report)
@@ -277,7 +278,7 @@ class Byovla(Policy):
         """A frame's regions and, off a probe frame, the decisions reused for them."""
         cfg = self.config
         if cfg.fold_in_step:
-            key = jax.random.fold_in(key, self._step)
+            key = fold_in(key, self._step)
         k_select, k_background = jax.random.split(key)
         f = FrameInFlight(k_select, k_background, np.asarray(image), instruction, frame=image)
         f.report = ProbeReport(step=self._step, probed=False)
@@ -312,7 +313,7 @@ class Byovla(Policy):
             i, r = f.backgrounds[0]
             res, decision = f.results[r.name], self._decisions.get((r.name, r.kind))
             if f.probing:
-                key = jax.random.fold_in(f.k_background, i)
+                key = fold_in(f.k_background, i)
                 return SearchJob(key, r, self.config.tau(r.kind))
             if decision is not None and decision.colour is not None:
                 f.edited = self._repaint(f.edited, r, res, decision)

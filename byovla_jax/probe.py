@@ -387,8 +387,10 @@ def run_probe(
                 f"policy's pure sampler draws {sampler.num_samples} samples, "
                 f"the probe asked for {config.samples_per_row}"
             )
-        deltas = probe_deltas(
-            sampler.fn, sampler.params, key, image, masks, is_object, config=config
+        # the frame and its masks cross to the device explicitly, the Deltas back
+        inputs = jax.device_put((image, masks, is_object))
+        deltas = jax.device_get(
+            probe_deltas(sampler.fn, sampler.params, key, *inputs, config=config)
         )
         return ProbeResult(np.asarray(deltas, np.float32)[:num], config.rows(padded), padded, True)
     k_perturb, k_policy = probe_keys(key)

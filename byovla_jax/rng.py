@@ -14,6 +14,7 @@ from __future__ import annotations
 import zlib
 
 import jax
+import numpy as np
 
 
 def name_id(name: str) -> int:
@@ -33,3 +34,9 @@ def named_keys(key: jax.Array, *names: str) -> tuple[jax.Array, ...]:
     if len(set(names)) != len(names):
         raise ValueError(f"repeated stream names in {names}")
     return tuple(named_key(key, n) for n in names)
+
+
+def fold_in(key: jax.Array, data: int) -> jax.Array:
+    """``jax.random.fold_in(key, data)`` for a host int, moved to the device explicitly (so
+    it runs under ``jax.transfer_guard("disallow")``); the same key."""
+    return jax.random.fold_in(key, jax.device_put(np.uint32(data)))

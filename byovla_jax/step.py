@@ -199,7 +199,7 @@ def act_batch(
     """Every episode's step: (actions f32[K, T, A], edited frame, report); see the module
     docstring. Episode b's key is split into its edit and act keys as ``Byovla.act`` does."""
     num_samples = check_num_samples(num_samples)
-    split = [jax.random.split(k) for k in keys]
+    split = [tuple(jax.random.split(k)) for k in keys]  # unpacked: no indexing on device
     edits = edit_batch(wrappers, [s[0] for s in split], frames, instructions)
     actions: list[np.ndarray | None] = [None] * len(wrappers)
     by_policy: dict[int, list[int]] = {}

@@ -212,7 +212,8 @@ def fill_colour(image: np.ndarray, mask: np.ndarray, colour, shading: str = "fla
     ``shading="keep"`` multiplies the colour by the frame's local luminance ratio in the mask.
     """
     if shading != "flat":
-        return np.asarray(_shaded_fill(image, mask, np.asarray(colour, np.uint8), shading))
+        inputs = jax.device_put((np.asarray(image), mask, np.asarray(colour, np.uint8)))
+        return jax.device_get(_shaded_fill(*inputs, shading))
     out = np.array(image, copy=True)
     out[mask] = np.asarray(colour, np.uint8)
     return out
@@ -311,10 +312,11 @@ class NeutralRecolor:
                 rounds = self._batched_round(sampler, running, start, size, probe)
             elif sampler is not None:
                 s = running[0]
-                rounds = [colour_round(
-                    sampler.fn, sampler.params, s.key, np.int32(start), s.image, s.mask,
-                    s.shade, size=size, recolor=cfg, probe=probe,
-                )]  # fmt: skip
+                inputs = jax.device_put((np.int32(start), s.image, s.mask))  # explicitly
+                rounds = [jax.device_get(colour_round(
+                    sampler.fn, sampler.params, s.key, *inputs, s.shade, size=size, recolor=cfg,
+                    probe=probe,
+                ))]  # fmt: skip
             else:
                 rounds = [
                     _host_round(
@@ -341,7 +343,9 @@ class NeutralRecolor:
         info: dict[str, Any] = {"colour": None, "delta": None, "rounds": 0, "candidates": 0,
                                 "policy_calls": 0, "candidates_per_call": m}  # fmt: skip
         shading = self.config.shading
-        shade = None if shading == "flat" or not mask.any() else _shade_jit(image, mask, shading)
+        shade = None
+        if shading != "flat" and mask.any():
+            shade = _shade_jit(*jax.device_put((image, mask)), shading)  # stays on the device
         s = _Search(key, image, mask, float(tau), shade, info)
         if not mask.any():
             s.result = image.copy(), _outcome(info, "empty_mask", False, "mask is empty")
@@ -353,13 +357,14 @@ class NeutralRecolor:
         n = next((b for b in SEARCH_BUCKETS if b >= j), j)
         pad = running + [running[0]] * (n - j)  # padding rows repeat search 0; dropped
         shades = None if pad[0].shade is None else jnp.stack([s.shade for s in pad])
-        colours, deltas = colour_rounds(
-            sampler.fn, sampler.params, jnp.stack([s.key for s in pad]),
-            jnp.full(n, start, jnp.int32), np.stack([s.image for s in pad]),
-            np.stack([s.mask for s in pad]), shades, size=size, recolor=self.config,
-            probe=probe,
+        inputs = jax.device_put(  # the frames and masks cross explicitly, the results back
+            (np.full(n, start, np.int32), np.stack([s.image for s in pad]),
+             np.stack([s.mask for s in pad]))
         )  # fmt: skip
-        colours, deltas = np.asarray(colours), np.asarray(deltas)
+        colours, deltas = jax.device_get(colour_rounds(
+            sampler.fn, sampler.params, jnp.stack([s.key for s in pad]), *inputs, shades,
+            size=size, recolor=self.config, probe=probe,
+        ))  # fmt: skip
         return [(colours[i], deltas[i]) for i in range(j)]
 
     def _update(self, s: _Search, colours, deltas, size: int) -> None:

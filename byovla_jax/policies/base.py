@@ -26,7 +26,6 @@ from collections.abc import Callable
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 
 from byovla_jax import xla
 from byovla_jax.validate import check_images, check_num_samples
@@ -92,4 +91,5 @@ class JaxPolicy(Policy):
     def sample_actions(self, key, images, instruction, num_samples):
         check_images(images)
         sampler = self.pure_sampler(instruction, check_num_samples(num_samples))
-        return _apply_sampler(sampler.fn, sampler.params, key, jnp.asarray(images))
+        # the frames cross to the device explicitly; the params live there already
+        return _apply_sampler(sampler.fn, sampler.params, key, jax.device_put(images))

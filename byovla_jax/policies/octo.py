@@ -157,6 +157,10 @@ class OctoPolicy(JaxPolicy):
         # instruction -> (the weights it was encoded with, T5 output f32[1, L, D])
         self._encoded: dict[str, tuple[Any, jax.Array]] = {}
         self.encoder_runs = 0  # T5 encoder passes made by this policy (one per instruction)
+        # The sampler's params on the device: (host weights, device weights) and, per
+        # instruction, (the history list they were built from, params).
+        self._weights: tuple[Any, Any] | None = None
+        self._params: dict[str, tuple[list, dict]] = {}
         self.reset()
 
     def _read_example_batch(self, use_wrist: bool) -> None:
@@ -256,10 +260,23 @@ class OctoPolicy(JaxPolicy):
 
     # ---- contract ------------------------------------------------------------------
     def pure_sampler(self, instruction: str, num_samples: int) -> PureSampler:
+        """The jittable sampler and its params, which live on the device: put there once
+        per (weights, instruction, history), so a jitted call moves only its images."""
         k = check_num_samples(num_samples)
+        if k not in self._fns:
+            self._fns[k] = self._make_fn(k)
+        return PureSampler(self._fns[k], self._device_params(instruction), k)
+
+    def _device_params(self, instruction: str) -> dict:
+        weights = self.model.params
+        if self._weights is None or self._weights[0] is not weights:
+            self._weights = (weights, jax.device_put(weights))  # once per set of weights
+            self._params.clear()
+        hit = self._params.get(instruction)
+        if hit is not None and hit[0] is self._history:
+            return hit[1]
         frames, valid = self._history_params()
         params = {
-            "weights": self.model.params,
             "language": self.tokenize(instruction),  # token ids (the release's inputs)
             "stats": {
                 n: np.asarray(v, np.float32 if n != "mask" else bool) for n, v in self.stats.items()
@@ -270,9 +287,9 @@ class OctoPolicy(JaxPolicy):
         encoded = self.encode_instruction(instruction)
         if encoded is not None:
             params["language_encoded"] = encoded  # what the sampler feeds the transformer
-        if k not in self._fns:
-            self._fns[k] = self._make_fn(k)
-        return PureSampler(self._fns[k], params, k)
+        params = {"weights": self._weights[1], **jax.device_put(params)}
+        self._params[instruction] = (self._history, params)
+        return params
 
     def _spec(self, num_samples: int) -> _SamplerSpec:
         return _SamplerSpec(
