@@ -22,10 +22,13 @@ at most (the protocol is request / reply), so a batch holds one step per session
   session's key ``step_key(seed, step)``: each robot gets the actions it gets alone, up to
   float rounding (XLA may round a row by its place in the batch: about 1e-6 here). Groups
   are padded to a power of two rows (repeating the last) so few batch shapes compile.
-* everything else one by one through ``Session.step``: BYOVLA-wrapped sessions (until a
-  batched BYOVLA step exists: ``_byovla_steps`` is where it plugs in), policies without a
-  pure sampler (torch adapters), and Octo with ``window > 1`` (each session keeps its own
-  frame history, which is part of the sampler's params).
+* BYOVLA-wrapped sessions, any prompts: one batched BYOVLA step (``step.act_batch``, in
+  ``_byovla_steps``): their probes in one policy call, their colour searches in one per
+  round, their acts in one; each session's actions equal its own ``Session.step`` to float
+  rounding (the same keys).
+* everything else one by one through ``Session.step``: raw policies without a pure sampler
+  (torch adapters) and Octo with ``window > 1`` (each session keeps its own frame history,
+  which is part of the sampler's params).
 
 A failing request (a bad seed, an internal error) fails alone: its slot holds the exception.
 """
@@ -47,6 +50,7 @@ import numpy as np
 from byovla_jax import xla
 from byovla_jax.serving.session import Session
 from byovla_jax.serving.wire import Observation
+from byovla_jax.step import act_batch
 
 DEFAULT_MAX_BATCH = 8
 DEFAULT_MAX_WAIT_MS = 5.0
@@ -120,13 +124,43 @@ def _sample_rows(sessions: Sequence[Session], observations: Sequence[Observation
 
 
 def _byovla_steps(sessions: Sequence[Session], observations: Sequence[Observation]) -> list:
-    """BYOVLA-wrapped (and other unbatchable) sessions: stepped one by one.
-
-    The hook of a batched BYOVLA step: a group of BYOVLA sessions with one prompt would go
-    through one ``Byovla.act_batch`` call here, between each session's ``begin_step`` and
-    ``finish_step`` (as ``_raw_group`` does for raw policies).
-    """
-    return [_guarded(s.step, o) for s, o in zip(sessions, observations, strict=True)]
+    """BYOVLA-wrapped sessions in one batched BYOVLA step (``step.act_batch``: their probes
+    in one policy call, their colour searches in one per round, their acts in one), each
+    with its own key, prompt and regions; the other unbatchable sessions one by one."""
+    out: list[Any] = [None] * len(sessions)
+    wrapped = []
+    for i, (s, o) in enumerate(zip(sessions, observations, strict=True)):
+        if s.wrapper is None or len(sessions) == 1:
+            out[i] = _guarded(s.step, o)
+            continue
+        new = _guarded(s.begin_step, o)
+        if isinstance(new, Exception):
+            out[i] = new
+        else:
+            wrapped.append((i, new))
+    if not wrapped:
+        return out
+    t0 = time.perf_counter()
+    try:
+        steps = act_batch(
+            [sessions[i].wrapper for i, _ in wrapped],
+            [sessions[i].key() for i, _ in wrapped],
+            [Session.frame(observations[i]) for i, _ in wrapped],
+            [observations[i].prompt for i, _ in wrapped],
+            1,
+        )
+    except Exception as e:  # noqa: BLE001 - every episode of the step failed with it
+        for i, _ in wrapped:
+            out[i] = e
+        return out
+    timing = {"policy_ms": (time.perf_counter() - t0) * 1000, "batch_rows": len(wrapped)}
+    for (i, new), (actions, edited, rep) in zip(wrapped, steps, strict=True):
+        s, o = sessions[i], observations[i]
+        report = _guarded(s.byovla_report, o, rep)
+        out[i] = report if isinstance(report, Exception) else _guarded(
+            s.finish_step, o, new, actions[0], edited, report, timing
+        )  # fmt: skip
+    return out
 
 
 def step_batch(sessions: Sequence[Session], observations: Sequence[Observation]) -> list:

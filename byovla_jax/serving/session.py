@@ -297,24 +297,36 @@ class Session:
         """Runs the policy (through BYOVLA) on one observation; returns the reply map."""
         new = self.begin_step(obs)
         t0 = time.perf_counter()
-        key = step_key(self.episode.seed, self.episode.step)
+        key = self.key()
         report = None
         if self.wrapper is not None:
-            frame = annotate(obs.image, regions=obs.regions)  # for client_regions
-            actions, edited, rep = self.wrapper.act(key, frame, obs.prompt, 1)
-            chunk = actions[0]
-            if obs.regions is not None and not isinstance(self.localizer, ClientRegionsLocalizer):
-                rep.notes.append(
-                    f"the observation's regions were ignored: this server localizes with "
-                    f"{self.served.byovla.localizer.name!r}"
-                )
-            report = _plain(rep.to_dict())
-            report["edited"] = rep.edited_names
+            actions, edited, rep = self.wrapper.act(key, self.frame(obs), obs.prompt, 1)
+            chunk, report = actions[0], self.byovla_report(obs, rep)
         else:
             chunk = np.asarray(self.policy.sample_actions(key, obs.image[None], obs.prompt, 1))
             chunk, edited = chunk[0, 0], obs.image
         timing = {"policy_ms": (time.perf_counter() - t0) * 1000, "batch_rows": 1}
         return self.finish_step(obs, new, chunk, edited, report, timing)
+
+    def key(self) -> jax.Array:
+        """This step's key: ``step_key(episode.seed, episode.step)``."""
+        return step_key(self.episode.seed, self.episode.step)
+
+    @staticmethod
+    def frame(obs: Observation):
+        """The observation's image, carrying its regions (for ``client_regions``)."""
+        return annotate(obs.image, regions=obs.regions)
+
+    def byovla_report(self, obs: Observation, rep) -> dict:
+        """The reply's "byovla" map of a wrapped step's ``ProbeReport``."""
+        if obs.regions is not None and not isinstance(self.localizer, ClientRegionsLocalizer):
+            rep.notes.append(
+                f"the observation's regions were ignored: this server localizes with "
+                f"{self.served.byovla.localizer.name!r}"
+            )
+        report = _plain(rep.to_dict())
+        report["edited"] = rep.edited_names
+        return report
 
     def finish_step(self, obs: Observation, new: bool, chunk, edited, report, timing) -> dict:
         """The reply of a step whose actions are ``chunk`` f32[T, A] (the frame acted on:

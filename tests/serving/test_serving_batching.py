@@ -18,6 +18,7 @@ from byovla_jax.serving import wire
 from byovla_jax.serving.batching import ModelWorker, step_batch
 from byovla_jax.serving.server import PolicyServer
 from byovla_jax.serving.session import ByovlaSpec, ServedPolicy
+from byovla_jax.types import Region
 
 pytestmark = pytest.mark.filterwarnings("ignore:connect\\(\\) must be used:DeprecationWarning")
 TOL = dict(rtol=1e-5, atol=1e-5)
@@ -78,7 +79,7 @@ def test_a_batch_groups_by_prompt_and_fails_only_the_bad_request(analytic):
         step_batch([sessions[0], sessions[0]], obs[:2])
 
 
-def test_sessions_with_a_frame_history_or_byovla_are_stepped_one_by_one(analytic):
+def test_sessions_with_a_frame_history_are_stepped_one_by_one(analytic):
     served = ServedPolicy(HistoryPolicy("top_left"), "history")
     assert analytic.batchable and not served.batchable
     sessions = [served.new_session() for _ in range(3)]
@@ -87,6 +88,49 @@ def test_sessions_with_a_frame_history_or_byovla_are_stepped_one_by_one(analytic
     assert [s.policy.seen for s in sessions] == [1, 1, 1]  # each its own history
     wrapped = ServedPolicy(BoxStatisticPolicy("top_left"), "analytic", byovla=ByovlaSpec())
     assert not wrapped.new_session().batchable
+
+
+def _regions(i: int) -> list[Region]:
+    """A robot's regions: an object over its top-left box, the wall below (they differ)."""
+    obj, wall = np.zeros((32, 32), bool), np.zeros((32, 32), bool)
+    obj[: 4 + i, : 3 + 2 * i] = True
+    wall[20:, :] = True
+    return [Region("cup", "object", obj), Region("wall", "background", wall)]
+
+
+def test_byovla_sessions_share_one_batched_step_and_get_their_solo_actions():
+    """Three robots through BYOVLA (their own regions, two prompts): one batched step, and
+    each robot's actions, edited frame and decisions are those it gets alone."""
+    config = {
+        "tau_object": 0.0,
+        "tau_background": 0.0,
+        "probe": {"num_samples": 2},
+        "background_editor": {"name": "neutral_search", "options": {"max_rounds": 1}},
+    }
+    served = ServedPolicy(
+        BoxStatisticPolicy("top_left", statistic="std"), "analytic", byovla=ByovlaSpec(config)
+    )  # fmt: skip
+    prompts = ["put the cup on the plate", "open the drawer", "put the cup on the plate"]
+
+    def obs(b, t):
+        return _obs(b, prompts[b], episode_start=t == 0, seed=3 + b, return_edited=True)
+
+    def with_regions(o, b):
+        return wire.Observation(o.image, o.prompt, _regions(b), o.episode_start, o.seed, True)
+
+    alone, together = [], [served.new_session() for _ in prompts]
+    for b in range(3):
+        s = served.new_session()
+        alone.append([s.step(with_regions(obs(b, t), b)) for t in range(2)])
+    for t in range(2):
+        replies = step_batch(together, [with_regions(obs(b, t), b) for b in range(3)])
+        for b, r in enumerate(replies):
+            want = alone[b][t]
+            assert r["server_timing"]["batch_rows"] == 3 and r["episode"]["step"] == t
+            np.testing.assert_allclose(r["actions"], want["actions"], **TOL)
+            np.testing.assert_array_equal(r["edited_image"], want["edited_image"])
+            assert r["byovla"]["edited"] == want["byovla"]["edited"] == ["cup", "wall"]
+    assert not np.allclose(alone[0][0]["actions"], alone[2][0]["actions"])  # own keys
 
 
 def test_worker_gathers_open_sessions_and_bounds_the_batch(analytic):
