@@ -31,7 +31,6 @@ from typing import Generic, TypeVar
 
 T = TypeVar("T")
 
-
 def resolve(target: str):
     """The object named by ``"package.module:attribute"`` (imports the module)."""
     module, _, attr = target.partition(":")

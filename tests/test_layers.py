@@ -44,14 +44,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "pieces": tuple(
         f"byovla_jax.{m}"
         for m in (
-            "perturb",
-            "probe",
-            "batched",
-            "models",
-            "policies",
-            "localize",
-            "editors",
-            "gradcam",
+            "perturb", "probe", "batched", "models", "policies", "localize", "editors", "gradcam"
         )
     ),
     "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.step", "byovla_jax.viz"),
@@ -60,17 +53,9 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "factory": ("byovla_jax.factory", "byovla_jax"),
     "training": (f"{_K}.training",),
     "runners": (
-        "byovla_jax.runs",
-        "byovla_jax.sweep",
-        "byovla_jax.bench",
-        f"{_K}.evaluation",
-        f"{_K}.methods",
-        f"{_K}.removal",
-        f"{_K}.removal_summary",
-        f"{_K}.report",
-        f"{_K}.curve",
-        f"{_K}.frames",
-        f"{_K}.episodes",
+        "byovla_jax.runs", "byovla_jax.sweep", "byovla_jax.bench", f"{_K}.evaluation",
+        f"{_K}.methods", f"{_K}.removal", f"{_K}.removal_summary", f"{_K}.report",
+        f"{_K}.curve", f"{_K}.frames", f"{_K}.episodes",
     ),
     "serving": ("byovla_jax.serving", f"{_K}.robot"),
     "scripts": ("experiments",),
@@ -89,8 +74,7 @@ def _targets(tree: ast.AST) -> set[str]:
     return {
         node.value
         for node in ast.walk(tree)
-        if isinstance(node, ast.Constant)
-        and isinstance(node.value, str)
+        if isinstance(node, ast.Constant) and isinstance(node.value, str)
         and TARGET.match(node.value)
     }
 

@@ -39,17 +39,12 @@ def build_policy(size: str, image_size: int, seed: int):
     base = get_config(CONFIGS[size])
     primary = tuple(t for t in base.observation_tokenizers if t.name == "primary")
     config = dataclasses.replace(
-        base,
-        observation_tokenizers=primary,
-        task_tokenizers=(LanguageTokenizerConfig("language", "tiny", TINY_T5),),
-    )
+        base, observation_tokenizers=primary,
+        task_tokenizers=(LanguageTokenizerConfig("language", "tiny", TINY_T5),))
     eb = make_example_batch(config, {"image_primary": image_size}, window=1)
     a = config.head.action_dim
-    stats = {
-        "bridge_dataset": {
-            "action": {"mean": [0.0] * a, "std": [1.0] * a, "mask": [True] * (a - 1) + [False]}
-        }
-    }
+    stats = {"bridge_dataset": {"action": {"mean": [0.0] * a, "std": [1.0] * a,
+                                           "mask": [True] * (a - 1) + [False]}}}
     model = OctoModel.from_config(config, eb, jax.random.key(seed), dataset_statistics=stats)
 
     def words(text):  # a toy tokenizer: the timing does not depend on the ids
@@ -71,15 +66,8 @@ def _time(fn, repeats: int) -> dict:
     return {"first_s": first, "median_s": statistics.median(warm), "all_s": warm}
 
 
-def run(
-    output_dir: pathlib.Path,
-    size: str,
-    image_size: int,
-    regions: int,
-    num_samples: int,
-    repeats: int,
-    seed: int,
-) -> dict:
+def run(output_dir: pathlib.Path, size: str, image_size: int, regions: int, num_samples: int,
+        repeats: int, seed: int) -> dict:
     output_dir.mkdir(parents=True, exist_ok=True)
     policy = build_policy(size, image_size, seed)
     rng = np.random.default_rng(seed)
@@ -88,7 +76,7 @@ def run(
     for i in range(regions):
         m = np.zeros(frame.shape[:2], bool)
         r, c = rng.integers(0, 400), rng.integers(0, 560)
-        m[r : r + 80, c : c + 80] = True
+        m[r:r + 80, c:c + 80] = True
         boxes.append(Region(f"object_{i}", "object", m))
     key = jax.random.key(seed)
     cfg = gradcam.GradCamConfig()
@@ -101,15 +89,9 @@ def run(
     timings = {name: _time(fn, repeats) for name, fn in tqdm(jobs.items(), desc="methods")}
     oc = policy.model.octo_config
     result = {
-        "device": str(jax.devices()[0]),
-        "size": size,
-        "image_size": image_size,
-        "num_layers": oc.num_layers,
-        "gradcam_layer": cfg.block(oc.num_layers),
-        "regions": regions,
-        "num_samples": num_samples,
-        "repeats": repeats,
-        "timings": timings,
+        "device": str(jax.devices()[0]), "size": size, "image_size": image_size,
+        "num_layers": oc.num_layers, "gradcam_layer": cfg.block(oc.num_layers),
+        "regions": regions, "num_samples": num_samples, "repeats": repeats, "timings": timings,
     }
     (output_dir / "timing.json").write_text(json.dumps(result, indent=1))
     plot(result, output_dir / "timing.png")
@@ -127,19 +109,12 @@ def plot(result: dict, path: pathlib.Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.2))
     bars = ax.bar(names, med, color=["#7f7f7f", "#1f77b4", "#9467bd"][: len(names)])
     for b, n in zip(bars, names, strict=True):
-        ax.annotate(
-            f"{b.get_height():.0f} ms\n(first {result['timings'][n]['first_s']:.0f} s)",
-            (b.get_x() + b.get_width() / 2, b.get_height()),
-            ha="center",
-            va="bottom",
-            fontsize=7,
-        )
+        ax.annotate(f"{b.get_height():.0f} ms\n(first {result['timings'][n]['first_s']:.0f} s)",
+                    (b.get_x() + b.get_width() / 2, b.get_height()), ha="center", va="bottom",
+                    fontsize=7)
     ax.set_ylabel("median latency per frame (ms)")
-    ax.set_title(
-        f"Octo-{result['size']} ({result['image_size']}px), R={result['regions']}, "
-        f"K={result['num_samples']}\n{result['device']}",
-        fontsize=8,
-    )
+    ax.set_title(f"Octo-{result['size']} ({result['image_size']}px), R={result['regions']}, "
+                 f"K={result['num_samples']}\n{result['device']}", fontsize=8)
     ax.margins(y=0.25)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

@@ -29,6 +29,7 @@ from byovla_jax.policies.base import Policy
 INSTRUCTION = "put the carrot on the plate"
 
 
+
 @dataclasses.dataclass
 class BenchModel:
     """What the benchmark needs from a model.
@@ -130,7 +131,6 @@ def _octo_forward(model, policy, head, window: int):
     encoded: the sampler's own inputs (cached T5 output); else token ids (T5 inside).
     shared: the instruction's (and history's) tokens once for all rows, as in the sampler.
     """
-
     @functools.partial(xla.jit, static_argnums=(0, 1))
     def _forward(encoded, shared, params, images):
         obs, tasks, pad = policy.model_inputs(images, INSTRUCTION, encoded_language=encoded)

@@ -1,10 +1,10 @@
 """GradCAM's map, model-free: Eq. (GradCAM) on attention slices, upsampling, the top quarter.
 
-A[h, i, j], dA[h, i, j]  attention weights and their gradients (task x image tokens)
-  -> token_map           L[j] = 1/H sum_h mean_i(dA) * mean_i(A)        f32[h_tok * w_tok]
-  -> upsample_and_blur   frame-sized score                               f32[H, W]
-  -> top_quarter_mask    score >= max - 0.25 * (max - min)               bool[H, W]
-  -> overlap_fractions   share of each region's pixels inside the mask   f32[R]
+    A[h, i, j], dA[h, i, j]  attention weights and their gradients (task x image tokens)
+      -> token_map           L[j] = 1/H sum_h mean_i(dA) * mean_i(A)        f32[h_tok * w_tok]
+      -> upsample_and_blur   frame-sized score                               f32[H, W]
+      -> top_quarter_mask    score >= max - 0.25 * (max - min)               bool[H, W]
+      -> overlap_fractions   share of each region's pixels inside the mask   f32[R]
 """
 
 from __future__ import annotations
@@ -105,7 +105,9 @@ def upsample_and_blur(
     return gaussian_blur(up, sigma_px)
 
 
-def top_quarter_mask(score: Float[Array, "H W"], fraction: float = 0.25) -> Bool[Array, "H W"]:
+def top_quarter_mask(
+    score: Float[Array, "H W"], fraction: float = 0.25
+) -> Bool[Array, "H W"]:
     """Pixels whose score lies in the top ``fraction`` of the (max - min) range.
 
     keep = score >= max - fraction * (max - min). A flat map (max == min) carries no

@@ -185,7 +185,9 @@ def freeze_stats(stats: dict | None, normalization_type: str = "normal"):
     """Action statistics as a hashable key for ``octo_target_fns`` (None: normalised units)."""
     if stats is None:
         return None
-    items = tuple((k, tuple(np.asarray(v).reshape(-1).tolist())) for k, v in sorted(stats.items()))
+    items = tuple(
+        (k, tuple(np.asarray(v).reshape(-1).tolist())) for k, v in sorted(stats.items())
+    )
     return normalization_type, items
 
 
@@ -241,12 +243,8 @@ def octo_target_fns(
         )
         a = weights[0, :, r0:r1, c0:c1]  # [H, rows, cols]
         da = grads[0, :, r0:r1, c0:c1]
-        return {
-            "tokens": token_map(a, da, task_axis=sl.task_axis),
-            "target": target,
-            "weights": a,
-            "grads": da,
-        }
+        return {"tokens": token_map(a, da, task_axis=sl.task_axis), "target": target,
+                "weights": a, "grads": da}
 
     @xla.jit
     def target_fn(params, perturbation, observations, tasks, pad, n0, ns):
@@ -274,14 +272,8 @@ def _target_and_weights(module, sl: AttentionSlice, action_index, action_dims, f
         pert = attention.put(zeros, layer_path, pert_layer)
         actions, state = module.apply(
             {"params": params, "perturbations": pert},
-            observations,
-            tasks,
-            pad,
-            n0,
-            ns,
-            embodiment_action_dim,
-            method=OctoModule.sample,
-            mutable=["intermediates"],
+            observations, tasks, pad, n0, ns, embodiment_action_dim,
+            method=OctoModule.sample, mutable=["intermediates"],
         )  # [K, B, T, A] normalised
         if frozen_stats is not None:
             actions = unnormalize(actions, stats, kind)
@@ -341,37 +333,20 @@ def octo_gradcam(
     layout = model.token_layout(observations, tasks, pad)
     size = tuple(observations["image_primary"].shape[2:4])  # [1, W, S, S, 3]
     sl = attention_slice(layout, size, oc.num_layers, config)
-    n0, ns = shared_noise(
-        key,
-        config.num_samples,
-        1,
-        policy.window,
-        h.action_dim * h.action_horizon,
-        h.diffusion_steps,
-    )
+    n0, ns = shared_noise(key, config.num_samples, 1, policy.window,
+                          h.action_dim * h.action_horizon, h.diffusion_steps)
     grad_fn, _ = octo_target_fns(
-        model.module,
-        sl,
-        config.action_index,
-        tuple(config.action_dims),
+        model.module, sl, config.action_index, tuple(config.action_dims),
         freeze_stats(policy.stats, policy.normalization_type),
     )
     out = grad_fn(model.params, observations, tasks, pad, n0, ns)
     grid = out["tokens"].reshape(sl.grid)  # row-major tokens -> [h, w]
     hw = tuple(int(s) for s in image.shape[:2])
     cell = 0.5 * (hw[0] / sl.grid[0] + hw[1] / sl.grid[1])  # frame pixels per token cell
-    score, keep = _frame_map(
-        grid,
-        out_hw=hw,
-        sigma_px=float(config.sigma_cells * cell),
-        method=config.upsample,
-        fraction=float(config.fraction),
-    )
+    score, keep = _frame_map(grid, out_hw=hw, sigma_px=float(config.sigma_cells * cell),
+                             method=config.upsample, fraction=float(config.fraction))
     return GradCamMap(
-        tokens=np.asarray(grid),
-        score=np.asarray(score),
-        keep=np.asarray(keep),
-        target=float(out["target"]),
-        layer=int(sl.layer.rsplit("_", 1)[1]),
+        tokens=np.asarray(grid), score=np.asarray(score), keep=np.asarray(keep),
+        target=float(out["target"]), layer=int(sl.layer.rsplit("_", 1)[1]),
         direction=sl.direction,
     )

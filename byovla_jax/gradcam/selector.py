@@ -37,15 +37,10 @@ def select_regions(
     out = []
     for r, f in zip(regions, fractions.tolist(), strict=True):
         hit = f > min_overlap
-        why = (
-            f"GradCAM top quarter covers {f:.0%} of the region "
-            f"({'>' if hit else '<='} {min_overlap:.0%})"
-        )
-        extra = {
-            "gradcam_overlap": f,
-            "gradcam_layer": cam.layer,
-            "gradcam_direction": cam.direction,
-        }
+        why = (f"GradCAM top quarter covers {f:.0%} of the region "
+               f"({'>' if hit else '<='} {min_overlap:.0%})")
+        extra = {"gradcam_overlap": f, "gradcam_layer": cam.layer,
+                 "gradcam_direction": cam.direction}
         out.append(RegionResult(r.name, r.kind, None, min_overlap, hit, False, why, extra))
     return out
 

@@ -61,9 +61,8 @@ def _sets(group: Sequence[dict]) -> dict:
     return {
         "n": len(group),
         "matters": int(sum(truth)),
-        "matters_without_member": sum(
-            r["removal_matters"] and not r["member_matters"] for r in group
-        ),  # fmt: skip
+        "matters_without_member": sum(r["removal_matters"] and not r["member_matters"]
+                                      for r in group),  # fmt: skip
         "member_matters": sum(r["member_matters"] for r in group),
         "spearman": spearman(
             [r["probe_delta"] for r in group], [r["removal_delta"] for r in group]

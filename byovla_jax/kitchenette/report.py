@@ -297,8 +297,7 @@ def write_outputs(results: dict, output_dir, example: dict | None = None) -> str
         md += (
             "\nBYOVLA's gap to the raw policy's nominal success, decomposed with the oracle "
             "editor (percentage points; editing + selection + left = gap):\n\n"
-            + format_decomposition(parts)
-            + "\n"
+            + format_decomposition(parts) + "\n"
         )
     removal = results.get("removal")
     if removal is not None:

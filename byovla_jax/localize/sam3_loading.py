@@ -1,9 +1,9 @@
 """Setting up a ``Sam3Segmenter`` (``sam3.py``): the checkpoint and the segmenter's options.
 
-load_sam3              ``Sam3VideoModel`` or ``Sam3Model`` from a checkpoint, once per
-                       process (torch and transformers imported on the first call)
-check_options          the segmenter's thresholds and detection schedule checked
-tracker_memory_frames  how many past frames a tracker session keeps
+    load_sam3              ``Sam3VideoModel`` or ``Sam3Model`` from a checkpoint, once per
+                           process (torch and transformers imported on the first call)
+    check_options          the segmenter's thresholds and detection schedule checked
+    tracker_memory_frames  how many past frames a tracker session keeps
 """
 
 from __future__ import annotations

@@ -31,12 +31,7 @@ from byovla_jax import xla
 from byovla_jax.validate import check_images, check_num_samples
 
 __all__ = [  # the checks are re-exported from ``validate`` for older imports
-    "JaxPolicy",
-    "Policy",
-    "PureSampler",
-    "SampleFn",
-    "check_images",
-    "check_num_samples",
+    "JaxPolicy", "Policy", "PureSampler", "SampleFn", "check_images", "check_num_samples",
 ]
 
 PyTree = Any

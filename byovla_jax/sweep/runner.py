@@ -65,12 +65,7 @@ from byovla_jax.validate import check_regions, unique_region_names
 
 # Config fields that change how fast a sweep runs or where it writes, not its rows.
 _NOT_HASHED = (
-    "results_path",
-    "batch_frames",
-    "num_devices",
-    "max_frames",
-    "distributed",
-    "progress",
+    "results_path", "batch_frames", "num_devices", "max_frames", "distributed", "progress"
 )
 
 

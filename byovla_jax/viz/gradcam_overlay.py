@@ -101,21 +101,9 @@ def _regions_panel(ax, dim: np.ndarray, keep: np.ndarray, regions, flags, cmap) 
             ax.contour(r.mask.astype(np.float32), levels=[0.5], colors=[colour], linewidths=1.2)
             rr, cc = np.nonzero(r.mask)
             label = f"{r.name}{' (edit)' if sel else ''}"
-            ax.text(
-                cc.mean(),
-                rr.mean(),
-                label,
-                color="white",
-                fontsize=7,
-                ha="center",
-                bbox=dict(facecolor=colour, alpha=0.7, pad=1, linewidth=0),
-            )
+            ax.text(cc.mean(), rr.mean(), label, color="white", fontsize=7, ha="center",
+                    bbox=dict(facecolor=colour, alpha=0.7, pad=1, linewidth=0))
     if keep.any() and not keep.all():
-        ax.contour(
-            keep.astype(np.float32),
-            levels=[0.5],
-            colors="white",
-            linewidths=1.0,
-            linestyles="dashed",
-        )
+        ax.contour(keep.astype(np.float32), levels=[0.5], colors="white",
+                   linewidths=1.0, linestyles="dashed")
     ax.set_title("irrelevant regions x mask (dashed)")

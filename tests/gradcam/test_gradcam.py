@@ -14,7 +14,6 @@ def _box(shape, r0, r1, c0, c1):
     m[r0:r1, c0:c1] = True
     return m
 
-
 # ----------------------------------------------------------------------------- map functions
 
 
@@ -146,25 +145,19 @@ def test_select_regions_decisions_and_fallbacks():
     shape = (6, 8)
     grid = np.zeros((2, 2), np.float32)
     grid[0, 0] = 1.0  # hot top-left cell
-    score = np.asarray(
-        gradcam.upsample_and_blur(jnp.asarray(grid), shape, sigma_px=0, method="nearest")
-    )
+    score = np.asarray(gradcam.upsample_and_blur(jnp.asarray(grid), shape, sigma_px=0,
+                                                 method="nearest"))
     keep = np.asarray(gradcam.top_quarter_mask(jnp.asarray(score)))
     cam = gradcam.GradCamMap(grid, score, keep, target=0.0, layer=5, direction="task_to_image")
-    regions = [
-        Region("cup", "object", _box(shape, 0, 2, 0, 2)),  # inside the hot cell
-        Region("half", "object", _box(shape, 2, 4, 2, 6)),  # 2 of its 8 pixels hot
-        Region("wall", "background", _box(shape, 3, 6, 4, 8)),
-    ]  # cold
+    regions = [Region("cup", "object", _box(shape, 0, 2, 0, 2)),  # inside the hot cell
+               Region("half", "object", _box(shape, 2, 4, 2, 6)),  # 2 of its 8 pixels hot
+               Region("wall", "background", _box(shape, 3, 6, 4, 8))]  # cold
     got = gradcam.select_regions(cam, regions)
     assert [r.sensitive for r in got] == [True, True, False]
     assert [r.extra["gradcam_overlap"] for r in got] == [1.0, 0.25, 0.0]
     assert not any(r.edited for r in got) and all(r.delta is None for r in got)
     assert [r.sensitive for r in gradcam.select_regions(cam, regions, min_overlap=0.5)] == [
-        True,
-        False,
-        False,
-    ]
+        True, False, False]
     flat = dataclasses.replace(cam, score=np.zeros(shape, np.float32), keep=np.zeros(shape, bool))
     assert not any(r.sensitive for r in gradcam.select_regions(flat, regions))
     assert "flat" in gradcam.select_regions(flat, regions)[0].why
@@ -183,15 +176,8 @@ def test_overlay_figure_writes_a_png(tmp_path):
     keep = np.asarray(gradcam.top_quarter_mask(jnp.asarray(score)))
     m = np.zeros((24, 32), bool)
     m[:6, :6] = True
-    path = plot_gradcam(
-        img,
-        score,
-        keep,
-        tmp_path / "fig" / "gradcam.png",
-        regions=[Region("cup", "object", m)],
-        selected=[True],
-        title="pick",
-    )
+    path = plot_gradcam(img, score, keep, tmp_path / "fig" / "gradcam.png",
+                        regions=[Region("cup", "object", m)], selected=[True], title="pick")
     data = path.read_bytes()
     assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 1000
     with pytest.raises(ValueError, match="must match"):
@@ -296,9 +282,8 @@ def _slice_and_noise(model, obs, tasks, config, key):
     layout = model.token_layout(obs, tasks, pad)
     sl = gradcam.attention_slice(layout, (IMG, IMG), model.octo_config.num_layers, config)
     h = model.octo_config.head
-    n0, ns = shared_noise(
-        key, config.num_samples, 1, 1, h.action_dim * h.action_horizon, h.diffusion_steps
-    )
+    n0, ns = shared_noise(key, config.num_samples, 1, 1, h.action_dim * h.action_horizon,
+                          h.diffusion_steps)
     return sl, pad, n0, ns
 
 
@@ -335,18 +320,16 @@ def _check_against_finite_differences(model, obs, tasks, key, direction, entries
 @pytest.mark.slow
 def test_jax_grad_matches_finite_differences_on_attention_entries(tiny_octo, key):
     # Rows: the 16 repeated language tokens; columns: the 9 image tokens.
-    _check_against_finite_differences(
-        *tiny_octo, key, "task_to_image", [(0, 0, 4), (1, 5, 0), (2, 15, 8)]
-    )
+    _check_against_finite_differences(*tiny_octo, key, "task_to_image",
+                                      [(0, 0, 4), (1, 5, 0), (2, 15, 8)])
 
 
 @pytest.mark.slow
 def test_jax_grad_matches_finite_differences_v1_layout(key):
     # Octo v1.0 (no repeated language, off-by-one group assignment): rows are the image
     # tokens, columns the prefix language tokens.
-    _check_against_finite_differences(
-        *_tiny("octo-tiny-v1"), key, "image_to_task", [(0, 4, 3), (2, 8, 15)]
-    )
+    _check_against_finite_differences(*_tiny("octo-tiny-v1"), key, "image_to_task",
+                                      [(0, 4, 3), (2, 8, 15)])
 
 
 @pytest.mark.slow
@@ -362,14 +345,12 @@ def test_zero_perturbation_changes_no_output(tiny_octo, key):
         zero = jnp.zeros((1, model.octo_config.num_attention_heads, n_tok, n_tok), jnp.float64)
         hooked = target_fn(p64, zero, obs, tasks, pad, n64, s64)
         # The model's own sampler, with no perturbations collection at all.
-        actions = model.sample_actions(
-            obs, tasks, noise=(n64, s64), sample_shape=(1,), params=p64
-        )  # [K=1, B, T, A]
+        actions = model.sample_actions(obs, tasks, noise=(n64, s64), sample_shape=(1,),
+                                       params=p64)  # [K=1, B, T, A]
         assert float(hooked) == float(jnp.sum(actions[0, 0, 0, :3]))  # bit for bit
         # A non-zero perturbation does change the output (the hook is live).
-        bumped = target_fn(
-            p64, zero.at[0, 0, sl.rows[0], sl.cols[0]].set(0.1), obs, tasks, pad, n64, s64
-        )
+        bumped = target_fn(p64, zero.at[0, 0, sl.rows[0], sl.cols[0]].set(0.1), obs, tasks, pad,
+                           n64, s64)
         assert float(bumped) != float(hooked)
 
 
@@ -420,9 +401,8 @@ def test_policy_gradcam_target_is_the_policys_own_action(tiny_policy, key):
         actions = np.asarray(policy.sample_actions(key, frame[None], INSTR, 2))  # [1, K, T, A]
         # (Two XLA programs, the traced forward of jax.grad and the jitted sampler, agree to
         # float32 rounding: a few 1e-6 relative here; another noise draw differs by ~1e-1.)
-        np.testing.assert_allclose(
-            cam.target, actions[0, :, 0, :3].sum(-1).mean(), rtol=1e-4, err_msg=f"step {step}"
-        )
+        np.testing.assert_allclose(cam.target, actions[0, :, 0, :3].sum(-1).mean(), rtol=1e-4,
+                                   err_msg=f"step {step}")
         # The top-quarter mask is the rule applied to the returned score.
         cut = cam.score.max() - 0.25 * (cam.score.max() - cam.score.min())
         np.testing.assert_array_equal(cam.keep, cam.score >= cut)
@@ -470,12 +450,8 @@ def test_gradcam_selector_in_byovla_edits_only_the_hit_irrelevant_region(tiny_po
     assert cam.keep[hit].any() and not cam.keep[far].any() and (cam.keep & ~hit).any()
     regions = [Region("cup", "object", hit), Region("towel", "object", far)]
 
-    byo = Byovla(
-        tiny_policy,
-        FixedLocalizer(regions),
-        ByovlaConfig(selector="gradcam"),
-        object_editor=OpenCVInpainter("telea", 3.0, 1),
-    )
+    byo = Byovla(tiny_policy, FixedLocalizer(regions), ByovlaConfig(selector="gradcam"),
+                 object_editor=OpenCVInpainter("telea", 3.0, 1))
     edited, report = byo.edit(key, frame, INSTR)
     assert report.probed and not report.notes
     by_name = {x.name: x for x in report.regions}
@@ -518,10 +494,8 @@ def test_figure_script_writes_reloadable_results(tiny_policy, tmp_path):
     from byovla_jax.runs import gradcam_figure as script
 
     frame = np.random.default_rng(1).integers(0, 256, (60, 70, 3), dtype=np.uint8)
-    regions = [
-        Region("cup", "object", _box((60, 70), 0, 30, 0, 35)),
-        Region("wall", "background", _box((60, 70), 30, 60, 35, 70)),
-    ]
+    regions = [Region("cup", "object", _box((60, 70), 0, 30, 0, 35)),
+               Region("wall", "background", _box((60, 70), 30, 60, 35, 70))]
     summary = script.run(tiny_policy, frame, INSTR, tmp_path, regions=regions, seed=0)
     saved = json.loads((tmp_path / "gradcam.json").read_text())
     assert saved == summary and saved["layer"] == 0 and len(saved["regions"]) == 2

@@ -358,12 +358,9 @@ def test_default_deadline_suits_a_robot(monkeypatch):
     monkeypatch.setenv(vlm.ENV_TIMEOUT_S, "7.5")
     client = vlm.VlmClient("m", "http://127.0.0.1:9/v1", "sk-test", exemplars=())
     assert client.total_timeout_s == 7.5
-    assert (
-        vlm.VlmClient(
-            "m", "http://127.0.0.1:9/v1", "sk-test", exemplars=(), total_timeout_s=3.0
-        ).total_timeout_s
-        == 3.0
-    )  # the argument wins over the variable
+    assert vlm.VlmClient(
+        "m", "http://127.0.0.1:9/v1", "sk-test", exemplars=(), total_timeout_s=3.0
+    ).total_timeout_s == 3.0  # the argument wins over the variable
     monkeypatch.setenv(vlm.ENV_TIMEOUT_S, "soon")
     with pytest.raises(ValueError, match=vlm.ENV_TIMEOUT_S):
         vlm.VlmClient("m", "http://127.0.0.1:9/v1", "sk-test", exemplars=())

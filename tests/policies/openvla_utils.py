@@ -1,9 +1,9 @@
 """Tiny OpenVLA-shaped models and checkpoints for the tests (built offline, no downloads).
 
-tokenizer(side)              a word-level tokenizer with OpenVLA's special tokens
-TinyPrismatic()              Prismatic's forward structure (patches after BOS)
-write_tiny_checkpoint(root)  a folder shaped like openvla-7b: config with auto_map,
-                             remote code, safetensors, tokenizer, preprocessor config
+    tokenizer(side)              a word-level tokenizer with OpenVLA's special tokens
+    TinyPrismatic()              Prismatic's forward structure (patches after BOS)
+    write_tiny_checkpoint(root)  a folder shaped like openvla-7b: config with auto_map,
+                                 remote code, safetensors, tokenizer, preprocessor config
 """
 
 from __future__ import annotations
@@ -162,6 +162,7 @@ class TinyVLAForActionPrediction(PreTrainedModel):
             use_cache=use_cache)
 """
 TOY_STATS = {"toy": {"action": {"q01": [-2.0] * 7, "q99": [2.0] * 7, "mask": [True] * 6 + [False]}}}
+
 
 
 def write_tiny_checkpoint(root: pathlib.Path) -> TinyPrismatic:

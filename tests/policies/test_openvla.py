@@ -312,7 +312,6 @@ def test_probe_runs_on_the_adapter(llava, key):
 
 # -- loading a local checkpoint with released-style remote code --------------------------
 
-
 @pytest.fixture(scope="module")
 def tiny_checkpoint(tmp_path_factory):
     """A local directory shaped like openvla-7b: config + remote code + safetensors + tokenizer."""

@@ -6,7 +6,6 @@ import pytest
 @pytest.mark.slow
 def test_demo_runs_end_to_end_and_writes_results(tmp_path):
     from byovla_jax.runs import demo
-
     demo.run(tmp_path, seed=0, selector="probe", steps=2, num_samples=2)
     saved = json.loads((tmp_path / "report.json").read_text())
     first, second = (f["report"] for f in saved["frames"])

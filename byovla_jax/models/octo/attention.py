@@ -51,7 +51,7 @@ def layer_weights(intermediates: dict, layer: str) -> jax.Array:
 def zero_perturbations(module, observations: dict, tasks: dict, pad) -> dict:
     """The zero ``perturbations`` tree of every block (flax needs all once the collection
     is given). Shapes come from ``jax.eval_shape`` of init: no compute, jittable."""
-    shapes = jax.eval_shape(lambda: module.init(jax.random.PRNGKey(0), observations, tasks, pad))[
-        "perturbations"
-    ]
+    shapes = jax.eval_shape(
+        lambda: module.init(jax.random.PRNGKey(0), observations, tasks, pad)
+    )["perturbations"]
     return jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)

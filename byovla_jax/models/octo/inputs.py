@@ -93,3 +93,5 @@ def make_example_batch(
         "action": np.zeros((1, window, a.action_horizon, a.action_dim), np.float32),
         "action_pad_mask": np.ones((1, window, a.action_horizon, a.action_dim), bool),
     }
+
+

@@ -36,3 +36,5 @@ def shared_noise(
     z = jax.vmap(one)(jnp.arange(num_samples))  # [K, steps+1, W, flat]
     z = jnp.broadcast_to(z[:, :, None], (num_samples, steps + 1, batch, window, flat))
     return z[:, 0], jnp.moveaxis(z[:, 1:], 1, 0)
+
+

@@ -45,3 +45,5 @@ def unnormalize(actions: jax.Array, stats: dict, normalization_type: str = "norm
         lo, hi = jnp.asarray(stats["p01"], jnp.float32), jnp.asarray(stats["p99"], jnp.float32)
         out = (actions + 1) * (hi - lo) / 2 + lo
     return jnp.where(mask, out, actions)
+
+

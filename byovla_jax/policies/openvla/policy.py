@@ -28,7 +28,6 @@ from byovla_jax.validate import check_images, check_num_samples
 
 log = logging.getLogger(__name__)
 
-
 def _model_device_dtype(model: torch.nn.Module) -> tuple[torch.device, torch.dtype]:
     p = next(iter(model.parameters()), None)
     if p is None:

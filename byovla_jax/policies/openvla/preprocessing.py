@@ -45,7 +45,6 @@ def to_jax(t: torch.Tensor) -> jax.Array:
             pass
     return jnp.asarray(t.cpu().numpy())
 
-
 @dataclasses.dataclass(frozen=True)
 class Normalization:
     """Fixed per-channel normalisation; several (mean, std) pairs are channel-stacked.
