@@ -322,20 +322,9 @@ class Byovla(Policy):
             f.backgrounds.pop(0)
         return None
 
-    def _search(self, f: FrameInFlight, job: SearchJob) -> None:
-        """One background's colour search on its own (the editor's call)."""
-        try:
-            out = self.background_editor(
-                job.key, self.policy, f.edited, job.region.mask, f.instruction,
-                tau=job.tau, probe=self.config.probe,
-            )  # fmt: skip
-        except Exception as err:  # noqa: BLE001 - documented robot fallback
-            self._searched(f, job, err)
-        else:
-            self._searched(f, job, out)
-
     def _searched(self, f: FrameInFlight, job: SearchJob, outcome) -> None:
-        """A background's search came back: ``(image, info)``, or the exception it raised."""
+        """A background's search came back (``step.finish_all``): ``(image, info)``, or the
+        exception it raised."""
         region, report = job.region, f.report
         res, decision = f.results[region.name], self._decisions.get((region.name, region.kind))
         f.backgrounds.pop(0)

@@ -128,6 +128,18 @@ def _search_group(w: Byovla, f: FrameInFlight) -> tuple | None:
     return (type(editor), config, id(w.policy), f.instruction, w.config.probe)
 
 
+def _search_alone(w: Byovla, f: FrameInFlight, job: SearchJob) -> None:
+    """One background's colour search on its own (the editor's call)."""
+    try:
+        out = w.background_editor(
+            job.key, w.policy, f.edited, job.region.mask, f.instruction, tau=job.tau,
+            probe=w.config.probe,
+        )  # fmt: skip
+    except Exception as err:  # noqa: BLE001 - documented robot fallback
+        out = err
+    w._searched(f, job, out)
+
+
 def _search_all(wrappers, flights, jobs: list[tuple[int, SearchJob]]) -> None:
     """Runs one background search of each episode in ``jobs``: grouped (``_search_group``)
     into one ``search_batch`` each, the others one by one."""
@@ -135,7 +147,7 @@ def _search_all(wrappers, flights, jobs: list[tuple[int, SearchJob]]) -> None:
     for i, job in jobs:
         group = _search_group(wrappers[i], flights[i])
         if group is None:
-            wrappers[i]._search(flights[i], job)
+            _search_alone(wrappers[i], flights[i], job)
         else:
             groups.setdefault(group, []).append((i, job))
     for members in groups.values():
