@@ -222,9 +222,11 @@ def plot_bars(cells, methods, conditions, path):
     n = sorted({c["trials"] for c in cells})
     ax.set_title(f"Kitchenette, {'/'.join(map(str, n))} trials per bar (95% Wilson CI)", fontsize=9)
     ax.spines[["top", "right"]].set_visible(False)
-    ax.legend(fontsize=7, frameon=False, ncol=min(len(methods), 3))
+    # below the axes, so that no bar hides under it whatever the number of methods
+    ax.legend(fontsize=7, frameon=False, ncol=min(len(methods), 5), loc="upper center",
+              bbox_to_anchor=(0.5, -0.12))  # fmt: skip
     fig.tight_layout()
-    fig.savefig(path, dpi=150)
+    fig.savefig(path, dpi=150, bbox_inches="tight")
     plt.close(fig)
 
 
