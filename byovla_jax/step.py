@@ -151,6 +151,9 @@ def _search_all(wrappers, flights, jobs: list[tuple[int, SearchJob]]) -> None:
         else:
             groups.setdefault(group, []).append((i, job))
     for members in groups.values():
+        if len(members) == 1:  # alone: the editor's own call
+            _search_alone(wrappers[members[0][0]], flights[members[0][0]], members[0][1])
+            continue
         w0, f0 = wrappers[members[0][0]], flights[members[0][0]]
         try:
             outs = w0.background_editor.search_batch(
