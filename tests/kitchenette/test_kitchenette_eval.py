@@ -137,10 +137,20 @@ def test_replot_reads_results_saved_with_the_old_localizer_fields(tmp_path):
     import shutil
 
     saved = REPO / "experiments" / "results" / "kitchenette"
-    config = json.loads((saved / "results.json").read_text())["config"]
-    assert "localizer_options" in config and "oracle_miss_prob" in config  # the old shape
     copy = tmp_path / "copy"
     shutil.copytree(saved, copy)
+    # The committed results, their config written in the shape of the runs before
+    # localizers were {name, options} (the v2 table's results.json had exactly these keys).
+    results = json.loads((copy / "results.json").read_text())
+    options = results["config"].pop("localizer")["options"]
+    results["config"].update(
+        localizer="oracle",
+        localizer_options="",
+        oracle_dilate_px=options["dilate_px"],
+        oracle_erode_px=options["erode_px"],
+        oracle_miss_prob=options["miss_prob"],
+    )
+    (copy / "results.json").write_text(json.dumps(results))
     (copy / "results.md").unlink()
     table = evaluate.replot(copy)
     assert table in (copy / "results.md").read_text()
