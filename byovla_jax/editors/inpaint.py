@@ -139,23 +139,23 @@ class OpenCVInpainter:
         return cv2.inpaint(np.ascontiguousarray(image), grown, radius, _METHODS[self.method])
 
 
-def opencv_telea(
-    radius: float | None = None,
-    dilation: int | None = None,
-    radius_frac: float | None = None,
-    dilation_frac: float | None = None,
-) -> OpenCVInpainter:
-    return OpenCVInpainter(
-        "telea", radius, dilation, radius_frac=radius_frac, dilation_frac=dilation_frac
-    )
+def _factory(method: Literal["telea", "ns"]):
+    """The registry's builder of one OpenCV method: ``(radius, dilation, *, radius_frac,
+    dilation_frac) -> OpenCVInpainter`` (pixels, or fractions of the width)."""
+
+    def build(
+        radius: float | None = None,
+        dilation: int | None = None,
+        radius_frac: float | None = None,
+        dilation_frac: float | None = None,
+    ) -> OpenCVInpainter:
+        return OpenCVInpainter(
+            method, radius, dilation, radius_frac=radius_frac, dilation_frac=dilation_frac
+        )
+
+    build.__name__ = build.__qualname__ = f"opencv_{method}"
+    return build
 
 
-def opencv_ns(
-    radius: float | None = None,
-    dilation: int | None = None,
-    radius_frac: float | None = None,
-    dilation_frac: float | None = None,
-) -> OpenCVInpainter:
-    return OpenCVInpainter(
-        "ns", radius, dilation, radius_frac=radius_frac, dilation_frac=dilation_frac
-    )
+opencv_telea = _factory("telea")
+opencv_ns = _factory("ns")
