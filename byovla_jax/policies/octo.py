@@ -269,12 +269,23 @@ class OctoPolicy(JaxPolicy):
 
     def _device_params(self, instruction: str) -> dict:
         weights = self.model.params
-        if self._weights is None or self._weights[0] is not weights:
-            self._weights = (weights, jax.device_put(weights))  # once per set of weights
-            self._params.clear()
-        hit = self._params.get(instruction)
-        if hit is not None and hit[0] is self._history:
-            return hit[1]
+        if any(isinstance(x, jax.core.Tracer) for x in jax.tree.leaves(weights)):
+            return {"weights": weights, **self._host_params(instruction)}  # traced: no cache
+        # Eager even when called while tracing (e.g. model_inputs inside a jit), so the
+        # cache never holds a tracer.
+        with jax.ensure_compile_time_eval():
+            if self._weights is None or self._weights[0] is not weights:
+                self._weights = (weights, jax.device_put(weights))  # once per set of weights
+                self._params.clear()
+            hit = self._params.get(instruction)
+            if hit is not None and hit[0] is self._history:
+                return hit[1]
+            params = {"weights": self._weights[1], **jax.device_put(self._host_params(instruction))}
+        self._params[instruction] = (self._history, params)
+        return params
+
+    def _host_params(self, instruction: str) -> dict:
+        """The sampler's params but its weights, as host arrays (the T5 output as cached)."""
         frames, valid = self._history_params()
         params = {
             "language": self.tokenize(instruction),  # token ids (the release's inputs)
@@ -287,8 +298,6 @@ class OctoPolicy(JaxPolicy):
         encoded = self.encode_instruction(instruction)
         if encoded is not None:
             params["language_encoded"] = encoded  # what the sampler feeds the transformer
-        params = {"weights": self._weights[1], **jax.device_put(params)}
-        self._params[instruction] = (self._history, params)
         return params
 
     def _spec(self, num_samples: int) -> _SamplerSpec:

@@ -29,7 +29,12 @@ def test_sampler_is_cached_and_carries_state(tiny_model, word_tokenizer):
     assert not np.array_equal(
         s1.params["language"]["input_ids"], s2.params["language"]["input_ids"]
     )
-    assert s1.params["weights"] is tiny_model.params
+    # the weights live on the device, put there once
+    assert s1.params["weights"] is s2.params["weights"]
+    for got, want in zip(
+        jax.tree.leaves(s1.params["weights"]), jax.tree.leaves(tiny_model.params), strict=True
+    ):
+        assert isinstance(got, jax.Array) and np.array_equal(np.asarray(got), want)
     assert pol.image_size == (48, 48)  # the model's own size, from its example batch
 
 
