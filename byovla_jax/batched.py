@@ -165,12 +165,12 @@ def _jax_probe(samplers: Sequence[PureSampler], keys, prepared, counts, config):
     masks, is_object = _stack_masks(prepared, order, rp)
     images = np.stack([prepared[i][0] for i in order])
     images, masks, is_object = jax.device_put((images, masks, is_object))  # explicitly
-    treedef, shared, stacked, is_stacked = split_params([samplers[i].params for i in order])
+    treedef, shared, stacked, is_stacked, keys = _in_order(samplers, keys, order)
     deltas = probe_deltas_frames(
         samplers[0].fn,
         shared,
         stacked,
-        jnp.stack([keys[i] for i in order]),
+        keys,
         images,
         masks,
         is_object,
@@ -183,6 +183,13 @@ def _jax_probe(samplers: Sequence[PureSampler], keys, prepared, counts, config):
         probe.ProbeResult(deltas[f, :num], config.rows(rp), rp, True)
         for f, num in enumerate(counts)
     ]
+
+
+def _in_order(samplers: Sequence[PureSampler], keys, order):
+    """(treedef, shared, stacked, is_stacked) of the frames' params and their keys stacked,
+    both in the batch's row order (``order``: frame indices, padding repeats one)."""
+    split = split_params([samplers[i].params for i in order])
+    return (*split, jnp.stack([keys[i] for i in order]))
 
 
 @functools.partial(xla.jit, static_argnames=("fn", "treedef", "is_stacked"))
@@ -208,21 +215,18 @@ def sample_rows(
     n = check_same_length(keys=keys, images=images, instructions=instructions)
     samplers = _samplers(policy, instructions, num_samples) if n > 1 else None
     if samplers is None:
-        return np.stack(
-            [
-                np.asarray(jax.device_get(policy.sample_actions(k, img[None], text, num_samples)))[
-                    0
-                ]
-                for k, img, text in zip(keys, images, instructions, strict=True)
-            ]
-        )
+        rows = [
+            jax.device_get(policy.sample_actions(k, img[None], text, num_samples))[0]
+            for k, img, text in zip(keys, images, instructions, strict=True)
+        ]
+        return np.stack([np.asarray(r) for r in rows])
     order = _frame_order(n, buckets)
-    treedef, shared, stacked, is_stacked = split_params([samplers[i].params for i in order])
+    treedef, shared, stacked, is_stacked, row_keys = _in_order(samplers, keys, order)
     actions = _sample_rows(
         samplers[0].fn,
         shared,
         stacked,
-        jnp.stack([keys[i] for i in order]),
+        row_keys,
         jax.device_put(np.stack([images[i] for i in order])),  # the frames cross explicitly
         treedef=treedef,
         is_stacked=is_stacked,

@@ -23,6 +23,16 @@ from byovla_jax.sweep.results import ResultsFile, read_results, row_key
 REPO = __import__("pathlib").Path(__file__).resolve().parents[2]
 
 
+def _calibrate_script(results, output_dir, *flags) -> subprocess.CompletedProcess:
+    """``experiments/calibrate_threshold.py --results=... --output_dir=...`` as a user runs it."""
+    return subprocess.run(
+        [sys.executable, str(REPO / "experiments" / "calibrate_threshold.py"),
+         f"--results={results}", *flags, f"--output_dir={output_dir}"],
+        capture_output=True, text=True, timeout=60, cwd=REPO,
+        env={**os.environ, "PYTHONPATH": str(REPO)},
+    )  # fmt: skip
+
+
 def test_quartile_by_hand():
     assert quartile_tau([1, 2, 3, 4, 5])["tau"] == 4.0
     # position 0.75 * 3 = 2.25 between the 3rd and 4th values: 3 + 0.25 * (4 - 3)
@@ -127,20 +137,7 @@ def test_run_calibration_with_label_file_and_cli(tmp_path):
     with pytest.raises(ValueError, match="several"):
         run_calibration(str(res))
     out2 = tmp_path / "octo" / "tau.json"
-    proc = subprocess.run(
-        [
-            sys.executable,
-            str(REPO / "experiments" / "calibrate_threshold.py"),
-            f"--results={res}",
-            "--policy=octo",
-            f"--output_dir={out2.parent}",
-        ],
-        capture_output=True,
-        text=True,
-        timeout=60,
-        cwd=REPO,
-        env={**os.environ, "PYTHONPATH": str(REPO)},
-    )
+    proc = _calibrate_script(res, out2.parent, "--policy=octo")
     assert proc.returncode == 0, proc.stderr
     assert json.loads(out2.read_text())["policy"] == "octo"
 
@@ -161,19 +158,7 @@ def test_calibration_reads_per_process_files_from_a_folder_or_a_glob(tmp_path):
         names = [os.path.basename(f) for f in files]
         assert names == ["sweep.jsonl.p0-of-2", "sweep.jsonl.p1-of-2"]
         assert sorted(map(row_key, read)) == sorted(map(row_key, rows))
-        proc = subprocess.run(
-            [
-                sys.executable,
-                str(REPO / "experiments" / "calibrate_threshold.py"),
-                f"--results={spec}",
-                f"--output_dir={tmp_path / 'out'}",
-            ],
-            capture_output=True,
-            text=True,
-            timeout=60,
-            cwd=REPO,
-            env={**os.environ, "PYTHONPATH": str(REPO)},
-        )
+        proc = _calibrate_script(spec, tmp_path / "out")
         assert proc.returncode == 0, proc.stderr
         saved = json.loads((tmp_path / "out" / "tau.json").read_text())
         assert saved["num_rows"] == len(rows) and len(saved["results_files"]) == 2
