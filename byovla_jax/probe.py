@@ -82,6 +82,10 @@ class ProbeConfig:
       k_obs_sigma_range: [low, high) of the blur sigma fraction in K-observations mode.
       horizon: use only the first ``horizon`` actions of each chunk (None: all).
       buckets: sizes R is padded up to (None: no padding, one compilation per R).
+      group: also probe each region kind with two or more regions as one group: one extra
+        row per such kind, all its regions perturbed together, in the same call
+        (``ProbeResult.group_deltas``); the members keep their perturbations and keys, so
+        their Deltas are the plain probe's up to float rounding.
     """
 
     num_samples: int = 5
@@ -92,6 +96,7 @@ class ProbeConfig:
     k_obs_sigma_range: tuple[float, float] = (15.0 / 640.0, 30.0 / 640.0)
     horizon: int | None = None
     buckets: tuple[int, ...] | None = DEFAULT_BUCKETS
+    group: bool = False
 
     def __post_init__(self):
         if (
@@ -341,6 +346,7 @@ class ProbeResult:
     batch_rows: int
     padded_regions: int
     jitted: bool
+    group_deltas: dict[str, float] = dataclasses.field(default_factory=dict)
 
     @property
     def nonfinite(self) -> np.ndarray:
@@ -366,6 +372,20 @@ def prepare_masks(
     return image, masks, is_object
 
 
+GROUP_KINDS = ("object", "background")
+
+
+def group_regions(regions: Sequence[Region]) -> list[Region]:
+    """One region per kind with two or more regions: the union of their masks (``group``)."""
+    out = []
+    for kind in GROUP_KINDS:
+        members = [r for r in regions if r.kind == kind]
+        if len(members) >= 2:
+            union = np.logical_or.reduce([np.asarray(r.mask, bool) for r in members])
+            out.append(Region(f"all {kind}s", kind, union))
+    return out
+
+
 def run_probe(
     policy: Policy,
     key: jax.Array,
@@ -377,6 +397,16 @@ def run_probe(
     """Runs the probe; see the module docstring. Raises ValueError on malformed input
     (including an instruction that is not a string with a non-blank character)."""
     check_instruction(instruction)
+    if config.group:
+        groups = group_regions(check_regions(list(regions), np.shape(image)))
+        plain = dataclasses.replace(config, group=False)
+        result = run_probe(policy, key, image, [*regions, *groups], instruction, plain)
+        num = len(regions)
+        result.group_deltas = {
+            g.kind: float(d) for g, d in zip(groups, result.deltas[num:], strict=True)
+        }
+        result.deltas = result.deltas[:num]
+        return result
     image, masks, is_object = prepare_masks(image, regions, config)
     num = len(regions)
     sampler: PureSampler | None = policy.pure_sampler(instruction, config.samples_per_row)
