@@ -18,10 +18,14 @@ edge replication. Each separable pass is a banded matrix product (fast on every 
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jaxtyping import Array, Bool, Float, UInt8
+
+from byovla_jax.types import Region
 
 DEFAULT_BLUR_SIGMA_FRAC = 25.0 / 640.0
 DEFAULT_NOISE_STD = 0.075
@@ -164,6 +168,21 @@ def fill_in_mask(
     return jnp.where(mask[..., None], shaded, image)
 
 
+def neutral_colour(key: jax.Array, base_range=(0, 254), jitter: int = 30) -> UInt8[Array, 3]:
+    """uint8[3]: a neutral colour as the background editor draws it (a base grey level
+    uniform in ``base_range``, each channel jittered by up to +-``jitter``, clipped)."""
+    k_base, k_jitter = jax.random.split(key)
+    base = jax.random.randint(k_base, (1,), base_range[0], base_range[1] + 1)
+    shift = jax.random.randint(k_jitter, (3,), -jitter, jitter + 1)
+    return jnp.clip(base + shift, 0, 255).astype(jnp.uint8)
+
+
+def recolour_in_mask(key: jax.Array, image, mask) -> UInt8[Array, "H W 3"]:
+    """The edit a background would get, as a perturbation: ``mask`` painted a random
+    neutral colour (``neutral_colour``), the region's shading kept (``luminance_ratio``)."""
+    return fill_in_mask(image, mask, neutral_colour(key), luminance_ratio(image, mask))
+
+
 LUMA = (0.299, 0.587, 0.114)  # ITU-R BT.601 luma weights
 DEFAULT_SHADE_SIGMA_FRAC = 0.015  # smoothing of the shading: removes texture, keeps shadows
 MAX_SHADE = 2.0
@@ -192,3 +211,17 @@ def luminance_ratio(
     median = jnp.nanmedian(jnp.where(mask, luma, jnp.nan))
     ratio = jnp.clip(local / jnp.maximum(median, 1.0), 0.0, MAX_SHADE)
     return jnp.where(mask, ratio, 1.0)
+
+
+GROUP_KINDS = ("object", "background")
+
+
+def group_regions(regions: Sequence[Region]) -> list[Region]:
+    """One region per kind with two or more regions: the union of their masks (``group``)."""
+    out = []
+    for kind in GROUP_KINDS:
+        members = [r for r in regions if r.kind == kind]
+        if len(members) >= 2:
+            union = np.logical_or.reduce([np.asarray(r.mask, bool) for r in members])
+            out.append(Region(f"all {kind}s", kind, union))
+    return out

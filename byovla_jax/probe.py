@@ -50,6 +50,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, UInt8
 
 from byovla_jax import perturb, xla
+from byovla_jax.perturb import group_regions
 from byovla_jax.policies.base import Policy, PureSampler, SampleFn
 from byovla_jax.settings import fields_from_dict, fields_to_dict
 from byovla_jax.types import Region
@@ -82,6 +83,9 @@ class ProbeConfig:
       k_obs_sigma_range: [low, high) of the blur sigma fraction in K-observations mode.
       horizon: use only the first ``horizon`` actions of each chunk (None: all).
       buckets: sizes R is padded up to (None: no padding, one compilation per R).
+      background_perturbation: "noise" (the paper: additive noise in the region) or
+        "recolour" (the edit it would get: a random neutral colour, shading kept,
+        ``perturb.recolour_in_mask``), which sees a surface whose colour is what matters.
       group: also probe each region kind with two or more regions as one group: one extra
         row per such kind, all its regions perturbed together, in the same call
         (``ProbeResult.group_deltas``); the members keep their perturbations and keys, so
@@ -96,6 +100,7 @@ class ProbeConfig:
     k_obs_sigma_range: tuple[float, float] = (15.0 / 640.0, 30.0 / 640.0)
     horizon: int | None = None
     buckets: tuple[int, ...] | None = DEFAULT_BUCKETS
+    background_perturbation: Literal["noise", "recolour"] = "noise"
     group: bool = False
 
     def __post_init__(self):
@@ -108,6 +113,11 @@ class ProbeConfig:
         object.__setattr__(self, "weights", tuple(float(w) for w in self.weights))
         if not self.weights or any(not np.isfinite(w) or w < 0 for w in self.weights):
             raise ValueError(f"weights must be finite and >= 0, got {self.weights}")
+        if self.background_perturbation not in ("noise", "recolour"):
+            raise ValueError(
+                "background_perturbation must be 'noise' or 'recolour', "
+                f"got {self.background_perturbation!r}"
+            )
         if self.mode not in ("single", "k_observations"):
             raise ValueError(f"mode must be 'single' or 'k_observations', got {self.mode!r}")
         if not self.blur_sigma_frac > 0 or not self.noise_std > 0:
@@ -263,9 +273,14 @@ def perturb_regions(
         blurred = perturb.blur_in_mask(
             key, image, jnp.ones(image.shape[:2], bool), config.blur_sigma_frac
         )
-        noised = jax.vmap(perturb.noise_in_mask, in_axes=(0, None, 0, None))(
-            region_keys, image, masks, config.noise_std
-        )  # [R, H, W, 3]
+        if config.background_perturbation == "recolour":
+            noised = jax.vmap(perturb.recolour_in_mask, in_axes=(0, None, 0))(
+                region_keys, image, masks
+            )  # [R, H, W, 3]
+        else:
+            noised = jax.vmap(perturb.noise_in_mask, in_axes=(0, None, 0, None))(
+                region_keys, image, masks, config.noise_std
+            )  # [R, H, W, 3]
         rows = jnp.where(
             is_object[:, None, None, None], jnp.where(masks[..., None], blurred, image), noised
         )
@@ -277,7 +292,10 @@ def perturb_regions(
             k_sigma, k_noise = jax.random.split(jax.random.fold_in(region_key, j))
             sigma = jax.random.uniform(k_sigma, (), jnp.float32, lo, hi)
             blurred = perturb.blur_in_mask(k_sigma, image, mask, sigma, max_sigma_frac=hi)
-            noised = perturb.noise_in_mask(k_noise, image, mask, config.noise_std)
+            if config.background_perturbation == "recolour":
+                noised = perturb.recolour_in_mask(k_noise, image, mask)
+            else:
+                noised = perturb.noise_in_mask(k_noise, image, mask, config.noise_std)
             return jnp.where(obj, blurred, noised)
 
         copies = jax.vmap(  # over regions, then copies
@@ -372,20 +390,6 @@ def prepare_masks(
     return image, masks, is_object
 
 
-GROUP_KINDS = ("object", "background")
-
-
-def group_regions(regions: Sequence[Region]) -> list[Region]:
-    """One region per kind with two or more regions: the union of their masks (``group``)."""
-    out = []
-    for kind in GROUP_KINDS:
-        members = [r for r in regions if r.kind == kind]
-        if len(members) >= 2:
-            union = np.logical_or.reduce([np.asarray(r.mask, bool) for r in members])
-            out.append(Region(f"all {kind}s", kind, union))
-    return out
-
-
 def run_probe(
     policy: Policy,
     key: jax.Array,
@@ -401,10 +405,8 @@ def run_probe(
         groups = group_regions(check_regions(list(regions), np.shape(image)))
         plain = dataclasses.replace(config, group=False)
         result = run_probe(policy, key, image, [*regions, *groups], instruction, plain)
-        num = len(regions)
-        result.group_deltas = {
-            g.kind: float(d) for g, d in zip(groups, result.deltas[num:], strict=True)
-        }
+        num, tail = len(regions), result.deltas[len(regions) :]
+        result.group_deltas = {g.kind: float(d) for g, d in zip(groups, tail, strict=True)}
         result.deltas = result.deltas[:num]
         return result
     image, masks, is_object = prepare_masks(image, regions, config)
