@@ -23,6 +23,7 @@ vmapped program (XLA may round a row by its place in the batch, about 1e-6 on De
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Sequence
 from typing import Any
@@ -34,7 +35,7 @@ import numpy as np
 from byovla_jax import probe, xla
 from byovla_jax.policies.base import Policy, PureSampler
 from byovla_jax.types import Region
-from byovla_jax.validate import check_instruction
+from byovla_jax.validate import check_instruction, check_regions
 
 SplitParams = tuple[Any, tuple[Any, ...], tuple[Any, ...], tuple[bool, ...]]
 _DEFAULT_PROBE = probe.ProbeConfig()
@@ -148,6 +149,15 @@ def run_probe_batch(
     n = check_same_length(keys=keys, images=images, regions=regions, instructions=instructions)
     for text in instructions:
         check_instruction(text)
+    if config.group:  # each frame's group rows after its members, split off after the call
+        groups = [probe.group_regions(check_regions(list(r), np.shape(img)))
+                  for r, img in zip(regions, images, strict=True)]  # fmt: skip
+        plain = dataclasses.replace(config, group=False)
+        with_groups = [[*r, *g] for r, g in zip(regions, groups, strict=True)]
+        results = run_probe_batch(policy, keys, images, with_groups, instructions, plain)
+        for result, g in zip(results, groups, strict=True):
+            result.deltas, result.group_deltas = probe.split_group_deltas(result.deltas, g)
+        return results
     one_size = len({np.shape(img) for img in images}) == 1
     samplers = _samplers(policy, instructions, config.samples_per_row) if n > 1 else None
     if samplers is None or not one_size:  # one frame, a host policy, or frames of two sizes

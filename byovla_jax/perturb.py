@@ -225,3 +225,12 @@ def group_regions(regions: Sequence[Region]) -> list[Region]:
             union = np.logical_or.reduce([np.asarray(r.mask, bool) for r in members])
             out.append(Region(f"all {kind}s", kind, union))
     return out
+
+
+def split_group_deltas(deltas, groups: Sequence[Region]) -> tuple[np.ndarray, dict[str, float]]:
+    """(members' Deltas, {kind: group Delta}) of a probe whose regions were the members
+    followed by ``groups`` (``group_regions`` of them)."""
+    deltas = np.asarray(deltas)
+    num = len(deltas) - len(groups)
+    tail = deltas[num:].tolist()
+    return deltas[:num], {g.kind: float(d) for g, d in zip(groups, tail, strict=True)}

@@ -50,7 +50,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, UInt8
 
 from byovla_jax import perturb, xla
-from byovla_jax.perturb import group_regions
+from byovla_jax.perturb import group_regions, split_group_deltas
 from byovla_jax.policies.base import Policy, PureSampler, SampleFn
 from byovla_jax.settings import fields_from_dict, fields_to_dict
 from byovla_jax.types import Region
@@ -358,6 +358,7 @@ class ProbeResult:
       batch_rows: rows of the one policy call (padding included).
       padded_regions: R after padding up to the bucket size.
       jitted: True when perturbation, policy and Eq. 1 ran as one jitted function.
+      group_deltas: {kind: Delta} of the group rows (``config.group``; else empty).
     """
 
     deltas: np.ndarray
@@ -401,13 +402,11 @@ def run_probe(
     """Runs the probe; see the module docstring. Raises ValueError on malformed input
     (including an instruction that is not a string with a non-blank character)."""
     check_instruction(instruction)
-    if config.group:
+    if config.group:  # the groups are regions after the members, split off after the call
         groups = group_regions(check_regions(list(regions), np.shape(image)))
         plain = dataclasses.replace(config, group=False)
         result = run_probe(policy, key, image, [*regions, *groups], instruction, plain)
-        num, tail = len(regions), result.deltas[len(regions) :]
-        result.group_deltas = {g.kind: float(d) for g, d in zip(groups, tail, strict=True)}
-        result.deltas = result.deltas[:num]
+        result.deltas, result.group_deltas = split_group_deltas(result.deltas, groups)
         return result
     image, masks, is_object = prepare_masks(image, regions, config)
     num = len(regions)

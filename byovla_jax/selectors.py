@@ -2,26 +2,50 @@
 
     SELECTORS       the registry of selectors by name ("probe", "all", "gradcam")
     probe_selector  "probe" (BYOVLA): the visual sensitivity probe, Delta >= tau
+    probe_select    the probe selector for many frames (one batched probe call, and at most
+                    one more for the group rule), which ``step`` and ``probe_selector`` run
     all_selector    "all" (BYOVLA\\Sens): every task-irrelevant region, no probe
     not_edited      the decision "leave this region as it is"
     make_selector   the selector a ``PartSpec`` names, with its options bound
 
 A selector is called as ``selector(key, policy, image, regions, instruction, config)`` with
 the ``ByovlaConfig`` of the wrapper and returns one ``RegionResult`` per region (``Selector``).
+
+The group rule (``ProbeConfig(group=True)``). The probe then also measures each region kind
+with two or more regions perturbed together (``ProbeResult.group_deltas``). When a kind's
+group Delta reaches its tau and none of its members' Deltas does, the effect is cumulative
+and has no single culprit, so BYOVLA edits members until the rest no longer matters:
+
+  1. the kind's members ordered by descending Delta (non-finite Deltas last);
+  2. for k = 1 .. n - 1, the rest after the top k: one region, the union of the others' masks;
+  3. every rest of every such kind probed in ONE more batched call (``run_probe_batch``, no
+     group rows) with the frame's probe key, so its row 0 is the first call's original
+     (common random numbers);
+  4. the top k* members edited, k* the smallest k whose rest's Delta is below tau (all n
+     when none is; none, with the reason, when a rest's Delta is not finite).
+
+A frame costs at most one extra policy call ((n - 1) rows per such kind, padded to a bucket),
+only when the rule fires; a batched step makes it one call for all its episodes. The rest is
+perturbed on the original frame, the chosen members as they are: it approximates "does the
+rest still matter once the top k are edited" without a call per k. Every region of a frame
+carries ``extra["extra_probe_calls"]`` (0 or 1; ``ProbeReport.extra_probe_calls``) and a
+group kind's members ``extra["group_delta"]``.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import inspect
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 import jax
 import numpy as np
 
+from byovla_jax.batched import run_probe_batch
 from byovla_jax.policies.base import Policy
-from byovla_jax.probe import run_probe
+from byovla_jax.probe import ProbeResult
 from byovla_jax.registry import Registry
 from byovla_jax.settings import PartSpec
 from byovla_jax.types import Region, RegionResult
@@ -51,10 +75,95 @@ def not_edited(region: Region, tau: float, why: str, extra: dict | None = None) 
 def probe_selector(
     key, policy, image, regions, instruction, config: ByovlaConfig
 ) -> list[RegionResult]:
-    """BYOVLA: edit the regions whose Delta (Eq. 1, one batched probe) reaches tau."""
-    return probe_decisions(
-        regions, run_probe(policy, key, image, regions, instruction, config.probe), config
-    )
+    """BYOVLA: edit the regions whose Delta (Eq. 1, one batched probe) reaches tau (with the
+    group probe, also the members the group rule picks; the module docstring)."""
+    return probe_select(policy, [key], [image], [regions], [instruction], config)[0]
+
+
+def probe_select(
+    policy: Policy,
+    keys: Sequence[jax.Array],
+    images: Sequence[np.ndarray],
+    regions: Sequence[Sequence[Region]],
+    instructions: Sequence[str],
+    config: ByovlaConfig,
+) -> list[list[RegionResult]]:
+    """``probe_selector`` of every frame f (key, image, regions, instruction f): the probe of
+    all of them in one batched call, then the group rule's rests in at most one more."""
+    results = run_probe_batch(policy, keys, images, regions, instructions, config.probe)
+    out = [probe_decisions(r, res, config) for r, res in zip(regions, results, strict=True)]
+    if not config.probe.group:
+        return out
+    plans = [_group_plans(r, res, config) for r, res in zip(regions, results, strict=True)]
+    todo = [f for f, p in enumerate(plans) if p]
+    rests = [[rest for plan in plans[f] for rest in _rests(regions[f], plan)] for f in todo]
+    if todo:
+        rest_results = run_probe_batch(
+            policy, [keys[f] for f in todo], [images[f] for f in todo], rests,
+            [instructions[f] for f in todo], dataclasses.replace(config.probe, group=False),
+        )  # fmt: skip
+        for f, rest in zip(todo, rest_results, strict=True):
+            out[f] = _apply_rule(out[f], plans[f], rest.deltas.tolist(), config)
+    for f, (r, res) in enumerate(zip(regions, results, strict=True)):
+        calls = int(f in todo)
+        out[f] = [_with_group(c, region, res, calls) for c, region in zip(out[f], r, strict=True)]
+    return out
+
+
+@dataclasses.dataclass(frozen=True)
+class _GroupPlan:
+    kind: str
+    order: tuple[int, ...]  # the kind's member indices, by descending Delta
+    delta: float  # the group's
+
+
+def _group_plans(regions, result: ProbeResult, config) -> list[_GroupPlan]:
+    """The kinds whose group reaches tau while none of their members does."""
+    plans, d = [], np.asarray(result.deltas, np.float64)
+    for kind, group_delta in result.group_deltas.items():
+        tau = config.tau(kind)
+        members = [i for i, r in enumerate(regions) if r.kind == kind]
+        if not group_delta >= tau or any(d[i] >= tau for i in members):  # NaN: not >= tau
+            continue
+        order = sorted(members, key=lambda i: (not np.isfinite(d[i]), -np.nan_to_num(d[i])))
+        plans.append(_GroupPlan(kind, tuple(order), float(group_delta)))
+    return plans
+
+
+def _rests(regions, plan: _GroupPlan) -> list[Region]:
+    """The rest after the top k members, k = 1 .. n - 1 (the union of the others' masks)."""
+    masks = [np.asarray(regions[i].mask, bool) for i in plan.order]
+    return [
+        Region(f"{plan.kind}s but the top {k}", plan.kind, np.logical_or.reduce(masks[k:]))
+        for k in range(1, len(masks))
+    ]
+
+
+def _apply_rule(decisions, plans, rest_deltas: list[float], config) -> list[RegionResult]:
+    out, offset = list(decisions), 0
+    for plan in plans:
+        tau, n = config.tau(plan.kind), len(plan.order)
+        rest = rest_deltas[offset : offset + n - 1]
+        offset += n - 1
+        head = f"group of {n} {plan.kind}s: Delta {plan.delta:.3g} >= tau {tau:g}, no member"
+        if not all(np.isfinite(rest)):
+            for i in plan.order:  # the rest's actions were non-finite: the rule cannot tell
+                why = f"{out[i].why}; {head}, but a rest's Delta is not finite: rule not applied"
+                out[i] = dataclasses.replace(out[i], why=why)
+            continue
+        k = next((j + 1 for j, x in enumerate(rest) if x < tau), n)
+        after = f"the rest after them {rest[k - 1]:.3g} < tau" if k < n else "every rest >= tau"
+        for rank, i in enumerate(plan.order[:k]):
+            why = f"{head}; member {rank + 1} of the top {k} by Delta ({after})"
+            out[i] = dataclasses.replace(out[i], sensitive=True, why=why)
+    return out
+
+
+def _with_group(c: RegionResult, region: Region, result: ProbeResult, calls: int):
+    extra = {**c.extra, "extra_probe_calls": calls}
+    if region.kind in result.group_deltas:
+        extra["group_delta"] = result.group_deltas[region.kind]
+    return dataclasses.replace(c, extra=extra)
 
 
 def probe_decisions(regions, result, config: ByovlaConfig) -> list[RegionResult]:

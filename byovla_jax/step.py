@@ -7,9 +7,10 @@ frame and instruction. The step runs the stages for all of them together:
 
     localize           each episode's localizer on its frame (``Byovla._begin``)
     select             the episodes due a probe whose selector is the plain probe, grouped by
-                       policy and probe settings: every probe row of all of them (R_b + 1
-                       per episode, padded to one bucket) in ONE jitted policy call
-                       (``batched.run_probe_batch``); any other selector per episode
+                       policy, probe settings and thresholds: every probe row of all of
+                       them (R_b + 1 per episode, padded to one bucket) in ONE jitted
+                       policy call (``selectors.probe_select``; with the group probe, the
+                       group rule's rests in one more); any other selector per episode
     edit               each episode's frame edited with its decisions (``finish_all``): the
                        objects, then the backgrounds in order; the k-th colour search of all
                        the episodes on a probe frame as one ``search_batch`` (one policy call
@@ -37,8 +38,8 @@ from typing import TYPE_CHECKING
 import jax
 import numpy as np
 
-from byovla_jax.batched import check_same_length, run_probe_batch, sample_rows
-from byovla_jax.selectors import probe_decisions
+from byovla_jax.batched import check_same_length, sample_rows
+from byovla_jax.selectors import probe_select
 from byovla_jax.types import ProbeReport
 from byovla_jax.validate import check_images, check_instruction, check_num_samples
 
@@ -85,11 +86,13 @@ def _checked(wrappers, keys, frames, instructions) -> None:
 
 
 def _probe_groups(wrappers, flights) -> dict[tuple, list[int]]:
-    """Episodes due a plain probe, by (policy, probe settings): one batched call each."""
+    """Episodes due a plain probe, by (policy, probe settings, thresholds): one batched call
+    each (and one more for the group rule's rests)."""
     groups: dict[tuple, list[int]] = {}
     for i, (w, f) in enumerate(zip(wrappers, flights, strict=True)):
         if f.probing and w.batches_probe:
-            groups.setdefault((id(w.policy), w.config.probe), []).append(i)
+            taus = (w.config.tau("object"), w.config.tau("background"))
+            groups.setdefault((id(w.policy), w.config.probe, taus), []).append(i)
     return groups
 
 
@@ -102,20 +105,20 @@ def _select_all(wrappers: Sequence[Byovla], flights: Sequence[FrameInFlight]) ->
     for idx in groups.values():
         ws, fs = [wrappers[i] for i in idx], [flights[i] for i in idx]
         try:
-            results = run_probe_batch(
+            chosen = probe_select(
                 ws[0].policy,
                 [f.k_select for f in fs],
                 [f.image for f in fs],
                 [f.present for f in fs],
                 [f.instruction for f in fs],
-                ws[0].config.probe,
+                ws[0].config,
             )
         except Exception as err:  # noqa: BLE001 - documented robot fallback, per episode
             for w, f in zip(ws, fs, strict=True):
                 w._reject(f, err)
             continue
-        for w, f, result in zip(ws, fs, results, strict=True):
-            w._accept(f, probe_decisions(f.present, result, w.config))
+        for w, f, c in zip(ws, fs, chosen, strict=True):
+            w._accept(f, c)
 
 
 def _search_group(w: Byovla, f: FrameInFlight) -> tuple | None:

@@ -131,6 +131,11 @@ class ProbeReport:
     def edited_names(self) -> list[str]:
         return [r.name for r in self.regions if r.edited]
 
+    @property
+    def extra_probe_calls(self) -> int:
+        """Policy calls the probe made beyond its one batched call (the group rule's)."""
+        return max((int(r.extra.get("extra_probe_calls", 0)) for r in self.regions), default=0)
+
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
