@@ -11,6 +11,10 @@
     byovla_oracle_edit       BYOVLA's probe and selection; the oracle editor re-renders the
                              selected regions (objects removed, surfaces nominal)
     byovla_nosens_oracle_edit  every task-irrelevant region oracle-edited (no probe)
+    byovla_plus              the group probe and its rule, the edit-consistent (recolour)
+                             background probe, the shading-keeping background editor
+    byovla_plus_group        byovla_plus without the recolour probe (noise, as BYOVLA)
+    byovla_plus_recolour     byovla_plus without the group probe
 
 The oracle-edit variants (``oracle_edit.py``) take their editors from ``editors(method)``
 in place of the config's ``object_editor`` / ``background_editor``; everything else is the
@@ -40,6 +44,8 @@ class MethodSpec:
     relevant_surfaces: tuple[str, ...] = ()  # oracle: surfaces treated as task-relevant
     shading: str = "flat"  # background editor's fill
     oracle_edit: bool = False  # the simulator's oracle editors instead of the config's
+    group_probe: bool = False  # the probe's group rows and the group rule (ProbeConfig.group)
+    background_probe: str = "noise"  # ProbeConfig.background_perturbation
 
 
 METHODS: dict[str, MethodSpec | None] = {
@@ -53,6 +59,11 @@ METHODS: dict[str, MethodSpec | None] = {
     "byovla_shade": MethodSpec("probe", shading="keep"),
     "byovla_oracle_edit": MethodSpec("probe", oracle_edit=True),
     "byovla_nosens_oracle_edit": MethodSpec("all", oracle_edit=True),
+    "byovla_plus": MethodSpec(
+        "probe", shading="keep", group_probe=True, background_probe="recolour"
+    ),
+    "byovla_plus_group": MethodSpec("probe", shading="keep", group_probe=True),
+    "byovla_plus_recolour": MethodSpec("probe", shading="keep", background_probe="recolour"),
 }
 assert set(METHODS) == set(protocol.METHODS) | set(protocol.VARIANTS), "protocol and methods"
 
@@ -67,6 +78,9 @@ METHOD_LABELS = {
     "byovla_shade": "BYOVLA (shading kept)",
     "byovla_oracle_edit": "BYOVLA (oracle edit)",
     "byovla_nosens_oracle_edit": "BYOVLA\\Sens (oracle edit)",
+    "byovla_plus": "BYOVLA+",
+    "byovla_plus_group": "BYOVLA+ (group probe only)",
+    "byovla_plus_recolour": "BYOVLA+ (recolour probe only)",
 }
 
 
@@ -91,7 +105,7 @@ def thresholds(method: str, config) -> tuple[float, float]:
 
 def byovla_config(method: str, config) -> ByovlaConfig:
     """The ``ByovlaConfig`` of a wrapped method: ``config.byovla`` with the method's
-    selector, probe schedule, thresholds and background shading (``ValueError`` for
+    selector, probe schedule, thresholds, probe options and background shading (``ValueError`` for
     ``vla``)."""
     spec = METHODS[method]
     if spec is None:
@@ -105,6 +119,9 @@ def byovla_config(method: str, config) -> ByovlaConfig:
         selector=spec.selector,
         probe_every=config.full_probe_every if spec.probe_every else None,
         background_editor=base.background_editor.with_options(shading=spec.shading),
+        probe=dataclasses.replace(
+            base.probe, group=spec.group_probe, background_perturbation=spec.background_probe
+        ),
     )
 
 

@@ -108,6 +108,19 @@ VARIANTS = {
     "every frame; how good is BYOVLA's selection when its edits are perfect?",
     "byovla_nosens_oracle_edit": "BYOVLA\\Sens with the oracle editor: every task-irrelevant "
     "region oracle-edited (no probe); what would perfect editing of everything give?",
+    # Kitchenette v3, part 2: probes beyond the paper (declared before any evaluation-split
+    # episode of them; settings chosen on the calibration and screening splits only).
+    "byovla_plus": "BYOVLA with both new probe options and the shading-keeping background "
+    "editor (byovla_shade's): the group probe (one more row per region kind perturbing all "
+    "its regions together; when a group reaches tau and no member does, its members are "
+    "edited in descending Delta until the rest of the group, probed in one more batched "
+    "call, is below tau; selectors.py) and the edit-consistent background probe (a "
+    "background perturbed by a random neutral colour with its shading kept, the edit it "
+    "would get, instead of additive noise); the thresholds are the protocol's",
+    "byovla_plus_group": "byovla_plus without the edit-consistent background probe "
+    "(backgrounds noised, as BYOVLA): what the group probe does alone",
+    "byovla_plus_recolour": "byovla_plus without the group probe: what the edit-consistent "
+    "background probe does alone",
 }
 # Set once, from the calibration sweep (before any byovla_tau_cal episode): third quartile of
 # Delta over the first frames of the 60 calibration-split scenes, per region kind

@@ -18,9 +18,12 @@ trial (default calls 4, 8 and 12 of the 15), for the episodes still running then
 matters is also measured where the policy fails, not only at t = 0. A later frame's probe
 key is the one BYOVLA's probe would get on that call (``probe_key(root, q)``).
 
-Per row: the probe's Delta, the removal Delta, tau, and GradCAM's selection on the same
-frame; a set row's probe Delta is the probe's on the union of its members' masks (blurred
-together), its ``member_*`` fields say whether any member is selected or matters alone.
+Per row: the probe's Delta, the removal Delta, tau, GradCAM's selection on the same frame,
+and ``byovla_plus``'s probe Delta and selection (``plus_*``: the recolour probe on
+backgrounds, the group rule on objects; ``plus_choices``); a set row's probe Delta is the
+probe's on the union of its members' masks (blurred together), its ``plus_delta`` the
+group probe's object row, its ``member_*`` fields say whether any member is selected or
+matters alone.
 The summary and figures are in ``removal_summary.py``.
 
     rows = removal_rows(octo_policy, config, ["objects", "background", "support"], [0, 1])
@@ -41,12 +44,13 @@ from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render, trials
 from byovla_jax.kitchenette.episodes import raw_states
+from byovla_jax.kitchenette.methods import byovla_config
 from byovla_jax.kitchenette.oracle import irrelevant_labels, oracle_regions
 from byovla_jax.kitchenette.oracle_edit import counterfactual
 from byovla_jax.kitchenette.removal_summary import format_summary, scatter_figure, summarize
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
-from byovla_jax.selectors import SELECTORS
+from byovla_jax.selectors import SELECTORS, probe_selector
 from byovla_jax.types import Region
 
 __all__ = [  # the summary's functions too, as the notebook and the report use them
@@ -146,18 +150,34 @@ def frame_rows(policy, key, state, size: int, instruction: str, config) -> list[
         deltas[SET_NAME] = float(frame_probe(policy, key, image, sets, instruction, pc)[0])
     gradcam = SELECTORS.get("gradcam")(key, policy, image, regions + sets, instruction, bc)
     gradcam = {r.name: bool(r.sensitive) for r in gradcam}
+    plus = plus_choices(policy, key, image, regions, instruction, config)
     rows = probe.bucket_size(len(cases), pc.buckets) + 1
     frames = _counterfactual_frames(image, [c[1] for c in cases], size, rows)
     sampler = policy.pure_sampler(instruction, pc.num_samples)
     removal = np.asarray(removal_deltas(sampler.fn, sampler.params, key, frames, pc)).tolist()
-    out = [_row(region, members, deltas, gradcam, rem, bc) for (region, _, members), rem
+    out = [_row(region, members, deltas, gradcam, plus, rem, bc) for (region, _, members), rem
            in zip(cases, removal, strict=False)]  # fmt: skip
     return _with_members(out)
 
 
-def _row(region: Region, members, deltas: dict, gradcam: dict, removal: float, bc) -> dict:
+def plus_choices(policy, key, image, regions, instruction, config) -> dict[str, tuple]:
+    """{name: (Delta, selected)} of ``byovla_plus``'s probe on one frame (its selector, the
+    group rule included), and SET_NAME: (its object group's Delta, group Delta >= tau)."""
+    pc = byovla_config("byovla_plus", config)
+    chosen = probe_selector(key, policy, image, regions, instruction, pc)
+    nan = float("nan")
+    out = {c.name: (nan if c.delta is None else c.delta, bool(c.sensitive)) for c in chosen}
+    group = [c.extra.get("group_delta") for c in chosen if c.kind == "object"]
+    group = [g for g in group if g is not None]
+    if group:
+        out[SET_NAME] = (float(group[0]), bool(group[0] >= pc.tau("object")))
+    return out
+
+
+def _row(region: Region, members, deltas: dict, gradcam: dict, plus: dict, removal, bc) -> dict:
     tau = bc.tau(region.kind)
     delta = deltas[region.name]
+    plus_delta, plus_selected = plus.get(region.name, (float("nan"), False))
     return {
         "region": region.name,
         "kind": "object_set" if region.name == SET_NAME else region.kind,
@@ -168,6 +188,8 @@ def _row(region: Region, members, deltas: dict, gradcam: dict, removal: float, b
         "probe_selected": bool(delta >= tau),
         "removal_matters": bool(removal >= tau),
         "gradcam_selected": gradcam[region.name],
+        "plus_delta": plus_delta,
+        "plus_selected": plus_selected,
         **({"members": list(members)} if region.name == SET_NAME else {}),
     }
 
@@ -181,6 +203,7 @@ def _with_members(rows: list[dict]) -> list[dict]:
             members = [single[m] for m in r["members"]]
             r["member_probe_selected"] = any(m["probe_selected"] for m in members)
             r["member_gradcam_selected"] = any(m["gradcam_selected"] for m in members)
+            r["member_plus_selected"] = any(m["plus_selected"] for m in members)
             r["member_matters"] = any(m["removal_matters"] for m in members)
             r["max_member_removal_delta"] = max(m["removal_delta"] for m in members)
     return rows

@@ -8,6 +8,8 @@ removal Delta, and the probe's / GradCAM's / BYOVLA\\Sens's selection scores aga
 ``"object_sets"``, per frame ("first", "later", "all"): how many sets of all object regions
 matter (removal Delta >= tau), how many matter when no member does, and the selection scores
 of the probe on the union, of "any member probe-selected" and of GradCAM on the union.
+Rows with ``plus_selected`` (runs since v3 part 2) add ``byovla_plus``'s probe ("plus"; for
+sets, its group row and "plus_any_member": any member it edits).
 Rows without a ``frame`` field are first-frame rows; rows with a non-finite Delta are left
 out.
 
@@ -52,8 +54,16 @@ def _groups(rows: Sequence[dict]) -> dict:
             "probe": selection_scores([r["probe_selected"] for r in group], truth),
             "gradcam": selection_scores([r["gradcam_selected"] for r in group], truth),
             "all_regions": selection_scores([True] * len(group), truth),
+            **_plus(group, truth, "plus_selected", "plus"),
         }
     return out
+
+
+def _plus(group, truth, field: str, name: str) -> dict:
+    """``byovla_plus``'s selection scores, for rows that have them (runs since v3 part 2)."""
+    if not group or any(field not in r for r in group):
+        return {}
+    return {name: selection_scores([r[field] for r in group], truth)}
 
 
 def _sets(group: Sequence[dict]) -> dict:
@@ -70,6 +80,8 @@ def _sets(group: Sequence[dict]) -> dict:
         "probe": selection_scores([r["probe_selected"] for r in group], truth),
         "probe_any_member": selection_scores([r["member_probe_selected"] for r in group], truth),
         "gradcam": selection_scores([r["gradcam_selected"] for r in group], truth),
+        **_plus(group, truth, "plus_selected", "plus"),
+        **_plus(group, truth, "member_plus_selected", "plus_any_member"),
     }
 
 
@@ -103,7 +115,10 @@ def _group_table(groups: dict) -> list[str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     for name, s in groups.items():
-        for sel, label in (("probe", "probe"), ("gradcam", "GradCAM"), ("all_regions", "all")):
+        for sel, label in (("probe", "probe"), ("gradcam", "GradCAM"), ("all_regions", "all"),
+                           ("plus", "BYOVLA+ probe")):  # fmt: skip
+            if sel not in s:
+                continue
             sc = s[sel]
             lines.append(
                 f"| {name} | {s['n']} | {s['matters']} | {_rho(s['spearman'])} | {label} | "
@@ -119,9 +134,12 @@ def _set_table(sets: dict) -> list[str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     selectors = (("probe", "probe on the union"), ("probe_any_member", "probe, any member"),
-                 ("gradcam", "GradCAM on the union"))  # fmt: skip
+                 ("gradcam", "GradCAM on the union"), ("plus", "BYOVLA+ group row"),
+                 ("plus_any_member", "BYOVLA+, any member"))  # fmt: skip
     for frame, s in sets.items():
         for sel, label in selectors:
+            if sel not in s:
+                continue
             sc = s[sel]
             lines.append(
                 f"| {frame} | {s['n']} | {s['matters']} | {s['matters_without_member']} | "

@@ -43,12 +43,20 @@ def example_record(method, condition, image, edited, report, localizer, instruct
 # Statistics and provenance
 
 
+PLUS_PAIRS = tuple(
+    (m, other)
+    for m in ("byovla_plus", "byovla_plus_group", "byovla_plus_recolour")
+    for other in ("byovla_shade", "byovla_oracle_edit", "byovla_nosens_oracle_edit")
+) + (("byovla_plus", "byovla_plus_group"), ("byovla_plus", "byovla_plus_recolour"))
+
+
 def paired_tests(episodes: dict, methods, conditions) -> list[dict]:
     """Exact McNemar tests on trial-paired outcomes.
 
     BYOVLA against the raw policy, BYOVLA\\Sens and GradCAM in every condition, the raw
     policy's nominal run against each distraction (the drop), and each declared variant
-    (``protocol.VARIANTS``) against BYOVLA and the raw policy. ``episodes`` maps
+    (``protocol.VARIANTS``) against BYOVLA and the raw policy, and the new probes' variants
+    against ``PLUS_PAIRS`` (shading kept, the oracle rows, each other). ``episodes`` maps
     ``"method/condition"`` to per-episode records with a ``trial`` index.
     """
 
@@ -68,6 +76,9 @@ def paired_tests(episodes: dict, methods, conditions) -> list[dict]:
         for variant in VARIANTS
         for other in ("byovla", "vla")
     ]
+    # The new probes (v3 part 2) against the shading-keeping variant they build on, the
+    # oracle rows and each other (what each probe adds).
+    pairs += [((m, c), (other, c)) for c in conditions for m, other in PLUS_PAIRS]
     tests = []
     for (ma, ca), (mb, cb) in pairs:
         a, b = outcomes(ma, ca), outcomes(mb, cb)
@@ -194,6 +205,9 @@ def plot_bars(cells, methods, conditions, path):
         "byovla_shade": "#aec7e8",
         "byovla_oracle_edit": "#e377c2",
         "byovla_nosens_oracle_edit": "#f7b6d2",
+        "byovla_plus": "#d62728",
+        "byovla_plus_group": "#ff9896",
+        "byovla_plus_recolour": "#bcbd22",
     }
     fig, ax = plt.subplots(figsize=(1.6 + 1.4 * len(conditions) * max(1, len(methods)) / 3, 3.2))
     width = 0.8 / len(methods)

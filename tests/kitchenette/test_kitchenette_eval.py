@@ -224,6 +224,14 @@ def test_smoke_runs_every_method_and_writes_outputs(smoke_run):
     for r in rows:
         assert r["removal_delta"] >= 0 and r["probe_delta"] >= 0
         assert r["removal_matters"] == (r["removal_delta"] >= r["tau"])
+        # byovla_plus's probe scored on the same rows: its Delta, its selection
+        assert r["plus_delta"] >= 0 and isinstance(r["plus_selected"], bool)
+        if r["kind"] == "object":  # objects are blurred by both probes: the same Delta
+            assert r["plus_delta"] == pytest.approx(r["probe_delta"], abs=1e-6)
+        if r["kind"] == "background":
+            assert r["plus_selected"] == (r["plus_delta"] >= r["tau"])
+    assert "plus" in saved["removal"]["summary"]["all"]
+    assert "plus_any_member" in saved["removal"]["summary"]["object_sets"]["first"]
     assert [r["kind"] for r in first if r["condition"] != "objects"] == ["background"] * 4
     assert saved["removal"]["summary"]["all"]["n"] == len(first)
     # ... one set of all object regions per objects frame, and the later frame (call 1).

@@ -1,5 +1,7 @@
 """The evaluation's methods and declared variants, and the removal analysis' counterfactuals."""
 
+import dataclasses
+
 import numpy as np
 import pytest
 
@@ -39,16 +41,21 @@ def test_variants_change_only_their_declared_setting():
     assert methods.oracle_config("byovla", c).relevant_surfaces == ()
     assert methods.byovla_config("byovla_full", c).probe_every == c.full_probe_every
     assert methods.byovla_config("byovla_nosens", c).selector.name == "all"
+    plus = methods.byovla_config("byovla_plus", c)
+    assert plus.probe.group and plus.probe.background_perturbation == "recolour"
+    assert dataclasses.replace(plus, probe=base.probe) == shade  # only the probe differs
 
 
-def _settings(tau, selector, probe_every=None, shading="flat", num_samples=5) -> ByovlaConfig:
+def _settings(
+    tau, selector, probe_every=None, shading="flat", num_samples=5, group=False, bg="noise"
+) -> ByovlaConfig:
     """A method's settings written out field by field: the committed episodes ran with them."""
     return ByovlaConfig(
         tau_object=tau[0],
         tau_background=tau[1],
         selector=PartSpec(selector),
         probe_every=probe_every,
-        probe=ProbeConfig(num_samples=num_samples),
+        probe=ProbeConfig(num_samples=num_samples, group=group, background_perturbation=bg),
         object_editor=PartSpec("opencv_telea"),
         background_editor=PartSpec(
             "neutral_search",
@@ -80,6 +87,10 @@ def test_every_method_runs_with_the_settings_of_the_committed_episodes():
         # The config's settings; the oracle's editors come from methods.editors.
         "byovla_oracle_edit": _settings(tau, "probe"),
         "byovla_nosens_oracle_edit": _settings(tau, "all"),
+        # v3 part 2: the new probes, with the shading-keeping editor.
+        "byovla_plus": _settings(tau, "probe", shading="keep", group=True, bg="recolour"),
+        "byovla_plus_group": _settings(tau, "probe", shading="keep", group=True),
+        "byovla_plus_recolour": _settings(tau, "probe", shading="keep", bg="recolour"),
     }
     c = eval_configs.get_config()
     assert set(want) | {"vla"} == set(methods.METHODS)

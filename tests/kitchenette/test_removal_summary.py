@@ -15,11 +15,11 @@ def _row(region, kind, probe, rem, frame="first", **extra):
             **extra}  # fmt: skip
 
 
-def _set(rem, members_rem, frame, probe=0.001, member_probe=False):
+def _set(rem, members_rem, frame, probe=0.001, member_probe=False, **extra):
     return _row("all objects", "object_set", probe, rem, frame,
                 members=["a", "b"], member_probe_selected=member_probe,
                 member_gradcam_selected=False, member_matters=max(members_rem) >= TAU,
-                max_member_removal_delta=max(members_rem))  # fmt: skip
+                max_member_removal_delta=max(members_rem), **extra)  # fmt: skip
 
 
 def test_later_calls_are_every_nth_call_capped():
@@ -58,3 +58,19 @@ def test_summary_counts_sets_that_matter_when_no_member_does_and_scores_later_fr
     # A summary of first-frame rows alone (earlier runs) has neither part.
     plain = format_summary(summarize(rows[:2]))
     assert "Later frames" not in plain and "removed together" not in plain
+    assert "plus" not in s["all"] and "BYOVLA+" not in text  # rows from before v3 part 2
+
+
+def test_summary_scores_byovla_plus_where_the_rows_have_it():
+    rows = [
+        _row("a", "object", 0.001, 0.003, plus_delta=0.001, plus_selected=True),  # group rule
+        _row("b", "object", 0.001, 0.0001, plus_delta=0.001, plus_selected=False),
+        _set(0.004, [0.003, 0.0001], "first", plus_delta=0.005, plus_selected=True,
+             member_plus_selected=True),  # fmt: skip
+    ]
+    s = summarize(rows)
+    assert s["object"]["plus"]["recall"] == 1.0 and s["object"]["probe"]["recall"] == 0.0
+    assert s["object_sets"]["first"]["plus"]["recall"] == 1.0
+    assert s["object_sets"]["first"]["plus_any_member"]["precision"] == 1.0
+    text = format_summary(s)
+    assert "| BYOVLA+ probe |" in text and "BYOVLA+ group row" in text
