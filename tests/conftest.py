@@ -44,6 +44,18 @@ def pytest_runtest_makereport(item, call):
             )
 
 
+@pytest.fixture(autouse=True, scope="module")
+def _compiled_programs_per_module():
+    """Frees each test module's compiled programs when it ends (``jax.clear_caches``).
+
+    The suite runs ~750 tests in one process. Without this, XLA's compiled programs of
+    every module stay alive to the end, and the CPU runtime crashed (SIGSEGV) in the
+    suite's last module on two full runs, a test that passes in any smaller run.
+    """
+    yield
+    jax.clear_caches()
+
+
 @pytest.fixture
 def key():
     """A fresh PRNG key per test (typed key)."""
