@@ -44,16 +44,31 @@ def pytest_runtest_makereport(item, call):
             )
 
 
-@pytest.fixture(autouse=True, scope="module")
-def _compiled_programs_per_module():
-    """Frees each test module's compiled programs when it ends (``jax.clear_caches``).
+MAX_MAPS = 30_000  # half of Linux's default vm.max_map_count (65,530)
 
-    The suite runs ~750 tests in one process. Without this, XLA's compiled programs of
-    every module stay alive to the end, and the CPU runtime crashed (SIGSEGV) in the
-    suite's last module on two full runs, a test that passes in any smaller run.
+
+def _memory_maps() -> int:
+    try:
+        with open("/proc/self/maps", "rb") as f:
+            return sum(1 for _ in f)
+    except OSError:  # not Linux
+        return 0
+
+
+@pytest.fixture(autouse=True, scope="module")
+def _bounded_compiled_programs():
+    """Frees the compiled programs (``jax.clear_caches``) when a module ends with the
+    process holding over ``MAX_MAPS`` memory maps.
+
+    The suite runs ~750 tests in one process, and XLA's CPU runtime keeps every compiled
+    program alive (memory maps each). Left alone, the count passed 30,000 at 40% of the
+    suite, and the runtime crashed (SIGSEGV) in its last module on two full runs, where
+    the kernel's limit (``vm.max_map_count``) is reached. Clearing after every module
+    would recompile shared programs module after module (a far slower suite).
     """
     yield
-    jax.clear_caches()
+    if _memory_maps() > MAX_MAPS:
+        jax.clear_caches()
 
 
 @pytest.fixture
