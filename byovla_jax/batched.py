@@ -23,8 +23,11 @@ vmapped program (XLA may round a row by its place in the batch, about 1e-6 on De
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import hashlib
+import threading
 from collections.abc import Sequence
 from typing import Any
 
@@ -174,25 +177,86 @@ def _jax_probe(samplers: Sequence[PureSampler], keys, prepared, counts, config):
     rp = max(p[1].shape[0] for p in prepared)  # every frame's own bucket fits in the largest
     masks, is_object = _stack_masks(prepared, order, rp)
     images = np.stack([prepared[i][0] for i in order])
-    images, masks, is_object = jax.device_put((images, masks, is_object))  # explicitly
     treedef, shared, stacked, is_stacked, keys = _in_order(samplers, keys, order)
-    deltas = probe_deltas_frames(
-        samplers[0].fn,
-        shared,
-        stacked,
-        keys,
-        images,
-        masks,
-        is_object,
-        config=config,
-        treedef=treedef,
-        is_stacked=is_stacked,
-    )
-    deltas = np.asarray(jax.device_get(deltas), np.float32)
+    statics = (samplers[0].fn, config, treedef, is_stacked)
+    memo, key = _MEMO, None
+    if memo is not None:
+        key = memo.key(statics, shared, (jax.random.key_data(keys), *stacked), images, masks, is_object)
+        deltas = memo.get(key)
+    if key is None or deltas is None:
+        inputs = jax.device_put((images, masks, is_object))  # explicitly
+        deltas = probe_deltas_frames(
+            samplers[0].fn,
+            shared,
+            stacked,
+            keys,
+            *inputs,
+            config=config,
+            treedef=treedef,
+            is_stacked=is_stacked,
+        )
+        deltas = np.asarray(jax.device_get(deltas), np.float32)
+        if memo is not None:
+            memo.put(key, deltas, shared)
     return [
         probe.ProbeResult(deltas[f, :num], config.rows(rp), rp, True)
         for f, num in enumerate(counts)
     ]
+
+
+class _ProbeMemo:
+    """Deltas of the batched probe calls made so far, by their inputs
+    (``reuse_identical_probes``). Thread-safe; holds the shared params it keyed by identity."""
+
+    def __init__(self):
+        self._lock = threading.Lock()
+        self._deltas: dict[tuple, np.ndarray] = {}
+        self._held: list[Any] = []  # keeps the ids in the keys from being reused
+        self.hits = self.calls = 0
+
+    @staticmethod
+    def key(statics, shared, device_arrays, *host_arrays) -> tuple:
+        """The call's static arguments, its shared params by identity and a digest of every
+        other input (the keys and stacked params are fetched explicitly to hash them)."""
+        digest = hashlib.sha1()
+        for a in (*jax.device_get(device_arrays), *host_arrays):
+            a = np.ascontiguousarray(a)
+            digest.update(f"{a.dtype}{a.shape}".encode())
+            digest.update(a.tobytes())
+        return (*statics, tuple(id(x) for x in shared), digest.hexdigest())
+
+    def get(self, key) -> np.ndarray | None:
+        with self._lock:
+            self.calls += 1
+            found = self._deltas.get(key)
+            self.hits += found is not None
+            return None if found is None else found.copy()
+
+    def put(self, key, deltas: np.ndarray, shared) -> None:
+        with self._lock:
+            self._deltas[key] = deltas.copy()
+            self._held.append(shared)
+
+
+_MEMO: _ProbeMemo | None = None
+
+
+@contextlib.contextmanager
+def reuse_identical_probes():
+    """Within the block, a batched probe call (``run_probe_batch`` of two or more frames)
+    whose inputs all equal an earlier call's (the sampler and its params, the keys, the
+    frames, the masks, the config) returns that call's Deltas without calling the policy:
+    the same program on the same inputs computes the same bits. Yields the memo (``hits``,
+    ``calls``). The kitchenette evaluation runs inside it, since its methods probe the same
+    first frames of the same paired trials with the same keys. Not reentrant."""
+    global _MEMO
+    if _MEMO is not None:
+        raise RuntimeError("reuse_identical_probes is already open")
+    _MEMO = _ProbeMemo()
+    try:
+        yield _MEMO
+    finally:
+        _MEMO = None
 
 
 def _in_order(samplers: Sequence[PureSampler], keys, order):

@@ -166,25 +166,21 @@ def _candidates(key, start, image, mask, shade, size: int, recolor: RecolorConfi
     return colours, pairs, k_policy
 
 
-@functools.partial(xla.jit, static_argnames=("fn", "size", "recolor", "probe"))
 def colour_round(
     fn, params, key, start, image, mask, shade, *, size: int, recolor: RecolorConfig,
     probe: ProbeConfig,
 ):  # fmt: skip
-    """Candidates start .. start + size - 1 as one jit: (colours uint8[M, 3], Deltas f32[M]).
-
-    The sampler is vmapped over the candidates (2 rows each, the candidate's policy key), so
-    a candidate's Delta does not depend on ``size`` or ``start``'s batch. ``start`` is traced.
-    """
-    colours, pairs, k_policy = _candidates(
+    """Candidates start .. start + size - 1 of one search: (colours uint8[M, 3], Deltas
+    f32[M]). The candidates are painted in one small program, then ``pair_deltas`` runs the
+    policy on their 2 M rows (each candidate's policy key), so a candidate's Delta does not
+    depend on ``size`` or ``start``'s batch. ``start`` is traced."""
+    colours, pairs, k_policy = _candidates_jit(
         key, start, image, mask, shade, size, recolor, probe.noise_std
     )
-    actions = jax.vmap(fn, in_axes=(None, 0, 0))(params, k_policy, pairs)  # [M, 2, K, T, A]
-    check_actions(actions.shape[1:], 2, probe.num_samples, "the pure sampler")
-    return colours, candidate_deltas(actions, probe)
+    return colours, pair_deltas(fn, params, k_policy, pairs, probe=probe)
 
 
-_candidates_jit = xla.jit(_candidates, static_argnums=(5, 6, 7))
+_candidates_jit = jax.jit(_candidates, static_argnums=(5, 6, 7))
 _shade_jit = xla.jit(shade_of, static_argnums=(2,))
 
 
@@ -206,6 +202,22 @@ def _host_round(policy, instruction, key, start, image, mask, shade, size, recol
     return colours, candidate_deltas(actions, probe)
 
 
+def program_configs(recolor: RecolorConfig, probe: ProbeConfig):
+    """(recolor, probe) as the search's jitted programs read them: the colours' range and
+    jitter; K, the noise, Eq. 1's weights and horizon. Every other field is left at its
+    default, so searches whose configs differ only elsewhere (the shading mode, the failure
+    rule, the probe's group rows or background perturbation) share one compiled program."""
+    return (
+        RecolorConfig(base_range=recolor.base_range, jitter=recolor.jitter),
+        ProbeConfig(
+            num_samples=probe.num_samples,
+            weights=probe.weights,
+            noise_std=probe.noise_std,
+            horizon=probe.horizon,
+        ),
+    )
+
+
 def fill_colour(image: np.ndarray, mask: np.ndarray, colour, shading: str = "flat") -> np.ndarray:
     """A copy of ``image`` with ``mask`` painted ``colour`` (re-applying a cached decision).
 
@@ -219,28 +231,42 @@ def fill_colour(image: np.ndarray, mask: np.ndarray, colour, shading: str = "fla
     return out
 
 
-@functools.partial(xla.jit, static_argnames=("fn", "size", "recolor", "probe"))
+@functools.partial(jax.jit, static_argnames=("size", "recolor", "noise_std"))
+def _candidates_of_searches(keys, starts, images, masks, shades, *, size, recolor, noise_std):
+    """``_candidates`` of J searches: colours uint8[J, M, 3], pairs uint8[J, M, 2, H, W, 3],
+    policy keys [J, M]."""
+
+    def one(key, start, image, mask, shade):
+        return _candidates(key, start, image, mask, shade, size, recolor, noise_std)
+
+    return jax.vmap(one)(keys, starts, images, masks, shades)
+
+
+@functools.partial(xla.jit, static_argnames=("fn", "probe"))
+def pair_deltas(fn, params, keys, pairs, *, probe: ProbeConfig):
+    """f32[P]: Eq. 1 between the two images of each pair (uint8[P, 2, H, W, 3]), pair p's
+    policy key ``keys[p]``. The policy's part of a batched round: it does not depend on how
+    the pairs were painted (flat or shaded), so every search family shares its compile."""
+    actions = jax.vmap(fn, in_axes=(None, 0, 0))(params, keys, pairs)  # [P, 2, K, T, A]
+    check_actions(actions.shape[1:], 2, probe.num_samples, "the pure sampler")
+    return candidate_deltas(actions, probe)
+
+
 def colour_rounds(
     fn, params, keys, starts, images, masks, shades, *, size: int, recolor: RecolorConfig,
     probe: ProbeConfig,
 ):  # fmt: skip
     """``colour_round`` for J searches at once (keys [J], starts [J], images [J, H, W, 3],
-    masks [J, H, W], shades [J, H, W] or None) in one jitted call of 2 J M rows:
-    (colours uint8[J, M, 3], Deltas f32[J, M]). Search j's candidates are those of its own
-    ``colour_round`` (same keys), up to float rounding."""
-
-    def one(key, start, image, mask, shade):
-        colours, pairs, k_policy = _candidates(
-            key, start, image, mask, shade, size, recolor, probe.noise_std
-        )
-        return colours, pairs, k_policy
-
-    colours, pairs, k_policy = jax.vmap(one)(keys, starts, images, masks, shades)
+    masks [J, H, W], shades [J, H, W] or None): (colours uint8[J, M, 3], Deltas f32[J, M]).
+    The candidates are painted in one small program, then the policy sees all 2 J M rows in
+    one call (``pair_deltas``). Search j's candidates are those of its own ``colour_round``
+    (same keys), up to float rounding."""
+    colours, pairs, k_policy = _candidates_of_searches(
+        keys, starts, images, masks, shades, size=size, recolor=recolor, noise_std=probe.noise_std
+    )
     j, m = pairs.shape[:2]
     flat_pairs, flat_keys = pairs.reshape(j * m, *pairs.shape[2:]), k_policy.reshape(j * m)
-    actions = jax.vmap(fn, in_axes=(None, 0, 0))(params, flat_keys, flat_pairs)
-    check_actions(actions.shape[1:], 2, probe.num_samples, "the pure sampler")
-    return colours, candidate_deltas(actions, probe).reshape(j, m)
+    return colours, pair_deltas(fn, params, flat_keys, flat_pairs, probe=probe).reshape(j, m)
 
 
 SEARCH_BUCKETS = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)  # searches per batched round, padded up
@@ -299,17 +325,17 @@ class NeutralRecolor:
         ONE policy call (padded to ``SEARCH_BUCKETS``); one search alone runs
         ``colour_round``. Each result is what ``__call__`` gives for that region alone, up to
         float rounding of the batched call (about 1e-6 on a Delta)."""
-        cfg = self.config
-        m, total = cfg.batch_size(), cfg.max_candidates
+        m, total = self.config.batch_size(), self.config.max_candidates
         searches = [self._begin(*job, m) for job in zip(keys, images, masks, taus, strict=True)]
         sampler = policy.pure_sampler(instruction, probe.num_samples)
+        cfg, probe = program_configs(self.config, probe)
         for start in range(0, total, m):
             running = [s for s in searches if s.result is None]
             if not running:
                 break
             size = min(m, total - start)
             if sampler is not None and len(running) > 1:
-                rounds = self._batched_round(sampler, running, start, size, probe)
+                rounds = self._batched_round(sampler, running, start, size, cfg, probe)
             elif sampler is not None:
                 s = running[0]
                 inputs = jax.device_put((np.int32(start), s.image, s.mask))  # explicitly
@@ -351,7 +377,7 @@ class NeutralRecolor:
             s.result = image.copy(), _outcome(info, "empty_mask", False, "mask is empty")
         return s
 
-    def _batched_round(self, sampler, running: list[_Search], start: int, size: int, probe):
+    def _batched_round(self, sampler, running: list[_Search], start, size, recolor, probe):
         """One round of every running search in one call: [(colours, Deltas)] per search."""
         j = len(running)
         n = next((b for b in SEARCH_BUCKETS if b >= j), j)
@@ -363,7 +389,7 @@ class NeutralRecolor:
         )  # fmt: skip
         colours, deltas = jax.device_get(colour_rounds(
             sampler.fn, sampler.params, jnp.stack([s.key for s in pad]), *inputs, shades,
-            size=size, recolor=self.config, probe=probe,
+            size=size, recolor=recolor, probe=probe,
         ))  # fmt: skip
         return [(colours[i], deltas[i]) for i in range(j)]
 

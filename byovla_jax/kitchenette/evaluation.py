@@ -19,7 +19,11 @@ first success or after ``max_steps``.
 
 Every method sees the same scenes and the same policy noise (paired comparison): a trial's
 keys are streams of its root key, so its outcome depends on (split, seed, condition, trial)
-only, not on the other trials beside it.
+only, not on the other trials beside it. So several methods probe the same first frames
+with the same keys (``byovla``, ``byovla_full``, ``byovla_tau_cal``, ``byovla_shade``,
+``byovla_oracle_edit``; ``byovla_plus`` and ``byovla_plus_recolour``): the run computes
+each such batch once (``batched.reuse_identical_probes``, the same bits as computing it
+again) and prints how many it reused.
 
 Methods (``methods.py``): ``vla`` (raw policy), ``byovla`` (probe once, edit Delta >=
 tau), ``byovla_nosens`` (edit every irrelevant region), ``byovla_full`` (probe every
@@ -53,6 +57,7 @@ import ml_collections
 import numpy as np
 from tqdm.auto import tqdm
 
+from byovla_jax import batched
 from byovla_jax.byovla import Byovla
 from byovla_jax.factory import create_policy
 from byovla_jax.kitchenette import catalogue as cat
@@ -356,9 +361,13 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
     workdir.mkdir(parents=True, exist_ok=True)
     octo_policy = _policy(config)
     t0 = time.time()
-    cells, episodes, example = _run_cells(octo_policy, config, methods, conditions)
-    removal = _removal(octo_policy, config, conditions)
+    # The methods probe the same first frames of the same paired trials with the same keys:
+    # each such batch is computed once (the same bits as computing it again).
+    with batched.reuse_identical_probes() as memo:
+        cells, episodes, example = _run_cells(octo_policy, config, methods, conditions)
+        removal = _removal(octo_policy, config, conditions)
     seconds = time.time() - t0
+    print(f"{memo.hits} of {memo.calls} batched probe calls reused an identical earlier one")
     results = {
         "results": cells,
         "paired_tests": paired_tests(episodes, methods, conditions),

@@ -287,3 +287,39 @@ def test_search_batch_gives_each_region_its_own_search(shading):
         np.testing.assert_array_equal(out, want_out)
         outcomes.add(info["outcome"])
     assert {"empty_mask", "kept_best"} <= outcomes and len(outcomes) >= 3
+
+
+def test_searches_whose_configs_differ_only_where_the_program_does_not_read_share_a_compile():
+    """A shading-keeping search with the plain probe, then with the group and recolour probe
+    and another failure rule (what byovla_shade and byovla_plus differ in): the second
+    search compiles nothing and chooses the same colours with the same Deltas."""
+    compiles = []
+
+    def count(event, *_, **__):
+        if event == "/jax/core/compile/backend_compile_duration":
+            compiles.append(event)
+
+    img = textured_image()
+    policy = BoxStatisticPolicy("top_left", gain=0.05)
+    masks = [box_mask(0, 29, 0, 20), box_mask(0, 10, 0, 10)]
+    keys, taus = [jax.random.key(s) for s in range(2)], [0.002, 0.0005]
+    runs = []
+    jax.monitoring.register_event_duration_secs_listener(count)
+    try:
+        for on_failure, probe in [
+            ("keep_best", PROBE),
+            ("leave", ProbeConfig(num_samples=2, group=True, background_perturbation="recolour")),
+        ]:
+            search = NeutralRecolor(
+                RecolorConfig(num_candidates=2, max_rounds=2, shading="keep", on_failure=on_failure)
+            )
+            before = len(compiles)
+            result = search.search_batch(keys, policy, [img] * 2, masks, INSTR, taus, probe)
+            runs.append((result, len(compiles) - before))
+    finally:
+        jax.monitoring.unregister_event_duration_listener(count)
+    (first, compiled), (second, again) = runs
+    assert compiled > 0 and again == 0
+    for (_, a), (_, b) in zip(first, second, strict=True):
+        assert a["outcome"] == b["outcome"] == "passed"
+        assert (a["colour"], a["delta"], a["rounds"]) == (b["colour"], b["delta"], b["rounds"])
