@@ -181,7 +181,9 @@ def _jax_probe(samplers: Sequence[PureSampler], keys, prepared, counts, config):
     statics = (samplers[0].fn, config, treedef, is_stacked)
     memo, key = _MEMO, None
     if memo is not None:
-        key = memo.key(statics, shared, (jax.random.key_data(keys), *stacked), images, masks, is_object)
+        key = memo.key(
+            statics, shared, (jax.random.key_data(keys), *stacked), images, masks, is_object
+        )
         deltas = memo.get(key)
     if key is None or deltas is None:
         inputs = jax.device_put((images, masks, is_object))  # explicitly

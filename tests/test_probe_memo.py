@@ -1,7 +1,5 @@
 """``batched.reuse_identical_probes``: a probe batch already run is not run again."""
 
-import functools
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -24,19 +22,22 @@ class CountingPolicy(JaxPolicy):
     def __init__(self):
         self.weight = jnp.float32(0.5)  # one device array shared by every instruction
         self.runs = 0
+        self._fns = {}  # one function per K, as a policy's sampler must be
 
     def _ran(self):
         self.runs += 1
 
-    @functools.cache
-    def _fn(self, num_samples):  # one function per K, as a policy's sampler must be
+    def _fn(self, num_samples):
+        if num_samples in self._fns:
+            return self._fns[num_samples]
+
         def fn(params, key, images):
             jax.debug.callback(self._ran)
             x = images.astype(jnp.float32).mean(axis=(1, 2, 3)) / 255.0
             noise = jax.random.normal(key, (images.shape[0], num_samples, 4, 7))
             return (params["w"] * x + params["length"])[:, None, None, None] + 0.01 * noise
 
-        return fn
+        return self._fns.setdefault(num_samples, fn)
 
     def pure_sampler(self, instruction, num_samples):
         params = {"w": self.weight, "length": jnp.float32(len(instruction))}
