@@ -218,14 +218,18 @@ class _ProbeMemo:
 
     @staticmethod
     def key(statics, shared, device_arrays, *host_arrays) -> tuple:
-        """The call's static arguments, its shared params by identity and a digest of every
-        other input (the keys and stacked params are fetched explicitly to hash them)."""
+        """The call's static arguments, its large shared params (the weights) by identity and
+        a digest of every other input: the small shared params (an instruction's tokens,
+        rebuilt when the policy's per-instruction cache turns over), the keys and stacked
+        params (fetched explicitly to hash them), the frames and masks."""
+        large = [x for x in shared if np.size(x) > _SMALL_LEAF]
+        small = [x for x in shared if np.size(x) <= _SMALL_LEAF]
         digest = hashlib.sha1()
-        for a in (*jax.device_get(device_arrays), *host_arrays):
+        for a in (*jax.device_get((*small, *device_arrays)), *host_arrays):
             a = np.ascontiguousarray(a)
             digest.update(f"{a.dtype}{a.shape}".encode())
             digest.update(a.tobytes())
-        return (*statics, tuple(id(x) for x in shared), digest.hexdigest())
+        return (*statics, tuple(id(x) for x in large), digest.hexdigest())
 
     def get(self, key) -> np.ndarray | None:
         with self._lock:
@@ -241,6 +245,7 @@ class _ProbeMemo:
 
 
 _MEMO: _ProbeMemo | None = None
+_SMALL_LEAF = 1 << 16  # shared params of at most this many elements are keyed by value
 
 
 @contextlib.contextmanager

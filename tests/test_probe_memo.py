@@ -58,10 +58,16 @@ def _deltas(results):
     return np.stack([r.deltas for r in results])
 
 
-def test_an_identical_batch_returns_the_same_bits_without_running_the_policy():
+@pytest.mark.parametrize(
+    "prompts",
+    [
+        ["pick", "pick", "put it down"],  # the length param is stacked
+        ["pick"] * 3,  # it is shared, and a new array of the same value at every call
+    ],
+)
+def test_an_identical_batch_returns_the_same_bits_without_running_the_policy(prompts):
     policy = CountingPolicy()
     keys, images, regions = _frames(3)
-    prompts = ["pick", "pick", "put it down"]  # the length param is stacked
     alone = _deltas(run_probe_batch(policy, keys, images, regions, prompts, CONFIG))
     with reuse_identical_probes() as memo:
         runs = policy.runs
