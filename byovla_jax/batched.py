@@ -41,6 +41,9 @@ from byovla_jax.types import Region
 from byovla_jax.validate import check_instruction, check_regions
 
 SplitParams = tuple[Any, tuple[Any, ...], tuple[Any, ...], tuple[bool, ...]]
+# Params of at most this many elements are compared by value: ``split_params`` shares such
+# a leaf when it is equal for every frame, and the probe memo keys it by value.
+_SMALL_LEAF = 1 << 16
 _DEFAULT_PROBE = probe.ProbeConfig()
 
 
@@ -75,7 +78,7 @@ def _same(leaves: Sequence[Any]) -> bool:
         return True
     return all(
         np.shape(x) == np.shape(first)
-        and np.size(x) <= 1 << 16
+        and np.size(x) <= _SMALL_LEAF
         and np.array_equal(jax.device_get(x), jax.device_get(first))
         for x in leaves
     )
@@ -245,7 +248,6 @@ class _ProbeMemo:
 
 
 _MEMO: _ProbeMemo | None = None
-_SMALL_LEAF = 1 << 16  # shared params of at most this many elements are keyed by value
 
 
 @contextlib.contextmanager
