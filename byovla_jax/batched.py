@@ -6,6 +6,9 @@
         random numbers within a frame, as ``probe.run_probe``), its own instruction
     sample_rows(policy, keys, images, instructions, K) -> f32[B, K, T, A]
         one sampler call for B frames, row b with its own key and instruction
+    frame_params(policy, keys, instructions, K) -> FrameParams
+        the sampler inputs of B frames in row order, for another program vmapped over
+        frames (the removal analysis' counterfactual rows)
 
 Frames with different instructions share a call: ``split_params`` passes the sampler's
 params leaves that are the same for every frame once and stacks the others (the
@@ -275,6 +278,38 @@ def _in_order(samplers: Sequence[PureSampler], keys, order):
     return (*split, jnp.stack([keys[i] for i in order]))
 
 
+@dataclasses.dataclass(frozen=True)
+class FrameParams:
+    """A batch of frames' sampler inputs in row order, for a program vmapped over frames
+    (``merge_params(treedef, shared, stacked[f], is_stacked)`` is frame f's params)."""
+
+    fn: Any  # the policy's pure sampler (static)
+    treedef: Any
+    shared: tuple[Any, ...]
+    stacked: tuple[Any, ...]
+    is_stacked: tuple[bool, ...]
+    keys: jax.Array  # [F_padded] row keys
+    order: list[int]  # frame index of each row (padding repeats the last frame)
+
+
+def frame_params(
+    policy: Policy,
+    keys: Sequence[jax.Array],
+    instructions: Sequence[str],
+    num_samples: int,
+    buckets: Sequence[int] | None = probe.DEFAULT_BUCKETS,
+) -> FrameParams | None:
+    """Frame f's key and its instruction's sampler params, stacked in row order (the frame
+    count padded up to a bucket of ``buckets``); None for a policy without a pure sampler."""
+    n = check_same_length(keys=keys, instructions=instructions)
+    samplers = _samplers(policy, instructions, num_samples)
+    if samplers is None:
+        return None
+    order = _frame_order(n, buckets)
+    treedef, shared, stacked, is_stacked, row_keys = _in_order(samplers, keys, order)
+    return FrameParams(samplers[0].fn, treedef, shared, stacked, is_stacked, row_keys, order)
+
+
 @functools.partial(xla.jit, static_argnames=("fn", "treedef", "is_stacked"))
 def _sample_rows(fn, shared, stacked, keys, images, *, treedef, is_stacked):
     def one(stacked_b, key, image):
@@ -296,22 +331,20 @@ def sample_rows(
     instructions[b], K)[0]``, all rows in one call of a JAX policy's sampler (B padded up to
     a bucket of ``buckets``; None: exactly B rows)."""
     n = check_same_length(keys=keys, images=images, instructions=instructions)
-    samplers = _samplers(policy, instructions, num_samples) if n > 1 else None
-    if samplers is None:
+    batch = frame_params(policy, keys, instructions, num_samples, buckets) if n > 1 else None
+    if batch is None:
         rows = [
             jax.device_get(policy.sample_actions(k, img[None], text, num_samples))[0]
             for k, img, text in zip(keys, images, instructions, strict=True)
         ]
         return np.stack([np.asarray(r) for r in rows])
-    order = _frame_order(n, buckets)
-    treedef, shared, stacked, is_stacked, row_keys = _in_order(samplers, keys, order)
     actions = _sample_rows(
-        samplers[0].fn,
-        shared,
-        stacked,
-        row_keys,
-        jax.device_put(np.stack([images[i] for i in order])),  # the frames cross explicitly
-        treedef=treedef,
-        is_stacked=is_stacked,
+        batch.fn,
+        batch.shared,
+        batch.stacked,
+        batch.keys,
+        jax.device_put(np.stack([images[i] for i in batch.order])),  # the frames cross explicitly
+        treedef=batch.treedef,
+        is_stacked=batch.is_stacked,
     )
     return np.asarray(jax.device_get(actions))[:n]

@@ -26,11 +26,18 @@ group probe's object row, its ``member_*`` fields say whether any member is sele
 matters alone.
 The summary and figures are in ``removal_summary.py``.
 
+The frames go ``FRAME_BATCH`` at a time (``batch_rows``): the counterfactual renders (one
+vmapped program), then the probe, the set probe, byovla_plus's probe and the counterfactual
+rows of all of them, each in one batched policy call (``batched.run_probe_batch``,
+``removal_deltas_frames``), frame f with its own key and instruction; GradCAM runs frame by
+frame. A frame's rows equal its own ``frame_rows`` (the batch of one) up to float rounding.
+
     rows = removal_rows(octo_policy, config, ["objects", "background", "support"], [0, 1])
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from collections.abc import Sequence
 
@@ -39,7 +46,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
-from byovla_jax import probe, xla
+from byovla_jax import batched, probe, xla
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render, trials
@@ -50,10 +57,11 @@ from byovla_jax.kitchenette.oracle_edit import counterfactual
 from byovla_jax.kitchenette.removal_summary import format_summary, scatter_figure, summarize
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.rng import named_key
-from byovla_jax.selectors import SELECTORS, probe_selector
+from byovla_jax.selectors import SELECTORS, probe_select
 from byovla_jax.types import Region
 
 __all__ = [  # the summary's functions too, as the notebook and the report use them
+    "batch_rows",
     "counterfactual",
     "format_summary",
     "frame_rows",
@@ -67,6 +75,10 @@ DISTRACTION_CONDITIONS = ("objects", "background", "support")
 LATER_EVERY = 4  # policy calls between later frames
 LATER_FRAMES = 3  # later frames per trial at most
 SET_NAME = "all objects"
+# Frames per batched call: the evaluation's cells batch 50 episodes (padded to 64 rows), so
+# the probe programs of a full batch are theirs.
+FRAME_BATCH = 64
+RENDER_BATCH = 64  # counterfactual states per vmapped render
 
 
 @functools.partial(jax.jit, static_argnums=(1,))
@@ -88,6 +100,18 @@ def removal_deltas(fn, params, key, images, config: ProbeConfig):
     return probe.deltas_from_actions(actions, jnp.asarray(config.weights, jnp.float32))
 
 
+@functools.partial(xla.jit, static_argnames=("fn", "config", "treedef", "is_stacked"))
+def removal_deltas_frames(fn, shared, stacked, keys, images, *, config, treedef, is_stacked):
+    """f32[F, N - 1]: ``removal_deltas`` of each frame's rows ``images[f]`` ([N, H, W, 3]),
+    with frame f's key and params (``batched.frame_params``), vmapped over the frames."""
+
+    def one(stacked_f, key, rows):
+        params = batched.merge_params(treedef, shared, stacked_f, is_stacked)
+        return removal_deltas(fn, params, key, rows, config)
+
+    return jax.vmap(one)(stacked, keys, images)
+
+
 def probe_key(root: jax.Array, call: int = 0) -> jax.Array:
     """The key BYOVLA's probe gets on policy call ``call`` of an episode in the evaluation
     (``Byovla.edit(fold_in(named_key(root, "edit"), call))`` splits it into the probe's key)."""
@@ -102,18 +126,21 @@ def later_calls(n_calls: int, every: int = LATER_EVERY, frames: int = LATER_FRAM
     return [q for q in range(every, n_calls, every)][:frames]
 
 
-def frame_probe(policy, key, image, regions: Sequence[Region], instruction, pc) -> np.ndarray:
-    """The probe's Deltas f32[R] on one frame: one call (a batched probe can replace it)."""
-    return probe.run_probe(policy, key, image, regions, instruction, pc).deltas
-
-
-def _counterfactual_frames(image, states: list, size: int, rows: int) -> np.ndarray:
-    """uint8[rows, H, W, 3]: the original, then each state rendered (one vmapped render),
-    padded with the original (rows the probe's bucket + 1: one compile per bucket)."""
-    batch = jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *states)
-    rendered = np.asarray(_render_batch(batch, size)[0])
-    pad = [image] * (rows - 1 - len(states))
-    return np.stack([image, *rendered, *pad])
+def _counterfactual_frames(images, cases: list[list], size: int, rows: int) -> np.ndarray:
+    """uint8[F, rows, H, W, 3]: frame f's original, then each of its cases' states rendered,
+    padded with the original. The states of every frame are rendered in fixed batches of
+    ``RENDER_BATCH`` (one vmapped program; the last batch padded with copies)."""
+    states = [c[1] for frame in cases for c in frame]
+    rendered = []
+    for start in range(0, len(states), RENDER_BATCH):
+        part = states[start : start + RENDER_BATCH]
+        part = part + [part[-1]] * (RENDER_BATCH - len(part))
+        batch = jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *part)
+        rendered.extend(np.asarray(_render_batch(batch, size)[0]))
+    out, it = np.empty((len(cases), rows, *images[0].shape), np.uint8), iter(rendered)
+    for f, (image, frame) in enumerate(zip(images, cases, strict=True)):
+        out[f] = [image, *(next(it) for _ in frame), *[image] * (rows - 1 - len(frame))]
+    return out
 
 
 def _cases(state, host, regions) -> list[tuple[Region, env.State, list[str]]]:
@@ -133,45 +160,123 @@ def _cases(state, host, regions) -> list[tuple[Region, env.State, list[str]]]:
     return cases
 
 
-def frame_rows(policy, key, state, size: int, instruction: str, config) -> list[dict]:
-    """The rows of one frame of ``state`` with probe key ``key`` (the module docstring)."""
+@dataclasses.dataclass
+class _Frame:
+    """One frame of a batch: its key, image, instruction, regions and counterfactual cases."""
+
+    key: jax.Array
+    image: np.ndarray
+    instruction: str
+    regions: list[Region]
+    cases: list[tuple[Region, env.State, list[str]]]
+
+    @property
+    def sets(self) -> list[Region]:
+        return [c[0] for c in self.cases if c[0].name == SET_NAME]
+
+
+def _frame(key, state, size: int, instruction: str) -> _Frame:
     image, labels = (np.asarray(x) for x in _render(state, size))
     host = jax.device_get(state)
     regions = oracle_regions(host, size, label_map=labels)
     cases = _cases(state, host, regions) if regions else []
-    if not cases:
-        return []
+    return _Frame(key, image, instruction, regions, cases)
+
+
+def _probe(policy, frames: list[_Frame], regions, pc) -> list[list[float]]:
+    results = batched.run_probe_batch(
+        policy, [f.key for f in frames], [f.image for f in frames], regions,
+        [f.instruction for f in frames], pc,
+    )  # fmt: skip
+    return [r.deltas.tolist() for r in results]
+
+
+def _removal(policy, frames: list[_Frame], size: int, pc: ProbeConfig) -> list[list[float]]:
+    """Each frame's removal Deltas (one per case): every frame's rows in one policy call."""
+    rows = max(probe.bucket_size(len(f.cases), pc.buckets) for f in frames) + 1
+    keys, texts = [f.key for f in frames], [f.instruction for f in frames]
+    batch = batched.frame_params(policy, keys, texts, pc.num_samples, pc.buckets)
+    if batch is None:
+        raise ValueError("the removal analysis needs a policy with a pure JAX sampler")
+    images = _counterfactual_frames([f.image for f in frames], [f.cases for f in frames],
+                                    size, rows)  # fmt: skip
+    deltas = removal_deltas_frames(
+        batch.fn, batch.shared, batch.stacked, batch.keys,
+        jax.device_put(images[batch.order]),  # the frames cross explicitly
+        config=pc, treedef=batch.treedef, is_stacked=batch.is_stacked,
+    )  # fmt: skip
+    deltas = np.asarray(jax.device_get(deltas))
+    return [deltas[j, : len(f.cases)].tolist() for j, f in enumerate(frames)]
+
+
+def _gradcam(policy, f: _Frame, bc: ByovlaConfig) -> dict[str, bool]:
+    """GradCAM's selection of the frame's regions and sets (``SELECTORS["gradcam"]``)."""
+    chosen = SELECTORS.get("gradcam")(f.key, policy, f.image, f.regions + f.sets,
+                                      f.instruction, bc)  # fmt: skip
+    return {r.name: bool(r.sensitive) for r in chosen}
+
+
+def _probe_and_sets(policy, frames: list[_Frame], pc: ProbeConfig) -> list[dict[str, float]]:
+    """Each frame's probe Delta per region, and SET_NAME's: the probe on the union of its
+    object regions (one batched call each)."""
+    deltas = [dict(zip([r.name for r in f.regions], d, strict=True))
+              for f, d in zip(frames, _probe(policy, frames, [f.regions for f in frames], pc),
+                              strict=True)]  # fmt: skip
+    with_sets = [j for j, f in enumerate(frames) if f.sets]
+    if with_sets:
+        chosen = [frames[j] for j in with_sets]
+        for j, d in zip(with_sets, _probe(policy, chosen, [f.sets for f in chosen], pc),
+                        strict=True):  # fmt: skip
+            deltas[j][SET_NAME] = float(d[0])
+    return deltas
+
+
+def batch_rows(policy, keys, states, size: int, instructions, config) -> list[list[dict]]:
+    """The rows of each frame ``states[f]`` with probe key ``keys[f]`` (the module
+    docstring): the probes, byovla_plus's probe and the removal Deltas of all the frames
+    in one batched policy call each (GradCAM frame by frame)."""
+    n = batched.check_same_length(keys=keys, states=states, instructions=instructions)
+    frames = [_frame(k, s, size, t) for k, s, t in zip(keys, states, instructions, strict=True)]
+    live = [f for f in frames if f.cases]
+    if not live:
+        return [[] for _ in range(n)]
     bc = ByovlaConfig.from_dict(config.byovla)
-    pc = bc.probe
-    deltas = dict(zip([r.name for r in regions], frame_probe(
-        policy, key, image, regions, instruction, pc).tolist(), strict=True))  # fmt: skip
-    sets = [c[0] for c in cases if c[0].name == SET_NAME]
-    if sets:
-        deltas[SET_NAME] = float(frame_probe(policy, key, image, sets, instruction, pc)[0])
-    gradcam = SELECTORS.get("gradcam")(key, policy, image, regions + sets, instruction, bc)
-    gradcam = {r.name: bool(r.sensitive) for r in gradcam}
-    plus = plus_choices(policy, key, image, regions, instruction, config)
-    rows = probe.bucket_size(len(cases), pc.buckets) + 1
-    frames = _counterfactual_frames(image, [c[1] for c in cases], size, rows)
-    sampler = policy.pure_sampler(instruction, pc.num_samples)
-    removal = np.asarray(removal_deltas(sampler.fn, sampler.params, key, frames, pc)).tolist()
-    out = [_row(region, members, deltas, gradcam, plus, rem, bc) for (region, _, members), rem
-           in zip(cases, removal, strict=False)]  # fmt: skip
-    return _with_members(out)
+    deltas = _probe_and_sets(policy, live, bc.probe)
+    plus = plus_choices(policy, live, config)
+    removal = _removal(policy, live, size, bc.probe)
+    out = {}
+    for f, d, p, rem in zip(live, deltas, plus, removal, strict=True):
+        gradcam = _gradcam(policy, f, bc)
+        out[id(f)] = _with_members([
+            _row(region, members, d, gradcam, p, r, bc)
+            for (region, _, members), r in zip(f.cases, rem, strict=True)
+        ])  # fmt: skip
+    return [out.get(id(f), []) for f in frames]
 
 
-def plus_choices(policy, key, image, regions, instruction, config) -> dict[str, tuple]:
-    """{name: (Delta, selected)} of ``byovla_plus``'s probe on one frame (its selector, the
-    group rule included), and SET_NAME: (its object group's Delta, group Delta >= tau)."""
+def frame_rows(policy, key, state, size: int, instruction: str, config) -> list[dict]:
+    """The rows of one frame of ``state`` with probe key ``key``: ``batch_rows`` of one."""
+    return batch_rows(policy, [key], [state], size, [instruction], config)[0]
+
+
+def plus_choices(policy, frames: list[_Frame], config) -> list[dict[str, tuple]]:
+    """Per frame {name: (Delta, selected)} of ``byovla_plus``'s probe (its selector, the
+    group rule included; all the frames in one batched probe), and SET_NAME: (its object
+    group's Delta, group Delta >= tau)."""
     pc = byovla_config("byovla_plus", config)
-    chosen = probe_selector(key, policy, image, regions, instruction, pc)
-    nan = float("nan")
-    out = {c.name: (nan if c.delta is None else c.delta, bool(c.sensitive)) for c in chosen}
-    group = [c.extra.get("group_delta") for c in chosen if c.kind == "object"]
-    group = [g for g in group if g is not None]
-    if group:
-        out[SET_NAME] = (float(group[0]), bool(group[0] >= pc.tau("object")))
-    return out
+    chosen_all = probe_select(
+        policy, [f.key for f in frames], [f.image for f in frames], [f.regions for f in frames],
+        [f.instruction for f in frames], pc,
+    )  # fmt: skip
+    nan, outs = float("nan"), []
+    for chosen in chosen_all:
+        out = {c.name: (nan if c.delta is None else c.delta, bool(c.sensitive)) for c in chosen}
+        group = [c.extra.get("group_delta") for c in chosen if c.kind == "object"]
+        group = [g for g in group if g is not None]
+        if group:
+            out[SET_NAME] = (float(group[0]), bool(group[0] >= pc.tau("object")))
+        outs.append(out)
+    return outs
 
 
 def _row(region: Region, members, deltas: dict, gradcam: dict, plus: dict, removal, bc) -> dict:
@@ -228,7 +333,8 @@ def _frames(octo_policy, config, condition: str, indices) -> list[tuple[int, int
 
 def removal_rows(octo_policy, config, conditions: Sequence[str], indices, progress=True):
     """Rows of every distraction condition's first and later frames for trials ``indices``
-    (``trials.trial_state`` of ``config.split`` and ``config.seed``)."""
+    (``trials.trial_state`` of ``config.split`` and ``config.seed``), ``FRAME_BATCH``
+    frames at a time (``batch_rows``)."""
     size = octo_policy.image_size[0]
     conditions = [c for c in conditions if c in DISTRACTION_CONDITIONS]
     roots = dict(zip(indices, trials.trial_keys(config.split, indices, config.seed), strict=True))
@@ -236,11 +342,17 @@ def removal_rows(octo_policy, config, conditions: Sequence[str], indices, progre
     for condition in conditions:
         frames = _frames(octo_policy, config, condition, indices)
         desc = f"removal analysis ({condition}: first and later frames)"
-        for i, q, state in tqdm(frames, desc=desc, disable=not progress):
-            task = trials.trial_task(i)
-            key = probe_key(roots[i], q)
-            for r in frame_rows(octo_policy, key, state, size, cat.INSTRUCTIONS[task], config):
-                frame = "first" if q == 0 else "later"
-                rows.append({"trial": int(i), "condition": condition, "task": task,
-                             "frame": frame, "call": q, **r})  # fmt: skip
+        with tqdm(total=len(frames), desc=desc, disable=not progress) as bar:
+            for start in range(0, len(frames), FRAME_BATCH):
+                chunk = frames[start : start + FRAME_BATCH]
+                keys = [probe_key(roots[i], q) for i, q, _ in chunk]
+                tasks = [trials.trial_task(i) for i, _, _ in chunk]
+                texts = [cat.INSTRUCTIONS[t] for t in tasks]
+                states = [state for _, _, state in chunk]
+                got = batch_rows(octo_policy, keys, states, size, texts, config)
+                for (i, q, _), task, frame_rows_ in zip(chunk, tasks, got, strict=True):
+                    frame = "first" if q == 0 else "later"
+                    rows += [{"trial": int(i), "condition": condition, "task": task,
+                              "frame": frame, "call": q, **r} for r in frame_rows_]  # fmt: skip
+                bar.update(len(chunk))
     return rows
