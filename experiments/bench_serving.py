@@ -1,7 +1,7 @@
 r"""Serving on CPU: throughput with concurrent robots, and the round-trip overhead per step.
 
-    python experiments/bench_serving.py --mode=throughput --clients=1,2,4,8 --steps=30 \
-        --platform=cpu --out=experiments/results/serving_cpu/throughput.json
+    python experiments/bench_serving.py --mode=throughput --clients=1,2,4,8 --steps=200 \
+        --rounds=5 --platform=cpu --out=experiments/results/serving_cpu/throughput.json
     python experiments/bench_serving.py --mode=overhead --episodes=4 --max_steps=24 \
         --out=experiments/results/serving_cpu/results.json
 
@@ -10,9 +10,12 @@ openpi clients, each its own process (so clients do not share the server's inter
 all with one instruction (they batch), each repeating its first kitchenette frame (another
 scene per client) with the oracle's regions after one episode start (seed = client index).
 Raw policy with the default batching, raw with ``max_batch=1`` (one by one: the baseline,
-and what one robot alone gets without batching), and BYOVLA (stepped one by one). Every
-batch shape is compiled before the timing; throughput = all clients' timed steps / (last
-end - first start).
+and what one robot alone gets without batching), and BYOVLA (one batched BYOVLA step per
+batch). Every batch shape is compiled before the timing; throughput = all clients' timed
+steps / (last end - first start). ``--rounds=R`` runs the client counts R times against
+one server, alternately up and down; each count's row is its round of median throughput,
+and "x one" is the median over rounds of its throughput over one client's (the smallest
+count's) in the same round, with the rounds' range.
 
 ``--mode=overhead``: starts a ``PolicyServer`` on 127.0.0.1 in this process and drives
 kitchenette episodes through the real ``openpi-client``, for the raw kitchenette Octo and
@@ -53,6 +56,9 @@ _MODE = flags.DEFINE_enum("mode", "throughput", ["throughput", "overhead"], "wha
 _CLIENTS = flags.DEFINE_list("clients", ["1", "2", "4", "8"], "throughput: concurrent clients")
 _STEPS = flags.DEFINE_integer("steps", 30, "throughput: timed steps per client")
 _WARM = flags.DEFINE_integer("warm_steps", 3, "throughput: untimed steps per client first")
+_ROUNDS = flags.DEFINE_integer(
+    "rounds", 1, "throughput: rounds over the client counts (x one: median within-round ratio)"
+)
 _EPISODES = flags.DEFINE_integer("episodes", 4, "timed episodes per mode (after one warm-up)")
 _MAX_STEPS = flags.DEFINE_integer("max_steps", 24, "environment steps per episode")
 _CONDITION = flags.DEFINE_enum("condition", "objects", kitchenette.CONDITIONS, "scene condition")
@@ -293,18 +299,42 @@ def _throughput_row(outs: list[dict]) -> dict:
     }
 
 
+def rounds_row(rounds: list[dict], one_client: list[dict]) -> dict:
+    """One client count's row over its rounds: the round of median throughput, with every
+    round's steps/s and its ratio to one client's steps/s in the same round (rounds run
+    the counts back to back, so a ratio compares runs minutes, not a whole run, apart)."""
+    if len(rounds) != len(one_client) or not rounds:
+        raise ValueError(f"{len(rounds)} rounds against {len(one_client)} one-client rounds")
+    rates = [r["steps_per_s"] for r in rounds]
+    ratios = [r["steps_per_s"] / o["steps_per_s"] for r, o in zip(rounds, one_client, strict=True)]
+    median = sorted(range(len(rounds)), key=lambda i: rates[i])[(len(rounds) - 1) // 2]
+    return {
+        **rounds[median],
+        "rounds_steps_per_s": rates,
+        "ratio_to_one": {
+            "median": float(np.median(ratios)),
+            "min": min(ratios),
+            "max": max(ratios),
+            "rounds": ratios,
+        },
+    }
+
+
 def bench_throughput(served: ServedPolicy, frames, counts, folder: str, **server_options):
-    rows = []
+    """``--rounds`` rounds over ``counts`` (alternately up and down) against one server."""
+    runs: dict[int, list[dict]] = {n: [] for n in counts}
     with PolicyServer(served, "127.0.0.1", 0, **server_options).start() as server:
-        for n in counts:
-            row = _throughput_row(run_clients(server.port, frames, n, folder))
-            rows.append(row)
-            print(
-                f"{served.name} byovla={served.byovla is not None} {server_options}: {n} "
-                f"clients {row['steps_per_s']:.1f} steps/s, rtt median "
-                f"{row['rtt_ms']['median']:.1f} ms, mean batch {row['mean_batch']:.2f}",
-                flush=True,
-            )
+        for r in range(_ROUNDS.value):
+            for n in counts if r % 2 == 0 else counts[::-1]:
+                row = _throughput_row(run_clients(server.port, frames, n, folder))
+                runs[n].append(row)
+                print(
+                    f"{served.name} byovla={served.byovla is not None} {server_options}: "
+                    f"round {r + 1}, {n} clients {row['steps_per_s']:.1f} steps/s, rtt median "
+                    f"{row['rtt_ms']['median']:.1f} ms, mean batch {row['mean_batch']:.2f}",
+                    flush=True,
+                )
+        rows = [rounds_row(runs[n], runs[counts[0]]) for n in counts]
         rows.append({"server_batches": server.stats()["batches"]})
     return rows
 
@@ -331,6 +361,7 @@ def main_throughput(byovla: ServedPolicy, raw: ServedPolicy, out: pathlib.Path) 
             "clients": counts,
             "steps": _STEPS.value,
             "warm_steps": _WARM.value,
+            "rounds": _ROUNDS.value,
             "condition": _CONDITION.value,
             "num_samples": byovla.byovla.config.probe.num_samples,
         },
@@ -342,13 +373,16 @@ def main_throughput(byovla: ServedPolicy, raw: ServedPolicy, out: pathlib.Path) 
     }
     results["machine"]["load_average_1min_after"] = os.getloadavg()[0]
     out.write_text(json.dumps(results, indent=1))
-    print(f"{'mode':16s} {'clients':>7s} {'steps/s':>8s} {'x one':>6s} {'rtt med ms':>10s}")
+    print(
+        f"{'mode':16s} {'clients':>7s} {'steps/s':>8s} {'x one':>6s} {'x one range':>12s} "
+        f"{'rtt med ms':>10s}"
+    )
     for mode, rows in results["modes"].items():
-        base = rows[0]["steps_per_s"]
         for r in rows[:-1]:
+            ratio = r["ratio_to_one"]
             print(
-                f"{mode:16s} {r['clients']:7d} {r['steps_per_s']:8.1f} "
-                f"{r['steps_per_s'] / base:6.2f} {r['rtt_ms']['median']:10.1f}"
+                f"{mode:16s} {r['clients']:7d} {r['steps_per_s']:8.1f} {ratio['median']:6.2f} "
+                f"{ratio['min']:5.2f}-{ratio['max']:<6.2f} {r['rtt_ms']['median']:10.1f}"
             )
     return results
 
