@@ -12,7 +12,9 @@ scene per client) with the oracle's regions after one episode start (seed = clie
 Raw policy with the default batching, raw with ``max_batch=1`` (one by one: the baseline,
 and what one robot alone gets without batching), and BYOVLA (one batched BYOVLA step per
 batch). Every batch shape is compiled before the timing; throughput = all clients' timed
-steps / (last end - first start). ``--rounds=R`` runs the client counts R times against
+steps / (last end - first start). Before the clients, the raw policy's ``step_batch`` of
+1, 2, 4 and 8 rows is timed alone (no network, no clients): the ceiling batching can
+reach (``raw_step_batch_ms``). ``--rounds=R`` runs the client counts R times against
 one server, alternately up and down; each count's row is its round of median throughput,
 and "x one" is the median over rounds of its throughput over one client's (the smallest
 count's) in the same round, with the rounds' range.
@@ -220,17 +222,25 @@ def _client_frames(folder: str, n: int, condition: str, regions: bool) -> list[s
     return paths
 
 
-def _compile_batches(served: ServedPolicy, frame: str, max_batch: int) -> None:
-    """Runs every padded batch shape once (1, 2, 4, ... rows) so no timed step compiles."""
+def _compile_batches(served: ServedPolicy, frame: str, max_batch: int, repeats: int = 50) -> dict:
+    """Runs every padded batch shape (1, 2, 4, ... rows) once so no timed step compiles, then
+    times ``step_batch`` of each, ``repeats`` times: the server's own cost of a batch with
+    no network and no clients. Returns {rows: {"median_ms", "min_ms"}}."""
     d = np.load(frame)
     obs = wire.parse_observation({wire.OBS_IMAGE: d["image"], wire.PROMPT: str(d["prompt"])})
-    rows = 1
+    rows, out = 1, {}
     while rows <= max_batch:
         sessions = [served.new_session() for _ in range(rows)]
-        for reply in step_batch(sessions, [obs] * rows):
-            if isinstance(reply, Exception):
-                raise reply
+        times = []
+        for _ in range(1 + repeats):
+            t0 = time.perf_counter()
+            for reply in step_batch(sessions, [obs] * rows):
+                if isinstance(reply, Exception):
+                    raise reply
+            times.append((time.perf_counter() - t0) * 1000)
+        out[rows] = {"median_ms": float(np.median(times[1:])), "min_ms": float(min(times[1:]))}
         rows *= 2
+    return out
 
 
 def _wait_ready(folder: str, n: int, procs) -> None:
@@ -353,8 +363,14 @@ def main_throughput(byovla: ServedPolicy, raw: ServedPolicy, out: pathlib.Path) 
     folder = tempfile.mkdtemp(prefix="bench_serving_")
     frames = _client_frames(folder, max(counts), _CONDITION.value, regions=True)
     t0 = time.perf_counter()
-    _compile_batches(raw, frames[0], DEFAULT_MAX_BATCH)
-    print(f"compiled the batch shapes in {time.perf_counter() - t0:.1f} s", flush=True)
+    alone = _compile_batches(raw, frames[0], DEFAULT_MAX_BATCH)
+    print(f"compiled and timed the batch shapes in {time.perf_counter() - t0:.1f} s", flush=True)
+    for rows, t in alone.items():
+        print(
+            f"raw step_batch of {rows} rows alone (no network): median {t['median_ms']:.2f} ms, "
+            f"{rows / t['median_ms'] * 1000:.0f} steps/s, "
+            f"{rows * alone[1]['median_ms'] / t['median_ms']:.2f}x one row's"
+        )
     results = {
         "machine": _machine(),
         "settings": {
@@ -365,6 +381,7 @@ def main_throughput(byovla: ServedPolicy, raw: ServedPolicy, out: pathlib.Path) 
             "condition": _CONDITION.value,
             "num_samples": byovla.byovla.config.probe.num_samples,
         },
+        "raw_step_batch_ms": alone,  # the server's own cost per batch size (no network)
         "modes": {
             "raw": bench_throughput(raw, frames, counts, folder),
             "raw_max_batch_1": bench_throughput(raw, frames, counts, folder, max_batch=1),

@@ -17,11 +17,12 @@ at most (the protocol is request / reply), so a batch holds one step per session
 ``step_batch`` runs one batch:
 
 * raw policy, ``Session.batchable`` (a pure JAX sampler, no per-session frame history):
-  the requests are grouped by prompt and image shape, and each group of two or more goes
-  through ONE call of the policy's pure sampler vmapped over rows, row b with its own
-  session's key ``step_key(seed, step)``: each robot gets the actions it gets alone, up to
-  float rounding (XLA may round a row by its place in the batch: about 1e-6 here). Groups
-  are padded to a power of two rows (repeating the last) so few batch shapes compile.
+  the requests are grouped by prompt and image shape, and each group (one request too)
+  goes through ONE call of the policy's pure sampler vmapped over rows, row b with its own
+  session's key ``step_key(seed, step)`` made inside the program: each robot gets the
+  actions it gets alone (``Session.step``), up to float rounding (XLA may round a row by
+  its place in the batch: about 1e-6 here). Groups are padded to a power of two rows
+  (repeating the last) so few batch shapes compile.
 * BYOVLA-wrapped sessions, any prompts: one batched BYOVLA step (``step.act_batch``, in
   ``_byovla_steps``): their probes in one policy call, their colour searches in one per
   round, their acts in one; each session's actions equal its own ``Session.step`` to float
@@ -178,10 +179,7 @@ def step_batch(sessions: Sequence[Session], observations: Sequence[Observation])
             groups[(o.prompt, o.image.shape)].append(i)
         else:
             alone.append(i)
-    for idx in groups.values():
-        if len(idx) == 1:
-            alone.extend(idx)
-            continue
+    for idx in groups.values():  # a group of one too: one robot gets the same program
         group = _raw_group([sessions[i] for i in idx], [observations[i] for i in idx])
         for i, reply in zip(idx, group, strict=True):
             out[i] = reply

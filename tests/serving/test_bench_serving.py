@@ -36,3 +36,5 @@ def test_throughput_rounds_are_written_with_within_round_ratios(tmp_path):
         assert two["ratio_to_one"]["min"] <= two["ratio_to_one"]["median"]
         assert "server_batches" in batches
     assert "x one range" in done.stdout
+    alone = saved["raw_step_batch_ms"]  # the server alone, per batch size
+    assert set(alone) >= {"1", "2"} and all(t["min_ms"] <= t["median_ms"] for t in alone.values())

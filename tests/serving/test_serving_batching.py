@@ -65,6 +65,17 @@ def test_step_batch_equals_each_session_alone(analytic):
     assert not np.allclose(alone[0][0], alone[1][0])  # the keys differ per robot
 
 
+def test_one_robot_alone_gets_its_session_steps_actions(analytic):
+    # A lone raw request runs the batched program with one row (its key made inside it).
+    frames = [(0, 1), (1, 2), (2, 0)]
+    want = _solo(analytic, 7, frames)
+    s = analytic.new_session()
+    for (t, i), a in zip(frames, want, strict=True):
+        (reply,) = step_batch([s], [_obs(i, episode_start=t == 0, seed=7)])
+        assert reply["server_timing"]["batch_rows"] == 1 and reply["episode"]["step"] == t
+        np.testing.assert_allclose(reply["actions"], a, **TOL)
+
+
 def test_a_batch_groups_by_prompt_and_fails_only_the_bad_request(analytic):
     sessions = [analytic.new_session() for _ in range(4)]
     for b, s in enumerate(sessions):
