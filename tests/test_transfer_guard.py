@@ -5,7 +5,7 @@ its masks and the small per-call inputs cross explicitly (``jax.device_put``), a
 results come back explicitly (``jax.device_get``). Under ``jax.transfer_guard("disallow")``
 any implicit transfer (a numpy array handed to a jitted call, ``np.asarray`` of a device
 array, a Python int folded into a key) raises, so these tests fail if one creeps back into
-the probe, the colour search or the act.
+the probe, the colour search, the act or the server's raw batch.
 """
 
 import jax
@@ -87,3 +87,19 @@ def test_a_batched_byovla_step_makes_no_implicit_transfer(policy, shading):
         assert report.probed and report.fallback is None
         assert all(r.edited for r in report.regions)
     assert alone[2].probed and alone[2].fallback is None
+
+
+def test_the_servers_raw_batch_makes_no_implicit_transfer(policy):
+    from byovla_jax.serving import wire
+    from byovla_jax.serving.batching import step_batch
+    from byovla_jax.serving.session import ServedPolicy
+
+    served = ServedPolicy(policy, "kitchenette")
+    image = np.asarray(render.render(trials.trial_state("evaluation", 0, 0, "objects")))
+    obs = wire.parse_observation({wire.OBS_IMAGE: image, wire.PROMPT: cat.INSTRUCTIONS[0]})
+    for n in (1, 2):  # one robot alone, and two in one call
+        sessions = [served.new_session() for _ in range(n)]
+        replies = _guarded(lambda s=sessions: step_batch(s, [obs] * len(s)))
+        for reply in replies:
+            assert isinstance(reply, dict), reply  # a disallowed transfer is the request's error
+            assert reply["actions"].shape == (4, 7) and np.isfinite(reply["actions"]).all()

@@ -20,7 +20,7 @@ key is the one BYOVLA's probe would get on that call (``probe_key(root, q)``).
 
 Per row: the probe's Delta, the removal Delta, tau, GradCAM's selection on the same frame,
 and ``byovla_plus``'s probe Delta and selection (``plus_*``: the recolour probe on
-backgrounds, the group rule on objects; ``plus_choices``); a set row's probe Delta is the
+backgrounds, the group rule on objects; ``_plus_choices``); a set row's probe Delta is the
 probe's on the union of its members' masks (blurred together), its ``plus_delta`` the
 group probe's object row, its ``member_*`` fields say whether any member is selected or
 matters alone.
@@ -242,7 +242,7 @@ def batch_rows(policy, keys, states, size: int, instructions, config) -> list[li
         return [[] for _ in range(n)]
     bc = ByovlaConfig.from_dict(config.byovla)
     deltas = _probe_and_sets(policy, live, bc.probe)
-    plus = plus_choices(policy, live, config)
+    plus = _plus_choices(policy, live, config)
     removal = _removal(policy, live, size, bc.probe)
     out = {}
     for f, d, p, rem in zip(live, deltas, plus, removal, strict=True):
@@ -259,14 +259,14 @@ def frame_rows(policy, key, state, size: int, instruction: str, config) -> list[
     return batch_rows(policy, [key], [state], size, [instruction], config)[0]
 
 
-def plus_choices(policy, frames: list[_Frame], config) -> list[dict[str, tuple]]:
+def _plus_choices(policy, frames: list[_Frame], config) -> list[dict[str, tuple]]:
     """Per frame {name: (Delta, selected)} of ``byovla_plus``'s probe (its selector, the
     group rule included; all the frames in one batched probe), and SET_NAME: (its object
     group's Delta, group Delta >= tau)."""
-    pc = byovla_config("byovla_plus", config)
+    plus = byovla_config("byovla_plus", config)
     chosen_all = probe_select(
         policy, [f.key for f in frames], [f.image for f in frames], [f.regions for f in frames],
-        [f.instruction for f in frames], pc,
+        [f.instruction for f in frames], plus,
     )  # fmt: skip
     nan, outs = float("nan"), []
     for chosen in chosen_all:
@@ -274,7 +274,7 @@ def plus_choices(policy, frames: list[_Frame], config) -> list[dict[str, tuple]]
         group = [c.extra.get("group_delta") for c in chosen if c.kind == "object"]
         group = [g for g in group if g is not None]
         if group:
-            out[SET_NAME] = (float(group[0]), bool(group[0] >= pc.tau("object")))
+            out[SET_NAME] = (float(group[0]), bool(group[0] >= plus.tau("object")))
         outs.append(out)
     return outs
 

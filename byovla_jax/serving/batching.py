@@ -120,8 +120,9 @@ def _sample_rows(sessions: Sequence[Session], observations: Sequence[Observation
     seeds = np.asarray([e.seed for e in episodes], np.uint32)
     steps = np.asarray([e.step for e in episodes], np.uint32)
     images = np.stack([observations[i].image for i in [*range(n), *pad]])
-    out = _rows_sampler(sampler.fn)(sampler.params, seeds, steps, images)
-    return np.asarray(out)[:n]
+    inputs = jax.device_put((seeds, steps, images))  # explicitly, as every policy call
+    out = _rows_sampler(sampler.fn)(sampler.params, *inputs)
+    return np.asarray(jax.device_get(out))[:n]
 
 
 def _byovla_steps(sessions: Sequence[Session], observations: Sequence[Observation]) -> list:
