@@ -222,7 +222,9 @@ def _client_frames(folder: str, n: int, condition: str, regions: bool) -> list[s
     return paths
 
 
-def _compile_batches(served: ServedPolicy, frame: str, max_batch: int, repeats: int = 50) -> dict:
+def _compile_and_time_batches(
+    served: ServedPolicy, frame: str, max_batch: int, repeats: int = 50
+) -> dict:
     """Runs every padded batch shape (1, 2, 4, ... rows) once so no timed step compiles, then
     times ``step_batch`` of each, ``repeats`` times: the server's own cost of a batch with
     no network and no clients. Returns {rows: {"median_ms", "min_ms"}}."""
@@ -363,7 +365,7 @@ def main_throughput(byovla: ServedPolicy, raw: ServedPolicy, out: pathlib.Path) 
     folder = tempfile.mkdtemp(prefix="bench_serving_")
     frames = _client_frames(folder, max(counts), _CONDITION.value, regions=True)
     t0 = time.perf_counter()
-    alone = _compile_batches(raw, frames[0], DEFAULT_MAX_BATCH)
+    alone = _compile_and_time_batches(raw, frames[0], DEFAULT_MAX_BATCH)
     print(f"compiled and timed the batch shapes in {time.perf_counter() - t0:.1f} s", flush=True)
     for rows, t in alone.items():
         print(

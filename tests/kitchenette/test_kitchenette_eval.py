@@ -157,13 +157,6 @@ def test_replot_reads_results_saved_with_the_old_localizer_fields(tmp_path):
     assert (copy / "results.md").read_text() == (saved / "results.md").read_text()
 
 
-@pytest.fixture(scope="module")
-def shipped_policy():
-    if not (sim_policy.SHIPPED_CHECKPOINT / "config.json").is_file():
-        pytest.skip("the shipped kitchenette checkpoint is absent")
-    return sim_policy.load_policy(str(sim_policy.SHIPPED_CHECKPOINT))
-
-
 @pytest.mark.slow
 def test_shipped_checkpoint_loads_and_acts(shipped_policy):
     state = jax.jit(env.reset)(jax.random.key(0), env.make_scene(0))

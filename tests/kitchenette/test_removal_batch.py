@@ -5,19 +5,11 @@ import math
 import pytest
 
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import policy as sim_policy
 from byovla_jax.kitchenette import removal, trials
 from experiments.configs import kitchenette_eval as eval_configs
 
 # Frames of both tasks and of every distraction condition, and a nominal frame (no rows).
 FRAMES = [(0, "objects"), (1, "background"), (3, "objects"), (2, "support"), (5, "nominal")]
-
-
-@pytest.fixture(scope="module")
-def policy():
-    if not (sim_policy.SHIPPED_CHECKPOINT / "config.json").is_file():
-        pytest.skip("the shipped kitchenette checkpoint is absent")
-    return sim_policy.load_policy(str(sim_policy.SHIPPED_CHECKPOINT))
 
 
 def _same_row(batch: dict, alone: dict) -> None:
@@ -33,7 +25,8 @@ def _same_row(batch: dict, alone: dict) -> None:
 
 
 @pytest.mark.slow
-def test_a_batch_of_frames_gives_each_frame_its_own_rows(policy):
+def test_a_batch_of_frames_gives_each_frame_its_own_rows(shipped_policy):
+    policy = shipped_policy
     config = eval_configs.get_config("smoke")
     indices = [i for i, _ in FRAMES]
     roots = trials.trial_keys(config.split, indices, config.seed)

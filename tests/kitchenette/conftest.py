@@ -1,0 +1,13 @@
+"""Fixtures of the kitchenette tests."""
+
+import pytest
+
+from byovla_jax.kitchenette import policy as sim_policy
+
+
+@pytest.fixture(scope="module")
+def shipped_policy():
+    """The policy the repository ships (``kitchenette.policy.SHIPPED_CHECKPOINT``)."""
+    if not (sim_policy.SHIPPED_CHECKPOINT / "config.json").is_file():
+        pytest.skip("the shipped kitchenette checkpoint is absent")
+    return sim_policy.load_policy(str(sim_policy.SHIPPED_CHECKPOINT))
