@@ -255,53 +255,62 @@ def _background_albedo(state: env.State, p_bg: Points3, on_wall):
 
 
 class _ShapeHits(NamedTuple):
-    """The nearest shape (object or gripper part) along each pixel's ray."""
+    """The nearest shape (object or gripper part) along each pixel's ray, and its hit."""
 
     best: Int[Array, "H W"]  # shape index (objects, then the gripper's parts)
     t_best: Field  # ray parameter of its hit (_INF when no shape is hit)
-    qx: Field  # [S, H, W] local footprint coordinates of every shape's hit
+    qx: Field  # local footprint coordinates of its hit
     qy: Field
-    top: Bool[Array, "S H W"]  # the hit is on a shape's top face
-    interior: Bool[Array, "S H W"]  # ... inside an open top (the floor shows)
+    top: Bool[Array, "H W"]  # the hit is on its top face
+    interior: Bool[Array, "H W"]  # ... inside an open top (the floor shows)
 
 
 def _shape_hits(p0, slope, d, cam, shapes) -> _ShapeHits:
-    """Hits of every shape's extruded footprint; the nearest one wins (z-buffer)."""
+    """The nearest hit of the present shapes' extruded footprints (z-buffer): a loop over the
+    present shapes alone, in index order, keeping the nearest (the first on a tie, as an argmin
+    over all would). Most scenes show 2 of the catalogue's objects; under ``vmap`` the loop runs
+    as long as the batch's fullest scene needs."""
     kt = cat.kind_table()
     centre, axes, z_lo, z_hi, yaw, is_box, present, _ = shapes
-    hit, z_hit, (qx, qy) = jax.vmap(_extruded_hit, in_axes=(None, None, 0, 0, 0, 0, 0, 0))(
-        p0, slope, centre, yaw, axes, z_lo, z_hi, is_box
-    )  # [S, H, W] each
     hole = jnp.concatenate([jnp.asarray(kt["hole_frac"]), jnp.zeros(NUM_PARTS)])
     inner = jnp.concatenate([jnp.asarray(kt["inner_frac"]), jnp.zeros(NUM_PARTS)])
     open_top = jnp.concatenate([jnp.asarray(OPEN_TOP), jnp.zeros(NUM_PARTS, bool)])
-    top = jnp.abs(z_hit - z_hi[:, None, None]) < 1e-6
-    r_local = jnp.sqrt(qx * qx + qy * qy)
-    in_hole = top & (r_local < hole[:, None, None])
-    interior = top & open_top[:, None, None] & (r_local < inner[:, None, None])
-    # An open top shows its floor: the hit moves down, so whatever stands inside is in front.
-    z_eff = jnp.where(interior, z_lo[:, None, None] + 0.006, z_hit)
-    hit = hit & ~in_hole & present[:, None, None]
-    t_obj = jnp.where(hit, (z_eff - cam[2]) / d[..., 2], _INF)  # [S, H, W]
-    return _ShapeHits(jnp.argmin(t_obj, axis=0), jnp.min(t_obj, axis=0), qx, qy, top, interior)
+    order = jnp.argsort(~present, stable=True)  # present shapes first, in index order
 
+    def one(i):  # shape i's ray parameter and local hit, per pixel
+        hit, z_hit, (qx, qy) = _extruded_hit(
+            p0, slope, centre[i], yaw[i], axes[i], z_lo[i], z_hi[i], is_box[i]
+        )
+        top = jnp.abs(z_hit - z_hi[i]) < 1e-6
+        r_local = jnp.sqrt(qx * qx + qy * qy)
+        in_hole = top & (r_local < hole[i])
+        interior = top & open_top[i] & (r_local < inner[i])
+        # An open top shows its floor: the hit moves down, so whatever stands inside is in front.
+        z_eff = jnp.where(interior, z_lo[i] + 0.006, z_hit)
+        t = jnp.where(hit & ~in_hole, (z_eff - cam[2]) / d[..., 2], _INF)
+        return _ShapeHits(jnp.full(t.shape, i, jnp.int32), t, qx, qy, top, interior)
 
-def _take(a, best):
-    """``a[best[h, w], h, w]``: the winning shape's value per pixel."""
-    return jnp.take_along_axis(a, best[None], axis=0)[0]
+    def body(carry):
+        k, near = carry
+        cand = one(order[k])
+        closer = cand.t_best < near.t_best
+        return k + 1, jax.tree.map(lambda c, n: jnp.where(closer, c, n), cand, near)
+
+    f = jnp.zeros(d.shape[:2])
+    init = _ShapeHits(f.astype(jnp.int32), f + _INF, f, f, f > 0, f > 0)
+    return jax.lax.while_loop(lambda c: c[0] < jnp.sum(present), body, (0, init))[1]
 
 
 def _shape_albedo(hits: _ShapeHits, axes):
     """Albedo of the winning shape at its hit: parts, interiors, patterns, gripper grey."""
     kt = cat.kind_table()
     n_obj = cat.NUM_OBJECTS
-    best = hits.best
-    qx, qy = _take(hits.qx, best), _take(hits.qy, best)
+    best, qx, qy = hits.best, hits.qx, hits.qy
     slot = jnp.minimum(best, n_obj - 1)
     is_gripper = best >= n_obj
     part = qx > jnp.asarray(kt["part_frac"])[slot]
     rgb = jnp.where(part[..., None], jnp.asarray(kt["rgb2"])[slot], jnp.asarray(kt["rgb"])[slot])
-    inner_zone = _take(hits.top, best) & (jnp.hypot(qx, qy) < jnp.asarray(kt["inner_frac"])[slot])
+    inner_zone = hits.top & (jnp.hypot(qx, qy) < jnp.asarray(kt["inner_frac"])[slot])
     rgb = jnp.where(inner_zone[..., None], jnp.asarray(kt["rgb3"])[slot], rgb)
     ax_b = axes[best]
     freq = jnp.asarray(kt["pattern_freq"])[slot]
@@ -317,8 +326,7 @@ def _shape_albedo(hits: _ShapeHits, axes):
 def _shape_normal(hits: _ShapeHits, axes, yaw, is_box):
     """Normal of the winning shape at its hit: up on top faces, radial (ellipse) or axis (box)
     on sides."""
-    best = hits.best
-    qx, qy = _take(hits.qx, best), _take(hits.qy, best)
+    best, qx, qy = hits.best, hits.qx, hits.qy
     ax_b = axes[best]
     c, s = jnp.cos(yaw[best]), jnp.sin(yaw[best])
     box_b = is_box[best]
@@ -335,7 +343,7 @@ def _shape_normal(hits: _ShapeHits, axes, yaw, is_box):
     ny = s * nq[..., 0] + c * nq[..., 1]
     side_n = jnp.stack([nx, ny, jnp.zeros_like(nx)], -1)
     side_n = side_n / jnp.maximum(jnp.linalg.norm(side_n, axis=-1, keepdims=True), _EPS)
-    flat = (_take(hits.top, best) | _take(hits.interior, best))[..., None]
+    flat = (hits.top | hits.interior)[..., None]
     return jnp.where(flat, jnp.array([0.0, 0.0, 1.0]), side_n)
 
 
@@ -355,7 +363,7 @@ def _trace(state: env.State, size: int):
     obj_wins = hits.t_best < t_bg
     label_map = jnp.where(obj_wins, label[hits.best], bg_label)
     rgb = _shape_albedo(hits, axes)
-    rgb = jnp.where(_take(hits.interior, hits.best)[..., None], rgb * 0.55, rgb)
+    rgb = jnp.where(hits.interior[..., None], rgb * 0.55, rgb)
     albedo = jnp.where(obj_wins[..., None], rgb, bg_rgb)
     normal = jnp.where(obj_wins[..., None], _shape_normal(hits, axes, yaw, is_box), bg_normal)
     t_fin = jnp.where(obj_wins, hits.t_best, t_bg)
