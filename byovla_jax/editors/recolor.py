@@ -242,20 +242,6 @@ def _candidates_of_searches(keys, starts, images, masks, shades, *, size, recolo
     return jax.vmap(one)(keys, starts, images, masks, shades)
 
 
-PAINT_CHUNK = 8  # searches per painting program when several run together
-
-
-def _paint_in_chunks(*args, **options):
-    """``_candidates_of_searches`` of J searches, PAINT_CHUNK at a time (padding repeats search 0;
-    a search's candidates depend on its inputs alone), so it compiles for 1 and PAINT_CHUNK."""
-    j = len(args[0])
-    size = 1 if j == 1 else PAINT_CHUNK
-    pad = [x if x is None else jnp.concatenate([x, jnp.repeat(x[:1], -j % size, 0)]) for x in args]
-    cut = [[x if x is None else x[c : c + size] for x in pad] for c in range(0, len(pad[0]), size)]
-    chunks = [_candidates_of_searches(*part, **options) for part in cut]
-    return tuple(jnp.concatenate(parts)[:j] for parts in zip(*chunks, strict=True))
-
-
 @functools.partial(xla.jit, static_argnames=("fn", "probe"))
 def pair_deltas(fn, params, keys, pairs, *, probe: ProbeConfig):
     """f32[P]: Eq. 1 between the two images of each pair (uint8[P, 2, H, W, 3]), pair p's
@@ -275,7 +261,7 @@ def colour_rounds(
     The candidates are painted in one small program, then the policy sees all 2 J M rows in
     one call (``pair_deltas``). Search j's candidates are those of its own ``colour_round``
     (same keys), up to float rounding."""
-    colours, pairs, k_policy = _paint_in_chunks(
+    colours, pairs, k_policy = _candidates_of_searches(
         keys, starts, images, masks, shades, size=size, recolor=recolor, noise_std=probe.noise_std
     )
     j, m = pairs.shape[:2]

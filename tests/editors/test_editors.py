@@ -323,27 +323,3 @@ def test_searches_whose_configs_differ_only_where_the_program_does_not_read_shar
     for (_, a), (_, b) in zip(first, second, strict=True):
         assert a["outcome"] == b["outcome"] == "passed"
         assert (a["colour"], a["delta"], a["rounds"]) == (b["colour"], b["delta"], b["rounds"])
-
-
-def test_many_searches_paint_in_fixed_chunks_with_the_pixels_of_one_program():
-    """J searches' candidates (colours, painted pairs, policy keys) painted PAINT_CHUNK at a
-    time equal those of one program over all J, bit for bit, and searches of 3, 8 and 13
-    regions compile the painting once (one chunk size), not once per search bucket."""
-    from byovla_jax.editors import recolor
-
-    img = textured_image()
-    masks = [box_mask(0, 29, 0, 20), box_mask(0, 10, 0, 10), box_mask(5, 25, 2, 18)]
-    options = dict(size=2, recolor=RecolorConfig(num_candidates=2), noise_std=PROBE.noise_std)
-    args = {
-        j: (jax.random.split(jax.random.key(j), j), np.arange(j, dtype=np.int32),
-            np.stack([img] * j), np.stack([masks[i % 3] for i in range(j)]), None)
-        for j in (3, 8, 13)
-    }  # fmt: skip
-    programs = recolor._candidates_of_searches._cache_size()
-    chunked = {j: recolor._paint_in_chunks(*a, **options) for j, a in args.items()}
-    assert recolor._candidates_of_searches._cache_size() == programs + 1
-    for j, a in args.items():
-        whole = recolor._candidates_of_searches(*a, **options)
-        for got, want in zip(chunked[j][:2], whole[:2], strict=True):
-            np.testing.assert_array_equal(np.asarray(got), np.asarray(want))
-        np.testing.assert_array_equal(*(jax.random.key_data(x[2]) for x in (chunked[j], whole)))
