@@ -62,7 +62,7 @@ def _episodes(policy, cfg: StepBenchConfig, b: int):
     """(wrappers, keys, frames, instructions) of B episodes: trials 0..B-1 of the split."""
     idx = list(range(b))
     states = trials.trial_states(cfg.split, idx, cfg.seed, cfg.condition)
-    images, labels = jax.device_get(jax.vmap(render.render_with_labels)(states))
+    images, labels = jax.device_get(render.render_batch(states, render.DEFAULT_SIZE))
     frames = render.frames(states, images, labels)
     config = ByovlaConfig(
         tau_object=protocol.TAU_OBJECT,

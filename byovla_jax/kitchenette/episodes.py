@@ -49,9 +49,6 @@ def _execute(states, chunks, done):
     return states, done
 
 
-_render_batch = jax.jit(jax.vmap(render.render_with_labels, in_axes=(0, None)), static_argnums=1)
-
-
 class Actor:
     """One policy call for B frames with independent diffusion noise per episode."""
 
@@ -136,7 +133,7 @@ class EpisodeBatch:
         """uint8[B, H, W, 3]: the rendered frames of call q, the running episodes' edited
         together (``step.edit_batch``: their probes in one policy call, their colour searches
         in one per round)."""
-        images, labels = map(np.asarray, _render_batch(self.states, self.size))
+        images, labels = map(np.asarray, render.render_batch(self.states, self.size))
         if self.wrappers is None:
             return images
         edited = images.copy()

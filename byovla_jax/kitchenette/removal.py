@@ -81,14 +81,6 @@ FRAME_BATCH = 64
 RENDER_BATCH = 64  # counterfactual states per vmapped render
 
 
-@functools.partial(jax.jit, static_argnums=(1,))
-def _render(state, size):
-    return render.render_with_labels(state, size)
-
-
-_render_batch = jax.jit(jax.vmap(render.render_with_labels, in_axes=(0, None)), static_argnums=1)
-
-
 @functools.partial(xla.jit, static_argnames=("fn", "config"))
 def removal_deltas(fn, params, key, images, config: ProbeConfig):
     """f32[N - 1]: Eq. 1 between row 0 (original) and each counterfactual row of ``images``.
@@ -136,7 +128,7 @@ def _counterfactual_frames(images, cases: list[list], size: int, rows: int) -> n
         part = states[start : start + RENDER_BATCH]
         part = part + [part[-1]] * (RENDER_BATCH - len(part))
         batch = jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *part)
-        rendered.extend(np.asarray(_render_batch(batch, size)[0]))
+        rendered.extend(np.asarray(render.render_batch(batch, size)[0]))
     out, it = np.empty((len(cases), rows, *images[0].shape), np.uint8), iter(rendered)
     for f, (image, frame) in enumerate(zip(images, cases, strict=True)):
         out[f] = [image, *(next(it) for _ in frame), *[image] * (rows - 1 - len(frame))]
@@ -176,7 +168,7 @@ class _Frame:
 
 
 def _frame(key, state, size: int, instruction: str) -> _Frame:
-    image, labels = (np.asarray(x) for x in _render(state, size))
+    image, labels = (np.asarray(x) for x in render.render_with_labels(state, size))
     host = jax.device_get(state)
     regions = oracle_regions(host, size, label_map=labels)
     cases = _cases(state, host, regions) if regions else []

@@ -1,21 +1,18 @@
 """Ray-cast renderer of the kitchenette: ``render(state) -> uint8[H, W, 3]`` and label maps.
 
-One fixed pinhole camera looks down obliquely at the counter from the robot's side,
-as the BridgeV2 "over the shoulder" camera does. Per pixel (all vectorised over the
-pixel grid):
+One fixed pinhole camera looks down obliquely at the counter from the robot's side, as the
+BridgeV2 "over the shoulder" camera does. Per pixel (all vectorised over the pixel grid):
 
 1. The ray hits the counter plane z = 0, or the back wall y = y_wall first.
-2. Every object (and each part of the gripper) is an extruded footprint (ellipse or
-   box between a base and a top height). The ray's horizontal position is affine in
-   its height, so its intersection with an extruded ellipse is one quadratic, with a
-   box four linear bounds: exact hit heights, no sampling. The hit with the smallest
-   ray parameter wins (z-buffer); its label makes the ground-truth masks, so masks
-   and pixels cannot disagree.
-3. Colour: per-kind albedo (parts, interiors, stripes), Lambert shading from a light
-   whose azimuth is jittered per episode, the gripper's soft shadow straight below it
-   (height is readable from the gripper-shadow gap and from perspective scale),
-   world-anchored texture noise, per-episode brightness and tint, a little sensor
-   noise per frame, vignetting, then gamma to uint8.
+2. Every object (and each part of the gripper) is an extruded footprint (ellipse or box
+   between a base and a top height). The ray's horizontal position is affine in its height,
+   so its intersection with an extruded ellipse is one quadratic, with a box four linear
+   bounds: exact hit heights, no sampling. The hit with the smallest ray parameter wins
+   (z-buffer); its label makes the ground-truth masks, so masks and pixels cannot disagree.
+3. Colour: per-kind albedo (parts, interiors, stripes), Lambert shading from a light whose
+   azimuth is jittered per episode, the gripper's soft shadow straight below it (height is
+   readable from the gripper-shadow gap and from perspective scale), world-anchored texture
+   noise, per-episode brightness and tint, sensor noise per frame, vignetting, gamma to uint8.
 """
 
 from __future__ import annotations
@@ -57,14 +54,19 @@ NUM_PARTS = 4  # gripper: two fingers, palm, wrist
 _INF = 1e9
 
 
-def camera_rays(size: int) -> Rays:
-    """Unnormalised ray directions of the fixed camera (square image)."""
+def _camera_basis():  # (forward, right, up) unit vectors, tan of half the field of view
     fwd = CAMERA_LOOK_AT - CAMERA_POS
     fwd = fwd / np.linalg.norm(fwd)
     right = np.cross(fwd, np.array([0.0, 0.0, 1.0]))
     right = right / np.linalg.norm(right)
     up = np.cross(right, fwd)
     half = np.tan(np.deg2rad(CAMERA_VFOV_DEG) / 2)
+    return fwd, right, up, half
+
+
+def camera_rays(size: int) -> Rays:
+    """Unnormalised ray directions of the fixed camera (square image)."""
+    fwd, right, up, half = _camera_basis()
     s = (np.arange(size) + 0.5) / size * 2 - 1  # pixel centres in [-1, 1]
     v, u = np.meshgrid(-s, s, indexing="ij")  # row 0 is the top of the image
     d = fwd[None, None] + half * (u[..., None] * right + v[..., None] * up)
@@ -73,12 +75,7 @@ def camera_rays(size: int) -> Rays:
 
 def project(points: Points3, size: int) -> Points2:
     """World points -> (row, col) pixel coordinates (continuous) of the camera."""
-    fwd = CAMERA_LOOK_AT - CAMERA_POS
-    fwd = fwd / np.linalg.norm(fwd)
-    right = np.cross(fwd, np.array([0.0, 0.0, 1.0]))
-    right = right / np.linalg.norm(right)
-    up = np.cross(right, fwd)
-    half = np.tan(np.deg2rad(CAMERA_VFOV_DEG) / 2)
+    fwd, right, up, half = _camera_basis()
     rel = jnp.asarray(points) - CAMERA_POS
     z = rel @ fwd
     u = (rel @ right) / (z * half)
@@ -373,7 +370,7 @@ def _trace(state: env.State, size: int):
 
 @functools.partial(jax.jit, static_argnames="size")
 def render_with_labels(state: env.State, size: int = DEFAULT_SIZE):
-    """(uint8[H, W, 3] image, int32[H, W] labels) of one state; vmap over episodes."""
+    """(uint8[H, W, 3] image, int32[H, W] labels) of one state (``render_batch``: of a batch)."""
     label_map, point, normal, albedo = _trace(state, size)
     bright, tint, az, seed = state.light[0], state.light[1:4], state.light[4], state.light[5]
     light_dir = jnp.array([0.55 * jnp.sin(az), -0.45, 0.75])
@@ -397,6 +394,9 @@ def render_with_labels(state: env.State, size: int = DEFAULT_SIZE):
     )
     rgb = jnp.clip(rgb + noise, 0.0, 1.0) ** (1 / 1.1)
     return jnp.round(rgb * 255).astype(jnp.uint8), label_map.astype(jnp.int32)
+
+
+render_batch = jax.jit(jax.vmap(render_with_labels, in_axes=(0, None)), static_argnums=1)
 
 
 def render(state: env.State, size: int = DEFAULT_SIZE) -> ImageArray:

@@ -122,7 +122,7 @@ def _sample_rows(sessions: Sequence[Session], observations: Sequence[Observation
     images = np.stack([observations[i].image for i in [*range(n), *pad]])
     inputs = jax.device_put((seeds, steps, images))  # explicitly, as every policy call
     out = _rows_sampler(sampler.fn)(sampler.params, *inputs)
-    return np.asarray(jax.device_get(out))[:n]
+    return jax.device_get(out)[:n]
 
 
 def _byovla_steps(sessions: Sequence[Session], observations: Sequence[Observation]) -> list:
