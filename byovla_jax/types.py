@@ -87,9 +87,11 @@ class Region:
 
     @property
     def area(self) -> int:
+        """Pixels in the region (True entries of ``mask``)."""
         return int(self.mask.sum())
 
     def with_mask(self, mask: Mask) -> Region:
+        """The same name and kind with another mask bool[H, W]."""
         return Region(self.name, self.kind, mask)
 
 
@@ -129,6 +131,7 @@ class ProbeReport:
 
     @property
     def edited_names(self) -> list[str]:
+        """Names of the regions edited on this frame, in report order."""
         return [r.name for r in self.regions if r.edited]
 
     @property
@@ -137,9 +140,11 @@ class ProbeReport:
         return max((int(r.extra.get("extra_probe_calls", 0)) for r in self.regions), default=0)
 
     def to_dict(self) -> dict[str, Any]:
+        """The report as nested dicts and lists (``dataclasses.asdict``; numpy values kept)."""
         return dataclasses.asdict(self)
 
     def to_json(self, **kwargs) -> str:
+        """The report as JSON (numpy values as numbers or lists); ``kwargs`` go to json.dumps."""
         return json.dumps(self.to_dict(), default=_json_default, **kwargs)
 
 

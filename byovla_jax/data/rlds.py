@@ -67,6 +67,7 @@ class Episode:
 
     @property
     def num_steps(self) -> int:
+        """Steps in the episode: the leading length of the first per-step feature (0 with none)."""
         for v in self.steps.values():
             return len(v)
         return 0

@@ -24,6 +24,7 @@ from byovla_jax.data.features import FeatureSpec
 
 
 def as_list(raw: FeatureValue) -> list[bytes]:
+    """``raw`` as a bytes list ([] when absent); ValueError for a float or int64 list."""
     if raw is None:
         return []
     if not isinstance(raw, list):

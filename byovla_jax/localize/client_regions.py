@@ -30,6 +30,11 @@ class ClientRegionsLocalizer:
     name = NAME
 
     def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
+        """The regions ``image`` (uint8[H, W, 3]) carries, each mask checked to be bool[H, W].
+
+        ``instruction`` is not read. ValueError when the frame carries no ``regions`` or a mask
+        does not match the image.
+        """
         check_images(image, name="image", batched=False)
         regions = frame_info(image).get("regions")
         if regions is None:
@@ -40,4 +45,5 @@ class ClientRegionsLocalizer:
         return check_regions(list(regions), image.shape)
 
     def reset(self) -> None:
+        """Nothing to forget: the regions come with every frame."""
         pass

@@ -40,7 +40,16 @@ class Detection:
 
 @dataclasses.dataclass(frozen=True)
 class Assignment:
-    region_name: str  # the VLM name, with " #k" for the k-th instance (k >= 2)
+    """A detection matched to one VLM name (``assign_detections``): one region to segment.
+
+    Attributes:
+      region_name: the VLM name, with " #k" for its k-th instance (k >= 2).
+      name: the VLM name it matched.
+      kind: "object" or "background": the list that name came from.
+      detection: the detector's box.
+    """
+
+    region_name: str
     name: str
     kind: RegionKind
     detection: Detection

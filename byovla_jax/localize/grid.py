@@ -44,6 +44,11 @@ class GridLocalizer:
         self.rows, self.cols, self.kind = int(rows), int(cols), kind
 
     def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
+        """The ``rows * cols`` cells of ``image`` (uint8[H, W, 3]) as regions of ``kind``.
+
+        Named "r{i}c{j}", row-major; each mask is bool[H, W] (``grid_masks``). ``instruction``
+        is not read.
+        """
         check_images(image, name="image", batched=False)
         masks = grid_masks(image.shape[0], image.shape[1], self.rows, self.cols)
         return [
@@ -53,4 +58,5 @@ class GridLocalizer:
         ]
 
     def reset(self) -> None:
+        """Nothing to forget: the grid is the same on every frame."""
         pass

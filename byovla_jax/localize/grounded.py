@@ -374,11 +374,18 @@ class VlmGroundedLocalizer:
         self._instruction: str | None = None
 
     def reset(self) -> None:
+        """Starts an episode: forgets the proposal, the notes and the instruction."""
         self.proposal = None
         self.notes = []
         self._instruction = None
 
     def localize(self, image: Image, instruction: str) -> list[Region]:
+        """Regions (bool[H, W] masks) of the VLM's names on one frame uint8[H, W, 3].
+
+        The VLM is asked on the episode's first frame and when ``instruction`` changes; its names
+        are segmented on every frame. [] when it named nothing, or failed with
+        ``on_vlm_error="empty"`` (then ``notes`` says why).
+        """
         check_images(image, name="image", batched=False)
         if self.proposal is None or instruction != self._instruction:
             self._instruction = instruction

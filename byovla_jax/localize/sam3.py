@@ -222,6 +222,7 @@ class Sam3Segmenter:
         )
 
     def drain_notes(self) -> list[str]:
+        """The notes since the last call (lost and re-found tracks, empty frames); clears them."""
         notes, self.notes = self.notes, []
         return notes
 
@@ -405,11 +406,13 @@ class VlmSam3Localizer(VlmGroundedLocalizer):
     default_segmenter = Sam3Segmenter
 
     def reset(self) -> None:
+        """Starts an episode: the VLM's (``VlmGroundedLocalizer.reset``) and the segmenter's."""
         super().reset()
         if hasattr(self.segmenter, "reset"):
             self.segmenter.reset()
 
     def localize(self, image: Image, instruction: str) -> list[Region]:
+        """As ``VlmGroundedLocalizer.localize``; the segmenter's notes move to ``notes``."""
         regions = super().localize(image, instruction)
         if hasattr(self.segmenter, "drain_notes"):
             self.notes.extend(self.segmenter.drain_notes())

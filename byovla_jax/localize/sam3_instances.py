@@ -118,6 +118,8 @@ class Track:
 
 @dataclasses.dataclass(frozen=True)
 class Sam3Detection:
+    """One SAM3 instance on a frame (``instances``), before it is matched to a track."""
+
     prompt: int  # index into the queried names (the batch row it came from)
     score: float  # sigmoid(logit) * sigmoid(presence)
     mask: np.ndarray  # bool[H, W]

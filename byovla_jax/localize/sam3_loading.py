@@ -26,6 +26,11 @@ def load_sam3(model: str, video: bool, device: str, dtype: str, local_files_only
 
 
 def check_options(score_threshold, mask_threshold, nms_iou, match_iou, redetect_every) -> None:
+    """ValueError unless the ``Sam3Segmenter`` options are in range.
+
+    ``score_threshold``, ``nms_iou`` and ``match_iou`` in [0, 1], ``mask_threshold`` in
+    (0, 1), ``redetect_every`` an int >= 0 (not a bool); ``Sam3Segmenter`` says what each means.
+    """
     if not 0.0 <= score_threshold <= 1.0:
         raise ValueError(f"score_threshold must be in [0, 1], got {score_threshold}")
     if not 0.0 < mask_threshold < 1.0:

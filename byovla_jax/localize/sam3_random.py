@@ -16,6 +16,11 @@ WORDS = ["cup", "plate", "towel", "wall", "blue", "red", "disc", "sink", "carrot
 
 
 def tiny_tokenizer():
+    """A character-level ``CLIPTokenizer`` for ``WORDS`` (no merges; transformers imported here).
+
+    Its vocabulary: the start and end tokens, every letter of ``WORDS`` alone and word-final
+    ("c", "c</w>"), then every word whole ("cup</w>").
+    """
     import transformers as tf
 
     vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}

@@ -90,10 +90,12 @@ class Proposal:
     backgrounds: tuple[str, ...]
 
     def to_dict(self) -> dict[str, list[str]]:
+        """The answer in the VLM's JSON layout: ``{OBJECTS_KEY: [...], BACKGROUNDS_KEY: [...]}``."""
         return {OBJECTS_KEY: list(self.objects), BACKGROUNDS_KEY: list(self.backgrounds)}
 
     @property
     def empty(self) -> bool:
+        """True when the VLM named neither an object nor a background."""
         return not self.objects and not self.backgrounds
 
 
@@ -225,6 +227,7 @@ class Exemplar:
     source: str = ""
 
     def data_url(self) -> str:
+        """The image as a ``data:<mime>;base64,...`` URL (a chat-completions image part's url)."""
         return f"data:{self.mime};base64,{base64.b64encode(self.image).decode('ascii')}"
 
 
@@ -306,6 +309,10 @@ def build_messages(image_png: bytes, instruction: str, exemplars: Sequence[Exemp
 
 
 def exemplar_digest(exemplars: Sequence[Exemplar]) -> str:
+    """sha256 hex digest of the exemplars in order: each image's sha256, its task and its lists.
+
+    Part of ``VlmClient.cache_key``, so a cached answer is not reused for other exemplars.
+    """
     h = hashlib.sha256()
     for ex in exemplars:
         h.update(hashlib.sha256(ex.image).digest())

@@ -41,6 +41,12 @@ def _default_init():
 
 
 class FourierFeatures(nn.Module):
+    """``time_preprocess``: time features [..., output_size] = [cos f, sin f] of x [..., 1].
+
+    ``learnable``: f = 2 pi x W^T with ``kernel`` W [output_size // 2, 1] (init N(0, 0.2^2));
+    else fixed frequencies f_k = x exp(-k log(10000) / (output_size // 2 - 1)).
+    """
+
     output_size: int
     learnable: bool = True
 
@@ -61,6 +67,10 @@ class FourierFeatures(nn.Module):
 
 
 class MLP(nn.Module):
+    """Dense layers of widths ``hidden_dims``, swish between them (and after the last with
+    ``activate_final``): [..., in] -> [..., hidden_dims[-1]]. Octo's ``cond_encoder``.
+    """
+
     hidden_dims: tuple[int, ...]
     activate_final: bool = False
 
@@ -74,6 +84,12 @@ class MLP(nn.Module):
 
 
 class MLPResNetBlock(nn.Module):
+    """Residual block [..., features] -> [..., features].
+
+    Dropout (when ``dropout_rate``), LayerNorm (when ``use_layer_norm``), Dense(4 * features),
+    swish, Dense(features), plus the input (through a Dense when its width is not ``features``).
+    """
+
     features: int
     dropout_rate: float = 0.0
     use_layer_norm: bool = True
@@ -94,6 +110,10 @@ class MLPResNetBlock(nn.Module):
 
 
 class MLPResNet(nn.Module):
+    """``reverse_network``: Dense(hidden_dim), ``num_blocks`` ``MLPResNetBlock``, swish,
+    Dense(out_dim): [..., in] -> [..., out_dim].
+    """
+
     num_blocks: int
     out_dim: int
     hidden_dim: int
@@ -110,6 +130,12 @@ class MLPResNet(nn.Module):
 
 
 class ScoreActor(nn.Module):
+    """``diffusion_model``, the score network: predicted noise f32[..., A*H].
+
+    Called on readout embeddings ``obs_enc`` [..., d] (broadcast over leading sample axes),
+    noisy flat actions [..., A*H] and integer diffusion time [..., 1]; see the module docstring.
+    """
+
     config: DiffusionHeadConfig
 
     @nn.compact
@@ -138,6 +164,7 @@ class DiffusionActionHead(nn.Module):
     config: DiffusionHeadConfig
 
     def setup(self):
+        """The score network and the cosine schedule (betas, alphas, alpha_hats: f32[steps])."""
         self.diffusion_model = ScoreActor(self.config)
         self.betas, self.alphas, self.alpha_hats = schedule(self.config.diffusion_steps)
 

@@ -21,6 +21,7 @@ def layer_path(layer: str) -> tuple[str, ...]:
 
 
 def get(tree, path):
+    """The entry of nested dict ``tree`` at ``path`` (a sequence of keys)."""
     for k in path:
         tree = tree[k]
     return tree

@@ -146,6 +146,11 @@ def write_params(default_dir: pathlib.Path, params) -> None:
 
 
 def read_example_batch(f: pathlib.Path) -> dict:
+    """The example batch of ``example_batch.msgpack`` (numpy leaves), with today's key names.
+
+    Old names are mapped: ``tasks`` -> ``task``, ``observation/pad_mask`` ->
+    ``timestep_pad_mask``. ValueError when ``observation`` or ``task`` is missing.
+    """
     eb = _read(f, flax.serialization.msgpack_restore, "msgpack example batch")
     if "tasks" in eb and "task" not in eb:  # old name
         eb["task"] = eb.pop("tasks")
@@ -158,6 +163,8 @@ def read_example_batch(f: pathlib.Path) -> dict:
 
 
 def read_statistics(f: pathlib.Path) -> dict:
+    """``dataset_statistics.json`` as nested dicts with numpy array leaves."""
+
     def conv(x):
         if isinstance(x, dict):
             return {k: conv(v) for k, v in x.items()}
@@ -167,6 +174,10 @@ def read_statistics(f: pathlib.Path) -> dict:
 
 
 def read_config(f: pathlib.Path) -> dict:
+    """``config.json`` as a dict, v1.0's head ``pred_horizon`` renamed ``action_horizon``.
+
+    WrongFolderError when it has no ``model`` section (not an Octo training config).
+    """
     config = _read(f, json.loads, "JSON checkpoint config")
     if not isinstance(config, dict) or "model" not in config:
         raise paths.WrongFolderError(

@@ -56,6 +56,10 @@ class T5Config:
         return cls(**kw)
 
     def to_hf_dict(self) -> dict[str, Any]:
+        """An HF T5 ``config.json`` dict of this encoder (ReLU FFN, pad 0, eos 1).
+
+        ``from_hf_dict`` reads it back to an equal config.
+        """
         d = dataclasses.asdict(self)
         d.update(
             model_type="t5",
@@ -109,7 +113,19 @@ def resolve_t5_config(name: str, base_dir: str | pathlib.Path | None = None) -> 
 
 @dataclasses.dataclass(frozen=True)
 class ImageTokenizerConfig:
-    name: str  # "primary" -> group "obs_primary", params "observation_tokenizers_primary"
+    """One ``ImageTokenizer`` (an entry of Octo's ``observation_tokenizers``).
+
+    Attributes:
+      name: "primary" -> group "obs_primary", params "observation_tokenizers_primary".
+      obs_stack_keys: regexes of the observation images stacked on the channel axis.
+      task_stack_keys: regexes of the observation keys whose goal images (``tasks``, zeros
+        when absent) are stacked after them.
+      encoder: the stem; only "SmallStem16".
+      patch_size: the stem's patch size in pixels.
+      img_norm_type: "default" (uint8 -> [-1, 1]) or "imagenet".
+    """
+
+    name: str
     obs_stack_keys: tuple[str, ...]
     task_stack_keys: tuple[str, ...]
     encoder: str = "SmallStem16"
@@ -119,14 +135,36 @@ class ImageTokenizerConfig:
 
 @dataclasses.dataclass(frozen=True)
 class LanguageTokenizerConfig:
-    name: str  # "language"
-    encoder: str  # the T5 config name as written in config.json
+    """The ``LanguageTokenizer`` (an entry of Octo's ``task_tokenizers``).
+
+    Attributes:
+      name: "language" -> group "task_language", params "task_tokenizers_language".
+      encoder: the T5 config name as written in config.json.
+      t5: that name resolved (``resolve_t5_config``).
+      finetune_encoder: let gradients reach the T5 weights (else they are stopped).
+    """
+
+    name: str
+    encoder: str
     t5: T5Config
     finetune_encoder: bool = False
 
 
 @dataclasses.dataclass(frozen=True)
 class DiffusionHeadConfig:
+    """The ``DiffusionActionHead`` (Octo's ``heads.action`` kwargs).
+
+    Attributes:
+      readout_key: the token group it reads.
+      action_dim, action_horizon: A and H of an action chunk [H, A].
+      max_action: normalised actions are clipped to [-max_action, max_action].
+      time_dim: width of the Fourier time features.
+      num_blocks, hidden_dim, use_layer_norm, dropout_rate: the ``MLPResNet`` score network.
+      diffusion_steps: DDPM steps of the cosine schedule.
+      n_diffusion_samples: noise draws per example in the loss.
+      loss_type: as the config says; the loss is always the eps MSE.
+    """
+
     readout_key: str = "readout_action"
     action_dim: int = 7
     action_horizon: int = 4

@@ -58,6 +58,9 @@ def check_inputs(
 
 
 def init_args(example_batch):
+    """``(observations, tasks, timestep_pad_mask)`` of an example batch: ``OctoModule.init``'s
+    positional arguments after the key.
+    """
     obs = example_batch["observation"]
     return obs, example_batch["task"], obs["timestep_pad_mask"]
 

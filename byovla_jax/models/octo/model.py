@@ -130,6 +130,7 @@ class OctoModel:
     # ---- construction --------------------------------------------------------------
     @property
     def octo_config(self) -> OctoConfig:
+        """The parsed ``OctoConfig`` the module was built from."""
         return self.module.config
 
     @classmethod
@@ -237,6 +238,7 @@ class OctoModel:
 
     # ---- sampling ------------------------------------------------------------------
     def noise_shape(self, batch: int, window: int, sample_shape=()) -> tuple[int, ...]:
+        """``noise_init``'s shape [*sample_shape, B, W, A*H]; ``noise_steps`` adds [steps, ...]."""
         h = self.octo_config.head
         return (*sample_shape, batch, window, h.action_dim * h.action_horizon)
 
@@ -441,6 +443,7 @@ class OctoModel:
     def save(
         self, directory, step: int = 0, tokenizer: Any = None, params: dict | None = None
     ) -> pathlib.Path:
+        """Writes a checkpoint folder (``load.save_octo``); returns its absolute path."""
         from byovla_jax.models.octo.load import save_octo  # load.py builds OctoModel
 
         return save_octo(self, directory, step=step, tokenizer=tokenizer, params=params)

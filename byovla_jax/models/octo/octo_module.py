@@ -215,6 +215,7 @@ class OctoModule(nn.Module):
     config: OctoConfig
 
     def setup(self):
+        """``octo_transformer`` and ``heads_action``, named as in the checkpoint."""
         self.octo_transformer = OctoTransformer(self.config)
         self.heads_action = DiffusionActionHead(self.config.head)
 
@@ -225,6 +226,7 @@ class OctoModule(nn.Module):
         return out
 
     def run_transformer(self, observations, tasks, timestep_pad_mask, train: bool = False):
+        """Token groups by name (``TokenGroup`` [B, (W,) n, d]); the head is not run."""
         return self.octo_transformer(observations, tasks, timestep_pad_mask, train=train)
 
     def predict_noise(self, readout_tokens, time, noisy_actions, train: bool = False):
@@ -236,6 +238,7 @@ class OctoModule(nn.Module):
     def sample_from_readout(
         self, readout_tokens, noise_init, noise_steps, embodiment_action_dim=None
     ):
+        """Normalised actions [*S, B, H, A] from readout tokens [B, W, n, d] (head's ``sample``)."""
         return self.heads_action.sample(
             readout_tokens, noise_init, noise_steps, embodiment_action_dim
         )
@@ -279,6 +282,9 @@ class OctoModule(nn.Module):
         noise,
         train: bool = True,
     ):
+        """(loss, metrics) of ``DiffusionActionHead.loss`` on the transformer's readout tokens
+        for one batch (shapes there).
+        """
         out = self.octo_transformer(observations, tasks, timestep_pad_mask, train=train)
         return self.heads_action.loss(
             out[self.config.head.readout_key].tokens,

@@ -67,6 +67,13 @@ class T5LayerNorm(nn.Module):
 
 
 class T5SelfAttention(nn.Module):
+    """``SelfAttention``: T5's unscaled multi-head attention with a relative position bias.
+
+    Called on x [B, L, D], mask_bias f32[B, 1, 1, L] (0, or finfo.min at padding keys) and
+    position_bias (None in block 0, which computes it when ``has_relative_bias``); returns
+    (out [B, L, D], position_bias [B, H, L, L] with mask_bias added, for the later blocks).
+    """
+
     config: T5Config
     has_relative_bias: bool
 

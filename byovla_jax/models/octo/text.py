@@ -34,6 +34,10 @@ def _fit(ids, mask, length: int):
 
 
 def from_callable(fn: Callable[[str], tuple[Any, Any]], length: int) -> TextProcessor:
+    """A ``TextProcessor`` from ``fn: str -> (input_ids, attention_mask)``: int32[B, length]
+    each, every text's pair padded with 0 or truncated to ``length``.
+    """
+
     def process(texts: Sequence[str]) -> dict[str, np.ndarray]:
         pairs = [_fit(*fn(t), length) for t in texts]
         return {
@@ -45,6 +49,10 @@ def from_callable(fn: Callable[[str], tuple[Any, Any]], length: int) -> TextProc
 
 
 def from_hf(tokenizer, length: int) -> TextProcessor:
+    """A ``TextProcessor`` from an HF tokenizer: ``input_ids`` and ``attention_mask``,
+    int32[B, length] each (padded to ``length`` or truncated).
+    """
+
     def process(texts: Sequence[str]) -> dict[str, np.ndarray]:
         enc = tokenizer(
             list(texts),

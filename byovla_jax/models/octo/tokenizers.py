@@ -37,6 +37,7 @@ class TokenGroup:
 
 
 def regex_filter(patterns, keys) -> list[str]:
+    """The ``keys`` that match (at their start) any of ``patterns``, in their order."""
     return [k for k in keys if any(re.match(p, k) for p in patterns)]
 
 
@@ -48,6 +49,11 @@ def _pad_mask(pad_mask_dict, keys, shape):
 
 
 class ImageTokenizer(nn.Module):
+    """Observation images -> ``TokenGroup`` [B, W, h*w, 512] (see the module docstring).
+
+    None when no observation key matches ``obs_stack_keys``.
+    """
+
     config: ImageTokenizerConfig
 
     @nn.compact
@@ -88,6 +94,8 @@ class ImageTokenizer(nn.Module):
 
 
 class LanguageTokenizer(nn.Module):
+    """The instruction -> ``TokenGroup`` f32[B, L, D], None without one (see the module doc)."""
+
     config: LanguageTokenizerConfig
 
     @nn.compact

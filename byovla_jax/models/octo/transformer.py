@@ -53,6 +53,7 @@ OBS_RULES = (("task_*", CAUSAL), ("obs_*", CAUSAL))
 
 
 def readout_rules(name: str) -> tuple[tuple[str, str], ...]:
+    """A readout group's attention rules: causal on task, observation and its own tokens."""
     return (("task_*", CAUSAL), ("obs_*", CAUSAL), (name, CAUSAL))
 
 
@@ -217,6 +218,8 @@ class MultiHeadDotProductAttention(nn.Module):
 
 
 class MlpBlock(nn.Module):
+    """The block's FFN [..., d] -> [..., d]: Dense(mlp_dim), gelu, dropout, Dense(d), dropout."""
+
     mlp_dim: int
     dropout_rate: float = 0.0
 
@@ -232,6 +235,12 @@ class MlpBlock(nn.Module):
 
 
 class Encoder1DBlock(nn.Module):
+    """``encoderblock_<k>``, pre-LN: x + dropout(attention(LN x)), then + MlpBlock(LN x).
+
+    x [B, N, D] with mask bool[B, 1, N, N], or flat with ``layout`` (see
+    ``MultiHeadDotProductAttention``); returns the same shape.
+    """
+
     mlp_dim: int
     num_heads: int
     dropout_rate: float = 0.0

@@ -33,6 +33,7 @@ class StdConv(nn.Conv):
     """Conv with weight standardisation (eps added to the population std)."""
 
     def param(self, name, *args, **kwargs):
+        """flax's ``param``, with ``kernel`` standardised per output channel (over kh, kw, in)."""
         p = super().param(name, *args, **kwargs)
         if name == "kernel":
             # Same operation order as the reference: centre, then divide by the centred std.
