@@ -10,11 +10,12 @@ for the attention hook.
 
 from byovla_jax.models.octo.configs import CONFIGS, OctoConfig, T5Config, get_config
 from byovla_jax.models.octo.inputs import make_example_batch
-from byovla_jax.models.octo.load import load_octo, save_octo
+from byovla_jax.models.octo.load import load_octo
 from byovla_jax.models.octo.model import OctoModel, abstract_params
 from byovla_jax.models.octo.noise import octo_noise, shared_noise
 from byovla_jax.models.octo.normalization import action_statistics, unnormalize
 from byovla_jax.models.octo.octo_module import OctoModule, OctoTransformer
+from byovla_jax.models.octo.save import save_octo
 from byovla_jax.models.octo.text import make_text_processor
 from byovla_jax.models.octo.tokenizers import TokenGroup
 

@@ -443,7 +443,7 @@ class OctoModel:
     def save(
         self, directory, step: int = 0, tokenizer: Any = None, params: dict | None = None
     ) -> pathlib.Path:
-        """Writes a checkpoint folder (``load.save_octo``); returns its absolute path."""
-        from byovla_jax.models.octo.load import save_octo  # load.py builds OctoModel
+        """Writes a checkpoint folder (``save.save_octo``); returns its absolute path."""
+        from byovla_jax.models.octo.save import save_octo  # save.py needs no OctoModel
 
         return save_octo(self, directory, step=step, tokenizer=tokenizer, params=params)
