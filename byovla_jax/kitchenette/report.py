@@ -358,20 +358,25 @@ README_END = "<!-- kitchenette-table:end -->"
 
 
 def update_readme(readme, results: dict) -> None:
-    """Replaces the README's generated block (between the two markers) with the run's table
-    (rates, Wilson CIs) and its paired McNemar tests."""
+    """Replaces the README's generated block (between the two markers) with the run's one
+    results table (success rate per method and condition, Wilson 95% intervals) and a line
+    that points to ``results.md`` for the paired McNemar tests and the removal analysis."""
     path = pathlib.Path(readme)
     text = path.read_text()
     if README_START not in text or README_END not in text:
         raise ValueError(f"{path} has no generated-table markers ({README_START} ... {README_END})")
     cells, methods, conditions = results["results"], results["methods"], results["conditions"]
+    tests = results.get("paired_tests") or []
     block = "\n".join(
         [
             README_START,
             "",
             format_table(cells, methods, conditions),
             "",
-            format_tests(results.get("paired_tests") or []),
+            "Success rate [95% Wilson interval] (successes/trials); trial i is the same scene",
+            f"in every cell. The exact McNemar p of the {len(tests)} paired comparisons, the gap",
+            "decomposition and the removal analysis are in",
+            "[`results.md`](experiments/results/kitchenette/results.md).",
             "",
             f"(code {str(results.get('code_commit'))[:10]}, protocol "
             f"{str(results.get('protocol_commit'))[:10]}, policy sha256 "

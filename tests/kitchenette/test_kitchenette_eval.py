@@ -328,6 +328,8 @@ def test_readme_block_is_generated_from_results(smoke_run, tmp_path):
     text = readme.read_text()
     assert "old" not in text and text.startswith("# title") and text.endswith("tail\n")
     assert "exact McNemar p" in text and "Octo (raw)" in text
+    # one table: the paired tests stay in results.md, which the block links
+    assert "| comparison |" not in text and "(experiments/results/kitchenette/results.md)" in text
     readme.write_text("no markers")
     with pytest.raises(ValueError, match="markers"):
         report.update_readme(readme, saved)
