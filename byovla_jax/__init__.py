@@ -50,6 +50,9 @@ _EXPORTS: dict[str, str] = {
     "POLICIES": "byovla_jax.factory:POLICIES",
     "TrainedPolicy": "byovla_jax.factory:TrainedPolicy",
     "create_policy": "byovla_jax.factory:create_policy",
+    "create_localizer": "byovla_jax.factory:create_localizer",
+    # one spec of a run's parts (policy, localizer, BYOVLA's settings)
+    "RunSpec": "byovla_jax.spec:RunSpec",
     # the other registries: every swappable part by name
     "LOCALIZERS": "byovla_jax.localize.base:LOCALIZERS",
     "OBJECT_EDITORS": "byovla_jax.editors.base:OBJECT_EDITORS",
@@ -76,12 +79,18 @@ if TYPE_CHECKING:  # what type checkers and IDEs see (the names of __all__)
     from byovla_jax.byovla import Byovla, ByovlaConfig  # noqa: F401
     from byovla_jax.editors.base import OBJECT_EDITORS  # noqa: F401
     from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig  # noqa: F401
-    from byovla_jax.factory import POLICIES, TrainedPolicy, create_policy  # noqa: F401
+    from byovla_jax.factory import (  # noqa: F401
+        POLICIES,
+        TrainedPolicy,
+        create_localizer,
+        create_policy,
+    )
     from byovla_jax.localize.base import LOCALIZERS  # noqa: F401
     from byovla_jax.policies.base import JaxPolicy, Policy, PureSampler  # noqa: F401
     from byovla_jax.probe import ProbeConfig, run_probe  # noqa: F401
     from byovla_jax.selectors import SELECTORS  # noqa: F401
     from byovla_jax.settings import PartSpec  # noqa: F401
+    from byovla_jax.spec import RunSpec  # noqa: F401
     from byovla_jax.types import (  # noqa: F401
         ProbeReport,
         Region,

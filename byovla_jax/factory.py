@@ -25,8 +25,11 @@ import dataclasses
 from collections.abc import Mapping
 from typing import Any
 
+from byovla_jax.localize.base import LOCALIZERS as LIBRARY_LOCALIZERS
+from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
 from byovla_jax.registry import Registry
+from byovla_jax.settings import check_options, keyword_names
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,3 +103,26 @@ def create_policy(name: str, path: str = "", **options: Any) -> TrainedPolicy:
       byovla_jax.paths.PathError: the checkpoint is missing or incomplete (names the path).
     """
     return POLICIES.create(name, str(path or ""), **options)
+
+
+# Every localizer by name: the library's (``byovla_jax.localize.LOCALIZERS``) and the ones a
+# simulator provides, which read the truth its frames carry (the kitchenette's oracle).
+LOCALIZER_BUILTINS: Mapping[str, str] = {
+    "oracle": "byovla_jax.kitchenette.oracle:OracleLocalizer",
+}
+LOCALIZERS: Registry[Localizer] = Registry(
+    "localizer", LOCALIZER_BUILTINS, parent=LIBRARY_LOCALIZERS
+)
+
+
+def create_localizer(name: str, **options: Any) -> Localizer:
+    """The localizer ``name`` (a name in ``LOCALIZERS``) built with ``options``.
+
+    Raises:
+      KeyError: an unknown name (the message lists the close and the known names).
+      ValueError: an option the localizer does not take (names it and the known ones), or a
+        localizer whose module cannot be imported.
+    """
+    factory = LOCALIZERS.get(name)
+    check_options(options, keyword_names(factory), f"the localizer {name!r}")
+    return factory(**options)

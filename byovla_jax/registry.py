@@ -31,6 +31,7 @@ from typing import Generic, TypeVar
 
 T = TypeVar("T")
 
+
 def resolve(target: str):
     """The object named by ``"package.module:attribute"`` (imports the module)."""
     module, _, attr = target.partition(":")
@@ -62,6 +63,8 @@ class Registry(Generic[T]):
             raise ValueError(f"{what} {clash} already in the parent registry")
 
     def register(self, name: str) -> Callable[[Callable[..., T]], Callable[..., T]]:
+        """A decorator that adds its factory as ``name`` (ValueError if ``name`` is taken)."""
+
         def deco(factory: Callable[..., T]) -> Callable[..., T]:
             if name in self:
                 raise ValueError(f"{self._what} {name!r} is registered twice")
@@ -70,18 +73,27 @@ class Registry(Generic[T]):
 
         return deco
 
+    def check(self, name: str) -> None:
+        """Nothing if ``name`` is known (imports nothing); else a KeyError that lists the
+        close names and the known ones."""
+        if name in self:
+            return
+        known = self.names()
+        close = difflib.get_close_matches(str(name), known, n=3, cutoff=0.3)
+        hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+        raise KeyError(f"unknown {self._what} {name!r}{hint} (known: {', '.join(known)})")
+
     def get(self, name: str) -> Callable[..., T]:
-        if name not in self._table and self._parent is not None and name in self._parent:
+        """The factory of ``name`` (a built-in's module is imported on first use).
+
+        Raises:
+          KeyError: an unknown name (the message lists the close and the known names).
+          ValueError: the module of a built-in cannot be imported (says which).
+        """
+        self.check(name)
+        if name not in self._table:
             return self._parent.get(name)
-        try:
-            entry = self._table[name]
-        except KeyError:
-            known = self.names()
-            close = difflib.get_close_matches(name, known, n=3, cutoff=0.3)
-            hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
-            raise KeyError(
-                f"unknown {self._what} {name!r}{hint} (known: {', '.join(known)})"
-            ) from None
+        entry = self._table[name]
         if isinstance(entry, str):
             try:
                 entry = resolve(entry)
@@ -94,14 +106,18 @@ class Registry(Generic[T]):
         return entry
 
     def create(self, name: str, *args, **kwargs) -> T:
+        """``get(name)(*args, **kwargs)``: the part ``name`` built with these arguments."""
         return self.get(name)(*args, **kwargs)
 
     def names(self) -> list[str]:
+        """Every name this registry answers (its own and its parent's), sorted."""
         inherited = self._parent.names() if self._parent is not None else []
         return sorted({*self._table, *inherited})
 
     def __contains__(self, name: object) -> bool:
+        """True for a name this registry (or its parent) answers."""
         return name in self._table or (self._parent is not None and name in self._parent)
 
     def __iter__(self) -> Iterator[str]:
+        """The names, sorted (as ``names()``)."""
         return iter(self.names())

@@ -12,7 +12,9 @@ frozen, hashable dataclasses the library runs on, and ``to_dict`` writes them ou
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Mapping
+import difflib
+import inspect
+from collections.abc import Callable, Iterable, Mapping
 from typing import Any
 
 
@@ -121,7 +123,38 @@ class PartSpec:
         return registry.create(self.name, *args, **self.kwargs)
 
     def to_dict(self) -> dict[str, Any]:
+        """``{"name": name, "options": {...}}`` in plain types (``PartSpec.of`` reads it)."""
         return {"name": self.name, "options": self.kwargs}
+
+
+def keyword_names(target: Callable[..., Any]) -> frozenset[str] | None:
+    """The keyword arguments ``target`` (a function or a class) takes; None when it takes
+    any (``**kwargs``) or its signature cannot be read."""
+    try:
+        params = inspect.signature(target).parameters.values()
+    except (TypeError, ValueError):
+        return None
+    if any(p.kind is p.VAR_KEYWORD for p in params):
+        return None
+    kinds = (inspect.Parameter.POSITIONAL_OR_KEYWORD, inspect.Parameter.KEYWORD_ONLY)
+    return frozenset(p.name for p in params if p.kind in kinds)
+
+
+def check_options(options: Iterable[str], known: Iterable[str] | None, what: str) -> None:
+    """Nothing if every option name is in ``known`` (None: anything goes); else a
+    ValueError that names the unknown options, the close names and the known ones."""
+    if known is None:
+        return
+    known = sorted(known)
+    unknown = sorted(set(options) - set(known))
+    if not unknown:
+        return
+    close = sorted({c for u in unknown for c in difflib.get_close_matches(u, known, n=2)})
+    hint = f"; did you mean {', '.join(map(repr, close))}?" if close else ""
+    raise ValueError(
+        f"unknown option(s) {', '.join(map(repr, unknown))} of {what}{hint} "
+        f"(known: {', '.join(known) or 'none'})"
+    )
 
 
 def fields_to_dict(config: Any) -> dict[str, Any]:

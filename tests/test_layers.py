@@ -9,7 +9,7 @@ below it, never one above:
     algorithm   byovla (Algorithm 1), selectors, viz
     simulator   the kitchenette's simulator, oracle, protocol, trials and policy loader
                 (every module of ``byovla_jax.kitchenette`` not named in a layer above)
-    factory     the policy factory, the public API (``byovla_jax/__init__.py``)
+    factory     the policy factory, the run spec, the public API (``byovla_jax/__init__.py``)
     training    the kitchenette policy's training
     runners     runs, sweep, bench, the kitchenette benchmark
     serving     the policy server, the kitchenette as a robot
@@ -50,7 +50,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.step", "byovla_jax.viz"),
     # the kitchenette package's own modules are the simulator unless named below
     "simulator": (_K,),
-    "factory": ("byovla_jax.factory", "byovla_jax"),
+    "factory": ("byovla_jax.factory", "byovla_jax.spec", "byovla_jax"),
     "training": (f"{_K}.training",),
     "runners": (
         "byovla_jax.runs", "byovla_jax.sweep", "byovla_jax.bench", f"{_K}.evaluation",
