@@ -7,10 +7,18 @@
     kitchenette  the kitchenette's small Octo (``path`` default: the shipped checkpoint)
     openvla      a local openvla-7b folder (torch); ``unnorm_key`` picks the action
                  statistics; the other options go to ``load_openvla``
+    octo_random  an Octo of a released size (``config``) with random weights (timings and
+                 tests: no checkpoint); see ``octo_random``
 
     trained = create_policy("octo", "hf://rail-berkeley/octo-small-1.5", dataset="bridge_dataset")
     trained.policy      # a Policy
     trained.metadata    # what a server announces about it: {"checkpoint", "dataset", ...}
+
+Every policy the package builds is built here: no other module constructs an ``OctoPolicy``
+or a ``BoxStatisticPolicy`` (``tests/test_layers.py`` checks), and loading a checkpoint
+(paths, Hugging Face repositories, training steps) happens here, not in the adapters.
+``LOCALIZERS`` and ``create_localizer`` do the same for localizers: the library's and the
+ones a simulator provides (the kitchenette's oracle).
 
 The builders import what they load (the Octo model, torch and transformers, the kitchenette
 package) when they are called, so importing this module imports none of them. ``POLICIES``
@@ -46,32 +54,161 @@ def analytic(path: str = "", **options: Any) -> TrainedPolicy:
         raise ValueError(f"the analytic policy has no weights to load; got the path {path!r}")
     from byovla_jax.policies.analytic import BoxStatisticPolicy
 
+    check_options(options, keyword_names(BoxStatisticPolicy), "the analytic policy")
     if "box" in options and not isinstance(options["box"], str):
         options["box"] = tuple(float(x) for x in options["box"])
     return TrainedPolicy(BoxStatisticPolicy(**options))
 
 
-def octo(path: str = "", *, dataset: str = "", **options: Any) -> TrainedPolicy:
-    """``OctoPolicy(load_octo(path), dataset=dataset, **options)`` (``dataset`` "": the
-    adapter's default statistics)."""
+def _octo_policy(model: Any, **options: Any) -> Policy:
+    """``OctoPolicy(model, **options)``; an option it does not take is a ValueError."""
+    from byovla_jax.policies.octo import OctoPolicy
+
+    check_options(options, keyword_names(OctoPolicy), "the Octo policy")
+    return OctoPolicy(model, **options)
+
+
+def octo(
+    path: str = "",
+    *,
+    dataset: str = "",
+    step: int | None = None,
+    tokenizer: Any = None,
+    **options: Any,
+) -> TrainedPolicy:
+    """An Octo checkpoint: ``OctoPolicy(load_octo(path, step), dataset=dataset, **options)``.
+
+    Args:
+      path: a checkpoint folder (absolute, relative to the current directory, ``~``) or
+        ``hf://owner/name`` (a Hugging Face repository, downloaded once into its cache).
+      dataset: the action statistics (a name in the checkpoint's ``dataset_statistics``);
+        "" takes the adapter's default.
+      step: the ``<step>/default`` folder of a training run (None: the largest).
+      tokenizer: for the language instruction (see ``OctoPolicy``); None: the checkpoint's.
+      options: the other ``OctoPolicy`` settings (``window``, ``warm_filter``, ...).
+    """
     if not path:
         raise ValueError("the octo policy needs a checkpoint: a folder or an hf://owner/name path")
     from byovla_jax.models.octo import load_octo
-    from byovla_jax.policies.octo import OctoPolicy
 
-    model = load_octo(path)
-    policy = OctoPolicy(model, **({"dataset": dataset} if dataset else {}), **options)
+    model = load_octo(path, step, tokenizer=tokenizer)
+    policy = _octo_policy(
+        model, tokenizer=tokenizer, **({"dataset": dataset} if dataset else {}), **options
+    )
     return TrainedPolicy(policy, {"checkpoint": str(path), "dataset": policy.dataset})
 
 
 def kitchenette(path: str = "", **options: Any) -> TrainedPolicy:
-    """The kitchenette Octo of checkpoint ``path`` (default: the shipped one); ``options``
-    go to ``OctoPolicy``."""
+    """The kitchenette Octo of checkpoint ``path`` (default: the shipped one) with the
+    kitchenette's action statistics; ``options`` go to ``OctoPolicy`` (``window``, ...)."""
     from byovla_jax.kitchenette import policy as kitchenette_policy
 
     checkpoint = str(path or kitchenette_policy.SHIPPED_CHECKPOINT)
-    policy = kitchenette_policy.load_policy(checkpoint, **options)
+    model = kitchenette_policy.load_model(checkpoint)
+    policy = _octo_policy(model, dataset=kitchenette_policy.DATASET_NAME, **options)
     return TrainedPolicy(policy, {"checkpoint": checkpoint, "dataset": policy.dataset})
+
+
+def _fixed_tokens(text: str, length: int = 16) -> tuple[Any, Any]:
+    """A toy tokenizer for random weights: every text becomes the same 16 ids (int32)."""
+    import numpy as np
+
+    return np.ones(length, np.int32), np.ones(length, np.int32)
+
+
+def _word_tokens(text: str) -> tuple[list[int], list[int]]:
+    """A toy tokenizer for random weights: one id per word (within the tiny T5's vocabulary)
+    and the end token, so different texts give different ids."""
+    from byovla_jax.models.octo.configs import TINY_T5
+
+    ids = [2 + sum(map(ord, w)) % (TINY_T5.vocab_size - 2) for w in text.split()] + [1]
+    return ids, [1] * len(ids)
+
+
+# ``octo_random``'s tokenizers by name (random weights have no vocabulary of their own).
+TOY_TOKENIZERS: Mapping[str, Any] = {"fixed": _fixed_tokens, "words": _word_tokens}
+
+
+def _random_octo_model(
+    config: str,
+    image_size: int | None,
+    window: int,
+    seed: int,
+    dataset: str,
+    gripper: bool,
+    primary_only: bool,
+    tiny_language: bool,
+):
+    """A freshly initialised ``OctoModel`` of the named config (weights on the device) with
+    unit action statistics (mean 0, std 1) under ``dataset``; see ``octo_random``."""
+    import jax
+    import jax.numpy as jnp
+
+    from byovla_jax.models.octo import OctoModel, get_config, make_example_batch
+    from byovla_jax.models.octo.configs import TINY_T5, LanguageTokenizerConfig
+
+    octo_config = get_config(config)
+    if primary_only:
+        cameras = tuple(t for t in octo_config.observation_tokenizers if t.name == "primary")
+        octo_config = dataclasses.replace(octo_config, observation_tokenizers=cameras)
+    if tiny_language:
+        language = (LanguageTokenizerConfig("language", "tiny", TINY_T5),)
+        octo_config = dataclasses.replace(octo_config, task_tokenizers=language)
+    sizes = None if image_size is None else {"image_primary": int(image_size)}
+    example = make_example_batch(octo_config, sizes, window=window)
+    a = octo_config.head.action_dim
+    action = {"mean": [0.0] * a, "std": [1.0] * a, "mask": [True] * (a - 1) + [not gripper]}
+    stats = {dataset: {"action": action}}
+    model = OctoModel.from_config(
+        octo_config, example, jax.random.key(seed), dataset_statistics=stats
+    )
+    # Device arrays once: on an accelerator numpy weights would be transferred on every call.
+    model.params = jax.tree.map(jnp.asarray, model.params)
+    return model
+
+
+def octo_random(
+    path: str = "",
+    *,
+    config: str = "octo-small-1.5",
+    image_size: int | None = None,
+    window: int = 1,
+    seed: int = 0,
+    dataset: str = "random",
+    gripper: bool = True,
+    primary_only: bool = False,
+    tiny_language: bool = False,
+    tokenizer: str = "fixed",
+    **options: Any,
+) -> TrainedPolicy:
+    """An Octo of a released size with random weights (timings, tests; no checkpoint).
+
+    Args:
+      path: must be empty (nothing is loaded).
+      config: a name of ``models.octo.configs`` ("octo-small-1.5", "octo-base-1.5", ...).
+      image_size: the primary camera's side in pixels (None: the release's 256).
+      window: the observation window of the example batch and of the policy.
+      seed: the key of the initialisation (``jax.random.key(seed)``).
+      dataset: the name of the unit action statistics (mean 0, std 1).
+      gripper: the last action dimension is a gripper command, left normalised (mask False).
+      primary_only: keep only the primary camera's tokenizer.
+      tiny_language: a tiny T5 encoder in place of the config's (cheap; GradCAM's timing).
+      tokenizer: a name in ``TOY_TOKENIZERS``: "fixed" (the same ids for every text) or
+        "words" (one id per word).
+      options: the other ``OctoPolicy`` settings (``use_wrist``, ...).
+    """
+    if path:
+        raise ValueError(f"the octo_random policy loads no weights; got the path {path!r}")
+    if tokenizer not in TOY_TOKENIZERS:
+        raise ValueError(f"tokenizer must be one of {sorted(TOY_TOKENIZERS)}, got {tokenizer!r}")
+    model = _random_octo_model(
+        config, image_size, window, seed, dataset, gripper, primary_only, tiny_language
+    )
+    policy = _octo_policy(
+        model, tokenizer=TOY_TOKENIZERS[tokenizer], dataset=dataset, window=window, **options
+    )
+    metadata = {"checkpoint": f"random:{config}", "seed": seed, "dataset": dataset}
+    return TrainedPolicy(policy, metadata)
 
 
 def openvla(path: str = "", *, unnorm_key: str = "bridge_orig", **options: Any) -> TrainedPolicy:
@@ -90,6 +227,7 @@ POLICY_BUILTINS: Mapping[str, str] = {
     "octo": "byovla_jax.factory:octo",
     "kitchenette": "byovla_jax.factory:kitchenette",
     "openvla": "byovla_jax.factory:openvla",
+    "octo_random": "byovla_jax.factory:octo_random",
 }
 POLICIES: Registry[TrainedPolicy] = Registry("policy", POLICY_BUILTINS)
 
@@ -99,7 +237,8 @@ def create_policy(name: str, path: str = "", **options: Any) -> TrainedPolicy:
 
     Raises:
       KeyError: an unknown name (the message lists the close and the known names).
-      ValueError: a policy that needs a path got none, or bad options.
+      ValueError: a policy that needs a path got none, or an option it does not take (the
+        message names it and the known ones).
       byovla_jax.paths.PathError: the checkpoint is missing or incomplete (names the path).
     """
     return POLICIES.create(name, str(path or ""), **options)

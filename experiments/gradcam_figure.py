@@ -1,6 +1,7 @@
 r"""GradCAM of an Octo checkpoint on one frame: the paper's appendix figure and the maps.
 
-Loads an Octo checkpoint (local folder or ``hf://owner/name``) as an ``OctoPolicy``, runs
+Loads an Octo checkpoint (local folder or ``hf://owner/name``) through the policy factory
+(a ``RunSpec`` of the raw "octo" policy), runs
 one forward and one backward pass on the frame (see ``byovla_jax.gradcam``), and writes
 into --output_dir:
   gradcam.png   the frame with the blurred map, the top-quarter mask, and (with
@@ -23,10 +24,11 @@ import pathlib
 from absl import app, flags
 
 from byovla_jax import gradcam
-from byovla_jax.policies.octo import OctoPolicy
 from byovla_jax.runs import cli
 from byovla_jax.runs.gradcam_figure import read_regions, run
 from byovla_jax.runs.single_image import read_rgb
+from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 
 _CHECKPOINT = flags.DEFINE_string("checkpoint", None, "Octo checkpoint folder or hf://owner/name")
 _IMAGE = flags.DEFINE_string("image", None, "RGB frame (any format OpenCV reads)")
@@ -47,12 +49,19 @@ def main(argv):
     for flag in (_CHECKPOINT, _IMAGE, _INSTRUCTION):
         if flag.value is None:
             raise app.UsageError(f"--{flag.name} is required")
-    policy = OctoPolicy(_CHECKPOINT.value, tokenizer=_TOKENIZER.value, dataset=_DATASET.value)
+    octo = {"path": _CHECKPOINT.value, "tokenizer": _TOKENIZER.value, "dataset": _DATASET.value}
+    policy = RunSpec(PartSpec("octo", octo), byovla=None).create_policy().policy
     image = read_rgb(_IMAGE.value)
     regions = read_regions(pathlib.Path(_REGIONS.value), image.shape) if _REGIONS.value else []
-    summary = run(policy, image, _INSTRUCTION.value, pathlib.Path(_OUTPUT_DIR.value),
-                  config=gradcam.GradCamConfig(layer=_LAYER.value), regions=regions,
-                  seed=_SEED.value)
+    summary = run(
+        policy,
+        image,
+        _INSTRUCTION.value,
+        pathlib.Path(_OUTPUT_DIR.value),
+        config=gradcam.GradCamConfig(layer=_LAYER.value),
+        regions=regions,
+        seed=_SEED.value,
+    )
     print(json.dumps(summary, indent=1))
 
 

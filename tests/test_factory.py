@@ -14,7 +14,7 @@ from byovla_jax.policies.octo import OctoPolicy
 
 
 def test_every_policy_is_registered_in_the_factory_only():
-    assert POLICIES.names() == ["analytic", "kitchenette", "octo", "openvla"]
+    assert POLICIES.names() == ["analytic", "kitchenette", "octo", "octo_random", "openvla"]
     assert set(POLICY_BUILTINS) == set(POLICIES.names())
 
 
@@ -45,6 +45,22 @@ def test_analytic_policy_with_options_from_a_config():
         (lambda: create_policy("analytic", "/w"), ValueError, "no weights to load; got the path"),
         (lambda: create_policy("octo", "~/no-octo"), paths.PathError, "no-octo"),
         (lambda: create_policy("kitchenette", "/no/ckpt"), paths.PathError, "no kitchenette"),
+        (
+            lambda: create_policy("analytic", gian=2.0),
+            ValueError,
+            r"unknown option\(s\) 'gian' of the analytic policy; did you mean 'gain'",
+        ),
+        (lambda: create_policy("octo_random", "/w"), ValueError, "loads no weights"),
+        (
+            lambda: create_policy("octo_random", config="octo-tiny", tokenizer="t5"),
+            ValueError,
+            "tokenizer must be one of",
+        ),
+        (
+            lambda: create_policy("octo_random", config="octo-tiny", windw=2),
+            ValueError,
+            r"unknown option\(s\) 'windw' of the Octo policy",
+        ),
     ],
 )
 def test_clear_errors(call, error, message):
@@ -82,3 +98,23 @@ def test_a_child_registry_answers_its_parent_names_and_its_own():
         child.get("octa")
     with pytest.raises(ValueError, match="already in the parent"):
         registry.Registry("thing", {"analytic": "x:y"}, parent=parent)
+
+
+def test_a_random_octo_of_a_named_size_comes_from_the_factory():
+    import jax
+    import numpy as np
+
+    options = {"config": "octo-tiny", "image_size": 64, "seed": 3, "tokenizer": "words"}
+    trained = create_policy("octo_random", primary_only=True, window=2, **options)
+    policy = trained.policy
+    assert isinstance(policy, OctoPolicy) and policy.window == 2 and policy.dataset == "random"
+    assert policy.image_size == (64, 64) and not policy.use_wrist
+    assert trained.metadata == {"checkpoint": "random:octo-tiny", "seed": 3, "dataset": "random"}
+    assert not bool(np.asarray(policy.stats["mask"])[-1])  # the gripper stays normalised
+    images = np.zeros((2, 64, 64, 3), np.uint8)
+    actions = policy.sample_actions(jax.random.key(0), images, "pick up the cup", 3)
+    head = policy.model.octo_config.head
+    assert actions.shape == (2, 3, head.action_horizon, head.action_dim)
+    again = create_policy("octo_random", primary_only=True, window=2, **options).policy
+    same = jax.tree.map(np.array_equal, policy.model.params, again.model.params)
+    assert all(jax.tree.leaves(same))  # the seed fixes the weights

@@ -13,7 +13,6 @@ The command line is ``experiments/gradcam_timing.py``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import pathlib
 import statistics
@@ -24,9 +23,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax import gradcam
-from byovla_jax.models.octo import OctoModel, get_config, make_example_batch
-from byovla_jax.models.octo.configs import TINY_T5, LanguageTokenizerConfig
 from byovla_jax.probe import ProbeConfig, run_probe
+from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 from byovla_jax.types import Region
 
 CONFIGS = {"tiny": "octo-tiny", "small": "octo-small-1.5", "base": "octo-base-1.5"}
@@ -34,27 +33,23 @@ INSTRUCTION = "place the carrot on yellow plate"
 
 
 def build_policy(size: str, image_size: int, seed: int):
-    from byovla_jax.policies.octo import OctoPolicy
-
-    base = get_config(CONFIGS[size])
-    primary = tuple(t for t in base.observation_tokenizers if t.name == "primary")
-    config = dataclasses.replace(
-        base, observation_tokenizers=primary,
-        task_tokenizers=(LanguageTokenizerConfig("language", "tiny", TINY_T5),))
-    eb = make_example_batch(config, {"image_primary": image_size}, window=1)
-    a = config.head.action_dim
-    stats = {"bridge_dataset": {"action": {"mean": [0.0] * a, "std": [1.0] * a,
-                                           "mask": [True] * (a - 1) + [False]}}}
-    model = OctoModel.from_config(config, eb, jax.random.key(seed), dataset_statistics=stats)
-
-    def words(text):  # a toy tokenizer: the timing does not depend on the ids
-        ids = [2 + sum(map(ord, w)) % (TINY_T5.vocab_size - 2) for w in text.split()] + [1]
-        return ids, [1] * len(ids)
-
-    return OctoPolicy(model, tokenizer=words)
+    """The Octo of ``size`` (a key of ``CONFIGS``) with random weights of ``seed``, built by
+    the factory (``octo_random``): primary camera at ``image_size`` pixels, a tiny T5, a
+    one-id-per-word tokenizer, window 1, the gripper left normalised."""
+    options = {
+        "config": CONFIGS[size],
+        "image_size": image_size,
+        "seed": seed,
+        "dataset": "bridge_dataset",
+        "primary_only": True,
+        "tiny_language": True,
+        "tokenizer": "words",
+    }
+    return RunSpec(PartSpec("octo_random", options), byovla=None).create_policy().policy
 
 
 def _time(fn, repeats: int) -> dict:
+    """Seconds of ``fn()``: the first call (compiles) and the median of ``repeats`` more."""
     t0 = time.perf_counter()
     jax.block_until_ready(fn())
     first = time.perf_counter() - t0
@@ -66,18 +61,34 @@ def _time(fn, repeats: int) -> dict:
     return {"first_s": first, "median_s": statistics.median(warm), "all_s": warm}
 
 
-def run(output_dir: pathlib.Path, size: str, image_size: int, regions: int, num_samples: int,
-        repeats: int, seed: int) -> dict:
+def _boxes(rng: np.random.Generator, shape: tuple[int, ...], regions: int) -> list[Region]:
+    """``regions`` object regions: 80x80 boxes at random places of an ``shape`` frame."""
+    boxes = []
+    for i in range(regions):
+        m = np.zeros(shape[:2], bool)
+        r, c = rng.integers(0, 400), rng.integers(0, 560)
+        m[r : r + 80, c : c + 80] = True
+        boxes.append(Region(f"object_{i}", "object", m))
+    return boxes
+
+
+def run(
+    output_dir: pathlib.Path,
+    size: str,
+    image_size: int,
+    regions: int,
+    num_samples: int,
+    repeats: int,
+    seed: int,
+) -> dict:
+    """Times acting, BYOVLA's probe over ``regions`` boxes and GradCAM on one 480x640 frame
+    (K = ``num_samples``); writes ``timing.json`` and ``timing.png`` to ``output_dir`` and
+    returns what the JSON holds (medians and first calls in seconds)."""
     output_dir.mkdir(parents=True, exist_ok=True)
     policy = build_policy(size, image_size, seed)
     rng = np.random.default_rng(seed)
     frame = rng.integers(0, 256, (480, 640, 3), dtype=np.uint8)  # camera resolution
-    boxes = []
-    for i in range(regions):
-        m = np.zeros(frame.shape[:2], bool)
-        r, c = rng.integers(0, 400), rng.integers(0, 560)
-        m[r:r + 80, c:c + 80] = True
-        boxes.append(Region(f"object_{i}", "object", m))
+    boxes = _boxes(rng, frame.shape, regions)
     key = jax.random.key(seed)
     cfg = gradcam.GradCamConfig()
     probe_cfg = ProbeConfig(num_samples=num_samples)
@@ -89,9 +100,15 @@ def run(output_dir: pathlib.Path, size: str, image_size: int, regions: int, num_
     timings = {name: _time(fn, repeats) for name, fn in tqdm(jobs.items(), desc="methods")}
     oc = policy.model.octo_config
     result = {
-        "device": str(jax.devices()[0]), "size": size, "image_size": image_size,
-        "num_layers": oc.num_layers, "gradcam_layer": cfg.block(oc.num_layers),
-        "regions": regions, "num_samples": num_samples, "repeats": repeats, "timings": timings,
+        "device": str(jax.devices()[0]),
+        "size": size,
+        "image_size": image_size,
+        "num_layers": oc.num_layers,
+        "gradcam_layer": cfg.block(oc.num_layers),
+        "regions": regions,
+        "num_samples": num_samples,
+        "repeats": repeats,
+        "timings": timings,
     }
     (output_dir / "timing.json").write_text(json.dumps(result, indent=1))
     plot(result, output_dir / "timing.png")
@@ -99,6 +116,7 @@ def run(output_dir: pathlib.Path, size: str, image_size: int, regions: int, num_
 
 
 def plot(result: dict, path: pathlib.Path) -> None:
+    """A bar chart of the median latencies of ``result`` (``run``'s), saved at ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -109,12 +127,19 @@ def plot(result: dict, path: pathlib.Path) -> None:
     fig, ax = plt.subplots(figsize=(5, 3.2))
     bars = ax.bar(names, med, color=["#7f7f7f", "#1f77b4", "#9467bd"][: len(names)])
     for b, n in zip(bars, names, strict=True):
-        ax.annotate(f"{b.get_height():.0f} ms\n(first {result['timings'][n]['first_s']:.0f} s)",
-                    (b.get_x() + b.get_width() / 2, b.get_height()), ha="center", va="bottom",
-                    fontsize=7)
+        ax.annotate(
+            f"{b.get_height():.0f} ms\n(first {result['timings'][n]['first_s']:.0f} s)",
+            (b.get_x() + b.get_width() / 2, b.get_height()),
+            ha="center",
+            va="bottom",
+            fontsize=7,
+        )
     ax.set_ylabel("median latency per frame (ms)")
-    ax.set_title(f"Octo-{result['size']} ({result['image_size']}px), R={result['regions']}, "
-                 f"K={result['num_samples']}\n{result['device']}", fontsize=8)
+    ax.set_title(
+        f"Octo-{result['size']} ({result['image_size']}px), R={result['regions']}, "
+        f"K={result['num_samples']}\n{result['device']}",
+        fontsize=8,
+    )
     ax.margins(y=0.25)
     fig.tight_layout()
     fig.savefig(path, dpi=120)

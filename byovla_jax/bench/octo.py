@@ -1,6 +1,6 @@
 """Latency of Octo's transformer forward pass and of the policy's sample_actions.
 
-Random weights (no checkpoint needed), float32, on whatever backend JAX picks. For each
+Random weights (no checkpoint needed: the factory's ``octo_random``), float32, on whatever backend JAX picks. For each
 size (octo-small-1.5, octo-base-1.5), window (1: the paper's setting, primary camera only;
 2) and batch (1, and R+1 = 6 for a probe with 5 regions) it times:
 
@@ -28,8 +28,9 @@ import numpy as np
 from tqdm import tqdm
 
 from byovla_jax import xla
-from byovla_jax.models.octo import OctoModel, get_config, make_example_batch
-from byovla_jax.policies.octo import OctoPolicy
+from byovla_jax.models.octo import OctoModel
+from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,40 +66,39 @@ def time_call(fn, args, repeats: int) -> tuple[float, list[float]]:
     return statistics.median(ts), ts
 
 
-def bench_size(name: str, key: jax.Array, rows: list[dict], cfg: OctoBenchConfig) -> None:
-    """Appends the timing rows of one named Octo config to ``rows``."""
-    config = get_config(name)
-    windows = [int(w) for w in cfg.windows]
-    eb = make_example_batch(config, window=max(windows))
-    stats = {
-        "bench": {"action": {"mean": [0.0] * 7, "std": [1.0] * 7, "mask": [True] * 6 + [False]}}
-    }
-    model = OctoModel.from_config(config, eb, key, dataset_statistics=stats)
+def bench_size(name: str, seed: int, rows: list[dict], cfg: OctoBenchConfig) -> None:
+    """Appends the timing rows of one named Octo config (random weights of ``seed``) to
+    ``rows``: for each window and batch, the transformer forward and the policy's sampler."""
     rs = np.random.RandomState(cfg.seed)
-    for w in windows:
-        policy = OctoPolicy(
-            model,
-            tokenizer=lambda s: ([5, 6, 7, 1], [1, 1, 1, 1]),
-            dataset="bench",
-            window=w,
-            use_wrist=cfg.wrist,
+    for w in [int(x) for x in cfg.windows]:
+        spec = PartSpec(
+            "octo_random",
+            {"config": name, "window": w, "seed": seed, "dataset": "bench", "use_wrist": cfg.wrist},
         )
+        policy = RunSpec(spec, byovla=None).create_policy().policy
         if w > 1:
             policy.observe(rs.randint(0, 256, (256, 256, 3)).astype(np.uint8))
         for b in [int(x) for x in cfg.batches]:
             images = jnp.asarray(rs.randint(0, 256, (b, 256, 256, 3)).astype(np.uint8))
-            sampler = policy.pure_sampler("pick up the spoon", cfg.num_samples)
-            sample = xla.jit(sampler.fn)
-            sample_c = sample.lower(sampler.params, jax.random.key(0), images).compile()
-            obs, tasks, pad = _forward_inputs(model, images, w, cfg.wrist)
-            fwd = xla.jit(lambda *a: model._run(*a))  # the transformer's own jitted entry
-            fwd_c = fwd.lower(model.params, obs, tasks, pad).compile()
-            for what, c, args in (
-                ("forward", fwd_c, (model.params, obs, tasks, pad)),
-                ("sample", sample_c, (sampler.params, jax.random.key(1), images)),
-            ):
-                med, ts = time_call(c, args, cfg.repeats)
-                rows.append(_row(name, w, b, what, cfg, med, ts, flops_of(c)))
+            _time_both(policy, name, w, b, images, rows, cfg)
+
+
+def _time_both(policy, name: str, w: int, b: int, images, rows: list[dict], cfg) -> None:
+    """Times the transformer forward and the policy's sampler on ``images`` uint8[B, 256,
+    256, 3]; appends one row for each."""
+    model = policy.model
+    sampler = policy.pure_sampler("pick up the spoon", cfg.num_samples)
+    sample = xla.jit(sampler.fn)
+    sample_c = sample.lower(sampler.params, jax.random.key(0), images).compile()
+    obs, tasks, pad = _forward_inputs(model, images, w, cfg.wrist)
+    fwd = xla.jit(lambda *a: model._run(*a))  # the transformer's own jitted entry
+    fwd_c = fwd.lower(model.params, obs, tasks, pad).compile()
+    for what, c, args in (
+        ("forward", fwd_c, (model.params, obs, tasks, pad)),
+        ("sample", sample_c, (sampler.params, jax.random.key(1), images)),
+    ):
+        med, ts = time_call(c, args, cfg.repeats)
+        rows.append(_row(name, w, b, what, cfg, med, ts, flops_of(c)))
 
 
 def _forward_inputs(model: OctoModel, images: jax.Array, w: int, wrist: bool):
@@ -142,10 +142,9 @@ def _row(name, w, b, what, cfg: OctoBenchConfig, med, ts, fl) -> dict:
 
 def run(cfg: OctoBenchConfig, output_dir: pathlib.Path) -> dict:
     """Times every size x window x batch; prints a table, writes ``bench_octo.json``."""
-    key = jax.random.key(cfg.seed)
     rows: list[dict] = []
     for i, name in enumerate(tqdm(cfg.sizes, desc="sizes")):
-        bench_size(name, jax.random.fold_in(key, i), rows, cfg)
+        bench_size(name, cfg.seed + i, rows, cfg)
     print("\n| size | W | B | what | median ms | GFLOP | GFLOP/s |\n|---|---|---|---|---|---|---|")
     for r in rows:
         g = "-" if r["gflop"] is None else f"{r['gflop']:.1f}"

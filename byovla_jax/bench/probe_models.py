@@ -23,11 +23,11 @@ import numpy as np
 
 from byovla_jax import xla
 from byovla_jax.bench.probe_step import compiled_flops
-from byovla_jax.policies.analytic import BoxStatisticPolicy
 from byovla_jax.policies.base import Policy
+from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 
 INSTRUCTION = "put the carrot on the plate"
-
 
 
 @dataclasses.dataclass
@@ -58,18 +58,19 @@ class BenchModel:
     forward_shared: Callable[[jax.Array], jax.Array] | None = None
 
 
+def _policy(name: str, **options) -> Policy:
+    """The raw policy ``name`` with ``options``, built by the factory (through a RunSpec)."""
+    return RunSpec(PartSpec(name, options), byovla=None).create_policy().policy
+
+
 def analytic_model() -> BenchModel:
-    policy = BoxStatisticPolicy("top_left", gain=1.0, noise_std=0.01)
+    """The analytic policy (top-left box, gain 1, noise 0.01) as a ``BenchModel``."""
+    policy = _policy("analytic", box="top_left", gain=1.0, noise_std=0.01)
     s1 = policy.pure_sampler(INSTRUCTION, 1)
     key0 = jax.random.key(0)
     forward = xla.jit(lambda x: s1.fn(s1.params, key0, x))
     release = xla.jit(lambda k, x: s1.fn(s1.params, k, x)[:, 0])
     return BenchModel("analytic", policy, forward, release, 0.0)
-
-
-def _fixed_tokens(text: str, length: int = 16):
-    """Stand-in tokenizer for random weights: every text becomes the same ids."""
-    return np.ones(length, np.int32), np.ones(length, np.int32)
 
 
 def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchModel:
@@ -104,25 +105,20 @@ def octo_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchM
 def _octo_policy(name: str, image_size: int, seed: int, window: int):
     """(OctoModel with random weights as device arrays, its OctoPolicy with a full history,
     the diffusion head's config)."""
-    from byovla_jax.models.octo import OctoModel, get_config, make_example_batch
-    from byovla_jax.policies.octo import OctoPolicy
-
-    config = get_config(name)
-    example = make_example_batch(config, {"image_primary": image_size}, window=window)
-    dim = config.head.action_dim
-    stats = {
-        "bench": {
-            "action": {"mean": np.zeros(dim), "std": np.ones(dim), "mask": np.ones(dim, bool)}
-        }
-    }
-    model = OctoModel.from_config(config, example, jax.random.key(seed), dataset_statistics=stats)
-    # Device arrays once: on an accelerator numpy weights would be transferred on every call.
-    model.params = jax.tree.map(jnp.asarray, model.params)
-    policy = OctoPolicy(model, tokenizer=_fixed_tokens, dataset="bench", window=window)
+    policy = _policy(
+        "octo_random",
+        config=name,
+        image_size=image_size,
+        window=window,
+        seed=seed,
+        dataset="bench",
+        gripper=False,  # every action dimension un-normalised
+        tokenizer="fixed",
+    )
     rng = np.random.default_rng(seed + 1)
     for _ in range(window - 1):  # the past frames, before any trace bakes the history in
         policy.observe(rng.integers(0, 256, (image_size, image_size, 3), dtype=np.uint8))
-    return model, policy, config.head
+    return policy.model, policy, policy.model.octo_config.head
 
 
 def _octo_forward(model, policy, head, window: int):

@@ -1,7 +1,9 @@
 """The kitchenette's small Octo at inference: where the shipped checkpoint is and how it loads.
 
     load_model(path)   -> OctoModel (the Octo loader; a clear error names a missing checkpoint)
-    load_policy(path, **options)  -> OctoPolicy with the kitchenette's action statistics
+
+The policy itself (``OctoPolicy`` with the kitchenette's action statistics) comes from the
+factory: ``byovla_jax.factory.create_policy("kitchenette", path, **options)``.
 
 Imports no training code (no optax): serving, the evaluation and the policy factory read
 the checkpoint through here; ``kitchenette.training`` writes it.
@@ -26,10 +28,3 @@ def load_model(path=SHIPPED_CHECKPOINT) -> OctoModel:
         how = "train one with `python experiments/train_kitchenette_policy.py --output_dir <dir>`"
         raise type(e)(f"no kitchenette checkpoint: {e}; {how}") from e
 
-
-def load_policy(path=SHIPPED_CHECKPOINT, **options):
-    """The kitchenette Octo through the project's policy adapter (``OctoPolicy``; ``options``
-    are its other arguments, e.g. ``window``)."""
-    from byovla_jax.policies.octo import OctoPolicy
-
-    return OctoPolicy(load_model(path), dataset=DATASET_NAME, **options)

@@ -36,14 +36,13 @@ tokenizer object or folder; otherwise ``<checkpoint>/tokenizer/`` or the config'
 from __future__ import annotations
 
 import dataclasses
-import os
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from byovla_jax.models.octo import OctoModel, load_octo, shared_noise, unnormalize
+from byovla_jax.models.octo import OctoModel, shared_noise, unnormalize
 from byovla_jax.models.octo.normalization import NORMALIZATION_TYPES, action_statistics
 from byovla_jax.models.octo.octo_module import OctoModule, encode_language, language_tokenizer
 from byovla_jax.models.octo.text import make_text_processor
@@ -111,8 +110,12 @@ def _check_settings(window, normalization_type: str, max_horizon: int) -> None:
 class OctoPolicy(JaxPolicy):
     """Octo as a policy. See the module docstring for the data flow.
 
+    Built by ``byovla_jax.factory.create_policy`` ("octo": a checkpoint by path or
+    ``hf://`` name; "kitchenette"; "octo_random"), which loads the model; the adapter
+    itself never reads a checkpoint.
+
     Args:
-      model: an ``OctoModel`` or a checkpoint path (local or ``hf://``).
+      model: a loaded ``OctoModel`` (``models.octo.load_octo`` or ``OctoModel.from_config``).
       tokenizer: callable, HF tokenizer (object or folder) or None (checkpoint/config).
       dataset: name in ``model.dataset_statistics`` used to un-normalise actions.
       window: observation history length (1 = the paper's setting; <= max_horizon).
@@ -127,7 +130,7 @@ class OctoPolicy(JaxPolicy):
 
     def __init__(
         self,
-        model: OctoModel | str | os.PathLike,
+        model: OctoModel,
         *,
         tokenizer: Any = None,
         dataset: str = "bridge_dataset",
@@ -138,7 +141,10 @@ class OctoPolicy(JaxPolicy):
         resize_method: str = "lanczos3",
     ):
         if not isinstance(model, OctoModel):
-            model = load_octo(model, tokenizer=tokenizer)
+            raise ValueError(
+                f"model must be a loaded OctoModel, got {type(model).__name__}: load a "
+                "checkpoint with byovla_jax.create_policy('octo', path) (folders and hf://)"
+            )
         self.model = model
         _check_settings(window, normalization_type, model.octo_config.max_horizon)
         self.window = window

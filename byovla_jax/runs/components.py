@@ -1,11 +1,16 @@
-"""Parts built by name from a run's config (sweeps and scripts choose them by flag).
+"""A run's config (ml_collections, flags) and the ``RunSpec`` it describes.
 
-    policy:    ``{name, path, options}``: ``byovla_jax.factory.create_policy(name, path,
-               **options)`` ("analytic", "octo", "kitchenette", "openvla")
-    localizer: ``{name, options}``: any name in ``LOCALIZERS`` ("grid", "fixed",
-               "vlm_grounded", ...)
+A config file names its parts in flat, flag-friendly sections, and ``run_spec(config)`` is
+the one function that turns them into a ``byovla_jax.spec.RunSpec``:
 
-``settings_config(ByovlaConfig())`` is how a config file holds a settings dataclass.
+    policy:    ``{name, path, options}``: ``factory.create_policy(name, path=path,
+               **options)`` ("analytic", "octo", "kitchenette", "openvla", "octo_random")
+    localizer: ``{name, options}``: any name in ``factory.LOCALIZERS`` ("grid",
+               "client_regions", "vlm_grounded", ...)
+    byovla:    ``ByovlaConfig``'s fields (absent: the raw policy, as in a sweep)
+
+``component_config(name, path, **options)`` writes a part's section and
+``settings_config(ByovlaConfig())`` a settings dataclass's.
 
 Both registries resolve their built-in names lazily: heavy or optional pieces are imported
 only when chosen, and a missing one raises a ValueError that says which module is absent.
@@ -21,13 +26,27 @@ from typing import Any
 import ml_collections
 from ml_collections import config_dict
 
-from byovla_jax.localize.base import LOCALIZERS, Localizer
+from byovla_jax.byovla import ByovlaConfig
+from byovla_jax.factory import create_localizer
+from byovla_jax.localize.base import Localizer
 from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
+
+
+def run_spec(config: ml_collections.ConfigDict) -> RunSpec:
+    """The ``RunSpec`` of a config's ``policy``, ``localizer`` and ``byovla`` sections (no
+    ``byovla`` section, or None: the raw policy)."""
+    byovla = config.get("byovla")
+    return RunSpec(
+        config.policy,
+        config.localizer,
+        None if byovla is None else ByovlaConfig.from_dict(byovla),
+    )
 
 
 def build_localizer(name: str, options: Mapping[str, Any] | None = None) -> Localizer:
-    """A localizer by registered name; ``options`` go to its constructor."""
-    return LOCALIZERS.create(name, **dict(options or {}))
+    """``factory.create_localizer(name, **options)``: a localizer by registered name."""
+    return create_localizer(name, **dict(options or {}))
 
 
 def component_config(name: str, path: str = "", **options: Any) -> ml_collections.ConfigDict:

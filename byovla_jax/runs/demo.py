@@ -1,4 +1,4 @@
-"""The smallest end-to-end BYOVLA run: analytic policy + fixed localizer on a synthetic frame.
+"""The smallest end-to-end BYOVLA run: analytic policy + known regions on a synthetic frame.
 
 The policy's x action follows the mean colour of the frame's top-left quadrant, so the
 distractors touching that quadrant are the ones it is sensitive to; BYOVLA should remove
@@ -15,11 +15,11 @@ import cv2
 import jax
 import numpy as np
 
-from byovla_jax.byovla import Byovla, ByovlaConfig
-from byovla_jax.localize import FixedLocalizer
-from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.probe import ProbeConfig
-from byovla_jax.types import Region
+from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
+from byovla_jax.types import Region, annotate
 
 INSTRUCTION = "put the carrot on the plate"
 H, W = 120, 160
@@ -55,21 +55,34 @@ def synthetic_scene(seed: int) -> tuple[np.ndarray, list[Region]]:
 
 
 def save_png(path: pathlib.Path, image: np.ndarray) -> None:
+    """Writes an RGB uint8[H, W, 3] image as a PNG."""
     cv2.imwrite(str(path), cv2.cvtColor(image, cv2.COLOR_RGB2BGR))
 
 
+def demo_spec(selector: str, num_samples: int) -> RunSpec:
+    """The demo's parts: the analytic policy watching the top-left quadrant, the regions the
+    frame carries (``client_regions``) and BYOVLA with ``selector`` and K = ``num_samples``."""
+    return RunSpec(
+        PartSpec("analytic", {"box": "top_left", "gain": 1.0, "noise_std": 0.01}),
+        PartSpec("client_regions"),
+        ByovlaConfig(selector=selector, probe=ProbeConfig(num_samples=num_samples)),
+    )
+
+
 def run(output_dir: pathlib.Path, seed: int, selector: str, steps: int, num_samples: int) -> dict:
+    """Runs ``steps`` frames of the synthetic scene through BYOVLA and writes the images and
+    ``report.json`` into ``output_dir``; returns what the JSON holds."""
     output_dir.mkdir(parents=True, exist_ok=True)
     image, regions = synthetic_scene(seed)
-    policy = BoxStatisticPolicy("top_left", gain=1.0, noise_std=0.01)
-    config = ByovlaConfig(selector=selector, probe=ProbeConfig(num_samples=num_samples))
-    byovla = Byovla(policy, FixedLocalizer(regions), config=config)
+    spec = demo_spec(selector, num_samples)
+    byovla = spec.create_byovla(spec.create_policy().policy)
+    frame = annotate(image, regions=regions)  # the scene's regions travel with the frame
     save_png(output_dir / "original.png", image)
     key = jax.random.key(seed)
     frames = []
     for step in range(steps):
         actions, edited, report = byovla.act(
-            jax.random.fold_in(key, step), image, INSTRUCTION, num_samples
+            jax.random.fold_in(key, step), frame, INSTRUCTION, num_samples
         )
         save_png(output_dir / f"edited_{step}.png", edited)
         frames.append({"report": report.to_dict(), "actions": actions.tolist()})

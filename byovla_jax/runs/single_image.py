@@ -21,11 +21,9 @@ import jax
 import ml_collections
 import numpy as np
 
-from byovla_jax.byovla import Byovla, ByovlaConfig
-from byovla_jax.factory import create_policy
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
-from byovla_jax.runs.components import build_localizer
+from byovla_jax.runs.components import run_spec
 from byovla_jax.sweep.analysis import plot_region_heatmap, region_heatmap, save_figure
 from byovla_jax.types import Region
 from byovla_jax.validate import unique_region_names
@@ -39,10 +37,12 @@ class RecordingLocalizer:
         self.last: list[Region] = []
 
     def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
+        """The inner localizer's regions of ``image`` (kept in ``last``)."""
         self.last = list(self.inner.localize(image, instruction))
         return self.last
 
     def reset(self) -> None:
+        """Starts an episode of the inner localizer."""
         self.inner.reset()
 
 
@@ -76,13 +76,12 @@ def run_on_image(
     if not instruction.strip():
         raise ValueError("instruction is empty")
     image = read_rgb(image_path, int(config.image_size))
-    if policy is None:
-        p = config.policy
-        policy = create_policy(p.name, p.path, **p.options.to_dict()).policy
-    if localizer is None:
-        localizer = build_localizer(config.localizer.name, config.localizer.options.to_dict())
-    recorder = RecordingLocalizer(localizer)
-    byovla = Byovla(policy, recorder, ByovlaConfig.from_dict(config.byovla))
+    spec = run_spec(config)
+    if spec.byovla is None:
+        raise ValueError("the config has no byovla section: a single-image run edits the frame")
+    policy = spec.create_policy().policy if policy is None else policy
+    recorder = RecordingLocalizer(spec.create_localizer() if localizer is None else localizer)
+    byovla = spec.create_byovla(policy, recorder)
     edited, report = byovla.edit(jax.random.key(int(config.seed)), image, instruction)
 
     masks = {(r.name, r.kind): r for r in unique_region_names(recorder.last)}

@@ -24,7 +24,7 @@ sharded with the frames.
 
 Frame sources are chosen by name (``config.source``; see ``frames.py``: "rlds", "kitchenette").
 Every frame is localized by the localizer the config names (``config.localizer``, built with
-``runs.components.build_localizer``). A source that knows the true regions of its frames (the
+the config's ``RunSpec``, ``runs.components.run_spec``). A source that knows the true regions of its frames (the
 kitchenette's oracle masks) attaches them to the frame (``types.annotate(image,
 regions=...)``); the ``"client_regions"`` localizer reads them back.
 
@@ -53,10 +53,9 @@ import ml_collections
 from tqdm.auto import tqdm
 
 from byovla_jax import probe
-from byovla_jax.factory import create_policy
 from byovla_jax.localize.base import Localizer
 from byovla_jax.policies.base import Policy
-from byovla_jax.runs.components import build_localizer
+from byovla_jax.runs.components import run_spec
 from byovla_jax.sweep.batching import BatchProber, Work, local_mesh
 from byovla_jax.sweep.frames import FRAME_SOURCES, Frame
 from byovla_jax.sweep.results import ResultsFile, RowKey, row_key
@@ -162,14 +161,15 @@ def _check_config(config: ml_collections.ConfigDict) -> None:
 
 
 def _policy(config: ml_collections.ConfigDict, policy: Policy | None) -> Policy:
+    """``policy``, or the policy of the config's ``RunSpec`` when None."""
     if policy is None:
-        p = config.policy
-        policy = create_policy(p.name, p.path, **p.options.to_dict()).policy
+        policy = run_spec(config).create_policy().policy
     return policy
 
 
 def _localizer(config: ml_collections.ConfigDict) -> Localizer:
-    return build_localizer(config.localizer.name, config.localizer.options.to_dict())
+    """A fresh localizer of the config's ``RunSpec``."""
+    return run_spec(config).create_localizer()
 
 
 def _batches(work: Iterable[Work], size: int) -> Iterator[list[Work]]:

@@ -17,6 +17,7 @@ import numpy as np
 import pytest
 
 from byovla_jax import paths
+from byovla_jax.factory import create_policy
 from byovla_jax.kitchenette.training import SHIPPED_CHECKPOINT
 from byovla_jax.models.octo import load_octo, save_octo
 from byovla_jax.models.octo.checkpoint import flatten
@@ -105,10 +106,13 @@ def test_save_to_a_relative_path_round_trips(tiny_model, monkeypatch, tmp_path):
         save_octo(tiny_model, "ckpt/config.json")
 
 
-def test_octo_policy_takes_a_relative_path(tiny_dir, monkeypatch, word_tokenizer):
+def test_the_octo_factory_takes_a_relative_path(tiny_dir, monkeypatch, word_tokenizer):
     monkeypatch.chdir(tiny_dir.parent)
-    policy = OctoPolicy("tiny/", tokenizer=word_tokenizer, dataset="bridge_dataset")
-    assert policy.model.directory == tiny_dir
+    trained = create_policy("octo", "tiny/", tokenizer=word_tokenizer, dataset="bridge_dataset")
+    assert isinstance(trained.policy, OctoPolicy) and trained.policy.model.directory == tiny_dir
+    assert trained.metadata == {"checkpoint": "tiny/", "dataset": "bridge_dataset"}
+    with pytest.raises(ValueError, match="must be a loaded OctoModel.*create_policy"):
+        OctoPolicy("tiny/", tokenizer=word_tokenizer)  # the adapter loads nothing itself
 
 
 # ---------------------------------------------------------------------------------------
