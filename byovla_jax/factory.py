@@ -98,14 +98,15 @@ def octo(
     return TrainedPolicy(policy, {"checkpoint": str(path), "dataset": policy.dataset})
 
 
-def kitchenette(path: str = "", **options: Any) -> TrainedPolicy:
+def kitchenette(path: str = "", *, dataset: str = "", **options: Any) -> TrainedPolicy:
     """The kitchenette Octo of checkpoint ``path`` (default: the shipped one) with the
-    kitchenette's action statistics; ``options`` go to ``OctoPolicy`` (``window``, ...)."""
+    action statistics ``dataset`` ("": the kitchenette's); ``options`` go to ``OctoPolicy``
+    (``window``, ...)."""
     from byovla_jax.kitchenette import policy as kitchenette_policy
 
     checkpoint = str(path or kitchenette_policy.SHIPPED_CHECKPOINT)
     model = kitchenette_policy.load_model(checkpoint)
-    policy = _octo_policy(model, dataset=kitchenette_policy.DATASET_NAME, **options)
+    policy = _octo_policy(model, dataset=dataset or kitchenette_policy.DATASET_NAME, **options)
     return TrainedPolicy(policy, {"checkpoint": checkpoint, "dataset": policy.dataset})
 
 

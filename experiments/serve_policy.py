@@ -6,7 +6,9 @@ r"""Serve a policy, optionally wrapped in BYOVLA, to robots over openpi-client's
     python experiments/serve_policy.py --policy=openvla --checkpoint=/models/openvla-7b --byovla \
         --config.byovla.tau_object=0.004 --config.byovla.probe.num_samples=3
 
-The policy is built by ``byovla_jax.factory.create_policy(--policy, --checkpoint)``. BYOVLA's
+The parts are one ``RunSpec``: the policy ``--policy`` (built by
+``byovla_jax.factory.create_policy``; ``--checkpoint`` is its option ``path``, ``--dataset``
+and ``--unnorm_key`` its options of those names when given). BYOVLA's
 settings and the localizer are ``experiments/configs/serve_policy.py`` (``--config=<file>``,
 fields overridden with ``--config.byovla.<field>=`` and ``--config.localizer.<field>=``); the
 metadata announces them. A robot connects with
@@ -35,6 +37,8 @@ from byovla_jax.serving import policies
 from byovla_jax.serving.batching import DEFAULT_MAX_BATCH, DEFAULT_MAX_WAIT_MS
 from byovla_jax.serving.server import DEFAULT_MAX_FRAME_BYTES, PolicyServer
 from byovla_jax.serving.session import ByovlaSpec, ServedPolicy
+from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 
 CONFIG_FILE = pathlib.Path(__file__).parent / "configs" / "serve_policy.py"
 
@@ -43,8 +47,12 @@ _POLICY = flags.DEFINE_enum("policy", "kitchenette", POLICIES.names(), "what to 
 _CHECKPOINT = flags.DEFINE_string(
     "checkpoint", "", "checkpoint folder (octo: also hf://...; kitchenette: default the shipped)"
 )
-_DATASET = flags.DEFINE_string("dataset", "", "octo: dataset whose action statistics to use")
-_UNNORM = flags.DEFINE_string("unnorm_key", "bridge_orig", "openvla: action statistics key")
+_DATASET = flags.DEFINE_string(
+    "dataset", "", "the policy's option dataset (octo: whose action statistics to use)"
+)
+_UNNORM = flags.DEFINE_string(
+    "unnorm_key", "bridge_orig", "the policy's option unnorm_key (openvla: action statistics)"
+)
 _BYOVLA = flags.DEFINE_bool("byovla", False, "wrap the policy in BYOVLA (--config.byovla.*)")
 _HOST = flags.DEFINE_string("host", "127.0.0.1", "interface to listen on (0.0.0.0: all)")
 _PORT = flags.DEFINE_integer("port", 8000, "port (0: any free port)")
@@ -64,6 +72,7 @@ _MAX_WAIT = flags.DEFINE_float(
 
 
 def _message(e: Exception) -> str:
+    """The text of an error (a KeyError's message without its quotes)."""
     return str(e.args[0]) if isinstance(e, KeyError) and e.args else str(e)
 
 
@@ -77,27 +86,37 @@ def byovla_spec(config) -> ByovlaSpec | None:
         raise app.UsageError(f"--config.byovla / --config.localizer: {_message(e)}") from None
 
 
+def policy_part(config) -> PartSpec:
+    """The policy of the flags: ``--policy`` with ``--config.policy.options``, the path of
+    ``--checkpoint`` and the option flags that were given (``--dataset``, ``--unnorm_key``;
+    a policy that takes no such option says so)."""
+    options = config.policy.options.to_dict()
+    if _CHECKPOINT.value:
+        options["path"] = _CHECKPOINT.value
+    for holder in (_DATASET, _UNNORM):
+        if flags.FLAGS[holder.name].present:
+            options[holder.name] = holder.value
+    return PartSpec(_POLICY.value, options)
+
+
+def run_spec(config) -> RunSpec:
+    """The parts the flags and ``--config`` name, as a ``RunSpec`` (usage errors on bad ones)."""
+    wrapping = byovla_spec(config)
+    try:
+        part = policy_part(config)
+        return RunSpec(part, byovla=None) if wrapping is None else wrapping.run_spec(part)
+    except (KeyError, ValueError) as e:
+        raise app.UsageError(f"--policy={_POLICY.value}: {_message(e)}") from None
+
+
 def served_policy(config) -> ServedPolicy:
     """The policy of the flags, ready to serve (a bad name or checkpoint: a usage error)."""
-    name = _POLICY.value
-    options = config.policy.options.to_dict()
-    if name == "octo" and _DATASET.value:
-        options["dataset"] = _DATASET.value
-    if name == "openvla":
-        options["unnorm_key"] = _UNNORM.value
-    spec = byovla_spec(config)
+    spec = run_spec(config)
     try:
-        return policies.build_served(
-            name,
-            _CHECKPOINT.value,
-            byovla=spec,
-            seed=_SEED.value,
-            policy_options=options,
-            image_key=_IMAGE_KEY.value,
-        )
+        return policies.serve(spec, seed=_SEED.value, image_key=_IMAGE_KEY.value)
     except (KeyError, ValueError, PathError) as e:
         hint = "" if _CHECKPOINT.value else " (give it with --checkpoint)"
-        raise app.UsageError(f"--policy={name}: {_message(e)}{hint}") from None
+        raise app.UsageError(f"--policy={_POLICY.value}: {_message(e)}{hint}") from None
 
 
 def main(argv):

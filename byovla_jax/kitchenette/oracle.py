@@ -153,6 +153,8 @@ class OracleLocalizer:
     the episode's "VLM" misses (``miss_prob``) are drawn again on its first frame.
     """
 
+    needs_frame_info = True  # reads the simulator state the frame carries (serving refuses it)
+
     def __init__(self, config: OracleConfig | None = None, **options):
         if config is not None and options:
             raise ValueError("OracleLocalizer takes an OracleConfig or its fields, not both")

@@ -37,12 +37,16 @@ import jax
 import numpy as np
 
 from byovla_jax.byovla import Byovla, ByovlaConfig
-from byovla_jax.localize.base import LOCALIZERS, Localizer
+from byovla_jax.editors.base import OBJECT_EDITORS
+from byovla_jax.editors.recolor import BACKGROUND_EDITORS
+from byovla_jax.factory import LOCALIZERS, create_localizer
+from byovla_jax.localize.base import Localizer
 from byovla_jax.localize.client_regions import ClientRegionsLocalizer
 from byovla_jax.policies.base import Policy
 from byovla_jax.serving import wire
 from byovla_jax.serving.wire import Observation, ProtocolError
 from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 from byovla_jax.types import annotate
 
 
@@ -54,17 +58,32 @@ def step_key(seed: int, step: int) -> jax.Array:
 REGIONS_FORMAT = "list of {name: str, kind: 'object'|'background', mask: bool or uint8 0/1 [H, W]}"
 
 
+def _needs_frame_info(factory: Any) -> bool:
+    """True for a part (a registered class or factory) that reads what a frame carries in
+    process (a simulator's state, true regions), which a frame that arrives over the network
+    does not carry."""
+    # TODO(coordinator): the part base classes (editors.base, localize.base) declare
+    # ``needs_frame_info``; read the attribute directly once they land.
+    return bool(getattr(factory, "needs_frame_info", False))
+
+
 @dataclasses.dataclass(frozen=True)
 class ByovlaSpec:
     """How the served policy is wrapped: Algorithm 1's settings (``ByovlaConfig``, which
-    names the selector and the editors) and the localizer each connection builds.
+    names the selector and the editors) and the localizer each connection builds; the
+    serving side of a ``RunSpec`` (``ByovlaSpec.of(run_spec)``, ``spec.run_spec(policy)``).
 
     Attributes:
       config: a ``ByovlaConfig`` (a ``to_dict`` mapping or ConfigDict is accepted).
-      localizer: a name in ``LOCALIZERS`` and its options, as a ``PartSpec`` (a name or a
-        ``{name, options}`` mapping is accepted); default ``client_regions``: the regions
-        the robot sends with each observation. The oracle reads the simulator's state,
-        which a server does not have: a robot sends the oracle's regions instead.
+      localizer: a name in ``factory.LOCALIZERS`` and its options, as a ``PartSpec`` (a
+        name or a ``{name, options}`` mapping is accepted); default ``client_regions``: the
+        regions the robot sends with each observation.
+
+    Raises:
+      KeyError: an unknown localizer or editor name.
+      ValueError: a part that reads what a frame carries in process (its class declares
+        ``needs_frame_info = True``, e.g. a simulator's oracle): a server's frames carry
+        only what the robot sends, so the robot sends the regions instead.
     """
 
     config: ByovlaConfig = ByovlaConfig()
@@ -74,16 +93,32 @@ class ByovlaSpec:
         if not isinstance(self.config, ByovlaConfig):
             object.__setattr__(self, "config", ByovlaConfig.from_dict(self.config))
         object.__setattr__(self, "localizer", PartSpec.of(self.localizer, "localizer"))
-        if self.localizer.name == "oracle":
-            raise ValueError(
-                "the oracle reads the simulator's state, which the server does not have: let "
-                "the robot send the oracle's regions (the default localizer, client_regions)"
-            )
-        LOCALIZERS.get(self.localizer.name)  # an unknown name fails now, with the known ones
+        parts = (
+            ("localizer", self.localizer, LOCALIZERS),
+            ("object editor", self.config.object_editor, OBJECT_EDITORS),
+            ("background editor", self.config.background_editor, BACKGROUND_EDITORS),
+        )
+        for what, part, registry in parts:  # an unknown name fails now, with the known ones
+            if _needs_frame_info(registry.get(part.name)):
+                raise ValueError(
+                    f"the {what} {part.name!r} reads what the frame carries in process "
+                    "(needs_frame_info, e.g. a simulator's state), which a served frame does "
+                    "not carry: let the robot send its regions with each observation (the "
+                    "default localizer, client_regions, reads them)"
+                )
+
+    @classmethod
+    def of(cls, spec: RunSpec) -> ByovlaSpec | None:
+        """The wrapping of a ``RunSpec`` (None when it runs the raw policy)."""
+        return None if spec.byovla is None else cls(spec.byovla, spec.localizer)
+
+    def run_spec(self, policy: PartSpec | str) -> RunSpec:
+        """The ``RunSpec`` of ``policy`` wrapped with these settings."""
+        return RunSpec(policy, self.localizer, self.config)
 
     def new_localizer(self) -> Localizer:
-        """A fresh localizer (one per connection)."""
-        return self.localizer.create(LOCALIZERS)
+        """A fresh localizer (one per connection): ``factory.create_localizer``."""
+        return create_localizer(self.localizer.name, **self.localizer.kwargs)
 
     def wrap(self, policy: Policy, localizer: Localizer | None = None) -> Byovla:
         """``Byovla`` around ``policy`` with ``localizer`` (default: ``new_localizer()``)."""

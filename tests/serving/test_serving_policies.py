@@ -7,12 +7,14 @@ import pytest
 from serving_utils import observation
 
 from byovla_jax.byovla import ByovlaConfig
-from byovla_jax.factory import create_policy
+from byovla_jax.editors.base import OBJECT_EDITORS
+from byovla_jax.factory import LOCALIZERS, create_policy
 from byovla_jax.kitchenette.policy import SHIPPED_CHECKPOINT
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.serving import policies, wire
 from byovla_jax.serving.session import ByovlaSpec, ServedPolicy, spec_from_metadata
 from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 
 
 def test_octo_checkpoint_folder_by_name():
@@ -56,7 +58,11 @@ def test_metadata_announces_the_config_and_a_client_reads_it_back():
     [
         (lambda: policies.build_served("nope"), KeyError, "unknown policy 'nope'"),
         (lambda: policies.build_served("octo"), ValueError, "octo policy needs a checkpoint"),
-        (lambda: ByovlaSpec(localizer="oracle"), ValueError, "send the oracle's regions"),
+        (
+            lambda: ByovlaSpec(localizer="oracle"),
+            ValueError,
+            "the localizer 'oracle' reads what the frame carries in process",
+        ),
         (lambda: ByovlaSpec(localizer="gird"), KeyError, "did you mean 'grid'"),
         (lambda: ByovlaSpec({"tau": 1.0}), ValueError, r"unknown ByovlaConfig fields \['tau'\]"),
     ],
@@ -89,3 +95,52 @@ def test_missing_regions_fall_back_to_the_unedited_frame():
     reply = served.new_session().step(obs)
     assert any("carries no 'regions'" in n for n in reply["byovla"]["notes"])
     np.testing.assert_array_equal(reply["edited_image"], obs.image)
+
+
+class _PeekingLocalizer:
+    """A localizer that reads what the frame carries in process, under a name of its own."""
+
+    needs_frame_info = True
+
+    def localize(self, image, instruction):
+        return []
+
+    def reset(self):
+        pass
+
+
+def _peeking_editor(**options):
+    """An object editor factory that declares it reads what the frame carries."""
+    raise AssertionError("never built: the spec is refused first")
+
+
+_peeking_editor.needs_frame_info = True
+
+
+def test_serving_refuses_any_part_that_needs_frame_info_whatever_its_name():
+    LOCALIZERS.register("peeking_localizer_for_a_test")(_PeekingLocalizer)
+    OBJECT_EDITORS.register("peeking_editor_for_a_test")(_peeking_editor)
+    with pytest.raises(ValueError, match="the localizer 'peeking_localizer_for_a_test' reads"):
+        ByovlaSpec(localizer="peeking_localizer_for_a_test")
+    config = ByovlaConfig(object_editor="peeking_editor_for_a_test")
+    with pytest.raises(ValueError, match="the object editor 'peeking_editor_for_a_test' reads"):
+        ByovlaSpec(config)
+    assert ByovlaSpec(localizer="grid").localizer == PartSpec("grid")  # others are served
+
+
+def test_a_served_policy_is_the_policy_of_a_run_spec():
+    config = ByovlaConfig(probe=ProbeConfig(num_samples=1))
+    spec = RunSpec(PartSpec("analytic", {"noise_std": 0.0}), PartSpec("grid", {"rows": 2}), config)
+    assert ByovlaSpec.of(spec) == ByovlaSpec(config, PartSpec("grid", {"rows": 2}))
+    assert ByovlaSpec.of(spec).run_spec(spec.policy) == spec
+    assert ByovlaSpec.of(spec.replace(byovla=None)) is None
+    served = policies.serve(spec, seed=5)
+    old = policies.build_served(
+        "analytic", byovla=ByovlaSpec.of(spec), seed=5, policy_options={"noise_std": 0.0}
+    )
+    assert served.metadata() == old.metadata()
+    obs = wire.parse_observation(observation())
+    a, b = served.new_session().step(obs), old.new_session().step(obs)
+    np.testing.assert_array_equal(a["actions"], b["actions"])
+    raw = policies.serve(spec.replace(byovla=None))
+    assert raw.byovla is None and raw.metadata()["byovla"] == {"enabled": False}

@@ -78,7 +78,8 @@ def test_serve_policy_and_robot_client_scripts(tmp_path):
     [
         (["--policy=openvla", "--checkpoint=/no/such"], "OpenVLA model folder /no/such does not"),
         (["--policy=octo"], "the octo policy needs a checkpoint"),
-        (["--byovla", "--config.localizer.name=oracle"], "send the oracle's regions"),
+        (["--byovla", "--config.localizer.name=oracle"], "the localizer 'oracle' reads what"),
+        (["--policy=kitchenette", "--unnorm_key=x"], "unknown option(s) 'unnorm_key'"),
     ],
 )
 def test_serve_policy_says_what_is_wrong_in_one_line(flags, message):
