@@ -29,12 +29,12 @@ from typing import Any
 import jax
 
 from byovla_jax.bench.probe_step import machine
-from byovla_jax.byovla import Byovla, ByovlaConfig
-from byovla_jax.factory import create_policy
+from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import protocol, render, trials
-from byovla_jax.kitchenette.oracle import LOCALIZERS
 from byovla_jax.probe import ProbeConfig
+from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 from byovla_jax.step import act_batch
 
 
@@ -58,19 +58,26 @@ class StepBenchConfig:
             raise ValueError("repeats and num_samples must be >= 1")
 
 
-def _episodes(policy, cfg: StepBenchConfig, b: int):
-    """(wrappers, keys, frames, instructions) of B episodes: trials 0..B-1 of the split."""
-    idx = list(range(b))
-    states = trials.trial_states(cfg.split, idx, cfg.seed, cfg.condition)
-    images, labels = jax.device_get(render.render_batch(states, render.DEFAULT_SIZE))
-    frames = render.frames(states, images, labels)
+def bench_spec(cfg: StepBenchConfig) -> RunSpec:
+    """The benchmark's parts: the shipped kitchenette policy, the simulator's oracle and
+    BYOVLA at the protocol's thresholds, probing every step with K = ``cfg.num_samples``."""
     config = ByovlaConfig(
         tau_object=protocol.TAU_OBJECT,
         tau_background=protocol.TAU_BACKGROUND,
         probe_every=1,
         probe=ProbeConfig(num_samples=cfg.num_samples),
     )
-    wrappers = [Byovla(policy, LOCALIZERS.create("oracle"), config) for _ in idx]
+    return RunSpec(PartSpec("kitchenette"), PartSpec("oracle"), config)
+
+
+def _episodes(policy, cfg: StepBenchConfig, b: int):
+    """(wrappers, keys, frames, instructions) of B episodes: trials 0..B-1 of the split."""
+    idx = list(range(b))
+    states = trials.trial_states(cfg.split, idx, cfg.seed, cfg.condition)
+    images, labels = jax.device_get(render.render_batch(states, render.DEFAULT_SIZE))
+    frames = render.frames(states, images, labels)
+    spec = bench_spec(cfg)
+    wrappers = [spec.create_byovla(policy) for _ in idx]
     keys = [jax.random.key(cfg.seed * 1_000_003 + i) for i in idx]
     return wrappers, keys, frames, [cat.INSTRUCTIONS[trials.trial_task(i)] for i in idx]
 
@@ -110,6 +117,7 @@ def bench_size(policy, cfg: StepBenchConfig, b: int) -> dict[str, Any]:
 
 
 def plot(records: list[dict[str, Any]], path: pathlib.Path) -> None:
+    """BYOVLA steps per second against B (batched and one at a time), saved at ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -130,6 +138,7 @@ def plot(records: list[dict[str, Any]], path: pathlib.Path) -> None:
 
 
 def format_table(records: list[dict[str, Any]]) -> str:
+    """The records as a Markdown table (B, regions, seconds, steps per second, speed-up)."""
     lines = [
         "| B | regions / frame | batched s | loop s | batched steps/s | loop steps/s | speedup |",
         "|---|---|---|---|---|---|---|",
@@ -146,7 +155,7 @@ def format_table(records: list[dict[str, Any]]) -> str:
 def run(cfg: StepBenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:
     """Every size of ``cfg``; writes results.json and batched_step.png; returns the result."""
     output_dir.mkdir(parents=True, exist_ok=True)
-    policy = create_policy("kitchenette").policy
+    policy = bench_spec(cfg).create_policy().policy
     records = []
     for b in cfg.sizes:
         records.append(bench_size(policy, cfg, b))

@@ -35,6 +35,9 @@ from byovla_jax.spec import RunSpec
 
 @dataclasses.dataclass(frozen=True)
 class OctoBenchConfig:
+    """The Octo latency benchmark's settings: the config names, batches, windows, K, timed
+    repeats, the wrist camera and the seed of the random weights."""
+
     sizes: tuple[str, ...] = ("octo-small-1.5", "octo-base-1.5")
     batches: tuple[int, ...] = (1, 6)  # R + 1 for a probe over R regions
     windows: tuple[int, ...] = (1, 2)
@@ -57,6 +60,7 @@ def flops_of(compiled) -> float | None:
 
 
 def time_call(fn, args, repeats: int) -> tuple[float, list[float]]:
+    """(median, every) seconds of ``repeats`` calls of ``fn(*args)`` after one warm-up."""
     jax.block_until_ready(fn(*args))  # warm-up (compiled already)
     ts = []
     for _ in range(repeats):

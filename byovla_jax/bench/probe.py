@@ -85,6 +85,10 @@ from byovla_jax.types import Region
 
 @dataclasses.dataclass(frozen=True)
 class BenchConfig:
+    """The probe benchmark's settings (the flags of ``experiments/bench_probe.py``): the
+    models, the region counts R and sample counts K to time, the grid and release variants,
+    the colour search's candidates and threshold, repeats, image size, seed and window."""
+
     models: tuple[str, ...] = ("octo-small",)
     regions: tuple[int, ...] = (1, 3, 5, 8)
     samples: tuple[int, ...] = (1, 5, 10)
@@ -280,9 +284,17 @@ def _step(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
         max_candidates=rcfg.max_candidates,
     )
     return timed_step(
-        b.model.policy, b.regions(r), b.key, b.image, INSTRUCTION, k, rcfg, b.cfg.search_tau,
-        b.stages, b.infos,
-    )  # fmt: skip
+        b.model.policy,
+        b.regions(r),
+        b.key,
+        b.image,
+        INSTRUCTION,
+        k,
+        rcfg,
+        b.cfg.search_tau,
+        b.stages,
+        b.infos,
+    )
 
 
 _BUILDERS: dict[str, Callable[[_Bench, dict[str, Any], Any, Any], Callable[[], Any]]] = {
@@ -325,13 +337,24 @@ def bench_model(model: BenchModel, cfg: BenchConfig) -> list[dict[str, Any]]:
 
 
 def _colour_round(sampler, key, image, mask, rcfg: RecolorConfig, pcfg: probe.ProbeConfig):
+    """One round of the colour search (``rcfg.batch_size()`` candidates) on ``mask``."""
     return colour_round(
-        sampler.fn, sampler.params, key, np.int32(0), image, mask, None,
-        size=rcfg.batch_size(), recolor=rcfg, probe=pcfg,
-    )  # fmt: skip
+        sampler.fn,
+        sampler.params,
+        key,
+        np.int32(0),
+        image,
+        mask,
+        None,
+        size=rcfg.batch_size(),
+        recolor=rcfg,
+        probe=pcfg,
+    )
 
 
 def run(cfg: BenchConfig, output_dir: pathlib.Path) -> dict[str, Any]:
+    """Builds each model of ``cfg``, times every measurement, writes ``results.json`` and
+    ``probe_times.png`` into ``output_dir``, prints the table; returns what the JSON holds."""
     output_dir.mkdir(parents=True, exist_ok=True)
     records = []
     build = {}

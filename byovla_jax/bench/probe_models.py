@@ -170,9 +170,13 @@ def _octo_head(model, policy, head, window: int, forward):
     def _head(k, params, stats, key, tokens):
         n0, ns = shared_noise(key, k, tokens.shape[0], window, flat, head.diffusion_steps)
         a = model.module.apply(
-            {"params": params}, tokens, n0, ns, head.action_dim,
+            {"params": params},
+            tokens,
+            n0,
+            ns,
+            head.action_dim,
             method=OctoModule.sample_from_readout,
-        )  # fmt: skip
+        )
         return unnormalize(a, stats, "normal")
 
     def head_fn(k, key, images):
@@ -184,6 +188,7 @@ def _octo_head(model, policy, head, window: int, forward):
 
 
 def build_model(name: str, image_size: int, seed: int, window: int = 1) -> BenchModel:
+    """The ``BenchModel`` of ``name``: "analytic" or an Octo config name (random weights)."""
     if name == "analytic":
         return analytic_model()
     if name.startswith("octo"):

@@ -198,52 +198,89 @@ def _fmt(v, width: int = 9) -> str:
     return f"{v:{width}.4f}" if v is not None else " " * (width - 1) + "-"
 
 
+# The table's columns: headers, widths, and the summary keys of the timed columns.
+_COLUMNS = (
+    "R",
+    "K",
+    "limit s",
+    "limit+T5 s",
+    "probe s",
+    "release s",
+    "probe/limit",
+    "probe/limit+T5",
+    "release/probe",
+    "traces",
+)
+_WIDTHS = (3, 3, 9, 11, 9, 10, 12, 15, 14, 7)
+_KEYS = (
+    "limit_s",
+    "limit_t5_s",
+    "probe_s",
+    "release_s",
+    "probe_over_limit",
+    "probe_over_limit_t5",
+    "release_over_probe",
+)
+
+
+def _print_times(s: dict[str, Any]) -> None:
+    """One model's (R, K) table: seconds, ratios and new traces per row."""
+    print(" ".join(f"{c:>{w}}" for c, w in zip(_COLUMNS, _WIDTHS, strict=True)))
+    for t in s["table"]:
+        vals = [_fmt(t.get(k), w) for k, w in zip(_KEYS, _WIDTHS[2:9], strict=True)]
+        print(f"{t['R']:>3} {t['K']:>3} " + " ".join(vals) + f" {t['new_traces']:>7}")
+
+
+def _print_search_and_step(s: dict[str, Any]) -> None:
+    """One model's colour search, limit and full-step lines."""
+    c = s["colour_search_per_colour_s"]
+    print(
+        f"colour search, s per colour: one per call {c['colours']}, "
+        f"batched {c['colours_batched']}, release {c['release_colours']}"
+    )
+    print(f"colour search speed-up (one per call vs release): {s['colour_speedup']}")
+    print(
+        f"limit GFLOP/s {s['limit_gflops']} (R={s['limit_gflops_at_R']}), "
+        f"f32 matmul GFLOP/s {s['matmul_gflops']}"
+    )
+    st = s["step"]
+    if st:
+        stages = ", ".join(f"{k} {v:.4f}" for k, v in st["stages_s"].items())
+        print(
+            f"full BYOVLA step (probe + edits + act): {st['median_s']:.4f} s "
+            f"= {_fmt(st['over_limit'], 0).strip()} x limit; stages (s): "
+            + stages
+            + f"; colours tried {st['colours_tried']}"
+        )
+    if s["probe_breakdown_s"]:
+        parts = ", ".join(f"{k} {v:.4f}" for k, v in s["probe_breakdown_s"].items())
+        print(f"probe at R={TARGET_R}, K={TARGET_K} (s): " + parts)
+
+
+def _print_ratios(s: dict[str, Any]) -> None:
+    """One model's ratio lines, K-flatness and the targets met."""
+    for label, key in (
+        ("ratios (medians)", "ratios"),
+        ("ratios (minima)", "ratios_of_minima"),
+        ("ratios (paired by round)", "ratios_paired"),
+    ):
+        print(f"{label}: " + ", ".join(f"{k} {_fmt(v, 0).strip()}" for k, v in s[key].items()))
+    print(f"probe K-flatness (K max / K min at R={TARGET_R}): {s['probe_K_max_over_K_min_at_R5']}")
+    print(f"targets: {s['targets_met']}")
+
+
 def print_table(summary: dict[str, Any]) -> None:
-    cols = (
-        "R", "K", "limit s", "limit+T5 s", "probe s", "release s", "probe/limit",
-        "probe/limit+T5", "release/probe", "traces",
-    )  # fmt: skip
-    widths = (3, 3, 9, 11, 9, 10, 12, 15, 14, 7)
-    keys = (
-        "limit_s", "limit_t5_s", "probe_s", "release_s", "probe_over_limit",
-        "probe_over_limit_t5", "release_over_probe",
-    )  # fmt: skip
+    """Prints each model's summary (``summarise``'s): the (R, K) table of seconds and
+    ratios, the colour search, the full step and the targets."""
     for name, s in summary.items():
         print(f"\n== {name} ==")
-        print(" ".join(f"{c:>{w}}" for c, w in zip(cols, widths, strict=True)))
-        for t in s["table"]:
-            vals = [_fmt(t.get(k), w) for k, w in zip(keys, widths[2:9], strict=True)]
-            print(f"{t['R']:>3} {t['K']:>3} " + " ".join(vals) + f" {t['new_traces']:>7}")
-        c = s["colour_search_per_colour_s"]
-        print(
-            f"colour search, s per colour: one per call {c['colours']}, "
-            f"batched {c['colours_batched']}, release {c['release_colours']}"
-        )
-        print(f"colour search speed-up (one per call vs release): {s['colour_speedup']}")
-        print(f"limit GFLOP/s {s['limit_gflops']} (R={s['limit_gflops_at_R']}), "
-              f"f32 matmul GFLOP/s {s['matmul_gflops']}")  # fmt: skip
-        st = s["step"]
-        if st:
-            print(f"full BYOVLA step (probe + edits + act): {st['median_s']:.4f} s "
-                  f"= {_fmt(st['over_limit'], 0).strip()} x limit; stages (s): "
-                  + ", ".join(f"{k} {v:.4f}" for k, v in st["stages_s"].items())
-                  + f"; colours tried {st['colours_tried']}")  # fmt: skip
-        if s["probe_breakdown_s"]:
-            print(f"probe at R={TARGET_R}, K={TARGET_K} (s): " + ", ".join(
-                f"{k} {v:.4f}" for k, v in s["probe_breakdown_s"].items()))  # fmt: skip
-        for label, key in (
-            ("ratios (medians)", "ratios"),
-            ("ratios (minima)", "ratios_of_minima"),
-            ("ratios (paired by round)", "ratios_paired"),
-        ):
-            print(f"{label}: " + ", ".join(f"{k} {_fmt(v, 0).strip()}" for k, v in s[key].items()))
-        print(
-            f"probe K-flatness (K max / K min at R={TARGET_R}): {s['probe_K_max_over_K_min_at_R5']}"
-        )
-        print(f"targets: {s['targets_met']}")
+        _print_times(s)
+        _print_search_and_step(s)
+        _print_ratios(s)
 
 
 def plot(records: list[dict[str, Any]], path: pathlib.Path) -> None:
+    """Seconds against R and against K for each model (probe, release, limits), at ``path``."""
     import matplotlib
 
     matplotlib.use("Agg")

@@ -35,6 +35,9 @@ SIZES = ("tiny", "base")
 
 @dataclasses.dataclass(frozen=True)
 class Sam3BenchConfig:
+    """The SAM3 benchmark's settings: model sizes, prompts, frames per size, how often the
+    detector runs again, the ViT depth, the tracker's memory, torch threads and device."""
+
     sizes: tuple[str, ...] = SIZES
     prompts: tuple[str, ...] = ("red disc", "cup", "towel")  # first: object, rest: backgrounds
     frames: int = 7  # per size; the first is a warm-up
@@ -64,6 +67,8 @@ def _summary(out: dict, key: str, wall: list[float], cpu: list[float]) -> None:
 
 
 def bench_size(name: str, folder: pathlib.Path, cfg: Sam3BenchConfig) -> dict:
+    """Times detection and tracking of one random-weight SAM3 size saved under ``folder``;
+    returns its timings (milliseconds) and settings."""
     import torch
 
     from byovla_jax.localize.sam3 import Sam3Segmenter

@@ -46,6 +46,7 @@ def overrides(config_flag: str = "config") -> dict[str, object]:
 
 
 def set_path(config: ml_collections.ConfigDict, path: str, value) -> None:
+    """Sets the field at the dotted ``path`` (``"byovla.probe.num_samples"``) of ``config``."""
     *parents, leaf = path.split(".")
     node = config
     for p in parents:

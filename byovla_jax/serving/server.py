@@ -88,6 +88,8 @@ class PolicyServer:
     # ------------------------------------------------------------------ lifecycle
 
     def metadata(self) -> dict:
+        """The served policy's metadata and the server's limits (frame and prompt bytes),
+        batching settings and whether an API key is required."""
         return {
             **self.served.metadata(),
             "max_frame_bytes": self.max_frame_bytes,
@@ -132,9 +134,11 @@ class PolicyServer:
         self._worker.close(timeout)
 
     def __enter__(self) -> PolicyServer:
+        """The server itself (``with PolicyServer(...).start() as server:``)."""
         return self
 
     def __exit__(self, *exc) -> None:
+        """Stops the server (``stop``)."""
         self.stop()
 
     async def _main(self, install_signals: bool = False) -> None:

@@ -193,6 +193,8 @@ class ServedPolicy:
         policy.reset()
 
     def metadata(self) -> dict[str, Any]:
+        """What the server announces: the policy, the image key and size, the action
+        shape and dtype, BYOVLA's settings, how episodes start and the reply's keys."""
         h, w = self.image_size
         return {
             "server": "byovla-jax",
@@ -228,6 +230,7 @@ class ServedPolicy:
         }
 
     def new_session(self) -> Session:
+        """A fresh connection's state (its own policy copy, localizer and wrapper)."""
         return Session(self)
 
 
@@ -267,6 +270,8 @@ class Session:
     # ------------------------------------------------------------------ episodes
 
     def start_episode(self, seed: int | None = None, info: dict | None = None) -> dict:
+        """Resets the wrapper (or the raw policy) and starts an episode with ``seed`` (None:
+        the server's default) and the client's ``info``; returns the episode's summary."""
         if self.wrapper is not None:
             self.wrapper.reset()  # resets the localizer and the policy too
         else:
@@ -277,6 +282,8 @@ class Session:
         return self.episode.summary()
 
     def end_episode(self, success: Any = None) -> dict | None:
+        """Ends the episode in progress; its summary (with ``success`` if given), or None
+        when none is in progress."""
         if self.episode is None:
             return None
         out = self.episode.summary()
