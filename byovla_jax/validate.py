@@ -6,6 +6,7 @@ it, with the same message whichever stage is called first.
 
     check_images(images)            uint8 [B, H, W, 3] (or [H, W, 3] with batched=False)
     check_num_samples(k)            a positive int
+    check_sample_count(drawn, k)    a pure sampler draws the K samples asked for
     check_regions(regions, shape)   every mask bool [H, W] of the image
     check_instruction(text)         a non-empty string
     unique_region_names(regions)    "cup", "cup#2", ...: one name per (name, kind) occurrence
@@ -55,6 +56,13 @@ def check_num_samples(num_samples: Any) -> int:
     if num_samples < 1:
         raise ValueError(f"num_samples must be a positive int, got {num_samples!r}")
     return int(num_samples)
+
+
+def check_sample_count(drawn: int, asked: int, who: str = "the policy's pure sampler") -> None:
+    """ValueError unless a sampler that draws ``drawn`` samples per row serves a call that
+    asks for ``asked`` (``PureSampler.num_samples`` against the probe's or the act's K)."""
+    if drawn != asked:
+        raise ValueError(f"{who} draws {drawn} samples, asked for {asked}")
 
 
 def check_instruction(instruction: Any) -> str:

@@ -3,9 +3,10 @@
 Bottom to top (see docs/architecture.md); a module may import its own layer and the layers
 below it, never one above:
 
-    shared      types, registry, validate, paths, stats, rng, xla, settings
+    shared      types, registry, validate, paths, stats, rng, xla, settings, padding
     data        reading datasets
-    pieces      perturb, probe, models, policies, localize, editors, gradcam
+    pieces      perturb, probe (its program, its memo), batched, models, policies, localize,
+                editors, gradcam
     algorithm   byovla (Algorithm 1), selectors, viz
     simulator   the kitchenette's simulator, oracle, protocol, trials and policy loader
                 (every module of ``byovla_jax.kitchenette`` not named in a layer above)
@@ -38,13 +39,16 @@ _K = "byovla_jax.kitchenette"
 LAYERS: dict[str, tuple[str, ...]] = {
     "shared": tuple(
         f"byovla_jax.{m}"
-        for m in ("types", "registry", "validate", "paths", "stats", "rng", "xla", "settings")
+        for m in (
+            "types", "registry", "validate", "paths", "stats", "rng", "xla", "settings", "padding"
+        )
     ),
     "data": ("byovla_jax.data",),
     "pieces": tuple(
         f"byovla_jax.{m}"
         for m in (
-            "perturb", "probe", "batched", "models", "policies", "localize", "editors", "gradcam"
+            "perturb", "probe", "probe_program", "probe_memo", "batched", "models", "policies",
+            "localize", "editors", "gradcam",
         )
     ),
     "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.step", "byovla_jax.viz"),

@@ -244,7 +244,9 @@ def _probe_perturb(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:
     pcfg = probe.ProbeConfig(num_samples=k)
     img, masks, is_object = probe.prepare_masks(b.image, b.regions(r), pcfg)
     k_perturb = probe.probe_keys(b.key)[0]
-    return functools.partial(probe._perturb_jit, k_perturb, img, masks, is_object, config=pcfg)
+    return functools.partial(
+        probe.perturb_regions_jit, k_perturb, img, masks, is_object, config=pcfg
+    )
 
 
 def _probe_transformer(b: _Bench, rec: dict[str, Any], r, k) -> Callable[[], Any]:

@@ -18,11 +18,12 @@ at most (the protocol is request / reply), so a batch holds one step per session
 
 * raw policy, ``Session.batchable`` (a pure JAX sampler, no per-session frame history):
   the requests are grouped by prompt and image shape, and each group (one request too)
-  goes through ONE call of the policy's pure sampler vmapped over rows, row b with its own
-  session's key ``step_key(seed, step)`` made inside the program: each robot gets the
-  actions it gets alone (``Session.step``), up to float rounding (XLA may round a row by
-  its place in the batch: about 1e-6 here). Groups are padded to a power of two rows
-  (repeating the last) so few batch shapes compile.
+  goes through ONE call of the policy's pure sampler vmapped over rows
+  (``batched.sample_rows``), row b with its own session's key ``step_key(seed, step)``
+  (made for all rows in one program): each robot gets the actions it gets alone
+  (``Session.step``), up to float rounding (XLA may round a row by its place in the batch:
+  about 1e-6 here). Groups are padded to a power of two rows (``padding.power_of_two``,
+  repeating the last) so few batch shapes compile.
 * BYOVLA-wrapped sessions, any prompts: one batched BYOVLA step (``step.act_batch``, in
   ``_byovla_steps``): their probes in one policy call, their colour searches in one per
   round, their acts in one; each session's actions equal its own ``Session.step`` to float
@@ -39,7 +40,6 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import dataclasses
-import functools
 import threading
 import time
 from collections.abc import Callable, Sequence
@@ -48,7 +48,8 @@ from typing import Any
 import jax
 import numpy as np
 
-from byovla_jax import xla
+from byovla_jax import padding, xla
+from byovla_jax.batched import sample_rows
 from byovla_jax.serving.session import Session
 from byovla_jax.serving.wire import Observation
 from byovla_jax.step import act_batch
@@ -61,20 +62,12 @@ _IDLE_POLL_S = 0.5  # the worker re-checks for close() this often when idle
 # ----------------------------------------------------------------------------- one batch
 
 
-@functools.cache
-def _rows_sampler(fn):
-    """Row b: ``fn(params, step_key(seeds[b], steps[b]), images[b][None])[0, 0]``; one per
-    ``fn`` (the keys are made inside the program: no host dispatch per row)."""
-
-    def one(params, seed, step, image):
-        key = jax.random.fold_in(jax.random.key(seed), step)  # = session.step_key
-        return fn(params, key, image[None])[0, 0]
-
-    return xla.jit(jax.vmap(one, in_axes=(None, 0, 0, 0)))
-
-
-def _padded(n: int) -> int:
-    return 1 << max(0, n - 1).bit_length()
+@xla.jit
+@jax.vmap
+def _step_keys(seeds: jax.Array, steps: jax.Array) -> jax.Array:
+    """key[B]: row b's ``step_key(seeds[b], steps[b])``, made in one program (no host
+    dispatch per row)."""
+    return jax.random.fold_in(jax.random.key(seeds), steps)  # = session.step_key
 
 
 def _guarded(fn, *args):
@@ -112,17 +105,19 @@ def _raw_group(sessions: Sequence[Session], observations: Sequence[Observation])
 
 
 def _sample_rows(sessions: Sequence[Session], observations: Sequence[Observation]) -> np.ndarray:
-    """f32[B, T, A]: each session's chunk for its observation, with its own step's key."""
-    sampler = sessions[0].policy.pure_sampler(observations[0].prompt, 1)
-    n = len(observations)
-    pad = [n - 1] * (_padded(n) - n)  # repeat the last row
-    episodes = [sessions[i].episode for i in [*range(n), *pad]]
+    """f32[B, T, A]: each session's chunk for its observation (one prompt), with its own
+    step's key: ONE call of the policy's sampler vmapped over the rows
+    (``batched.sample_rows``; B padded to a power of two, one row alone included)."""
+    episodes = [s.episode for s in sessions]
     seeds = np.asarray([e.seed for e in episodes], np.uint32)
     steps = np.asarray([e.step for e in episodes], np.uint32)
-    images = np.stack([observations[i].image for i in [*range(n), *pad]])
-    inputs = jax.device_put((seeds, steps, images))  # explicitly, as every policy call
-    out = _rows_sampler(sampler.fn)(sampler.params, *inputs)
-    return jax.device_get(out)[:n]
+    keys = _step_keys(*jax.device_put((seeds, steps)))  # explicitly, as every policy call
+    images = np.stack([o.image for o in observations])
+    prompts = [o.prompt for o in observations]
+    rows = sample_rows(
+        sessions[0].policy, keys, images, prompts, 1, padding.power_of_two, vmap_single=True
+    )
+    return rows[:, 0]
 
 
 def _byovla_steps(sessions: Sequence[Session], observations: Sequence[Observation]) -> list:
@@ -159,9 +154,10 @@ def _byovla_steps(sessions: Sequence[Session], observations: Sequence[Observatio
     for (i, new), (actions, edited, rep) in zip(wrapped, steps, strict=True):
         s, o = sessions[i], observations[i]
         report = _guarded(s.byovla_report, o, rep)
-        out[i] = report if isinstance(report, Exception) else _guarded(
-            s.finish_step, o, new, actions[0], edited, report, timing
-        )  # fmt: skip
+        if isinstance(report, Exception):
+            out[i] = report
+        else:
+            out[i] = _guarded(s.finish_step, o, new, actions[0], edited, report, timing)
     return out
 
 

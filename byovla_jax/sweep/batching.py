@@ -5,9 +5,9 @@
     local_mesh    a 1-D named mesh ("items") over this process's devices
     BatchProber   Deltas for batches of ``Work`` (a frame and its regions): frames sharded over
                   the mesh, regions padded to a common bucket, ONE jitted step per batch
-                  (``batched.probe_deltas_frames``: per frame, vmapped, the probe's Rp + 1
-                  rows and Eq. 1: the same program as a batched BYOVLA step's probe);
-                  a host loop for a policy without a pure sampler
+                  (``batched.probe_frames``: per frame, vmapped, the probe's Rp + 1 rows and
+                  Eq. 1: the same program as a batched BYOVLA step's probe); a host loop for
+                  a policy without a pure sampler
 
 Frames with different instructions share a batch: ``batched.split_params`` passes the sampler's
 params leaves that are the same for all frames once (replicated) and stacks the others
@@ -17,7 +17,6 @@ params leaves that are the same for all frames once (replicated) and stacks the 
 from __future__ import annotations
 
 import dataclasses
-import functools
 from collections.abc import Sequence
 
 import jax
@@ -25,8 +24,7 @@ import jax.numpy as jnp
 import numpy as np
 from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
-from byovla_jax import probe
-from byovla_jax.batched import probe_deltas_frames, split_params
+from byovla_jax import batched, padding, probe
 from byovla_jax.policies.base import Policy, PureSampler
 from byovla_jax.sweep.frames import Frame
 from byovla_jax.types import Region
@@ -65,7 +63,13 @@ class Work:
 
 
 class BatchProber:
-    """Computes Deltas for batches of frames, sharded over a mesh (host loop for non-JAX)."""
+    """Computes Deltas for batches of frames, sharded over a mesh (host loop for non-JAX).
+
+    The batch runs through the probe driver's pieces (``batched``: the one-call decision,
+    the mask stacking, the frames' params and keys in row order, the vmapped probe), its
+    frames padded to a multiple of the devices (``padding.device_multiple``, at least
+    ``batch_size``) and its inputs placed on the mesh; frame f's key is ``frame_key``.
+    """
 
     def __init__(
         self, policy: Policy, config: probe.ProbeConfig, seed: int, mesh: Mesh, batch_size: int = 0
@@ -80,83 +84,51 @@ class BatchProber:
 
     def _sampler(self, instruction: str) -> PureSampler | None:
         if instruction not in self._samplers:
-            s = self.policy.pure_sampler(instruction, self.config.samples_per_row)
-            if s is not None and s.num_samples != self.config.samples_per_row:
-                raise ValueError(
-                    f"the policy's pure sampler draws {s.num_samples} samples, "
-                    f"the probe asked for {self.config.samples_per_row}"
-                )
+            (s,) = batched.pure_samplers(self.policy, [instruction], self.config.samples_per_row)
             self._samplers[instruction] = s
         return self._samplers[instruction]
 
+    def _keys(self, work: Sequence[Work]) -> jax.Array:
+        """key[F]: ``frame_key`` of every frame."""
+        return jax.vmap(lambda e, s: frame_key(self.seed, e, s))(
+            jnp.asarray([w.frame.episode for w in work]),
+            jnp.asarray([w.frame.step for w in work]),
+        )
+
     def deltas(self, work: Sequence[Work]) -> list[np.ndarray]:
-        """f32[R_f] per frame, in order."""
+        """f32[R_f] per frame, in order: one sharded call when the frames' rows can share
+        one (``batched.one_call``), else frame by frame (``probe.sensitivity``)."""
         samplers = [self._sampler(w.frame.instruction) for w in work]
-        if any(s is None for s in samplers):
-            return [
-                probe.sensitivity(
-                    self.policy,
-                    frame_key(self.seed, w.frame.episode, w.frame.step),
-                    np.asarray(w.frame.image),
-                    w.regions,
-                    w.frame.instruction,
-                    self.config,
-                )
-                for w in work
-            ]
-        by_fn: dict[int, list[int]] = {}
-        for i, s in enumerate(samplers):
-            by_fn.setdefault(id(s.fn), []).append(i)
-        out: list[np.ndarray | None] = [None] * len(work)
-        for idx in by_fn.values():
-            for i, d in zip(
-                idx,
-                self._jax_deltas([work[i] for i in idx], [samplers[i] for i in idx]),
-                strict=True,
-            ):
-                out[i] = d
-        return out  # type: ignore[return-value]
+        if batched.one_call(samplers):
+            return self._jax_deltas(work, samplers)
+        return [
+            probe.sensitivity(
+                self.policy,
+                frame_key(self.seed, w.frame.episode, w.frame.step),
+                np.asarray(w.frame.image),
+                w.regions,
+                w.frame.instruction,
+                self.config,
+            )
+            for w in work
+        ]
 
     def _jax_deltas(
         self, work: Sequence[Work], samplers: Sequence[PureSampler]
     ) -> list[np.ndarray]:
-        n_dev = self.mesh.devices.size
-        n = len(work)
-        # Always the full batch: one compilation for the whole sweep.
-        padded_n = max(-(-n // n_dev) * n_dev, self.batch_size)
-        order = list(range(n)) + [n - 1] * (padded_n - n)  # pad with copies of the last frame
         shapes = {w.frame.image.shape for w in work}
         if len(shapes) > 1:
             raise ValueError(f"frames of one batch differ in shape: {sorted(shapes)}")
-        rp = probe.bucket_size(max(len(w.regions) for w in work), self.config.buckets)
-        h, w_ = work[0].frame.image.shape[:2]
-        masks = np.zeros((padded_n, rp, h, w_), bool)
-        is_object = np.zeros((padded_n, rp), bool)
-        for j, i in enumerate(order):
-            regs = work[i].regions
-            masks[j, : len(regs)] = np.stack([r.mask for r in regs])
-            is_object[j, : len(regs)] = [r.kind == "object" for r in regs]
-        images = np.stack([np.asarray(work[i].frame.image) for i in order])
-        keys = jax.vmap(lambda e, s: frame_key(self.seed, e, s))(
-            jnp.asarray([work[i].frame.episode for i in order]),
-            jnp.asarray([work[i].frame.step for i in order]),
+        n = len(work)
+        # Always the full batch: one compilation for the whole sweep.
+        order = padding.pad_order(
+            n, padding.device_multiple(n, self.mesh.devices.size, self.batch_size)
         )
-        treedef, shared, stacked, is_stacked = split_params(
-            [samplers[i].params for i in order], self._always_stack
-        )
-        self._always_stack |= {i for i, st in enumerate(is_stacked) if st}
-        put = functools.partial(jax.device_put, device=self.items)
-        deltas = probe_deltas_frames(
-            samplers[0].fn,
-            jax.device_put(shared, self.replicated),
-            tuple(put(x) for x in stacked),
-            put(keys),
-            put(images),
-            put(masks),
-            put(is_object),
-            config=self.config,
-            treedef=treedef,
-            is_stacked=is_stacked,
-        )
-        deltas = np.asarray(jax.device_get(deltas), np.float32)  # [padded_n, Rp]
-        return [deltas[i, : len(work[i].regions)] for i in range(n)]
+        prepared = [probe.prepare_masks(w.frame.image, w.regions, self.config) for w in work]
+        batch = batched.stack_params(samplers, self._keys(work), order, self._always_stack)
+        self._always_stack |= {i for i, st in enumerate(batch.is_stacked) if st}
+        frames = batched.stack_frames(prepared, order)
+        deltas = batched.probe_frames(
+            batch, frames, self.config, (self.replicated, self.items)
+        )  # [padded_n, Rp]
+        return [deltas[i, : len(w.regions)] for i, w in enumerate(work)]
