@@ -7,13 +7,17 @@ Tolerance: a row of a vmapped policy call may be rounded by its place in the bat
 
 from __future__ import annotations
 
+import functools
 import threading
 
+import jax
 import numpy as np
 import pytest
 from serving_utils import TIMEOUT, client, observation
 
+from byovla_jax import xla
 from byovla_jax.policies.analytic import BoxStatisticPolicy
+from byovla_jax.serving import batching as serving_batching
 from byovla_jax.serving import wire
 from byovla_jax.serving.batching import ModelWorker, step_batch
 from byovla_jax.serving.server import PolicyServer
@@ -220,3 +224,47 @@ def test_four_concurrent_openpi_clients_get_their_solo_actions(byovla_served):
         for (solo, _), (together, _) in zip(alone[b], results[b], strict=True):
             np.testing.assert_allclose(together, solo, **TOL)
     assert not np.allclose(alone[0][0][0], alone[1][0][0])
+
+
+@functools.cache
+def _old_rows_sampler(fn):
+    """The raw batch's program before ``batched.sample_rows`` served it (the keys made
+    inside it from each row's seed and step), rebuilt as the reference."""
+
+    def one(params, seed, step, image):
+        key = jax.random.fold_in(jax.random.key(seed), step)
+        return fn(params, key, image[None])[0, 0]
+
+    return xla.jit(jax.vmap(one, in_axes=(None, 0, 0, 0)))
+
+
+def _old_raw_rows(sessions, observations) -> np.ndarray:
+    sampler = sessions[0].policy.pure_sampler(observations[0].prompt, 1)
+    n = len(observations)
+    order = [*range(n), *[n - 1] * ((1 << max(0, n - 1).bit_length()) - n)]
+    seeds = np.asarray([sessions[i].episode.seed for i in order], np.uint32)
+    steps = np.asarray([sessions[i].episode.step for i in order], np.uint32)
+    images = np.stack([observations[i].image for i in order])
+    out = _old_rows_sampler(sampler.fn)(sampler.params, *jax.device_put((seeds, steps, images)))
+    return jax.device_get(out)[:n]
+
+
+def _raw_rows_match_the_old_program(served, counts) -> None:
+    for n in counts:  # 1 alone, 3 padded to 4
+        sessions = [served.new_session() for _ in range(n)]
+        obs = [_obs(i, episode_start=True, seed=20 + i) for i in range(n)]
+        for s, o in zip(sessions, obs, strict=True):
+            s.begin_step(o)
+        got = serving_batching._sample_rows(sessions, obs)
+        np.testing.assert_array_equal(got, _old_raw_rows(sessions, obs))
+
+
+def test_the_raw_batch_computes_the_old_programs_actions_bit_for_bit(analytic):
+    _raw_rows_match_the_old_program(analytic, (1, 3))
+
+
+@pytest.mark.slow
+def test_the_raw_octo_batch_computes_the_old_programs_actions_bit_for_bit():
+    from byovla_jax.serving.policies import build_served
+
+    _raw_rows_match_the_old_program(build_served("kitchenette"), (1, 3))
