@@ -97,6 +97,8 @@ class BoxStatisticPolicy(JaxPolicy):
         return fn
 
     def pure_sampler(self, instruction: str, num_samples: int) -> PureSampler:
+        """The sampler of the module docstring (the instruction is ignored); ``fn`` cached
+        per K, params {gain, noise_std} f32 scalars."""
         if num_samples not in self._fns:
             self._fns[num_samples] = self._make_fn(num_samples)
         params = {"gain": jnp.float32(self.gain), "noise_std": jnp.float32(self.noise_std)}

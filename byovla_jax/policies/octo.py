@@ -205,6 +205,7 @@ class OctoPolicy(JaxPolicy):
 
     # ---- episode state -------------------------------------------------------------
     def reset(self) -> None:
+        """Clears the frame history (the start of an episode)."""
         self._history: list[np.ndarray] = []  # preprocessed frames, oldest first
 
     def observe(self, image: Any) -> None:
@@ -221,6 +222,8 @@ class OctoPolicy(JaxPolicy):
         return preprocess_images(images, self.image_size, self._lut, self.resize_method)
 
     def tokenize(self, instruction: str) -> dict[str, np.ndarray]:
+        """The instruction's tokens {input_ids, attention_mask} int32[1, L], cached ({} for a
+        model without language input)."""
         if not isinstance(instruction, str):
             raise ValueError(f"instruction must be a str, got {type(instruction).__name__}")
         if self.text_length is None:

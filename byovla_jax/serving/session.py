@@ -146,13 +146,14 @@ def spec_from_metadata(meta: dict) -> ByovlaSpec | None:
 
 
 def _image_size(policy: Policy) -> tuple[int, int]:
-    size = getattr(policy, "image_size", 224)
+    """The frame size the server announces: the policy's ``image_size`` (224 when it takes any)."""
+    size = 224 if policy.image_size is None else policy.image_size
     return (int(size), int(size)) if np.ndim(size) == 0 else tuple(int(s) for s in size)[:2]
 
 
 def _has_history(policy: Policy) -> bool:
     """True for a policy that keeps frames between steps (Octo with ``window > 1``)."""
-    return hasattr(policy, "observe") and int(getattr(policy, "window", 1)) > 1
+    return int(policy.window) > 1
 
 
 class ServedPolicy:
@@ -373,8 +374,7 @@ class Session:
     def finish_step(self, obs: Observation, new: bool, chunk, edited, report, timing) -> dict:
         """The reply of a step whose actions are ``chunk`` f32[T, A] (the frame acted on:
         ``edited``); advances the episode."""
-        if hasattr(self.policy, "observe"):  # policies with a frame history (Octo window > 1)
-            self.policy.observe(edited)
+        self.policy.observe(edited)  # a policy with a frame history keeps it (Octo window > 1)
         ep = self.episode
         reply = {
             "actions": np.ascontiguousarray(chunk, np.float32),

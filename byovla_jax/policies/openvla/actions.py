@@ -40,6 +40,7 @@ class ActionStats:
 
     @property
     def action_dim(self) -> int:
+        """A, the number of action dimensions."""
         return len(self.q01)
 
     @classmethod

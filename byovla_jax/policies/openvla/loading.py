@@ -44,6 +44,7 @@ def _patched_class(cls: type) -> type:
 
 
 def default_device() -> torch.device:
+    """CUDA when torch sees a GPU, else the CPU."""
     return torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
 

@@ -96,7 +96,8 @@ class OpenVLAPolicy(Policy):
             )
             action_stats = resolve_action_stats(action_stats, norm_stats)
         self.action_stats = action_stats
-        self.image_size = int(image_size)
+        self.resize_to = int(image_size)  # the square side frames are resized to
+        self.image_size = (self.resize_to, self.resize_to)  # the contract's (H, W)
         self.normalization = normalization or Normalization()
         self.prompt_template = prompt_template
         self.lowercase = lowercase
@@ -109,6 +110,7 @@ class OpenVLAPolicy(Policy):
     # -- pieces -------------------------------------------------------------------------
 
     def prompt(self, instruction: str) -> str:
+        """The model's prompt for ``instruction`` (the template, lower-cased by default)."""
         if not isinstance(instruction, str) or not instruction.strip():
             raise ValueError(f"instruction must be a non-empty string, got {instruction!r}")
         text = instruction.strip()
@@ -118,7 +120,7 @@ class OpenVLAPolicy(Policy):
         self, images: torch.Tensor, prompts: Sequence[str]
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """uint8[B, H, W, 3] on device + B prompts -> (input_ids, attention_mask, pixel_values)."""
-        x = resize_batch(images, self.image_size)  # [B, 3, S, S] in [0, 1]
+        x = resize_batch(images, self.resize_to)  # [B, 3, S, S] in [0, 1]
         if self.processor is not None:
             from PIL import Image
 
@@ -182,7 +184,7 @@ class OpenVLAPolicy(Policy):
         (every input then gives the same action); this catches that and a broken vision
         tower alike.
         """
-        s = self.image_size
+        s = self.resize_to
         frames = np.stack([np.zeros((s, s, 3), np.uint8), np.full((s, s, 3), 255, np.uint8)])
         tokens = self.action_tokens(frames, [self.prompt(instruction)] * 2)
         if torch.equal(tokens[0], tokens[1]):
