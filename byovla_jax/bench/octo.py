@@ -95,7 +95,9 @@ def _time_both(policy, name: str, w: int, b: int, images, rows: list[dict], cfg)
     sample = xla.jit(sampler.fn)
     sample_c = sample.lower(sampler.params, jax.random.key(0), images).compile()
     obs, tasks, pad = _forward_inputs(model, images, w, cfg.wrist)
-    fwd = xla.jit(lambda *a: model._run(*a))  # the transformer's own jitted entry
+    fwd = xla.jit(  # the transformer alone, its input checks run while tracing
+        lambda params, o, t, p: model.run_transformer(o, t, p, params=params)
+    )
     fwd_c = fwd.lower(model.params, obs, tasks, pad).compile()
     for what, c, args in (
         ("forward", fwd_c, (model.params, obs, tasks, pad)),

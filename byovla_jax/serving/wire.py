@@ -212,6 +212,8 @@ def _flag(request: Mapping, key: str) -> bool:
 
 
 def parse_seed(value, key: str = SEED) -> int | None:
+    """The request's seed field as an int in ``SEED_RANGE``, or None when it is absent;
+    ProtocolError for a bool, a non-integer or a value out of range."""
     if value is None:
         return None
     if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)):
