@@ -245,11 +245,9 @@ def create_policy(name: str, path: str = "", **options: Any) -> TrainedPolicy:
     return POLICIES.create(name, str(path or ""), **options)
 
 
-# Every localizer by name: the library's (``byovla_jax.localize.LOCALIZERS``) and the ones a
-# simulator provides, which read the truth its frames carry (the kitchenette's oracle).
-LOCALIZER_BUILTINS: Mapping[str, str] = {
-    "oracle": "byovla_jax.kitchenette.oracle:OracleLocalizer",
-}
+# Every localizer by name: the library's (``byovla_jax.localize.LOCALIZERS``, whose "oracle"
+# reads the truth a simulator's frames carry: ``byovla_jax.benchmark.oracle``), and none more.
+LOCALIZER_BUILTINS: Mapping[str, str] = {}
 LOCALIZERS: Registry[Localizer] = Registry(
     "localizer", LOCALIZER_BUILTINS, parent=LIBRARY_LOCALIZERS
 )

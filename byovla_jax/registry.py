@@ -5,11 +5,12 @@ registry is declared beside the parts it holds, with its built-in parts as a tab
 ``"module:attribute"`` strings:
 
     SELECTORS           byovla_jax.selectors          probe, all, gradcam
-    OBJECT_EDITORS      byovla_jax.editors.base       opencv_telea, opencv_ns, lama
-    BACKGROUND_EDITORS  byovla_jax.editors.recolor    neutral_search
+    OBJECT_EDITORS      byovla_jax.editors.base       opencv_telea, opencv_ns, lama, oracle
+    BACKGROUND_EDITORS  byovla_jax.editors.recolor    neutral_search, oracle
     LOCALIZERS          byovla_jax.localize.base      fixed, client_regions, grid, vlm_grounded,
-                                                      vlm_sam3 (+ the kitchenette's oracle in
-                                                      byovla_jax.kitchenette.oracle.LOCALIZERS)
+                                                      vlm_sam3, oracle (the oracle parts read a
+                                                      simulator's truth from the frame:
+                                                      byovla_jax.benchmark.oracle)
     POLICIES            byovla_jax.factory            analytic, octo, kitchenette, openvla
     FRAME_SOURCES       byovla_jax.sweep.frames       rlds, kitchenette
 

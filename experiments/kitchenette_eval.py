@@ -20,7 +20,8 @@ delta_scatter.png and removal_sets_frames.png to ``--output_dir``
 (default ``outputs/kitchenette``; ``outputs/kitchenette_smoke`` with ``--smoke``, which
 never writes into the main results folder). JAX picks the device; ``--platform=cpu``
 forces the CPU. The logic lives in
-``byovla_jax.kitchenette.evaluation.run``.
+``byovla_jax.kitchenette.evaluation.run`` (the benchmark's
+``byovla_jax.benchmark.evaluation.run`` on the kitchenette).
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ from absl import app, flags
 from ml_collections import config_flags
 
 from byovla_jax.kitchenette import evaluation as kitchenette_eval
-from byovla_jax.kitchenette import report as kitchenette_report
+from byovla_jax.benchmark import report as kitchenette_report
 from byovla_jax.runs import cli
 
 CONFIG_FILE = pathlib.Path(__file__).parent / "configs" / "kitchenette_eval.py"

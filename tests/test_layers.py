@@ -5,14 +5,17 @@ below it, never one above:
 
     shared      types, registry, validate, paths, stats, rng, xla, settings, padding
     data        reading datasets
+    seam        the benchmark's environment interface and the oracle's generic parts
+                (``benchmark.environment``, ``benchmark.oracle``: what a simulator
+                implements and what the part registries may name)
     pieces      perturb, probe (its program, its memo), batched, models, policies, localize,
                 editors, gradcam
     algorithm   byovla (Algorithm 1), selectors, viz
-    simulator   the kitchenette's simulator, oracle, protocol, trials and policy loader
-                (every module of ``byovla_jax.kitchenette`` not named in a layer above)
+    simulator   a simulator behind that interface: the kitchenette (every module of
+                ``byovla_jax.kitchenette`` but its training and its bindings named above it)
     factory     the policy factory, the run spec, the public API (``byovla_jax/__init__.py``)
     training    the kitchenette policy's training
-    runners     runs, sweep, bench, the kitchenette benchmark
+    runners     runs, sweep, bench, the benchmark (methods, closed loop, report, removal)
     serving     the policy server, the kitchenette as a robot
     scripts     experiments/ (never imported by the package)
 
@@ -44,6 +47,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
         )
     ),
     "data": ("byovla_jax.data",),
+    "seam": ("byovla_jax.benchmark.environment", "byovla_jax.benchmark.oracle"),
     "pieces": tuple(
         f"byovla_jax.{m}"
         for m in (
@@ -52,14 +56,14 @@ LAYERS: dict[str, tuple[str, ...]] = {
         )
     ),
     "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.step", "byovla_jax.viz"),
-    # the kitchenette package's own modules are the simulator unless named below
     "simulator": (_K,),
     "factory": ("byovla_jax.factory", "byovla_jax.spec", "byovla_jax"),
     "training": (f"{_K}.training",),
     "runners": (
-        "byovla_jax.runs", "byovla_jax.sweep", "byovla_jax.bench", f"{_K}.evaluation",
-        f"{_K}.methods", f"{_K}.removal", f"{_K}.removal_summary", f"{_K}.report",
-        f"{_K}.curve", f"{_K}.frames", f"{_K}.episodes",
+        "byovla_jax.runs", "byovla_jax.sweep", "byovla_jax.bench", "byovla_jax.benchmark",
+        # the kitchenette's bindings to the runners: the benchmark run, the training curve,
+        # the sweep's frame source
+        f"{_K}.evaluation", f"{_K}.curve", f"{_K}.frames",
     ),
     "serving": ("byovla_jax.serving", f"{_K}.robot"),
     "scripts": ("experiments",),

@@ -11,7 +11,7 @@ import pytest
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 
-from byovla_jax.kitchenette.removal import summarize  # noqa: E402
+from byovla_jax.benchmark.removal import summarize  # noqa: E402
 from byovla_jax.sweep.calibrate import run_calibration  # noqa: E402
 from byovla_jax.sweep.results import ResultsFile  # noqa: E402
 

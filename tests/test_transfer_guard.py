@@ -16,7 +16,7 @@ from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.editors.recolor import NeutralRecolor, RecolorConfig
 from byovla_jax.factory import create_policy
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import render, trials
+from byovla_jax.kitchenette import render, trials, truth
 from byovla_jax.kitchenette.oracle import LOCALIZERS, oracle_regions
 from byovla_jax.probe import ProbeConfig, run_probe
 from byovla_jax.step import act_batch
@@ -47,7 +47,7 @@ def test_sampler_params_live_on_the_device_once(policy):
 
 def test_probe_search_and_act_make_no_implicit_transfer(policy):
     state = trials.trial_state("screening", 0, 0, "background")
-    frame = render.frame(state)
+    frame = truth.frame(state)
     regions = oracle_regions(jax.device_get(state), 64)
     text, key = cat.INSTRUCTIONS[0], jax.random.key(0)
     deltas = _guarded(lambda: run_probe(policy, key, frame, regions, text, PROBE).deltas)
@@ -73,7 +73,7 @@ def test_a_batched_byovla_step_makes_no_implicit_transfer(policy, shading):
     )  # fmt: skip
     states = trials.trial_states("screening", [0, 1], 0, "background")
     images, labels = jax.device_get(jax.vmap(render.render_with_labels)(states))
-    frames = render.frames(states, images, labels)
+    frames = truth.frames(states, images, labels)
     texts = [cat.INSTRUCTIONS[0], cat.INSTRUCTIONS[1]]
     ws = [Byovla(policy, LOCALIZERS.create("oracle"), config) for _ in frames]
     keys = [jax.random.key(1), jax.random.key(2)]

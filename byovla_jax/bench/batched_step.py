@@ -31,7 +31,7 @@ import jax
 from byovla_jax.bench.probe_step import machine
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import protocol, render, trials
+from byovla_jax.kitchenette import protocol, render, trials, truth
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.settings import PartSpec
 from byovla_jax.spec import RunSpec
@@ -75,7 +75,7 @@ def _episodes(policy, cfg: StepBenchConfig, b: int):
     idx = list(range(b))
     states = trials.trial_states(cfg.split, idx, cfg.seed, cfg.condition)
     images, labels = jax.device_get(render.render_batch(states, render.DEFAULT_SIZE))
-    frames = render.frames(states, images, labels)
+    frames = truth.frames(states, images, labels)
     spec = bench_spec(cfg)
     wrappers = [spec.create_byovla(policy) for _ in idx]
     keys = [jax.random.key(cfg.seed * 1_000_003 + i) for i in idx]

@@ -1,109 +1,48 @@
-"""A batch of kitchenette episodes in closed loop: render, edit, act, execute, record.
+"""A batch of episodes in closed loop: render, edit, act, execute, record.
 
-    batch = EpisodeBatch(octo_policy, "evaluation", 0, "objects", [1, 3, 5], wrappers)
-    records = batch.run(n_calls=15)      # [{trial, task, success, object_goal_cm, ...}]
+    environment = simulator.environment("evaluation", 0, "objects", [1, 3, 5], size)
+    records = EpisodeBatch(policy, environment, wrappers).run(n_calls=15)
+    # [{trial, success, ..., fallback_frames}]
 
-Every call renders the B frames (each carrying its simulator state, ``render.frames``),
-edits the running episodes' frames together, each with its own ``Byovla`` (``wrappers[b]``:
-one batched step, ``step.edit_batch``), samples one
-chunk for all B frames in one policy call (``Actor``: independent diffusion noise per
-episode) and executes it open loop (``_execute``: a finished episode stays frozen). The
-evaluation (``evaluation.run_cell``) runs one batch per task of a cell.
+Every policy call renders the B frames (``Environment.render``), edits the running
+episodes' frames together, each with its own ``Byovla`` (``wrappers[b]``: one batched step,
+``step.edit_batch``), samples one chunk for all B frames in one policy call (the one row
+sampler, ``batched.sample_rows``: exactly B rows, each with its own key) and executes it
+open loop (``Environment.step``: a finished episode stays frozen). The evaluation
+(``benchmark.evaluation.run_cell``) runs one batch per instruction of a cell.
+
+Keys (``benchmark.environment.trial_key``): policy call q of trial i draws its action noise
+from ``trial_key(root_i, POLICY, q)`` and its BYOVLA step from ``trial_key(root_i, EDIT,
+q)``, as the removal analysis assumes (``removal.probe_key``). ``step.act_batch`` would
+split one key per episode into these two; the benchmark's trials keep the two streams of
+their root key (the committed episodes drew them so), so the loop calls the batched step's
+two halves, ``edit_batch`` and ``sample_rows``, itself.
 """
 
 from __future__ import annotations
 
-import functools
-
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from byovla_jax import xla
-from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, render, trials
-from byovla_jax.kitchenette.report import example_record
-from byovla_jax.rng import named_key
+from byovla_jax.batched import sample_rows
+from byovla_jax.benchmark.environment import EDIT, POLICY, Environment, trial_keys
+from byovla_jax.benchmark.report import example_record
 from byovla_jax.step import edit_batch
-
-# Batched simulation pieces (jitted once per batch shape)
-
-
-def _frozen_where_done(done, new, old):
-    """``old`` for the finished episodes of ``done`` [B], ``new`` for the others."""
-    return jnp.where(done.reshape(done.shape + (1,) * (new.ndim - 1)), old, new)
-
-
-@jax.jit
-def _execute(states, chunks, done):
-    """Executes chunks f32[B, T, 7] open loop; finished episodes stay frozen."""
-
-    def body(carry, a):
-        s, d = carry
-        nxt = jax.vmap(env.step)(s, a)
-        nxt = jax.tree.map(functools.partial(_frozen_where_done, d), nxt, s)
-        d = d | jax.vmap(env.success)(nxt)
-        return (nxt, d), None
-
-    (states, done), _ = jax.lax.scan(body, (states, done), jnp.moveaxis(chunks, 1, 0))
-    return states, done
-
-
-class Actor:
-    """One policy call for B frames with independent diffusion noise per episode."""
-
-    def __init__(self, octo_policy, instruction: str):
-        sampler = octo_policy.pure_sampler(instruction, 1)
-        self.params = sampler.params
-        self._fn = _vmapped_sampler(sampler.fn)
-
-    def __call__(self, keys, images: np.ndarray) -> np.ndarray:
-        """keys [B]: one per episode (its outcome never depends on its batch)."""
-        return np.asarray(self._fn(self.params, keys, jnp.asarray(images)))  # [B, T, A]
-
-
-@functools.cache
-def _vmapped_sampler(fn):
-    """Row b gets its own key: ``fn(params, keys[b], images[b][None])``; cached per ``fn``."""
-
-    def one(params, key, image):
-        return fn(params, key, image[None])[0, 0]
-
-    return xla.jit(jax.vmap(one, in_axes=(None, 0, 0)))
 
 
 class EpisodeBatch:
-    """The trials ``idx`` (all of one task) of ``split`` and run ``seed`` in ``condition``,
-    simulated together; ``wrappers``: one ``Byovla`` per episode, or None for the raw policy
-    (``method`` names the example record).
-
-    Keys: trial i's root key (``trials.trial_keys``) gives its policy stream
-    (``named_key(root, "policy")``, folded with the policy call q) and its edit stream
-    (``named_key(root, "edit")``, folded with q), as the removal analysis assumes
-    (``removal.probe_key``).
-    """
+    """The B trials of ``environment`` in closed loop under ``policy``; ``wrappers``: one
+    ``Byovla`` per episode (around ``policy``), or None for the raw policy (``method``
+    and ``condition`` name the example record)."""
 
     def __init__(
-        self, octo_policy, split: str, seed: int, condition: str, idx, wrappers=None, method=""
+        self, policy, environment: Environment, wrappers=None, method: str = "", condition=""
     ):
-        tasks = {trials.trial_task(i) for i in idx}
-        if len(tasks) != 1:
-            raise ValueError(f"an episode batch holds the trials of one task, got tasks {tasks}")
-        if wrappers is not None and len(wrappers) != len(idx):
-            raise ValueError(f"{len(wrappers)} wrappers for {len(idx)} episodes")
-        self.method, self.condition, self.idx, self.n = method, condition, list(idx), len(idx)
-        self.size = (
-            octo_policy.image_size[0] if hasattr(octo_policy, "image_size") else render.DEFAULT_SIZE
-        )
-        self.instruction = cat.INSTRUCTIONS[trials.trial_task(idx[0])]
-        keys = trials.trial_keys(split, idx, seed)
-        self.states = trials.trial_states(split, idx, seed, condition)
-        self.done = jnp.zeros(self.n, bool)
-        self.fallbacks = np.zeros(self.n, int)
-        self.policy_keys = jax.vmap(lambda k: named_key(k, "policy"))(keys)
-        self.edit_keys = [named_key(k, "edit") for k in keys]
-        self.actor = Actor(octo_policy, self.instruction)
+        self.env, self.policy, self.method, self.condition = environment, policy, method, condition
+        self.n = len(environment.trials)
+        if wrappers is not None and len(wrappers) != self.n:
+            raise ValueError(f"{len(wrappers)} wrappers for {self.n} episodes")
         self.wrappers = wrappers
+        self.fallbacks = np.zeros(self.n, int)
 
     def run(self, n_calls: int, progress=None, example: dict | None = None) -> list[dict]:
         """Runs up to ``n_calls`` policy calls (fewer once every episode succeeded).
@@ -116,7 +55,7 @@ class EpisodeBatch:
             self.step(q, example)
             if progress is not None:
                 progress.update(self.n)
-            if bool(self.done.all()):  # every episode succeeded: skip the remaining calls
+            if bool(np.asarray(self.env.done).all()):  # every episode succeeded
                 if progress is not None:
                     progress.update(self.n * (n_calls - q - 1))
                 break
@@ -124,86 +63,74 @@ class EpisodeBatch:
 
     def step(self, q: int, example: dict | None = None) -> None:
         """Policy call q: the frames (edited), one chunk per episode, executed open loop."""
-        frames = self.frames(q, example)
-        call_keys = jax.vmap(functools.partial(jax.random.fold_in, data=q))(self.policy_keys)
-        chunks = self.actor(call_keys, frames)
-        self.states, self.done = _execute(self.states, jnp.asarray(chunks), self.done)
+        images = self.frames(q, example)
+        keys = trial_keys(self.env.root_keys, POLICY, q)
+        rows = sample_rows(
+            self.policy, keys, images, list(self.env.instructions), 1, buckets=None
+        )  # f32[B, 1, T, A]: exactly B rows, one program per batch size
+        self.env.step(rows[:, 0])
 
     def frames(self, q: int, example: dict | None = None) -> np.ndarray:
         """uint8[B, H, W, 3]: the rendered frames of call q, the running episodes' edited
         together (``step.edit_batch``: their probes in one policy call, their colour searches
         in one per round)."""
-        images, labels = map(np.asarray, render.render_batch(self.states, self.size))
+        images = self.env.render()
         if self.wrappers is None:
             return images
-        edited = images.copy()
-        running = np.flatnonzero(~np.asarray(self.done))
+        running = np.flatnonzero(~np.asarray(self.env.done))
         if not running.size:
-            return edited
-        frames = render.frames(self.states, images, labels)
-        keys = [jax.random.fold_in(self.edit_keys[b], q) for b in running]
+            return images.copy()
+        frames = self.env.frames(images)
+        keys = trial_keys(self.env.root_keys, EDIT, q)
         out = edit_batch(
             [self.wrappers[b] for b in running],
-            keys,
+            [keys[b] for b in running],
             [frames[b] for b in running],
-            [self.instruction] * running.size,
+            [self.env.instructions[b] for b in running],
         )
+        edited = images.copy()
         for b, (image, report) in zip(running, out, strict=True):
             edited[b] = image
             self.fallbacks[b] += report.fallback is not None
             if example is not None and not example and report.probed and q == 0:
-                example.update(
-                    example_record(
-                        self.method,
-                        self.condition,
-                        frames[b],
-                        image,
-                        report,
-                        self.wrappers[b].localizer,
-                        self.instruction,
-                    )
-                )
+                example.update(self._example(b, frames[b], image, report))
         return edited
 
+    def _example(self, b: int, frame, edited, report) -> dict:
+        """The example figure's record of episode b's probed first frame."""
+        wrapper, instruction = self.wrappers[b], self.env.instructions[b]
+        return example_record(
+            self.method, self.condition, frame, edited, report, wrapper.localizer, instruction
+        )
+
     def records(self) -> list[dict]:
-        """Per episode: trial, task, success, object-goal distance (cm), fallback frames."""
-        final = jax.device_get(self.states)
-        dist = trials.object_goal_distance(final)
-        done = np.asarray(self.done)
+        """Per episode: the environment's record (trial, success, ...) and its fallback
+        frames (frames on which a BYOVLA stage failed and the policy saw unedited regions)."""
         return [
-            {
-                "trial": i,
-                "task": trials.trial_task(i),
-                "success": bool(d),
-                "object_goal_cm": round(float(x) * 100, 3),
-                "fallback_frames": int(f),
-            }
-            for i, d, x, f in zip(self.idx, done, dist, self.fallbacks, strict=True)
+            {**r, "fallback_frames": int(f)}
+            for r, f in zip(self.env.records(), self.fallbacks, strict=True)
         ]
 
 
-def raw_states(octo_policy, split: str, seed: int, condition: str, idx, calls) -> dict:
+def raw_states(policy, environment: Environment, calls) -> dict:
     """{(trial, q): state}: the raw policy's state at the start of policy call q, for each
-    call of ``calls`` and each trial of ``idx`` whose episode is still running then.
+    call of ``calls`` and each trial of ``environment`` whose episode is still running then.
 
-    The episodes are the evaluation's ``vla`` episodes (the same keys; an episode does not
-    depend on the others of its batch), run to the last call asked for. States are host
-    arrays, unbatched (``render.unbatch``).
+    The episodes are the evaluation's raw-policy episodes (the same keys; an episode does
+    not depend on the others of its batch), run to the last call asked for. States are the
+    environment's host states (``Environment.states``).
     """
     calls = sorted({int(q) for q in calls})
-    out: dict[tuple[int, int], env.State] = {}
-    for task in range(len(cat.TASKS)):
-        sub = [i for i in idx if trials.trial_task(i) == task]
-        if not sub or not calls:
-            continue
-        batch = EpisodeBatch(octo_policy, split, seed, condition, sub)
-        for q in range(calls[-1] + 1):
-            if q in calls:
-                host, done = jax.device_get(batch.states), np.asarray(batch.done)
-                out.update(
-                    {(i, q): render.unbatch(host, b) for b, i in enumerate(sub) if not done[b]}
-                )
-            if q == calls[-1] or bool(batch.done.all()):
-                break
-            batch.step(q)
+    out: dict[tuple[int, int], object] = {}
+    if not calls:
+        return out
+    batch = EpisodeBatch(policy, environment)
+    for q in range(calls[-1] + 1):
+        if q in calls:
+            done = np.asarray(environment.done)
+            states = environment.states()
+            out.update({(i, q): states[b] for b, i in enumerate(environment.trials) if not done[b]})
+        if q == calls[-1] or bool(np.asarray(environment.done).all()):
+            break
+        batch.step(q)
     return out

@@ -1,4 +1,12 @@
-"""Closed-loop success rates of the raw policy and BYOVLA variants in the kitchenette.
+"""Closed-loop success rates of the raw policy and BYOVLA variants in a simulator.
+
+    run(config, output_dir, simulator, removal_rows) -> list of cells (below)
+
+The simulator (a ``benchmark.environment.Simulator``; the kitchenette's is
+``kitchenette.environment.KITCHENETTE``, run by ``kitchenette.evaluation.run``) gives the
+conditions, the splits and the batches of trials; everything else here is the benchmark's.
+What follows describes the kitchenette's run.
+
 
     run(config, output_dir) -> list of {method, condition, successes, trials, rate, ci_low,
                                         ci_high, fallback_episodes}
@@ -46,7 +54,6 @@ frames and object sets) and ``example.npz``.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import math
 import pathlib
@@ -58,37 +65,32 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax import batched
-from byovla_jax.byovla import Byovla
-from byovla_jax.factory import create_policy
-from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import protocol, trials
-from byovla_jax.kitchenette import removal as kitchenette_removal
-from byovla_jax.kitchenette.episodes import EpisodeBatch
-from byovla_jax.kitchenette.methods import (
+from byovla_jax.benchmark import removal as benchmark_removal
+from byovla_jax.benchmark.environment import Simulator
+from byovla_jax.benchmark.episodes import EpisodeBatch
+from byovla_jax.benchmark.methods import (
     METHOD_LABELS,
     available_methods,
     byovla_config,
-    editors,
-    oracle_config,
+    localizer_spec,
 )
-from byovla_jax.kitchenette.oracle import LOCALIZERS, OracleConfig
-from byovla_jax.kitchenette.report import (
+from byovla_jax.benchmark.report import (
     checkpoint_hash,
     git_commit,
     paired_tests,
     replot,
     write_outputs,
 )
-from byovla_jax.localize.base import Localizer
+from byovla_jax.byovla import Byovla
+from byovla_jax.factory import create_policy
+from byovla_jax.localize.base import LOCALIZERS, Localizer
 from byovla_jax.paths import PathError
 from byovla_jax.stats import wilson_interval
 
 __all__ = [
-    "CONDITIONS",
     "METHOD_LABELS",
     "available_methods",
     "episode_localizer",
-    "localizer_options",
     "run",
     "replot",
     "run_cell",
@@ -96,27 +98,22 @@ __all__ = [
     "wilson_interval",
 ]
 
-CONDITIONS = protocol.CONDITIONS
-SPLITS = ("evaluation", "screening")
 
-# The main job's results, and where a smoke run goes instead (never over the main results).
-MAIN_OUTPUT_DIR = "outputs/kitchenette"
-SMOKE_OUTPUT_DIR = "outputs/kitchenette_smoke"
-
-
-def choose_output_dir(output_dir: str | None, smoke: bool) -> pathlib.Path:
-    """The folder a run writes to: ``output_dir`` if given, else the main or smoke folder.
+def choose_output_dir(
+    output_dir: str | None, smoke: bool, main: str, smoke_dir: str
+) -> pathlib.Path:
+    """The folder a run writes to: ``output_dir`` if given, else ``main`` or ``smoke_dir``.
 
     Raises:
       ValueError: a smoke run was pointed at the main results folder.
     """
     if not output_dir:
-        return pathlib.Path(SMOKE_OUTPUT_DIR if smoke else MAIN_OUTPUT_DIR)
+        return pathlib.Path(smoke_dir if smoke else main)
     path = pathlib.Path(output_dir)
-    if smoke and path.resolve() == pathlib.Path(MAIN_OUTPUT_DIR).resolve():
+    if smoke and path.resolve() == pathlib.Path(main).resolve():
         raise ValueError(
-            f"--smoke would overwrite the main results in {MAIN_OUTPUT_DIR}; leave --output_dir "
-            f"out (smoke results go to {SMOKE_OUTPUT_DIR}) or give another folder"
+            f"--smoke would overwrite the main results in {main}; leave --output_dir "
+            f"out (smoke results go to {smoke_dir}) or give another folder"
         )
     return path
 
@@ -140,27 +137,28 @@ def parse_list(value, known: tuple[str, ...], what: str) -> list[str]:
     return items
 
 
-def validate(config) -> tuple[list[str], list[str]]:
+def validate(config, simulator: Simulator) -> tuple[list[str], list[str]]:
     """The run's (methods, conditions); ValueError naming the first bad setting."""
-    methods = parse_list(config.methods, available_methods(), "method")
-    conditions = parse_list(config.conditions, CONDITIONS, "condition")
+    known = tuple(m for m in available_methods() if m in simulator.methods)
+    methods = parse_list(config.methods, known, "method")
+    conditions = parse_list(config.conditions, simulator.conditions, "condition")
     if not isinstance(config.trials, int) or config.trials < 1:
         raise ValueError(f"trials must be a positive int, got {config.trials!r}")
-    if config.split not in SPLITS:
-        raise ValueError(f"unknown split {config.split!r}; known: {', '.join(SPLITS)}")
+    if config.split not in simulator.splits:
+        raise ValueError(f"unknown split {config.split!r}; known: {', '.join(simulator.splits)}")
     trial_indices(config)
     if config.max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {config.max_steps}")
     if config.full_probe_every < 1:
         raise ValueError(f"full_probe_every must be >= 1, got {config.full_probe_every}")
-    kitchenette_removal.later_calls(
+    benchmark_removal.later_calls(
         1,
-        config.get("removal_later_every", kitchenette_removal.LATER_EVERY),
-        config.get("removal_later_frames", kitchenette_removal.LATER_FRAMES),
+        config.get("removal_later_every", benchmark_removal.LATER_EVERY),
+        config.get("removal_later_frames", benchmark_removal.LATER_FRAMES),
     )  # ValueError for bad settings of the removal analysis' later frames
     _check_localizer(config)
     for method in methods:
-        localizer_options(method, config)
+        localizer_spec(method, config)
     return methods, conditions
 
 
@@ -184,47 +182,24 @@ def _check_localizer(config) -> None:
         raise ValueError(f"config.localizer.options must be a mapping, got {options!r}")
 
 
-def localizer_options(method: str, config) -> dict:
-    """The keyword options of ``method``'s episode localizers.
-
-    ``config.localizer.options`` as given, except the options left None: those are the
-    method's own settings of the same name (``methods.oracle_config``: the default options
-    leave the oracle's ``relevant_surfaces`` to the method, ``byovla_support_relevant``
-    treating the counter as relevant, and its ``seed`` to the run's seed).
-    """
-    options = config.localizer.get("options") or {}
-    options = options.to_dict() if isinstance(options, ml_collections.ConfigDict) else dict(options)
-    unset = [k for k, v in options.items() if v is None]
-    if not unset:
-        return options
-    known = [f.name for f in dataclasses.fields(OracleConfig)]
-    unknown = [k for k in unset if k not in known]
-    if unknown:
-        raise ValueError(
-            f"config.localizer.options {', '.join(unknown)} left None, but a method sets only "
-            f"{', '.join(known)}: give a value"
-        )
-    settings = oracle_config(method, config)
-    return {**options, **{k: getattr(settings, k) for k in unset}}
-
-
 def episode_localizer(method: str, config) -> Localizer:
-    """A fresh localizer for one episode of ``method``, built by name like every localizer."""
-    return LOCALIZERS.create(config.localizer.name, **localizer_options(method, config))
+    """A fresh localizer for one episode of ``method``, built by name like every localizer
+    (``methods.localizer_spec``: the config's with the method's options)."""
+    return localizer_spec(method, config).create(LOCALIZERS)
 
 
-def _policy(config):
+def _policy(config, simulator: Simulator):
     """The config's policy (``config.checkpoint``: relative to the CWD, ~, or absolute)."""
     try:
-        return create_policy("kitchenette", config.checkpoint).policy
+        return create_policy(simulator.name, config.checkpoint).policy
     except PathError as e:
         raise type(e)(f"config.checkpoint: {e}") from e
 
 
-def _wrapper(policy, method: str, config, localizer: Localizer) -> Byovla:
-    """One episode's BYOVLA around ``policy`` for ``method`` (the oracle-edit variants with
-    the oracle's editors, ``methods.editors``)."""
-    return Byovla(policy, localizer, byovla_config(method, config), **editors(method))
+def _wrapper(policy, method: str, config, simulator: Simulator) -> Byovla:
+    """One episode's BYOVLA around ``policy`` for ``method``, its parts by name."""
+    settings = byovla_config(method, config, simulator.calibrated_tau)
+    return Byovla(policy, episode_localizer(method, config), settings)
 
 
 def trial_indices(config) -> list[int]:
@@ -245,37 +220,50 @@ def trial_indices(config) -> list[int]:
 # One cell
 
 
+def horizon(policy) -> int:
+    """The actions a policy's chunk executes open loop (Octo's action horizon)."""
+    return policy.model.octo_config.head.action_horizon
+
+
+def _batches(simulator: Simulator, indices) -> list[list[int]]:
+    """The run's trials grouped into the simulator's batches (``batch_of``), in order."""
+    groups: dict = {}
+    for i in indices:
+        groups.setdefault(simulator.batch_of(i), []).append(i)
+    return [groups[g] for g in sorted(groups)]
+
+
 def run_cell(
-    octo_policy, method: str, condition: str, config, progress=None, example: dict | None = None
+    policy,
+    method: str,
+    condition: str,
+    config,
+    simulator: Simulator,
+    progress=None,
+    example: dict | None = None,
 ) -> tuple[int, int, list[dict]]:
     """Runs the trials of one method x condition (``trial_indices(config)``).
 
-    Trial i is task ``i % 2`` starting from ``trials.trial_state(config.split, i,
-    config.seed, condition)``: the same base scene in every condition and for every method,
-    and its own policy and edit noise (streams of its root key), so a trial's outcome does
-    not depend on which other trials run beside it. Returns (successes, trials, per-episode
-    records sorted by trial: trial, task, success, final distance of the task object from
+    Trial i starts from the simulator's reset of trial i of ``config.split`` and
+    ``config.seed`` in ``condition`` (the kitchenette: ``trials.trial_state``): the same base
+    scene in every condition and for every method, and its own policy and edit noise
+    (streams of its root key), so a trial's outcome does not depend on which other trials
+    run beside it. Returns (successes, trials, per-episode records sorted by trial: the
+    environment's record, e.g. trial, task, success, final distance of the task object from
     its goal in cm, and ``fallback_frames``: frames on which a BYOVLA stage failed and the
     policy acted on the unedited regions: ``ProbeReport.fallback``). ``example``, when an
     empty dict, receives the cell's first probed first frame (``report.example_record``).
     """
-    horizon = octo_policy.model.octo_config.head.action_horizon
-    n_calls = math.ceil(config.max_steps / horizon)
+    n_calls = math.ceil(config.max_steps / horizon(policy))
     indices = trial_indices(config)
+    size = policy.image_size[0]
     episodes = []
-    for task in range(len(cat.TASKS)):
-        idx = [i for i in indices if trials.trial_task(i) == task]
-        if not idx:
-            continue
+    for idx in _batches(simulator, indices):
+        environment = simulator.environment(config.split, config.seed, condition, idx, size)
         wrappers = None
         if method != "vla":
-            wrappers = [
-                _wrapper(octo_policy, method, config, episode_localizer(method, config))
-                for _ in idx
-            ]
-        batch = EpisodeBatch(
-            octo_policy, config.split, config.seed, condition, idx, wrappers, method
-        )
+            wrappers = [_wrapper(policy, method, config, simulator) for _ in idx]
+        batch = EpisodeBatch(policy, environment, wrappers, method, condition)
         episodes += batch.run(n_calls, progress, example)
     episodes.sort(key=lambda e: e["trial"])
     return sum(e["success"] for e in episodes), len(indices), episodes
@@ -301,35 +289,39 @@ def _cell_row(method: str, condition: str, successes: int, n: int, episodes) -> 
     }
 
 
-def _run_cells(octo_policy, config, methods, conditions) -> tuple[list, dict, dict]:
+def _run_cells(policy, config, methods, conditions, simulator) -> tuple[list, dict, dict]:
     """(cell rows, episodes by "method/condition", the example frame) of every cell."""
-    horizon = octo_policy.model.octo_config.head.action_horizon
-    total = len(methods) * len(conditions) * config.trials * math.ceil(config.max_steps / horizon)
+    calls = math.ceil(config.max_steps / horizon(policy))
+    total = len(methods) * len(conditions) * config.trials * calls
     cells, episodes, example = [], {}, {}
-    with tqdm(total=total, desc="kitchenette episodes x policy calls") as bar:
+    with tqdm(total=total, desc=f"{simulator.name} episodes x policy calls") as bar:
         for condition in conditions:
             for method in methods:
                 bar.set_postfix_str(f"{method}/{condition}")
                 want_example = example if (condition != "nominal" or len(conditions) == 1) else None
-                s, n, eps = run_cell(octo_policy, method, condition, config, bar, want_example)
+                s, n, eps = run_cell(
+                    policy, method, condition, config, simulator, bar, want_example
+                )
                 cells.append(_cell_row(method, condition, s, n, eps))
                 episodes[f"{method}/{condition}"] = eps
     return cells, episodes, example
 
 
-def _removal(octo_policy, config, conditions) -> dict | None:
-    """The removal analysis of the run's trials (None when ``config.removal_analysis`` is off)."""
-    if not config.get("removal_analysis", True):
+def _removal(policy, config, conditions, removal_rows) -> dict | None:
+    """The removal analysis of the run's trials (None when ``config.removal_analysis`` is
+    off or the simulator has none)."""
+    if removal_rows is None or not config.get("removal_analysis", True):
         return None
-    rows = kitchenette_removal.removal_rows(octo_policy, config, conditions, trial_indices(config))
-    return {"rows": rows, "summary": kitchenette_removal.summarize(rows)}
+    rows = removal_rows(policy, config, conditions, trial_indices(config))
+    return {"rows": rows, "summary": benchmark_removal.summarize(rows)}
 
 
-def _provenance(config) -> dict:
+def _provenance(config, simulator: Simulator) -> dict:
+    """The code's and the protocol's commits and the checkpoint's hash."""
     repo = pathlib.Path(__file__).resolve().parents[2]
     return {
         "code_commit": git_commit(repo),
-        "protocol_commit": git_commit(repo, "byovla_jax/kitchenette/protocol.py"),
+        "protocol_commit": git_commit(repo, simulator.protocol_file),
         "checkpoint_sha256": checkpoint_hash(config.checkpoint),
     }
 
@@ -349,23 +341,28 @@ def _print_summary(cells, workdir: pathlib.Path, seconds: float) -> None:
     )
 
 
-def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
+def run(
+    config: ml_collections.ConfigDict, output_dir, simulator: Simulator, removal_rows=None
+) -> list[dict]:
     """Evaluates every method x condition; writes tables, JSON and figures to ``output_dir``.
 
     Args:
       config: the settings, ``experiments/configs/kitchenette_eval.py`` (``get_config``).
       output_dir: folder of results.json, results.md, example.npz and the three figures.
+      simulator: the benchmark's simulator (``benchmark.environment.Simulator``).
+      removal_rows: the simulator's removal analysis, ``(policy, config, conditions,
+        trials) -> rows`` (``benchmark.removal``), or None.
     """
-    methods, conditions = validate(config)
+    methods, conditions = validate(config, simulator)
     workdir = pathlib.Path(output_dir)
     workdir.mkdir(parents=True, exist_ok=True)
-    octo_policy = _policy(config)
+    octo_policy = _policy(config, simulator)
     t0 = time.time()
     # The methods probe the same first frames of the same paired trials with the same keys:
     # each such batch is computed once (the same bits as computing it again).
     with batched.reuse_identical_probes() as memo:
-        cells, episodes, example = _run_cells(octo_policy, config, methods, conditions)
-        removal = _removal(octo_policy, config, conditions)
+        cells, episodes, example = _run_cells(octo_policy, config, methods, conditions, simulator)
+        removal = _removal(octo_policy, config, conditions, removal_rows)
     seconds = time.time() - t0
     print(f"{memo.hits} of {memo.calls} batched probe calls reused an identical earlier one")
     results = {
@@ -375,7 +372,7 @@ def run(config: ml_collections.ConfigDict, output_dir) -> list[dict]:
         "methods": methods,
         "conditions": conditions,
         "seconds": seconds,
-        **_provenance(config),
+        **_provenance(config, simulator),
         "example_regions": example.get("regions", []),
         "example_method": example.get("method"),
         "example_condition": example.get("condition"),

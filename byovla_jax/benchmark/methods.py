@@ -1,4 +1,4 @@
-"""The kitchenette evaluation's methods: how each one builds its BYOVLA and its oracle.
+"""The benchmark's methods: how each one names its parts (BYOVLA's settings, its localizer).
 
     vla                      the raw policy (no wrapper)
     byovla                   probe once per episode, edit Delta >= tau (tau: the config's)
@@ -16,11 +16,13 @@
     byovla_plus_group        byovla_plus without the recolour probe (noise, as BYOVLA)
     byovla_plus_recolour     byovla_plus without the group probe
 
-The oracle-edit variants (``oracle_edit.py``) take their editors from ``editors(method)``
-in place of the config's ``object_editor`` / ``background_editor``; everything else is the
-config's, as for ``byovla`` and ``byovla_nosens``.
-
-The variants are declared in ``protocol.VARIANTS`` (before any result on the policy).
+A method is its parts by name: ``byovla_config(method, config)`` (the run's BYOVLA settings
+with the method's one change; the oracle-edit variants name the "oracle" object and
+background editors, registered like any editor) and ``localizer_spec(method, config)`` (the
+run's localizer with the method's options, e.g. ``byovla_support_relevant``'s
+``relevant_surfaces``). A simulator's protocol declares which of them it runs (the
+kitchenette's ``protocol.METHODS`` and ``protocol.VARIANTS``, before any result on the
+policy).
 """
 
 from __future__ import annotations
@@ -28,10 +30,10 @@ from __future__ import annotations
 import dataclasses
 
 from byovla_jax.byovla import ByovlaConfig
-from byovla_jax.kitchenette import protocol
-from byovla_jax.kitchenette.oracle import OracleConfig
-from byovla_jax.kitchenette.oracle_edit import oracle_editors
 from byovla_jax.selectors import SELECTORS
+from byovla_jax.settings import PartSpec
+
+ORACLE = PartSpec("oracle")  # the simulator's oracle parts (``benchmark.oracle``)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,9 +43,9 @@ class MethodSpec:
     selector: str
     probe_every: bool = False  # probe every ``config.full_probe_every`` calls
     calibrated_tau: bool = False  # thresholds from ``protocol.TAU_CAL``
-    relevant_surfaces: tuple[str, ...] = ()  # oracle: surfaces treated as task-relevant
+    localizer_options: tuple[tuple[str, object], ...] = ()  # the method's localizer options
     shading: str = "flat"  # background editor's fill
-    oracle_edit: bool = False  # the simulator's oracle editors instead of the config's
+    oracle_edit: bool = False  # the "oracle" object and background editors
     group_probe: bool = False  # the probe's group rows and the group rule (ProbeConfig.group)
     background_probe: str = "noise"  # ProbeConfig.background_perturbation
 
@@ -55,7 +57,9 @@ METHODS: dict[str, MethodSpec | None] = {
     "byovla_full": MethodSpec("probe", probe_every=True),
     "gradcam": MethodSpec("gradcam"),
     "byovla_tau_cal": MethodSpec("probe", calibrated_tau=True),
-    "byovla_support_relevant": MethodSpec("probe", relevant_surfaces=("counter",)),
+    "byovla_support_relevant": MethodSpec(
+        "probe", localizer_options=(("relevant_surfaces", ("counter",)),)
+    ),
     "byovla_shade": MethodSpec("probe", shading="keep"),
     "byovla_oracle_edit": MethodSpec("probe", oracle_edit=True),
     "byovla_nosens_oracle_edit": MethodSpec("all", oracle_edit=True),
@@ -65,7 +69,10 @@ METHODS: dict[str, MethodSpec | None] = {
     "byovla_plus_group": MethodSpec("probe", shading="keep", group_probe=True),
     "byovla_plus_recolour": MethodSpec("probe", shading="keep", background_probe="recolour"),
 }
-assert set(METHODS) == set(protocol.METHODS) | set(protocol.VARIANTS), "protocol and methods"
+
+# The paper's methods; the others are variants (a simulator's protocol declares them).
+BASELINES = ("vla", "byovla", "byovla_nosens", "byovla_full", "gradcam")
+VARIANTS = tuple(m for m in METHODS if m not in BASELINES)
 
 METHOD_LABELS = {
     "vla": "Octo (raw)",
@@ -89,60 +96,49 @@ def available_methods() -> tuple[str, ...]:
     return tuple(m for m, s in METHODS.items() if s is None or s.selector in SELECTORS)
 
 
-def thresholds(method: str, config) -> tuple[float, float]:
+def thresholds(method: str, config, calibrated_tau: dict | None = None) -> tuple[float, float]:
     """(tau_object, tau_background) of ``method``: the config's (``config.byovla``), or the
-    calibrated ones."""
+    simulator's calibrated ones (``calibrated_tau``: {"object", "background"})."""
     spec = METHODS[method]
     if spec is not None and spec.calibrated_tau:
-        if protocol.TAU_CAL is None:
+        if calibrated_tau is None:
             raise ValueError(
-                "byovla_tau_cal needs protocol.TAU_CAL: run the calibration sweep first "
-                "(docs/kitchenette.md, 'Calibrated thresholds')"
+                "byovla_tau_cal needs the calibrated thresholds: run the calibration sweep "
+                "first (docs/kitchenette.md, 'Calibrated thresholds')"
             )
-        return protocol.TAU_CAL["object"], protocol.TAU_CAL["background"]
+        return calibrated_tau["object"], calibrated_tau["background"]
     return config.byovla.tau_object, config.byovla.tau_background
 
 
-def byovla_config(method: str, config) -> ByovlaConfig:
+def byovla_config(method: str, config, calibrated_tau: dict | None = None) -> ByovlaConfig:
     """The ``ByovlaConfig`` of a wrapped method: ``config.byovla`` with the method's
-    selector, probe schedule, thresholds, probe options and background shading (``ValueError`` for
-    ``vla``)."""
+    selector, probe schedule, thresholds, probe options and editors (the background
+    editor's shading; the "oracle" editors for the oracle-edit variants); ``ValueError``
+    for ``vla``."""
     spec = METHODS[method]
     if spec is None:
         raise ValueError(f"method {method!r} runs the raw policy; it has no BYOVLA config")
     base = ByovlaConfig.from_dict(config.byovla)
-    tau_object, tau_background = thresholds(method, config)
+    tau_object, tau_background = thresholds(method, config, calibrated_tau)
+    editors = {"background_editor": base.background_editor.with_options(shading=spec.shading)}
+    if spec.oracle_edit:
+        editors = {"object_editor": ORACLE, "background_editor": ORACLE}
     return dataclasses.replace(
         base,
         tau_object=tau_object,
         tau_background=tau_background,
         selector=spec.selector,
         probe_every=config.full_probe_every if spec.probe_every else None,
-        background_editor=base.background_editor.with_options(shading=spec.shading),
         probe=dataclasses.replace(
             base.probe, group=spec.group_probe, background_perturbation=spec.background_probe
         ),
+        **editors,
     )
 
 
-def editors(method: str) -> dict:
-    """The ready-made editors ``Byovla`` takes for ``method`` (``object_editor=``,
-    ``background_editor=``): the oracle pair for the oracle-edit variants, else none (the
-    config's editors)."""
-    spec = METHODS[method]
-    if spec is None or not spec.oracle_edit:
-        return {}
-    objects, surfaces = oracle_editors()
-    return {"object_editor": objects, "background_editor": surfaces}
-
-
-def oracle_config(method: str, config) -> OracleConfig:
-    """The oracle localizer's settings for ``method`` (the config's noise + the variant's)."""
-    spec = METHODS[method]
-    return OracleConfig(
-        miss_prob=config.localizer.options.get("miss_prob", OracleConfig.miss_prob),
-        dilate_px=config.localizer.options.get("dilate_px", OracleConfig.dilate_px),
-        erode_px=config.localizer.options.get("erode_px", OracleConfig.erode_px),
-        relevant_surfaces=spec.relevant_surfaces if spec is not None else (),
-        seed=config.seed,
-    )
+def localizer_spec(method: str, config) -> PartSpec:
+    """The localizer of ``method``'s episodes: ``config.localizer`` ({name, options}) with
+    the method's own options set (``MethodSpec.localizer_options``)."""
+    spec = PartSpec.of(config.localizer, "config.localizer")
+    own = METHODS[method]
+    return spec.with_options(**dict(own.localizer_options)) if own is not None else spec

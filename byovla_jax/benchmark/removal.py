@@ -37,7 +37,6 @@ frame. A frame's rows equal its own ``frame_rows`` (the batch of one) up to floa
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from collections.abc import Sequence
 
@@ -47,22 +46,17 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from byovla_jax import batched, probe, xla
+from byovla_jax.benchmark.environment import EDIT, SET_NAME, RemovalFrame, Simulator, trial_key
+from byovla_jax.benchmark.episodes import raw_states
+from byovla_jax.benchmark.methods import byovla_config
+from byovla_jax.benchmark.removal_summary import format_summary, scatter_figure, summarize
 from byovla_jax.byovla import ByovlaConfig
-from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, render, trials
-from byovla_jax.kitchenette.episodes import raw_states
-from byovla_jax.kitchenette.methods import byovla_config
-from byovla_jax.kitchenette.oracle import irrelevant_labels, oracle_regions
-from byovla_jax.kitchenette.oracle_edit import counterfactual
-from byovla_jax.kitchenette.removal_summary import format_summary, scatter_figure, summarize
 from byovla_jax.probe import ProbeConfig
-from byovla_jax.rng import named_key
 from byovla_jax.selectors import SELECTORS, probe_select
 from byovla_jax.types import Region
 
 __all__ = [  # the summary's functions too, as the notebook and the report use them
     "batch_rows",
-    "counterfactual",
     "format_summary",
     "frame_rows",
     "later_calls",
@@ -71,14 +65,11 @@ __all__ = [  # the summary's functions too, as the notebook and the report use t
     "summarize",
 ]
 
-DISTRACTION_CONDITIONS = ("objects", "background", "support")
 LATER_EVERY = 4  # policy calls between later frames
 LATER_FRAMES = 3  # later frames per trial at most
-SET_NAME = "all objects"
 # Frames per batched call: the evaluation's cells batch 50 episodes (padded to 64 rows), so
 # the probe programs of a full batch are theirs.
 FRAME_BATCH = 64
-RENDER_BATCH = 64  # counterfactual states per vmapped render
 
 
 @functools.partial(xla.jit, static_argnames=("fn", "config"))
@@ -106,8 +97,8 @@ def removal_deltas_frames(fn, shared, stacked, keys, images, *, config, treedef,
 
 def probe_key(root: jax.Array, call: int = 0) -> jax.Array:
     """The key BYOVLA's probe gets on policy call ``call`` of an episode in the evaluation
-    (``Byovla.edit(fold_in(named_key(root, "edit"), call))`` splits it into the probe's key)."""
-    return jax.random.split(jax.random.fold_in(named_key(root, "edit"), call))[0]
+    (``Byovla.edit(trial_key(root, EDIT, call))`` splits it into the probe's key)."""
+    return jax.random.split(trial_key(root, EDIT, call))[0]
 
 
 def later_calls(n_calls: int, every: int = LATER_EVERY, frames: int = LATER_FRAMES) -> list[int]:
@@ -118,148 +109,70 @@ def later_calls(n_calls: int, every: int = LATER_EVERY, frames: int = LATER_FRAM
     return [q for q in range(every, n_calls, every)][:frames]
 
 
-def _counterfactual_frames(images, cases: list[list], size: int, rows: int) -> np.ndarray:
-    """uint8[F, rows, H, W, 3]: frame f's original, then each of its cases' states rendered,
-    padded with the original. The states of every frame are rendered in fixed batches of
-    ``RENDER_BATCH`` (one vmapped program; the last batch padded with copies)."""
-    states = [c[1] for frame in cases for c in frame]
-    rendered = []
-    for start in range(0, len(states), RENDER_BATCH):
-        part = states[start : start + RENDER_BATCH]
-        part = part + [part[-1]] * (RENDER_BATCH - len(part))
-        batch = jax.tree.map(lambda *x: jnp.stack([jnp.asarray(v) for v in x]), *part)
-        rendered.extend(np.asarray(render.render_batch(batch, size)[0]))
-    out, it = np.empty((len(cases), rows, *images[0].shape), np.uint8), iter(rendered)
-    for f, (image, frame) in enumerate(zip(images, cases, strict=True)):
-        out[f] = [image, *(next(it) for _ in frame), *[image] * (rows - 1 - len(frame))]
-    return out
-
-
-def _cases(state, host, regions) -> list[tuple[Region, env.State, list[str]]]:
-    """(region, counterfactual state, members) of every region with a counterfactual, then
-    the set of all object regions (when at least two) removed together."""
-    label_of = {name: label for label, name, _ in irrelevant_labels(host)}
-    cases = []
-    for region in regions:
-        cf = counterfactual(state, label_of[region.name])
-        if cf is not None:
-            cases.append((region, cf, [region.name]))
-    objects = [r for r, _, _ in cases if r.kind == "object"]
-    if len(objects) >= 2:
-        union = Region(SET_NAME, "object", np.logical_or.reduce([r.mask for r in objects]))
-        cf = counterfactual(state, [label_of[r.name] for r in objects])
-        cases.append((union, cf, [r.name for r in objects]))
-    return cases
-
-
-@dataclasses.dataclass
-class _Frame:
-    """One frame of a batch: its key, image, instruction, regions and counterfactual cases."""
-
-    key: jax.Array
-    image: np.ndarray
-    instruction: str
-    regions: list[Region]
-    cases: list[tuple[Region, env.State, list[str]]]
-
-    @property
-    def sets(self) -> list[Region]:
-        return [c[0] for c in self.cases if c[0].name == SET_NAME]
-
-
-def _frame(key, state, size: int, instruction: str) -> _Frame:
-    image, labels = (np.asarray(x) for x in render.render_with_labels(state, size))
-    host = jax.device_get(state)
-    regions = oracle_regions(host, size, label_map=labels)
-    cases = _cases(state, host, regions) if regions else []
-    return _Frame(key, image, instruction, regions, cases)
-
-
-def _probe(policy, frames: list[_Frame], regions, pc) -> list[list[float]]:
-    results = batched.run_probe_batch(
-        policy, [f.key for f in frames], [f.image for f in frames], regions,
-        [f.instruction for f in frames], pc,
-    )  # fmt: skip
+def _probe(policy, frames: list[RemovalFrame], regions, pc) -> list[list[float]]:
+    """Each frame's probe Deltas of ``regions[f]`` (one batched probe call)."""
+    keys, images = [f.key for f in frames], [f.image for f in frames]
+    texts = [f.instruction for f in frames]
+    results = batched.run_probe_batch(policy, keys, images, regions, texts, pc)
     return [r.deltas.tolist() for r in results]
 
 
-def _removal(policy, frames: list[_Frame], size: int, pc: ProbeConfig) -> list[list[float]]:
+def _removal(
+    policy, frames: list[RemovalFrame], simulator: Simulator, pc: ProbeConfig
+) -> list[list[float]]:
     """Each frame's removal Deltas (one per case): every frame's rows in one policy call."""
     rows = max(probe.bucket_size(len(f.cases), pc.buckets) for f in frames) + 1
     keys, texts = [f.key for f in frames], [f.instruction for f in frames]
     batch = batched.frame_params(policy, keys, texts, pc.num_samples, pc.buckets)
     if batch is None:
         raise ValueError("the removal analysis needs a policy with a pure JAX sampler")
-    images = _counterfactual_frames([f.image for f in frames], [f.cases for f in frames],
-                                    size, rows)  # fmt: skip
+    images = simulator.counterfactual_images(frames, rows)
     deltas = removal_deltas_frames(
-        batch.fn, batch.shared, batch.stacked, batch.keys,
+        batch.fn,
+        batch.shared,
+        batch.stacked,
+        batch.keys,
         jax.device_put(images[batch.order]),  # the frames cross explicitly
-        config=pc, treedef=batch.treedef, is_stacked=batch.is_stacked,
-    )  # fmt: skip
+        config=pc,
+        treedef=batch.treedef,
+        is_stacked=batch.is_stacked,
+    )
     deltas = np.asarray(jax.device_get(deltas))
     return [deltas[j, : len(f.cases)].tolist() for j, f in enumerate(frames)]
 
 
-def _gradcam(policy, f: _Frame, bc: ByovlaConfig) -> dict[str, bool]:
+def _gradcam(policy, f: RemovalFrame, bc: ByovlaConfig) -> dict[str, bool]:
     """GradCAM's selection of the frame's regions and sets (``SELECTORS["gradcam"]``)."""
-    chosen = SELECTORS.get("gradcam")(f.key, policy, f.image, f.regions + f.sets,
-                                      f.instruction, bc)  # fmt: skip
+    gradcam = SELECTORS.get("gradcam")
+    chosen = gradcam(f.key, policy, f.image, f.regions + f.sets, f.instruction, bc)
     return {r.name: bool(r.sensitive) for r in chosen}
 
 
-def _probe_and_sets(policy, frames: list[_Frame], pc: ProbeConfig) -> list[dict[str, float]]:
+def _probe_and_sets(policy, frames: list[RemovalFrame], pc: ProbeConfig) -> list[dict[str, float]]:
     """Each frame's probe Delta per region, and SET_NAME's: the probe on the union of its
     object regions (one batched call each)."""
-    deltas = [dict(zip([r.name for r in f.regions], d, strict=True))
-              for f, d in zip(frames, _probe(policy, frames, [f.regions for f in frames], pc),
-                              strict=True)]  # fmt: skip
+    probed = _probe(policy, frames, [f.regions for f in frames], pc)
+    deltas = [
+        dict(zip([r.name for r in f.regions], d, strict=True))
+        for f, d in zip(frames, probed, strict=True)
+    ]
     with_sets = [j for j, f in enumerate(frames) if f.sets]
     if with_sets:
         chosen = [frames[j] for j in with_sets]
-        for j, d in zip(with_sets, _probe(policy, chosen, [f.sets for f in chosen], pc),
-                        strict=True):  # fmt: skip
+        set_deltas = _probe(policy, chosen, [f.sets for f in chosen], pc)
+        for j, d in zip(with_sets, set_deltas, strict=True):
             deltas[j][SET_NAME] = float(d[0])
     return deltas
 
 
-def batch_rows(policy, keys, states, size: int, instructions, config) -> list[list[dict]]:
-    """The rows of each frame ``states[f]`` with probe key ``keys[f]`` (the module
-    docstring): the probes, byovla_plus's probe and the removal Deltas of all the frames
-    in one batched policy call each (GradCAM frame by frame)."""
-    n = batched.check_same_length(keys=keys, states=states, instructions=instructions)
-    frames = [_frame(k, s, size, t) for k, s, t in zip(keys, states, instructions, strict=True)]
-    live = [f for f in frames if f.cases]
-    if not live:
-        return [[] for _ in range(n)]
-    bc = ByovlaConfig.from_dict(config.byovla)
-    deltas = _probe_and_sets(policy, live, bc.probe)
-    plus = _plus_choices(policy, live, config)
-    removal = _removal(policy, live, size, bc.probe)
-    out = {}
-    for f, d, p, rem in zip(live, deltas, plus, removal, strict=True):
-        gradcam = _gradcam(policy, f, bc)
-        out[id(f)] = _with_members([
-            _row(region, members, d, gradcam, p, r, bc)
-            for (region, _, members), r in zip(f.cases, rem, strict=True)
-        ])  # fmt: skip
-    return [out.get(id(f), []) for f in frames]
-
-
-def frame_rows(policy, key, state, size: int, instruction: str, config) -> list[dict]:
-    """The rows of one frame of ``state`` with probe key ``key``: ``batch_rows`` of one."""
-    return batch_rows(policy, [key], [state], size, [instruction], config)[0]
-
-
-def _plus_choices(policy, frames: list[_Frame], config) -> list[dict[str, tuple]]:
+def _plus_choices(policy, frames: list[RemovalFrame], config) -> list[dict[str, tuple]]:
     """Per frame {name: (Delta, selected)} of ``byovla_plus``'s probe (its selector, the
     group rule included; all the frames in one batched probe), and SET_NAME: (its object
     group's Delta, group Delta >= tau)."""
     plus = byovla_config("byovla_plus", config)
-    chosen_all = probe_select(
-        policy, [f.key for f in frames], [f.image for f in frames], [f.regions for f in frames],
-        [f.instruction for f in frames], plus,
-    )  # fmt: skip
+    keys, images = [f.key for f in frames], [f.image for f in frames]
+    regions, texts = [f.regions for f in frames], [f.instruction for f in frames]
+    chosen_all = probe_select(policy, keys, images, regions, texts, plus)
     nan, outs = float("nan"), []
     for chosen in chosen_all:
         out = {c.name: (nan if c.delta is None else c.delta, bool(c.sensitive)) for c in chosen}
@@ -272,6 +185,7 @@ def _plus_choices(policy, frames: list[_Frame], config) -> list[dict[str, tuple]
 
 
 def _row(region: Region, members, deltas: dict, gradcam: dict, plus: dict, removal, bc) -> dict:
+    """One row: a region's (or a set's) probe, removal, GradCAM and byovla_plus fields."""
     tau = bc.tau(region.kind)
     delta = deltas[region.name]
     plus_delta, plus_selected = plus.get(region.name, (float("nan"), False))
@@ -306,45 +220,91 @@ def _with_members(rows: list[dict]) -> list[dict]:
     return rows
 
 
-def _frames(octo_policy, config, condition: str, indices) -> list[tuple[int, int, env.State]]:
-    """(trial, policy call, state) of the frames of one condition: each trial's first frame,
-    then the later frames of its raw-policy episode (``later_calls``)."""
-    out = [(i, 0, trials.trial_state(config.split, i, config.seed, condition)) for i in indices]
-    horizon = octo_policy.model.octo_config.head.action_horizon
-    n_calls = -(-int(config.max_steps) // horizon)
+def frames_rows(
+    policy, frames: list[RemovalFrame], config, simulator: Simulator
+) -> list[list[dict]]:
+    """The rows of each frame (the module docstring): the probes, byovla_plus's probe and
+    the removal Deltas of all the frames in one batched policy call each (GradCAM frame by
+    frame)."""
+    live = [f for f in frames if f.cases]
+    if not live:
+        return [[] for _ in frames]
+    bc = ByovlaConfig.from_dict(config.byovla)
+    deltas = _probe_and_sets(policy, live, bc.probe)
+    plus = _plus_choices(policy, live, config)
+    removal = _removal(policy, live, simulator, bc.probe)
+    out = {}
+    for f, d, p, rem in zip(live, deltas, plus, removal, strict=True):
+        gradcam = _gradcam(policy, f, bc)
+        rows = [
+            _row(region, members, d, gradcam, p, r, bc)
+            for (region, _, members), r in zip(f.cases, rem, strict=True)
+        ]
+        out[id(f)] = _with_members(rows)
+    return [out.get(id(f), []) for f in frames]
+
+
+def batch_rows(
+    policy, keys, states, size: int, instructions, config, simulator: Simulator
+) -> list[list[dict]]:
+    """The rows of each frame of ``states[f]`` (the simulator's states) with probe key
+    ``keys[f]``: ``frames_rows`` of the simulator's removal frames."""
+    batched.check_same_length(keys=keys, states=states, instructions=instructions)
+    frames = simulator.removal_frames(keys, states, size, instructions)
+    return frames_rows(policy, frames, config, simulator)
+
+
+def frame_rows(policy, key, state, size: int, instruction: str, config, simulator) -> list[dict]:
+    """The rows of one frame of ``state`` with probe key ``key``: ``batch_rows`` of one."""
+    return batch_rows(policy, [key], [state], size, [instruction], config, simulator)[0]
+
+
+def _frames(policy, config, condition: str, indices, simulator: Simulator) -> list[tuple]:
+    """(trial, policy call, state, root key, instruction) of the frames of one condition:
+    each trial's first frame, then the later frames of its raw-policy episode
+    (``later_calls``), in trial order."""
+    n_calls = -(-int(config.max_steps) // policy.model.octo_config.head.action_horizon)
     calls = later_calls(
         n_calls,
         config.get("removal_later_every", LATER_EVERY),
         config.get("removal_later_frames", LATER_FRAMES),
     )
-    if calls:
-        later = raw_states(octo_policy, config.split, config.seed, condition, indices, calls)
-        out += [(i, q, later[i, q]) for q in calls for i in indices if (i, q) in later]
-    return out
+    first, later, about = {}, {}, {}
+    groups: dict = {}
+    for i in indices:
+        groups.setdefault(simulator.batch_of(i), []).append(i)
+    for g in sorted(groups):
+        environment = simulator.environment(
+            config.split, config.seed, condition, groups[g], policy.image_size[0]
+        )
+        for b, i in enumerate(environment.trials):
+            about[i] = (environment.root_keys[b], environment.instructions[b])
+        first.update(zip(environment.trials, environment.states(), strict=True))
+        if calls:
+            later.update(raw_states(policy, environment, calls))
+    out = [(i, 0, first[i], *about[i]) for i in indices]
+    return out + [(i, q, later[i, q], *about[i]) for q in calls for i in indices if (i, q) in later]
 
 
-def removal_rows(octo_policy, config, conditions: Sequence[str], indices, progress=True):
+def removal_rows(policy, config, conditions: Sequence[str], indices, simulator, progress=True):
     """Rows of every distraction condition's first and later frames for trials ``indices``
-    (``trials.trial_state`` of ``config.split`` and ``config.seed``), ``FRAME_BATCH``
+    (the simulator's trials of ``config.split`` and ``config.seed``), ``FRAME_BATCH``
     frames at a time (``batch_rows``)."""
-    size = octo_policy.image_size[0]
-    conditions = [c for c in conditions if c in DISTRACTION_CONDITIONS]
-    roots = dict(zip(indices, trials.trial_keys(config.split, indices, config.seed), strict=True))
+    size = policy.image_size[0]
+    conditions = [c for c in conditions if c in simulator.distraction_conditions]
     rows = []
     for condition in conditions:
-        frames = _frames(octo_policy, config, condition, indices)
+        frames = _frames(policy, config, condition, indices, simulator)
         desc = f"removal analysis ({condition}: first and later frames)"
         with tqdm(total=len(frames), desc=desc, disable=not progress) as bar:
             for start in range(0, len(frames), FRAME_BATCH):
                 chunk = frames[start : start + FRAME_BATCH]
-                keys = [probe_key(roots[i], q) for i, q, _ in chunk]
-                tasks = [trials.trial_task(i) for i, _, _ in chunk]
-                texts = [cat.INSTRUCTIONS[t] for t in tasks]
-                states = [state for _, _, state in chunk]
-                got = batch_rows(octo_policy, keys, states, size, texts, config)
-                for (i, q, _), task, frame_rows_ in zip(chunk, tasks, got, strict=True):
-                    frame = "first" if q == 0 else "later"
-                    rows += [{"trial": int(i), "condition": condition, "task": task,
-                              "frame": frame, "call": q, **r} for r in frame_rows_]  # fmt: skip
+                keys = [probe_key(root, q) for _, q, _, root, _ in chunk]
+                states, texts = [c[2] for c in chunk], [c[4] for c in chunk]
+                got = batch_rows(policy, keys, states, size, texts, config, simulator)
+                for (i, q, *_), frame_rows_ in zip(chunk, got, strict=True):
+                    head = {"trial": int(i), "condition": condition, "task": simulator.batch_of(i)}
+                    head.update(frame="first" if q == 0 else "later", call=q)
+                    rows += [{**head, **r} for r in frame_rows_]
                 bar.update(len(chunk))
     return rows

@@ -71,8 +71,9 @@ def _sets(group: Sequence[dict]) -> dict:
     return {
         "n": len(group),
         "matters": int(sum(truth)),
-        "matters_without_member": sum(r["removal_matters"] and not r["member_matters"]
-                                      for r in group),  # fmt: skip
+        "matters_without_member": sum(
+            r["removal_matters"] and not r["member_matters"] for r in group
+        ),
         "member_matters": sum(r["member_matters"] for r in group),
         "spearman": spearman(
             [r["probe_delta"] for r in group], [r["removal_delta"] for r in group]
@@ -115,8 +116,12 @@ def _group_table(groups: dict) -> list[str]:
         "|---|---|---|---|---|---|---|---|",
     ]
     for name, s in groups.items():
-        for sel, label in (("probe", "probe"), ("gradcam", "GradCAM"), ("all_regions", "all"),
-                           ("plus", "BYOVLA+ probe")):  # fmt: skip
+        for sel, label in (
+            ("probe", "probe"),
+            ("gradcam", "GradCAM"),
+            ("all_regions", "all"),
+            ("plus", "BYOVLA+ probe"),
+        ):
             if sel not in s:
                 continue
             sc = s[sel]
@@ -133,9 +138,13 @@ def _set_table(sets: dict) -> list[str]:
         "| recall | agreement |",
         "|---|---|---|---|---|---|---|---|",
     ]
-    selectors = (("probe", "probe on the union"), ("probe_any_member", "probe, any member"),
-                 ("gradcam", "GradCAM on the union"), ("plus", "BYOVLA+ group row"),
-                 ("plus_any_member", "BYOVLA+, any member"))  # fmt: skip
+    selectors = (
+        ("probe", "probe on the union"),
+        ("probe_any_member", "probe, any member"),
+        ("gradcam", "GradCAM on the union"),
+        ("plus", "BYOVLA+ group row"),
+        ("plus_any_member", "BYOVLA+, any member"),
+    )
     for frame, s in sets.items():
         for sel, label in selectors:
             if sel not in s:
@@ -158,8 +167,12 @@ def format_summary(summary: dict) -> str:
         lines += ["", "Later frames of the raw policy's episodes (the same scores):", ""]
         lines += _group_table(summary["later_frames"])
     if "object_sets" in summary:
-        lines += ["", "All of a frame's object regions removed together (one set per frame "
-                  "with two or more):", ""]  # fmt: skip
+        lines += [
+            "",
+            "All of a frame's object regions removed together (one set per frame "
+            "with two or more):",
+            "",
+        ]
         lines += _set_table(summary["object_sets"])
     return "\n".join(lines)
 
@@ -218,8 +231,15 @@ def scatter_figure(rows: Sequence[dict]):
     fig, axes = plt.subplots(1, max(1, len(kinds)), figsize=(4.2 * max(1, len(kinds)), 3.8))
     for ax, kind in zip(np.atleast_1d(axes), kinds or ["object"], strict=False):
         group = [r for r in rows if r["kind"] == kind]
-        _delta_panel(ax, group, "probe_delta", "removal_delta", f"{kind} regions",
-                     "probe Delta (mm)", "removal Delta (mm)")  # fmt: skip
+        _delta_panel(
+            ax,
+            group,
+            "probe_delta",
+            "removal_delta",
+            f"{kind} regions",
+            "probe Delta (mm)",
+            "removal Delta (mm)",
+        )
     fig.suptitle(
         "Does the probe measure what matters? (each dot: one region of a first frame)", fontsize=9
     )
@@ -238,11 +258,24 @@ def sets_frames_figure(rows: Sequence[dict]):
     fig, axes = plt.subplots(1, 3, figsize=(12.6, 3.8))
     for ax, kind in zip(axes[:2], ("object", "background"), strict=True):
         group = [r for r in later if r["kind"] == kind]
-        _delta_panel(ax, group, "probe_delta", "removal_delta", f"later frames, {kind}s",
-                     "probe Delta (mm)", "removal Delta (mm)")  # fmt: skip
-    _delta_panel(axes[2], sets, "max_member_removal_delta", "removal_delta",
-                 "object sets (first and later frames)", "largest member's removal Delta (mm)",
-                 "the set's removal Delta (mm)")  # fmt: skip
+        _delta_panel(
+            ax,
+            group,
+            "probe_delta",
+            "removal_delta",
+            f"later frames, {kind}s",
+            "probe Delta (mm)",
+            "removal Delta (mm)",
+        )
+    _delta_panel(
+        axes[2],
+        sets,
+        "max_member_removal_delta",
+        "removal_delta",
+        "object sets (first and later frames)",
+        "largest member's removal Delta (mm)",
+        "the set's removal Delta (mm)",
+    )
     fig.suptitle("What matters later in the episode, and in sets", fontsize=9)
     fig.tight_layout()
     return fig

@@ -1,4 +1,4 @@
-"""The kitchenette evaluation's outputs: the Markdown table, the bar chart, the example frame."""
+"""The benchmark's outputs: the Markdown tables, McNemar tests, the bar chart, the example frame."""
 
 from __future__ import annotations
 
@@ -9,9 +9,8 @@ import subprocess
 
 import numpy as np
 
-from byovla_jax.kitchenette.methods import METHOD_LABELS
-from byovla_jax.kitchenette.protocol import VARIANTS
-from byovla_jax.kitchenette.removal_summary import format_summary, plot_scatter
+from byovla_jax.benchmark.methods import METHOD_LABELS, VARIANTS
+from byovla_jax.benchmark.removal_summary import format_summary, plot_scatter
 from byovla_jax.stats import mcnemar_exact
 
 
@@ -55,7 +54,7 @@ def paired_tests(episodes: dict, methods, conditions) -> list[dict]:
 
     BYOVLA against the raw policy, BYOVLA\\Sens and GradCAM in every condition, the raw
     policy's nominal run against each distraction (the drop), and each declared variant
-    (``protocol.VARIANTS``) against BYOVLA and the raw policy, and the new probes' variants
+    (``methods.VARIANTS``) against BYOVLA and the raw policy, and the new probes' variants
     against ``PLUS_PAIRS`` (shading kept, the oracle rows, each other). ``episodes`` maps
     ``"method/condition"`` to per-episode records with a ``trial`` index.
     """
@@ -158,13 +157,24 @@ def decomposition(cells: list[dict], conditions) -> list[dict]:
     by = {(c["method"], c["condition"]): 100 * c["rate"] for c in cells}
     out = []
     for cond in conditions:
-        keys = [("vla", "nominal"), ("byovla", cond), ("byovla_oracle_edit", cond),
-                ("byovla_nosens_oracle_edit", cond)]  # fmt: skip
+        keys = [
+            ("vla", "nominal"),
+            ("byovla", cond),
+            ("byovla_oracle_edit", cond),
+            ("byovla_nosens_oracle_edit", cond),
+        ]
         if cond == "nominal" or any(k not in by for k in keys):
             continue
         nominal, byovla, oracle, everything = (by[k] for k in keys)
-        out.append({"condition": cond, "gap": nominal - byovla, "editing": oracle - byovla,
-                    "selection": everything - oracle, "rest": nominal - everything})  # fmt: skip
+        out.append(
+            {
+                "condition": cond,
+                "gap": nominal - byovla,
+                "editing": oracle - byovla,
+                "selection": everything - oracle,
+                "rest": nominal - everything,
+            }
+        )
     return out
 
 
@@ -182,8 +192,10 @@ def format_decomposition(rows: list[dict]) -> str:
 
     for r in rows:
         g = r["gap"]
-        lines.append(f"| {r['condition']} | {g:+.0f} | {pts(r['editing'], g)} | "
-                     f"{pts(r['selection'], g)} | {pts(r['rest'], g)} |")  # fmt: skip
+        lines.append(
+            f"| {r['condition']} | {g:+.0f} | {pts(r['editing'], g)} | "
+            f"{pts(r['selection'], g)} | {pts(r['rest'], g)} |"
+        )
     return "\n".join(lines)
 
 
@@ -237,8 +249,13 @@ def plot_bars(cells, methods, conditions, path):
     ax.set_title(f"Kitchenette, {'/'.join(map(str, n))} trials per bar (95% Wilson CI)", fontsize=9)
     ax.spines[["top", "right"]].set_visible(False)
     # below the axes, so that no bar hides under it whatever the number of methods
-    ax.legend(fontsize=7, frameon=False, ncol=min(len(methods), 5), loc="upper center",
-              bbox_to_anchor=(0.5, -0.12))  # fmt: skip
+    ax.legend(
+        fontsize=7,
+        frameon=False,
+        ncol=min(len(methods), 5),
+        loc="upper center",
+        bbox_to_anchor=(0.5, -0.12),
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=150, bbox_inches="tight")
     plt.close(fig)
@@ -313,7 +330,8 @@ def write_outputs(results: dict, output_dir, example: dict | None = None) -> str
         md += (
             "\nBYOVLA's gap to the raw policy's nominal success, decomposed with the oracle "
             "editor (percentage points; editing + selection + left = gap):\n\n"
-            + format_decomposition(parts) + "\n"
+            + format_decomposition(parts)
+            + "\n"
         )
     removal = results.get("removal")
     if removal is not None:

@@ -27,5 +27,6 @@ OBJECT_EDITORS: Registry[ObjectEditor] = Registry(
         "opencv_telea": "byovla_jax.editors.inpaint:opencv_telea",
         "opencv_ns": "byovla_jax.editors.inpaint:opencv_ns",
         "lama": "byovla_jax.editors.lama_torch:lama",
+        "oracle": "byovla_jax.benchmark.oracle:OracleObjectEditor",  # a simulator's re-render
     },
 )

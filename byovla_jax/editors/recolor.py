@@ -108,7 +108,11 @@ class RecolorConfig:
 
 
 BACKGROUND_EDITORS: Registry[Any] = Registry(
-    "background editor", {"neutral_search": "byovla_jax.editors.recolor:neutral_search"}
+    "background editor",
+    {
+        "neutral_search": "byovla_jax.editors.recolor:neutral_search",
+        "oracle": "byovla_jax.benchmark.oracle:OracleBackgroundEditor",  # a simulator's re-render
+    },
 )
 _DEFAULT_PROBE = ProbeConfig()
 

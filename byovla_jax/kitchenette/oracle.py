@@ -22,7 +22,7 @@ localizer (the ``OracleConfig`` fields), from this module's ``LOCALIZERS``: the 
 localizers (``byovla_jax.localize.LOCALIZERS``) and "oracle":
 
     loc = LOCALIZERS.create("oracle", miss_prob=0.1, relevant_surfaces=("counter",))
-    regions = loc.localize(render.frame(state, 64), instruction)
+    regions = loc.localize(truth.frame(state, 64), instruction)   # kitchenette.truth
 
 Or call :func:`oracle_regions` on a state directly.
 """
@@ -38,7 +38,6 @@ import numpy as np
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render
 from byovla_jax.localize import base as localize
-from byovla_jax.registry import Registry
 from byovla_jax.types import Region, frame_info
 from byovla_jax.validate import check_images, check_regions
 
@@ -207,7 +206,7 @@ def frame_truth(image) -> tuple[env.State, np.ndarray | None]:
     if state is None:
         raise ValueError(
             "the oracle reads the simulator state the frame carries, and this frame carries "
-            "none: give it a rendered frame (render.frame(state, size), or types.annotate("
+            "none: give it a rendered frame (truth.frame(state, size), or types.annotate("
             "image, state=<one unbatched state>, labels=<int[H, W]>))"
         )
     if np.ndim(state.t) != 0:
@@ -222,9 +221,6 @@ def frame_truth(image) -> tuple[env.State, np.ndarray | None]:
     return jax.device_get(state), labels
 
 
-# The kitchenette's localizers: the library's, and the oracle (which only a simulator can run).
-LOCALIZERS: Registry = Registry(
-    "localizer",
-    {"oracle": "byovla_jax.kitchenette.oracle:OracleLocalizer"},
-    parent=localize.LOCALIZERS,
-)
+# The one localizer registry ("oracle" in it builds ``OracleLocalizer`` from the frame's
+# oracle, ``kitchenette.truth.ORACLE``); re-exported for the kitchenette's callers.
+LOCALIZERS = localize.LOCALIZERS

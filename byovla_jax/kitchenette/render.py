@@ -28,7 +28,6 @@ from jaxtyping import Array, Bool, Float, Int, UInt8
 
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env
-from byovla_jax.types import AnnotatedFrame, annotate
 
 # Shape aliases (L = NUM_LABELS).
 Rays = Float[Array, "H W 3"]
@@ -402,24 +401,6 @@ render_batch = jax.jit(jax.vmap(render_with_labels, in_axes=(0, None)), static_a
 def render(state: env.State, size: int = DEFAULT_SIZE) -> ImageArray:
     """The camera image of one state (uint8 RGB)."""
     return render_with_labels(state, size)[0]
-
-
-def frame(state: env.State, size: int = DEFAULT_SIZE) -> AnnotatedFrame:
-    """The camera image of one unbatched state, carrying that state and its label map
-    (``frame_info(f)["state"]``, ``["labels"]``: what the simulator oracle reads)."""
-    image, label_map = render_with_labels(state, size)
-    return annotate(np.asarray(image), state=jax.device_get(state), labels=np.asarray(label_map))
-
-
-def frames(states: env.State, images, label_maps) -> list[AnnotatedFrame]:
-    """The frames of a batch already rendered (images uint8[B, H, W, 3], label maps
-    int[B, H, W] of ``states``, a State of [B] arrays), each carrying its own state."""
-    host = jax.device_get(states)
-    images, label_maps = np.asarray(images), np.asarray(label_maps)
-    return [
-        annotate(images[b], state=unbatch(host, b), labels=label_maps[b])
-        for b in range(len(images))
-    ]
 
 
 def unbatch(states: env.State, index: int) -> env.State:

@@ -31,7 +31,7 @@ import jax
 import numpy as np
 
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, render, trials
+from byovla_jax.kitchenette import env, render, trials, truth
 from byovla_jax.kitchenette import protocol as kitchen
 from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.serving import wire
@@ -82,7 +82,7 @@ class KitchenetteRobot:
     def frame(self) -> AnnotatedFrame:
         """The uint8[H, W, 3] camera image of the current state, carrying that state and its
         int[H, W] labels (``render.frame``: what the oracle reads)."""
-        return render.frame(self.state, self.size)
+        return truth.frame(self.state, self.size)
 
     def observation(self) -> dict:
         """What the robot sends a policy server: image, prompt and (``send_regions``) the

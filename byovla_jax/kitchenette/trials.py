@@ -106,4 +106,3 @@ def object_goal_distance(state: env.State) -> np.ndarray:
     o = np.take_along_axis(pos, obj[..., None, None], axis=-2)[..., 0, :]
     g = np.take_along_axis(pos, goal[..., None, None], axis=-2)[..., 0, :]
     return np.linalg.norm(o - g, axis=-1)
-

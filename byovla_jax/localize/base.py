@@ -32,6 +32,7 @@ LOCALIZERS: Registry[Localizer] = Registry(
         "grid": "byovla_jax.localize.grid:GridLocalizer",
         "vlm_grounded": "byovla_jax.localize.grounded:VlmGroundedLocalizer",
         "vlm_sam3": "byovla_jax.localize.sam3:VlmSam3Localizer",
+        "oracle": "byovla_jax.benchmark.oracle:OracleLocalizer",  # a simulator's truth
     },
 )
 

@@ -8,12 +8,11 @@ r"""Kitchenette benchmark settings (``byovla_jax.kitchenette.evaluation.run``).
 BYOVLA's settings are ``c.byovla``: ``ByovlaConfig()``'s fields (the library's defaults) as a
 nested ConfigDict, e.g. ``--config.byovla.tau_object=0.004``,
 ``--config.byovla.probe.num_samples=3``, ``--config.byovla.object_editor.name=opencv_ns``;
-each method derives its own settings from them (``kitchenette.methods.byovla_config``).
+each method derives its own settings from them (``benchmark.methods.byovla_config``).
 The oracle's noise defaults to ``OracleConfig``'s.
 """
 
 import ml_collections
-from ml_collections.config_dict import placeholder
 
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import evaluation as kitchenette_eval
@@ -42,9 +41,9 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.full_probe_every = 4  # policy calls between probes of byovla_full
     # The episodes' localizer, built by name like every localizer (one per episode):
     # LOCALIZERS.create(name, **options). "oracle": the simulator's truth, read from the frames
-    # (byovla_jax/kitchenette/oracle.py), with its noise here; an option left None is the
-    # method's own setting (relevant_surfaces: byovla_support_relevant treats the counter as
-    # relevant; seed: the run's seed). Another localizer replaces the options, e.g.
+    # (byovla_jax/kitchenette/oracle.py), with its noise here; a method adds its own options
+    # (benchmark.methods.localizer_spec: byovla_support_relevant treats the counter as
+    # relevant). Another localizer replaces the options, e.g.
     #   --config.localizer.name=vlm_sam3 \
     #   --config.localizer.options='{"segmenter_kwargs": {"model": "/path/to/sam3"}}'
     # (a VLM server and checkpoints needed; see byovla_jax/localize/).
@@ -55,8 +54,8 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
                 "miss_prob": oracle.miss_prob,
                 "dilate_px": oracle.dilate_px,
                 "erode_px": oracle.erode_px,
-                "relevant_surfaces": placeholder(tuple),
-                "seed": placeholder(int),
+                "relevant_surfaces": (),  # byovla_support_relevant adds the counter
+                "seed": oracle.seed,  # the seed of its noise (its own, not the run's)
             },
         }
     )

@@ -94,26 +94,32 @@ def test_cli_rejects_bad_flags(tmp_path):
 
 
 def test_every_localizer_is_built_by_name_from_its_options():
-    from byovla_jax.kitchenette.methods import oracle_config
-    from byovla_jax.kitchenette.oracle import OracleLocalizer
+    from byovla_jax.benchmark.methods import localizer_spec
+    from byovla_jax.benchmark.oracle import OracleLocalizer as FrameOracleLocalizer
+    from byovla_jax.kitchenette import render, trials, truth
+    from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer
     from byovla_jax.localize.base import FixedLocalizer
 
     c = eval_configs.get_config("smoke")
     c.seed = 3
     c.localizer.options.miss_prob = 0.25
-    for method in ("byovla", "byovla_support_relevant"):
+    frame = truth.frame(trials.trial_state("evaluation", 0, 0, "objects"), render.DEFAULT_SIZE)
+    for method, surfaces in (("byovla", ()), ("byovla_support_relevant", ("counter",))):
         loc = evaluate.episode_localizer(method, c)
-        # The oracle of each method is the one the methods module describes.
-        assert isinstance(loc, OracleLocalizer) and loc.config == oracle_config(method, c)
-    options = evaluate.localizer_options("byovla_support_relevant", c)
-    assert options["relevant_surfaces"] == ("counter",) and options["seed"] == 3
+        assert isinstance(loc, FrameOracleLocalizer) and loc.needs_frame_info
+        loc.localize(frame, "x")  # the frame's oracle builds the kitchenette's localizer
+        expected = OracleConfig(miss_prob=0.25, relevant_surfaces=surfaces)
+        assert isinstance(loc._part, OracleLocalizer) and loc._part.config == expected
+    options = localizer_spec("byovla_support_relevant", c).kwargs
+    assert options["relevant_surfaces"] == ("counter",) and options["seed"] == 0
     assert options["miss_prob"] == 0.25
-    c.localizer.options.seed = 7  # an option given is kept
-    assert evaluate.localizer_options("byovla", c)["seed"] == 7 and c.seed == 3
+    c.localizer.options.seed = 7  # an option given is kept; the run's seed is another
+    assert localizer_spec("byovla", c).kwargs["seed"] == 7 and c.seed == 3
     c.localizer = ml_collections.ConfigDict({"name": "fixed", "options": {"regions": []}})
-    evaluate.validate(c)
-    assert evaluate.localizer_options("byovla_support_relevant", c) == {"regions": []}
+    assert localizer_spec("byovla", c).kwargs == {"regions": ()}
     assert isinstance(evaluate.episode_localizer("byovla", c), FixedLocalizer)
+    c.methods = "byovla"
+    evaluate.validate(c)
 
 
 @pytest.mark.parametrize(
@@ -121,7 +127,7 @@ def test_every_localizer_is_built_by_name_from_its_options():
     [
         ("oracle", r"config.localizer must be \{name, options\}"),
         ({"name": "sam4", "options": {}}, "unknown localizer 'sam4'"),
-        ({"name": "oracle", "options": {"tint": None}}, "tint left None"),
+        ({"name": "oracle", "options": [1]}, "options must be a mapping"),
     ],
 )
 def test_bad_localizer_settings_are_clear_errors(localizer, match):
@@ -318,7 +324,7 @@ def test_replot_redraws_from_saved_results(smoke_run, tmp_path):
 
 @pytest.mark.slow
 def test_readme_block_is_generated_from_results(smoke_run, tmp_path):
-    from byovla_jax.kitchenette import report
+    from byovla_jax.benchmark import report
 
     out, _ = smoke_run
     saved = json.loads((out / "results.json").read_text())

@@ -5,10 +5,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from byovla_jax.benchmark import methods
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.editors.recolor import RecolorConfig
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, methods, protocol, removal, render
+from byovla_jax.kitchenette import env, protocol, removal, render
 from byovla_jax.kitchenette.oracle_edit import OracleObjectEditor, OracleSurfaceEditor
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.settings import PartSpec
@@ -23,11 +24,20 @@ def test_every_declared_method_and_variant_is_runnable():
         methods.byovla_config("vla", c)
 
 
+def test_the_protocol_declares_the_benchmarks_methods():
+    from byovla_jax.kitchenette.environment import KITCHENETTE
+
+    assert set(methods.METHODS) == set(protocol.METHODS) | set(protocol.VARIANTS)
+    assert methods.VARIANTS == tuple(protocol.VARIANTS) and KITCHENETTE.methods == tuple(
+        methods.METHODS
+    )
+
+
 def test_variants_change_only_their_declared_setting():
     c = eval_configs.get_config()
     base = methods.byovla_config("byovla", c)
     assert (base.tau_object, base.tau_background) == (protocol.TAU_OBJECT, protocol.TAU_BACKGROUND)
-    cal = methods.byovla_config("byovla_tau_cal", c)
+    cal = methods.byovla_config("byovla_tau_cal", c, protocol.TAU_CAL)
     assert (cal.tau_object, cal.tau_background) == (
         protocol.TAU_CAL["object"],
         protocol.TAU_CAL["background"],
@@ -35,10 +45,11 @@ def test_variants_change_only_their_declared_setting():
     shade = methods.byovla_config("byovla_shade", c)
     assert shade.recolor.shading == "keep" and base.recolor.shading == "flat"
     for variant in ("byovla_tau_cal", "byovla_shade", "byovla_support_relevant"):
-        cfg = methods.byovla_config(variant, c)
+        cfg = methods.byovla_config(variant, c, protocol.TAU_CAL)
         assert cfg.selector.name == "probe" and cfg.probe == base.probe and cfg.probe_every is None
-    assert methods.oracle_config("byovla_support_relevant", c).relevant_surfaces == ("counter",)
-    assert methods.oracle_config("byovla", c).relevant_surfaces == ()
+    support = methods.localizer_spec("byovla_support_relevant", c).kwargs
+    assert support["relevant_surfaces"] == ("counter",)
+    assert methods.localizer_spec("byovla", c).kwargs["relevant_surfaces"] == ()
     assert methods.byovla_config("byovla_full", c).probe_every == c.full_probe_every
     assert methods.byovla_config("byovla_nosens", c).selector.name == "all"
     plus = methods.byovla_config("byovla_plus", c)
@@ -73,6 +84,11 @@ def _settings(
     )
 
 
+def _oracle(settings: ByovlaConfig) -> ByovlaConfig:
+    oracle = PartSpec("oracle")
+    return dataclasses.replace(settings, object_editor=oracle, background_editor=oracle)
+
+
 def test_every_method_runs_with_the_settings_of_the_committed_episodes():
     tau = (0.002, 0.001)
     cal = (protocol.TAU_CAL["object"], protocol.TAU_CAL["background"])
@@ -84,9 +100,9 @@ def test_every_method_runs_with_the_settings_of_the_committed_episodes():
         "byovla_tau_cal": _settings(cal, "probe"),
         "byovla_support_relevant": _settings(tau, "probe"),
         "byovla_shade": _settings(tau, "probe", shading="keep"),
-        # The config's settings; the oracle's editors come from methods.editors.
-        "byovla_oracle_edit": _settings(tau, "probe"),
-        "byovla_nosens_oracle_edit": _settings(tau, "all"),
+        # The config's settings with the oracle's editors, named like any editor.
+        "byovla_oracle_edit": _oracle(_settings(tau, "probe")),
+        "byovla_nosens_oracle_edit": _oracle(_settings(tau, "all")),
         # v3 part 2: the new probes, with the shading-keeping editor.
         "byovla_plus": _settings(tau, "probe", shading="keep", group=True, bg="recolour"),
         "byovla_plus_group": _settings(tau, "probe", shading="keep", group=True),
@@ -95,7 +111,7 @@ def test_every_method_runs_with_the_settings_of_the_committed_episodes():
     c = eval_configs.get_config()
     assert set(want) | {"vla"} == set(methods.METHODS)
     for method, config in want.items():
-        assert methods.byovla_config(method, c) == config, method
+        assert methods.byovla_config(method, c, protocol.TAU_CAL) == config, method
     assert methods.byovla_config("byovla_shade", c).recolor == RecolorConfig(shading="keep")
     smoke = eval_configs.get_config("smoke")  # K = 2, byovla_full probing every call
     assert methods.byovla_config("byovla_full", smoke) == _settings(
@@ -104,7 +120,10 @@ def test_every_method_runs_with_the_settings_of_the_committed_episodes():
 
 
 def test_the_oracle_edit_variants_are_declared_and_build_with_the_oracles_editors():
+    from byovla_jax.benchmark.oracle import OracleBackgroundEditor as FrameOracleBackgroundEditor
+    from byovla_jax.benchmark.oracle import OracleObjectEditor as FrameOracleObjectEditor
     from byovla_jax.byovla import Byovla
+    from byovla_jax.kitchenette import trials, truth
     from byovla_jax.kitchenette.evaluation import episode_localizer
     from byovla_jax.policies.analytic import BoxStatisticPolicy
 
@@ -112,18 +131,23 @@ def test_the_oracle_edit_variants_are_declared_and_build_with_the_oracles_editor
     for method, selector in (("byovla_oracle_edit", "probe"), ("byovla_nosens_oracle_edit", "all")):
         assert method in protocol.VARIANTS and method in c.methods.split(",")
         assert "oracle" in protocol.VARIANTS[method] and method in methods.METHOD_LABELS
-        eds = methods.editors(method)
-        byovla = Byovla(
-            BoxStatisticPolicy("top_left"),
-            episode_localizer(method, c),
-            methods.byovla_config(method, c),
-            **eds,
-        )
-        assert isinstance(byovla.object_editor, OracleObjectEditor)
-        assert isinstance(byovla.background_editor, OracleSurfaceEditor)
+        config = methods.byovla_config(method, c)
+        # the oracle's editors are registered parts, named like any other
+        assert config.object_editor.name == "oracle" == config.background_editor.name
+        byovla = Byovla(BoxStatisticPolicy("top_left"), episode_localizer(method, c), config)
+        assert isinstance(byovla.object_editor, FrameOracleObjectEditor)
+        assert isinstance(byovla.background_editor, FrameOracleBackgroundEditor)
+        assert byovla.object_editor.needs_frame_info and byovla.background_editor.needs_frame_info
         assert byovla.config.selector.name == selector and byovla.config.probe_every is None
-    for method in ("vla", "byovla", "byovla_nosens", "byovla_shade"):
-        assert methods.editors(method) == {}
+        # on a kitchenette frame they build the kitchenette's oracle editors
+        frame = truth.frame(trials.trial_state("evaluation", 0, 0, "objects"), 64)
+        byovla.object_editor(frame, np.zeros(frame.shape[:2], bool))
+        byovla.background_editor.fill(frame, np.zeros(frame.shape[:2], bool))
+        assert isinstance(byovla.object_editor._part, OracleObjectEditor)
+        assert isinstance(byovla.background_editor._part, OracleSurfaceEditor)
+    for method in ("byovla", "byovla_nosens", "byovla_shade"):
+        config = methods.byovla_config(method, c)
+        assert "oracle" not in (config.object_editor.name, config.background_editor.name)
 
 
 def test_the_config_settings_reach_every_method():
@@ -136,13 +160,13 @@ def test_the_config_settings_reach_every_method():
         cfg = methods.byovla_config(method, c)
         assert cfg.tau_object == 0.004 and cfg.probe.num_samples == 3
         assert cfg.object_editor == PartSpec("opencv_ns") and cfg.recolor.max_rounds == 2
-    assert methods.byovla_config("byovla_tau_cal", c).tau_object == protocol.TAU_CAL["object"]
+    cal = methods.byovla_config("byovla_tau_cal", c, protocol.TAU_CAL)
+    assert cal.tau_object == protocol.TAU_CAL["object"]
 
 
-def test_tau_cal_without_calibration_is_a_clear_error(monkeypatch):
-    monkeypatch.setattr(protocol, "TAU_CAL", None)
+def test_tau_cal_without_calibration_is_a_clear_error():
     with pytest.raises(ValueError, match="calibration sweep"):
-        methods.byovla_config("byovla_tau_cal", eval_configs.get_config())
+        methods.byovla_config("byovla_tau_cal", eval_configs.get_config(), None)
 
 
 @pytest.mark.slow
@@ -184,7 +208,7 @@ def _cell(method, condition, successes, n=20):
 
 
 def test_report_decomposes_the_gap_and_tests_the_oracle_rows():
-    from byovla_jax.kitchenette import report
+    from byovla_jax.benchmark import report
 
     cells = [_cell("vla", "nominal", 18), _cell("byovla", "objects", 12),
              _cell("byovla_oracle_edit", "objects", 14),

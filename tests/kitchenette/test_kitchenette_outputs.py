@@ -44,9 +44,7 @@ def _run(cwd, *flags):
 
 def test_output_folder_choice():
     assert evaluate.choose_output_dir(None, smoke=False) == pathlib.Path("outputs/kitchenette")
-    assert evaluate.choose_output_dir(None, smoke=True) == pathlib.Path(
-        "outputs/kitchenette_smoke"
-    )
+    assert evaluate.choose_output_dir(None, smoke=True) == pathlib.Path("outputs/kitchenette_smoke")
     assert evaluate.choose_output_dir("elsewhere", smoke=True) == pathlib.Path("elsewhere")
     with pytest.raises(ValueError, match="would overwrite the main results"):
         evaluate.choose_output_dir("outputs/kitchenette/", smoke=True)

@@ -6,7 +6,7 @@ import pytest
 
 from byovla_jax.byovla import Byovla, ByovlaConfig
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, protocol, render
+from byovla_jax.kitchenette import env, protocol, render, truth
 from byovla_jax.kitchenette.oracle import LOCALIZERS
 from byovla_jax.kitchenette.oracle_edit import (
     OracleObjectEditor,
@@ -33,7 +33,7 @@ def _label(name):
 
 
 def test_object_edit_removes_exactly_the_objects_pixels(state):
-    frame = render.frame(state, SIZE)
+    frame = truth.frame(state, SIZE)
     labels = frame_info(frame)["labels"]
     orange = labels == _label("orange")
     assert orange.sum() > 3
@@ -59,7 +59,7 @@ def test_object_edit_removes_exactly_the_objects_pixels(state):
 def test_surface_edit_repaints_the_wall_nominal_and_only_the_wall(state):
     objects, surfaces = oracle_editors()
     assert isinstance(surfaces, OracleSurfaceEditor) and isinstance(objects, OracleObjectEditor)
-    frame = render.frame(state, SIZE)
+    frame = truth.frame(state, SIZE)
     labels = frame_info(frame)["labels"]
     wall = labels == cat.WALL
     out, info = surfaces(None, None, frame, wall, "x", tau=0.001)
@@ -95,7 +95,7 @@ def test_byovla_hands_its_editors_the_frame_and_edits_later_frames_too(state):
     nominal_scene = env.make_scene(1, (), wall_variant=protocol.NOMINAL_WALL)
     for t in range(2):  # the probe frame, then a frame that re-applies its decisions
         s = state._replace(t=state.t + t)
-        edited, report = byovla.edit(jax.random.fold_in(key, t), render.frame(s, SIZE), "x")
+        edited, report = byovla.edit(jax.random.fold_in(key, t), truth.frame(s, SIZE), "x")
         assert report.fallback is None, report.notes
         want = np.asarray(render.render(s._replace(scene=nominal_scene, present=_pair(s)), SIZE))
         np.testing.assert_array_equal(edited, want)  # every distraction gone, wall nominal

@@ -94,9 +94,9 @@ def test_expert_succeeds_under_the_protocol(condition):
     states = jax.vmap(env.reset)(
         keys, jax.vmap(lambda k, t: protocol.sample_scene(k, t, condition))(keys, tasks)
     )
-    final, _, _ = jax.jit(
-        jax.vmap(lambda k, s: expert.expert_rollout(k, s, protocol.HORIZON))
-    )(keys, states)
+    final, _, _ = jax.jit(jax.vmap(lambda k, s: expert.expert_rollout(k, s, protocol.HORIZON)))(
+        keys, states
+    )
     assert np.asarray(jax.vmap(env.success)(final)).mean() >= 0.99
 
 
@@ -135,9 +135,7 @@ def test_named_streams_are_stable_and_independent():
     a2, _, b2 = named_keys(k, "a", "new", "b")
     np.testing.assert_array_equal(jax.random.key_data(a), jax.random.key_data(a2))
     np.testing.assert_array_equal(jax.random.key_data(b), jax.random.key_data(b2))
-    np.testing.assert_array_equal(
-        jax.random.key_data(named_key(k, "a")), jax.random.key_data(a)
-    )
+    np.testing.assert_array_equal(jax.random.key_data(named_key(k, "a")), jax.random.key_data(a))
     assert name_id("lighting") == name_id("lighting") != name_id("lighting2")
     with pytest.raises(ValueError, match="repeated"):
         named_keys(k, "a", "a")

@@ -4,8 +4,10 @@ import math
 
 import pytest
 
+from byovla_jax.benchmark import removal
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import removal, trials
+from byovla_jax.kitchenette import trials
+from byovla_jax.kitchenette.environment import KITCHENETTE
 from experiments.configs import kitchenette_eval as eval_configs
 
 # Frames of both tasks and of every distraction condition, and a nominal frame (no rows).
@@ -34,14 +36,14 @@ def test_a_batch_of_frames_gives_each_frame_its_own_rows(shipped_policy):
     states = [trials.trial_state(config.split, i, config.seed, c) for i, c in FRAMES]
     texts = [cat.INSTRUCTIONS[trials.trial_task(i)] for i in indices]
     size = policy.image_size[0]
-    batch = removal.batch_rows(policy, keys, states, size, texts, config)
+    batch = removal.batch_rows(policy, keys, states, size, texts, config, KITCHENETTE)
     assert len(batch) == len(FRAMES) and batch[-1] == []  # the nominal frame has no rows
     for f, rows in enumerate(batch):
-        alone = removal.frame_rows(policy, keys[f], states[f], size, texts[f], config)
+        alone = removal.frame_rows(policy, keys[f], states[f], size, texts[f], config, KITCHENETTE)
         assert [r["region"] for r in rows] == [r["region"] for r in alone]
         for b, a in zip(rows, alone, strict=True):
             _same_row(b, a)
     kinds = {r["kind"] for rows in batch for r in rows}
     assert kinds == {"object", "object_set", "background"}
     with pytest.raises(ValueError, match="as many"):
-        removal.batch_rows(policy, keys, states[:2], size, texts, config)
+        removal.batch_rows(policy, keys, states[:2], size, texts, config, KITCHENETTE)

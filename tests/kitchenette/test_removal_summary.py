@@ -2,8 +2,8 @@
 
 import pytest
 
-from byovla_jax.kitchenette import removal
-from byovla_jax.kitchenette.removal_summary import format_summary, summarize
+from byovla_jax.benchmark import removal
+from byovla_jax.benchmark.removal_summary import format_summary, summarize
 
 TAU = 0.002
 
@@ -65,8 +65,14 @@ def test_summary_scores_byovla_plus_where_the_rows_have_it():
     rows = [
         _row("a", "object", 0.001, 0.003, plus_delta=0.001, plus_selected=True),  # group rule
         _row("b", "object", 0.001, 0.0001, plus_delta=0.001, plus_selected=False),
-        _set(0.004, [0.003, 0.0001], "first", plus_delta=0.005, plus_selected=True,
-             member_plus_selected=True),  # fmt: skip
+        _set(
+            0.004,
+            [0.003, 0.0001],
+            "first",
+            plus_delta=0.005,
+            plus_selected=True,
+            member_plus_selected=True,
+        ),  # fmt: skip
     ]
     s = summarize(rows)
     assert s["object"]["plus"]["recall"] == 1.0 and s["object"]["probe"]["recall"] == 0.0

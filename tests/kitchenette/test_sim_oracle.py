@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, render
+from byovla_jax.kitchenette import env, render, truth
 from byovla_jax.kitchenette.oracle import LOCALIZERS, OracleConfig, OracleLocalizer, oracle_regions
 from byovla_jax.types import annotate
 
@@ -37,10 +37,11 @@ def test_oracle_names_everything_but_the_task_pair(state):
 
 
 def test_localizer_reads_the_state_the_frame_carries(state):
-    loc = LOCALIZERS.create("oracle")
-    assert isinstance(loc, OracleLocalizer) and loc.config == OracleConfig()
-    frame = render.frame(state, SIZE)
+    loc = LOCALIZERS.create("oracle")  # the registered part: built by the frame's oracle
+    assert loc.needs_frame_info
+    frame = truth.frame(state, SIZE)
     regions = loc.localize(frame, cat.INSTRUCTIONS[1])
+    assert isinstance(loc._part, OracleLocalizer) and loc._part.config == OracleConfig()
     assert [r.name for r in regions] == [r.name for r in oracle_regions(state, SIZE)]
     assert len(regions) == 9
     # Without its label map the oracle renders the labels itself: the same masks.
@@ -58,8 +59,8 @@ def test_localizer_reads_the_state_the_frame_carries(state):
 
 def test_oracle_is_built_from_keyword_options(state):
     loc = LOCALIZERS.create("oracle", miss_prob=1.0, relevant_surfaces=["counter"], seed=3)
-    assert loc.config == OracleConfig(miss_prob=1.0, relevant_surfaces=("counter",), seed=3)
-    assert loc.localize(render.frame(state, SIZE), "x") == []
+    assert loc.localize(truth.frame(state, SIZE), "x") == []
+    assert loc._part.config == OracleConfig(miss_prob=1.0, relevant_surfaces=("counter",), seed=3)
     with pytest.raises(ValueError, match="unknown oracle option.*size"):
         OracleLocalizer(size=SIZE)
     with pytest.raises(ValueError, match="not both"):
@@ -87,12 +88,12 @@ def test_degradation_dilate_erode_miss(state):
     np.testing.assert_array_equal(grown["sink"], exact["sink"])
     # Missed regions: with miss_prob=1 the episode names nothing.
     loc = OracleLocalizer(OracleConfig(miss_prob=1.0))
-    assert loc.localize(render.frame(state, SIZE), "x") == []
+    assert loc.localize(truth.frame(state, SIZE), "x") == []
 
     # Partial misses are decided once per episode and repeat with the seed.
     def episode_names(seed):
         loc = OracleLocalizer(OracleConfig(miss_prob=0.5, seed=seed))
-        frame = render.frame(state, SIZE)
+        frame = truth.frame(state, SIZE)
         first, second = loc.localize(frame, "x"), loc.localize(frame, "x")
         return [r.name for r in first], [r.name for r in second]
 
@@ -114,7 +115,7 @@ def test_relevant_surfaces_are_never_listed(state):
     assert "wooden counter" not in names
     assert {"yellow tiles", "sink", "stove", "orange"} <= names
     loc = OracleLocalizer(cfg)
-    assert "wooden counter" not in {r.name for r in loc.localize(render.frame(state, SIZE), "x")}
+    assert "wooden counter" not in {r.name for r in loc.localize(truth.frame(state, SIZE), "x")}
     with pytest.raises(ValueError, match="relevant_surfaces"):
         OracleConfig(relevant_surfaces=("table",))
     with pytest.raises(ValueError, match="relevant_surfaces"):
