@@ -114,6 +114,7 @@ class Simulator(Protocol):
         calibration split, or None before the calibration.
       protocol_file: the repository path of the frozen protocol (provenance).
       distraction_conditions: the conditions the removal analysis covers.
+      oracle: the simulator's ``benchmark.oracle.FrameOracle`` (what its frames carry).
     """
 
     name: str
@@ -123,6 +124,7 @@ class Simulator(Protocol):
     calibrated_tau: dict[str, float] | None
     protocol_file: str
     distraction_conditions: tuple[str, ...]
+    oracle: Any
 
     def batch_of(self, trial: int) -> int:
         """The batch a trial runs in: trials of one batch share their instruction."""

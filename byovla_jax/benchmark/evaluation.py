@@ -157,8 +157,17 @@ def validate(config, simulator: Simulator) -> tuple[list[str], list[str]]:
         config.get("removal_later_frames", benchmark_removal.LATER_FRAMES),
     )  # ValueError for bad settings of the removal analysis' later frames
     _check_localizer(config)
-    for method in methods:
-        localizer_spec(method, config)
+    for method in methods:  # built as each episode builds its own (bad options fail here)
+        try:
+            localizer = episode_localizer(method, config)
+            # a part reading the frame's truth is checked against the simulator's oracle
+            # (``getattr``: until every part class declares ``needs_frame_info``)
+            if getattr(localizer, "needs_frame_info", False):
+                localizer.bind(simulator.oracle)
+        except TypeError as e:
+            raise ValueError(
+                f"{method}'s localizer {localizer_spec(method, config)}: {e}"
+            ) from None
     return methods, conditions
 
 

@@ -65,10 +65,19 @@ class _OracleSide:
         self.options = options
         self._part = None
 
-    def _built(self, image):
+    def bind(self, oracle: FrameOracle):
+        """Builds the part from ``oracle`` now (once; later frames use it), e.g. to check
+        the options against a simulator before its first frame. Returns the built part."""
         if self._part is None:
-            self._part = getattr(frame_oracle(image), self._kind)(**self.options)
+            self._part = getattr(oracle, self._kind)(**self.options)
+            self._bound()
         return self._part
+
+    def _bound(self) -> None:
+        """Called once the part is built (the localizer replays its resets)."""
+
+    def _built(self, image):
+        return self._part if self._part is not None else self.bind(frame_oracle(image))
 
 
 class OracleLocalizer(_OracleSide):
@@ -85,14 +94,13 @@ class OracleLocalizer(_OracleSide):
         super().__init__(**options)
         self._resets = 0
 
+    def _bound(self) -> None:
+        for _ in range(self._resets):
+            self._part.reset()
+
     def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
         """The simulator oracle's regions of ``image`` (a frame carrying its truth)."""
-        first = self._part is None
-        part = self._built(image)
-        if first:
-            for _ in range(self._resets):
-                part.reset()
-        return part.localize(image, instruction)
+        return self._built(image).localize(image, instruction)
 
     def reset(self) -> None:
         """Starts an episode (the simulator's localizer draws its per-episode misses)."""

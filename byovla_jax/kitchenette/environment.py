@@ -104,6 +104,7 @@ class Kitchenette:
     )
     protocol_file: str = "byovla_jax/kitchenette/protocol.py"
     distraction_conditions: tuple[str, ...] = kitchenette_removal.DISTRACTION_CONDITIONS
+    oracle: truth.KitchenetteOracle = truth.ORACLE
 
     def batch_of(self, trial: int) -> int:
         """The task of trial ``trial``: a batch holds the trials of one task."""

@@ -21,11 +21,12 @@ TRAINING_SPLITS = ("train", "calibration")
 def seeded_state(seed: int, episode: int, condition: str) -> env.State:
     """Frame source episode ``episode`` with no protocol split: not a protocol trial.
 
-    Its key is ``fold_in(key(seed), episode)``, split into a scene key and a reset key (the
-    protocol's trials use one root key for both, ``trials.episode_state``); the scene is
+    Its root key is ``fold_in(key(seed), episode)``, with the key layout ``"split"``
+    (``trials.reset_keys``; the protocol's trials use the layout ``"trial"``); the scene is
     ``condition``'s. Task ``episode % len(TASKS)``.
     """
-    k_scene, k_reset = jax.random.split(jax.random.fold_in(jax.random.key(int(seed)), episode))
+    root = jax.random.fold_in(jax.random.key(int(seed)), episode)
+    k_scene, k_reset = trials.reset_keys(root, "split")
     task = trials.trial_task(episode)
     return env.reset(k_reset, trials.episode_scene(k_scene, task, condition))
 

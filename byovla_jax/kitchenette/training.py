@@ -35,7 +35,7 @@ from tqdm.auto import tqdm
 
 from byovla_jax import paths
 from byovla_jax.kitchenette import catalogue as cat
-from byovla_jax.kitchenette import env, expert, protocol, render
+from byovla_jax.kitchenette import env, expert, protocol, render, trials
 from byovla_jax.kitchenette.policy import DATASET_NAME, SHIPPED_CHECKPOINT, load_model  # noqa: F401 - re-exported
 from byovla_jax.models.octo import OctoModel, make_example_batch
 from byovla_jax.models.octo.configs import (
@@ -97,7 +97,8 @@ def _demo_batch(keys, tasks, steps, horizon, size, noise_std):
     """
 
     def one(key, task):
-        k_scene, k_reset, k_noise = named_keys(key, "scene", "reset", "execution_noise")
+        k_scene, k_reset = trials.reset_keys(key, "streams")
+        (k_noise,) = named_keys(key, "execution_noise")
         state = env.reset(k_reset, protocol.training_scene(k_scene, task))
 
         def body(s, k):

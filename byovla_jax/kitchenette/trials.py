@@ -11,20 +11,25 @@ Trial ``i`` of run ``seed`` in ``split`` (the protocol's disjoint seed ranges) i
 shares the trial's base scene and adds only its distraction. The root key's other streams
 are the trial's policy and edit noise (``named_key(root, "policy")`` / ``"edit"``).
 
-Who uses which convention:
+One derivation, every user: an episode is ``env.reset(reset_key, scene(scene_key))`` with
+``(scene_key, reset_key) = reset_keys(root, layout)`` of one root key
+``jax.random.key(episode_seed)``. The users differ only in the layout (kept: the committed
+data depend on it):
 
-* the evaluation (``evaluation.py``) and the removal analysis (``removal.py``):
-  ``trial_states`` / ``trial_state``;
-* the simulated robot (``robot.py``) is given the integer episode seed, ``seed =
-  protocol.episode_seed(split, i, run)`` (what a robot client sends), and the task, and
-  uses ``root_state(seed, task, condition)``, the episode of root key
-  ``jax.random.key(seed)``: with task ``i % 2`` that is trial i's state;
-* the sweep's frame source (``frames.py``) with a protocol split uses ``trial_state``
-  (``condition="training"`` draws the scene from the training distribution,
-  ``protocol.training_scene``, still reset with the root key); with no split its frames are
-  not protocol trials: scene and reset keys split from ``fold_in(key(seed), e)`` (see there);
-* the training demos (``training.py``) draw the scene and the reset from the named streams
-  ``"scene"`` and ``"reset"`` of a train-split root key (the shipped checkpoint's data).
+* ``"trial"`` (scene and reset from the root key itself): the evaluation and the removal
+  analysis (``trial_states`` / ``trial_state``, through ``environment.KITCHENETTE``), the
+  simulated robot (``robot.py``: given the integer seed ``protocol.episode_seed(split, i,
+  run)`` a robot client sends, and the task, ``root_state(seed, task, condition)``: with
+  task ``i % 2`` trial i's state) and the sweep's frame source with a protocol split
+  (``frames.py``; ``condition="training"`` draws the scene from the training distribution,
+  ``protocol.training_scene``);
+* ``"split"`` (``jax.random.split(root)``): the frame source with no split, whose root is
+  ``fold_in(key(seed), e)`` (not a protocol trial, ``frames.seeded_state``);
+* ``"streams"`` (the named streams ``"scene"`` and ``"reset"``): the training demos
+  (``training.py``, a train-split root; the shipped checkpoint's data).
+
+The episode's other keys (its policy and edit noise) come from the same root through the
+benchmark's one key derivation, ``benchmark.environment.trial_key``.
 
 ``episode_state`` is pure and vmappable; every path gives bit-identical states (tested).
 """
@@ -39,10 +44,28 @@ import numpy as np
 
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, protocol
+from byovla_jax.rng import named_key
 
 # The training distribution as a "condition" of ``episode_state`` (not an evaluation condition).
 TRAINING = "training"
 SCENE_KINDS = (*protocol.CONDITIONS, TRAINING)
+
+
+LAYOUTS = ("trial", "split", "streams")
+
+
+def reset_keys(root: jax.Array, layout: str = "trial") -> tuple[jax.Array, jax.Array]:
+    """(scene key, reset key) of an episode with root key ``root`` (the module docstring):
+    ``"trial"``: both the root; ``"split"``: ``jax.random.split(root)``; ``"streams"``: its
+    named streams ``"scene"`` and ``"reset"``."""
+    if layout == "trial":
+        return root, root
+    if layout == "split":
+        k_scene, k_reset = jax.random.split(root)
+        return k_scene, k_reset
+    if layout == "streams":
+        return named_key(root, "scene"), named_key(root, "reset")
+    raise ValueError(f"unknown key layout {layout!r}; known: {', '.join(LAYOUTS)}")
 
 
 def trial_task(index: int) -> int:
@@ -69,7 +92,8 @@ def episode_state(root: jax.Array, task, condition: str) -> env.State:
     """
     if condition not in SCENE_KINDS:
         raise ValueError(f"unknown condition {condition!r}; known: {', '.join(SCENE_KINDS)}")
-    return env.reset(root, episode_scene(root, task, condition))
+    k_scene, k_reset = reset_keys(root, "trial")
+    return env.reset(k_reset, episode_scene(k_scene, task, condition))
 
 
 _episode_state = jax.jit(episode_state, static_argnums=2)

@@ -75,7 +75,8 @@ def test_cli_rejects_bad_flags(tmp_path):
         (["--trials=0"], "trials must be a positive int"),
         # Both override forms reach the nested localizer settings.
         (["--config.localizer.name=sam4"], "unknown localizer 'sam4'"),
-        (['--config.localizer.options={"rows": None}'], "rows left None"),
+        (['--config.localizer.options={"rows": 1}'], "unknown oracle option"),
+        (["--config.localizer.name=grid"], "unexpected keyword argument 'dilate_px'"),
     ]:
         r = subprocess.run(
             [
