@@ -111,8 +111,10 @@ def test_the_component_config_shape_folds_its_path_into_the_options():
 
 
 def test_every_localizer_is_one_registry_with_the_simulator_oracle():
-    assert set(LIBRARY_LOCALIZERS.names()) < set(LOCALIZERS.names())
-    assert "oracle" in LOCALIZERS and "oracle" not in LIBRARY_LOCALIZERS
+    assert set(LIBRARY_LOCALIZERS.names()) <= set(LOCALIZERS.names())
+    # the oracle is the library's generic part (benchmark.oracle), which a simulator's frames
+    # serve: one "oracle" for every simulator, no child registry needed
+    assert "oracle" in LOCALIZERS and "oracle" in LIBRARY_LOCALIZERS
     assert isinstance(create_localizer("grid", rows=2), GridLocalizer)
 
 

@@ -1,15 +1,20 @@
 """The kitchenette: a simulated benchmark for BYOVLA, in one package.
 
-The simulator (pure JAX):
+The simulator (pure JAX), behind the benchmark's environment interface
+(``byovla_jax/benchmark/``: the methods, the closed loop, the report, the removal analysis):
 
-    catalogue.py  object kinds, distractor catalogue, background variants, tasks
-    env.py        Scene / State, reset, step (kinematic grasp, carry, release), success
-    render.py     ray-cast camera image and ground-truth label masks
-    expert.py     scripted (noisy) demonstrator
-    oracle.py     the localizer over the simulator's truth
-    protocol.py   the frozen benchmark protocol: splits, seeds, conditions, thresholds
-    trials.py     a trial's scene: trial_state(split, index, seed, condition), one place
-    frames.py     first frames with their oracle regions (the sweep's "kitchenette" source)
+    catalogue.py    object kinds, distractor catalogue, background variants, tasks
+    env.py          Scene / State, reset, step (kinematic grasp, carry, release), success
+    render.py       ray-cast camera image and ground-truth label masks
+    expert.py       scripted (noisy) demonstrator
+    oracle.py       the localizer over the simulator's truth
+    oracle_edit.py  the oracle editors: a frame re-rendered without regions
+    truth.py        what a frame carries (state, labels, the kitchenette's oracle)
+    protocol.py     the frozen benchmark protocol: splits, seeds, conditions, thresholds
+    trials.py       a trial's scene: trial_state(split, index, seed, condition), one place
+    environment.py  the benchmark's Environment and Simulator for the kitchenette
+    removal.py      its side of the removal analysis (frames, counterfactual renders)
+    robot.py        the kitchenette as a robot for the policy server
 
 Its policy:
 
@@ -17,13 +22,9 @@ Its policy:
     training.py   how that checkpoint was trained (optax;
                   ``experiments/train_kitchenette_policy.py``)
 
-The benchmark:
+Its bindings to the runners:
 
-    evaluation.py the closed-loop evaluation (``experiments/kitchenette_eval.py``)
-    episodes.py   a batch of episodes in closed loop (render, edit, act, execute, record)
-    methods.py    how each method builds its BYOVLA and its oracle
-    removal.py    the removal analysis (probe Delta against removing the region)
-    report.py     tables, McNemar tests, figures, provenance
+    evaluation.py the benchmark run on the kitchenette (``experiments/kitchenette_eval.py``)
+    frames.py     first frames with their oracle regions (the sweep's "kitchenette" source)
     curve.py      the training curve (loss and screening success)
-    robot.py      the kitchenette as a robot for the policy server
 """

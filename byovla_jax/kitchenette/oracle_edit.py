@@ -105,6 +105,8 @@ def masked_slots(state: env.State, labels: np.ndarray, mask: np.ndarray) -> list
 class OracleObjectEditor:
     """An ``ObjectEditor``: the frame re-rendered without the objects the mask covers."""
 
+    needs_frame_info = True  # reads the simulator state the frame carries (serving refuses it)
+
     def __call__(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
         check_images(image, name="image", batched=False)
         mask = check_mask(mask, image.shape)
@@ -126,6 +128,8 @@ class OracleSurfaceEditor:
     surface, why.
     """
 
+    needs_frame_info = True  # reads the simulator state the frame carries (serving refuses it)
+
     def __call__(
         self, key, policy, image, mask, instruction: str, *, tau: float, probe: Any = None
     ) -> tuple[np.ndarray, dict[str, Any]]:
@@ -146,8 +150,8 @@ class OracleSurfaceEditor:
         under = under[under < cat.NUM_BACKGROUNDS]
         info: dict[str, Any] = {"colour": None, "surface": None}
         if under.size == 0:
-            return image.copy(), {**info, "outcome": "empty_mask", "edited": False,
-                                  "why": "the mask holds no background pixel"}  # fmt: skip
+            why = "the mask holds no background pixel"
+            return image.copy(), {**info, "outcome": "empty_mask", "edited": False, "why": why}
         surface = int(np.bincount(under, minlength=cat.NUM_BACKGROUNDS).argmax())
         name = render.label_names(state.scene)[surface]
         info["surface"] = cat.BACKGROUNDS[surface]

@@ -27,4 +27,3 @@ def load_model(path=SHIPPED_CHECKPOINT) -> OctoModel:
     except (paths.MissingPathError, paths.WrongFolderError) as e:
         how = "train one with `python experiments/train_kitchenette_policy.py --output_dir <dir>`"
         raise type(e)(f"no kitchenette checkpoint: {e}; {how}") from e
-
