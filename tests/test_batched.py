@@ -260,12 +260,22 @@ def test_one_row_goes_through_sample_actions_unless_vmapped():
     np.testing.assert_array_equal(got, np.asarray(jax.device_get(want)))
 
 
-def _actor_check(policy, instruction, images, keys):
-    """``sample_rows`` reproduces ``kitchenette.episodes.Actor`` exactly (no padding, one row
-    vmapped too, keys a key array)."""
-    from byovla_jax.kitchenette.episodes import Actor
+def _old_actor(policy, instruction, keys, images):
+    """The kitchenette episodes' former private actor, rebuilt here as the reference: one
+    instruction's sampler vmapped over (key, image) rows, params shared, no padding."""
+    sampler = policy.pure_sampler(instruction, 1)
 
-    want = Actor(policy, instruction)(keys, images)
+    def one(params, key, image):
+        return sampler.fn(params, key, image[None])[0, 0]
+
+    program = xla.jit(jax.vmap(one, in_axes=(None, 0, 0)))
+    return np.asarray(program(sampler.params, keys, jax.numpy.asarray(images)))  # [B, T, A]
+
+
+def _actor_check(policy, instruction, images, keys):
+    """``sample_rows`` as the closed loop calls it (no padding, one row vmapped too, keys a
+    key array) reproduces the former actor exactly."""
+    want = _old_actor(policy, instruction, keys, images)
     got = sample_rows(policy, keys, images, [instruction] * len(images), 1, None, vmap_single=True)
     np.testing.assert_array_equal(got[:, 0], want)
 
@@ -277,12 +287,28 @@ def test_sample_rows_reproduces_the_episode_actor(b):
     _actor_check(POLICY, "a", images, keys)
 
 
-def _removal_check(policy, keys, rows, texts, config):
-    """``rows_deltas_batch`` reproduces ``kitchenette.removal``'s counterfactual program."""
-    from byovla_jax.kitchenette import removal
+@functools.partial(xla.jit, static_argnames=("fn", "config"))
+def _old_removal_deltas(fn, params, key, images, config):
+    _, k_policy = probe.probe_keys(key)
+    actions = probe.trim_horizon(fn(params, k_policy, images), config)
+    return probe.deltas_from_actions(actions, jax.numpy.asarray(config.weights, "float32"))
 
+
+@functools.partial(xla.jit, static_argnames=("fn", "config", "treedef", "is_stacked"))
+def _old_removal_frames(fn, shared, stacked, keys, images, *, config, treedef, is_stacked):
+    def one(stacked_f, key, rows):
+        params = merge_params(treedef, shared, stacked_f, is_stacked)
+        return _old_removal_deltas(fn, params, key, rows, config)
+
+    return jax.vmap(one)(stacked, keys, images)
+
+
+def _old_removal_program(policy, keys, rows, texts, config):
+    """The removal analysis' former private program, rebuilt here as the reference: per
+    frame, K samples of its rows with the probe's policy key, Eq. 1 against row 0, vmapped
+    over the frames with their own params (``frame_params``)."""
     batch = batched.frame_params(policy, keys, texts, config.num_samples, config.buckets)
-    want = removal.removal_deltas_frames(
+    out = _old_removal_frames(
         batch.fn,
         batch.shared,
         batch.stacked,
@@ -292,8 +318,14 @@ def _removal_check(policy, keys, rows, texts, config):
         treedef=batch.treedef,
         is_stacked=batch.is_stacked,
     )
+    return np.asarray(jax.device_get(out))[: len(keys)]
+
+
+def _removal_check(policy, keys, rows, texts, config):
+    """``rows_deltas_batch`` reproduces the removal analysis' former counterfactual program."""
+    want = _old_removal_program(policy, keys, rows, texts, config)
     got = batched.rows_deltas_batch(policy, keys, rows, texts, config)
-    np.testing.assert_array_equal(got, np.asarray(jax.device_get(want))[: len(keys)])
+    np.testing.assert_array_equal(got, want)
     assert got.shape == (len(keys), rows.shape[1] - 1)
 
 

@@ -65,9 +65,15 @@ class EpisodeBatch:
         """Policy call q: the frames (edited), one chunk per episode, executed open loop."""
         images = self.frames(q, example)
         keys = trial_keys(self.env.root_keys, POLICY, q)
-        rows = sample_rows(
-            self.policy, keys, images, list(self.env.instructions), 1, buckets=None
-        )  # f32[B, 1, T, A]: exactly B rows, one program per batch size
+        rows = sample_rows(  # f32[B, 1, T, A]: exactly B rows, one program per batch size,
+            self.policy,  # vmapped even for one row (as every committed episode ran)
+            keys,
+            images,
+            list(self.env.instructions),
+            1,
+            buckets=None,
+            vmap_single=True,
+        )
         self.env.step(rows[:, 0])
 
     def frames(self, q: int, example: dict | None = None) -> np.ndarray:

@@ -29,7 +29,7 @@ The summary and figures are in ``removal_summary.py``.
 The frames go ``FRAME_BATCH`` at a time (``batch_rows``): the counterfactual renders (one
 vmapped program), then the probe, the set probe, byovla_plus's probe and the counterfactual
 rows of all of them, each in one batched policy call (``batched.run_probe_batch``,
-``removal_deltas_frames``), frame f with its own key and instruction; GradCAM runs frame by
+``batched.rows_deltas_batch``), frame f with its own key and instruction; GradCAM runs frame by
 frame. A frame's rows equal its own ``frame_rows`` (the batch of one) up to float rounding.
 
     rows = removal_rows(octo_policy, config, ["objects", "background", "support"], [0, 1])
@@ -37,15 +37,12 @@ frame. A frame's rows equal its own ``frame_rows`` (the batch of one) up to floa
 
 from __future__ import annotations
 
-import functools
 from collections.abc import Sequence
 
 import jax
-import jax.numpy as jnp
-import numpy as np
 from tqdm.auto import tqdm
 
-from byovla_jax import batched, probe, xla
+from byovla_jax import batched, probe
 from byovla_jax.benchmark.environment import EDIT, SET_NAME, RemovalFrame, Simulator, trial_key
 from byovla_jax.benchmark.episodes import raw_states
 from byovla_jax.benchmark.methods import byovla_config
@@ -70,29 +67,6 @@ LATER_FRAMES = 3  # later frames per trial at most
 # Frames per batched call: the evaluation's cells batch 50 episodes (padded to 64 rows), so
 # the probe programs of a full batch are theirs.
 FRAME_BATCH = 64
-
-
-@functools.partial(xla.jit, static_argnames=("fn", "config"))
-def removal_deltas(fn, params, key, images, config: ProbeConfig):
-    """f32[N - 1]: Eq. 1 between row 0 (original) and each counterfactual row of ``images``.
-
-    The policy gets the probe's policy key for every row (``probe.probe_keys(key)[1]``).
-    """
-    _, k_policy = probe.probe_keys(key)
-    actions = probe.trim_horizon(fn(params, k_policy, images), config)
-    return probe.deltas_from_actions(actions, jnp.asarray(config.weights, jnp.float32))
-
-
-@functools.partial(xla.jit, static_argnames=("fn", "config", "treedef", "is_stacked"))
-def removal_deltas_frames(fn, shared, stacked, keys, images, *, config, treedef, is_stacked):
-    """f32[F, N - 1]: ``removal_deltas`` of each frame's rows ``images[f]`` ([N, H, W, 3]),
-    with frame f's key and params (``batched.frame_params``), vmapped over the frames."""
-
-    def one(stacked_f, key, rows):
-        params = batched.merge_params(treedef, shared, stacked_f, is_stacked)
-        return removal_deltas(fn, params, key, rows, config)
-
-    return jax.vmap(one)(stacked, keys, images)
 
 
 def probe_key(root: jax.Array, call: int = 0) -> jax.Array:
@@ -123,21 +97,11 @@ def _removal(
     """Each frame's removal Deltas (one per case): every frame's rows in one policy call."""
     rows = max(probe.bucket_size(len(f.cases), pc.buckets) for f in frames) + 1
     keys, texts = [f.key for f in frames], [f.instruction for f in frames]
-    batch = batched.frame_params(policy, keys, texts, pc.num_samples, pc.buckets)
-    if batch is None:
-        raise ValueError("the removal analysis needs a policy with a pure JAX sampler")
-    images = simulator.counterfactual_images(frames, rows)
-    deltas = removal_deltas_frames(
-        batch.fn,
-        batch.shared,
-        batch.stacked,
-        batch.keys,
-        jax.device_put(images[batch.order]),  # the frames cross explicitly
-        config=pc,
-        treedef=batch.treedef,
-        is_stacked=batch.is_stacked,
-    )
-    deltas = np.asarray(jax.device_get(deltas))
+    images = simulator.counterfactual_images(frames, rows)  # uint8[F, rows, H, W, 3]
+    try:
+        deltas = batched.rows_deltas_batch(policy, keys, images, texts, pc)  # [F, rows - 1]
+    except ValueError as e:
+        raise ValueError(f"the removal analysis needs a policy with a pure JAX sampler: {e}") from e
     return [deltas[j, : len(f.cases)].tolist() for j, f in enumerate(frames)]
 
 
