@@ -64,6 +64,8 @@ LAYERS: dict[str, tuple[str, ...]] = {
         # the kitchenette's bindings to the runners: the benchmark run, the training curve,
         # the sweep's frame source
         f"{_K}.evaluation", f"{_K}.curve", f"{_K}.frames",
+        # its main job's entry point and settings (``python -m byovla_jax.kitchenette``)
+        f"{_K}.main_job", f"{_K}.__main__", f"{_K}.eval_config",
     ),
     "serving": ("byovla_jax.serving", f"{_K}.robot"),
     "scripts": ("experiments",),

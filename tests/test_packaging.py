@@ -117,3 +117,31 @@ def test_an_installed_wheel_loads_the_shipped_policy_outside_the_checkout(wheel,
     out = json.loads(done.stdout.strip().splitlines()[-1])
     assert pathlib.Path(out["module"]).is_relative_to(site)
     assert out["shape"][:2] == [1, 2] and out["finite"]
+
+
+def test_the_wheel_declares_the_main_job_console_script(wheel):
+    z = zipfile.ZipFile(wheel)
+    entry = next(n for n in z.namelist() if n.endswith(".dist-info/entry_points.txt"))
+    text = z.read(entry).decode()
+    assert "byovla-kitchenette = byovla_jax.kitchenette.main_job:run" in text
+
+
+@pytest.mark.slow
+def test_the_installed_main_job_runs_outside_the_checkout(wheel, tmp_path):
+    """``python -m byovla_jax.kitchenette`` from the unpacked wheel: a one-cell smoke run."""
+    site = tmp_path / "site"
+    zipfile.ZipFile(wheel).extractall(site)
+    out = tmp_path / "out"
+    args = [
+        "--smoke", "--methods=vla", "--conditions=nominal", "--config.removal_analysis=False",
+        f"--output_dir={out}",
+    ]
+    done = subprocess.run(
+        [sys.executable, "-m", "byovla_jax.kitchenette", *args], cwd=tmp_path,
+        capture_output=True, text=True, timeout=900,
+        env={**os.environ, "JAX_PLATFORMS": "cpu", "PYTHONPATH": str(site)},
+    )
+    assert done.returncode == 0, done.stderr[-3000:]
+    results = json.loads((out / "results.json").read_text())
+    assert [(r["method"], r["condition"]) for r in results["results"]] == [("vla", "nominal")]
+    assert results["results"][0]["trials"] == 2
