@@ -56,7 +56,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
         )
     ),
     "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.step", "byovla_jax.viz"),
-    "simulator": (_K,),
+    "simulator": (_K, "byovla_jax.libero"),
     "factory": ("byovla_jax.factory", "byovla_jax.spec", "byovla_jax"),
     "training": (f"{_K}.training",),
     "runners": (

@@ -1,0 +1,20 @@
+"""LIBERO on MuJoCo: the second simulator behind the benchmark (the ``libero`` extra).
+
+    suites.py    suite names, horizons, tasks (BDDL file, instruction), bundled initial states
+    env.py       LiberoEnv: one task on one MuJoCo simulation; reset a trial (a bundled
+                 initial state, or a scene from LIBERO's placement sampler), step, render at
+                 policy calls, proprioception, regions, the oracle's re-render, success
+    scene.py     named regions from the BDDL file and MuJoCo's segmentation
+    vector.py    LiberoBatch: several environments stepped together, one trial each
+    expert.py    a scripted pick-and-place expert reading the simulator's true poses
+    demos.py     expert demonstrations as RLDS shards (data/rlds_writer.py)
+    backend.py   LIBERO and MuJoCo imported on first use, with one-line errors
+
+Nothing here imports LIBERO or MuJoCo until an environment is made, so the package
+imports without the extra; making one without it raises ``LiberoMissing``, whose one line
+says how to install it.
+"""
+
+from byovla_jax.libero.backend import LiberoGLError, LiberoMissing, require_libero
+
+__all__ = ["LiberoGLError", "LiberoMissing", "require_libero"]
