@@ -112,3 +112,33 @@ def init_states(suite: str, task_id: int) -> np.ndarray:
     """
     states = _benchmark(suite).get_task_init_states(task_id)
     return np.asarray(states, np.float64)
+
+
+def _predicates(suite: str, task_id: int) -> tuple[set, set]:
+    """The task's BDDL goal and initial predicates, as sets of tuples."""
+    from libero.libero.envs.bddl_utils import robosuite_parse_problem
+
+    problem = robosuite_parse_problem(task_spec(suite, task_id).bddl_file)
+    goal = {tuple(p) for p in problem["goal_state"]}
+    return goal, {tuple(p) for p in problem["initial_state"]}
+
+
+def matching_task(suite: str, task_id: int, other: str) -> int:
+    """The task of suite ``other`` that is task ``task_id`` of ``suite`` with objects added.
+
+    Distractor suites do not keep their base suite's order (libero_object_with_mug sorts
+    its tasks by name), so a trial's task is matched by its BDDL file: the same goal, and
+    every initial placement of the base task among the other's.
+
+    Raises:
+      ValueError: no task, or several, match.
+    """
+    goal, init = _predicates(suite, task_id)
+    found = []
+    for j in range(num_tasks(other)):
+        other_goal, other_init = _predicates(other, j)
+        if other_goal == goal and init <= other_init:
+            found.append(j)
+    if len(found) != 1:
+        raise ValueError(f"{suite} task {task_id} matches tasks {found} of {other}, not one")
+    return found[0]
