@@ -12,7 +12,15 @@
 
 Nothing here imports LIBERO or MuJoCo until an environment is made, so the package
 imports without the extra; making one without it raises ``LiberoMissing``, whose one line
-says how to install it.
+says how to install it:
+
+    pip install -e '.[libero]'
+    pip uninstall -y opencv-python          # LIBERO pulls it; its cv2 shadows the headless one
+    pip install --force-reinstall --no-deps opencv-python-headless   # the shared cv2 files back
+
+(opencv-python and opencv-python-headless write the same ``cv2/`` folder: whichever was
+installed last is the cv2 Python imports, and uninstalling one deletes the other's files.
+LIBERO itself renders through MuJoCo and needs no cv2.)
 """
 
 from byovla_jax.libero.backend import LiberoGLError, LiberoMissing, require_libero
