@@ -9,10 +9,13 @@ position from MuJoCo, and drives the end effector through phases:
 
 with a proportional controller on LIBERO's OSC_POSE actions (position deltas of up to
 5 cm per unit action, axis-angle deltas of 0.5 rad per unit), holding the gripper's
-starting orientation. The object is lowered into the target, not dropped from above it:
-LIBERO's ``In`` asks for the object's origin inside the basket's contain box, ``On`` for
-contact and the centres within 3 cm. The fingertips (robosuite's grip site) close around
-the object at ``grasp_depth`` below its top, or its middle when it is short.
+starting orientation turned by the grasp's yaw (``grasp.plan_grasp``: fingers across a
+box's short side, the hand clear of tall neighbours). The object is lowered into the
+target, not dropped from above it: LIBERO's ``In`` asks for the object's origin inside
+the basket's contain box, ``On`` for contact and the centres within 3 cm. The fingertips
+(robosuite's grip site) close at ``grasp_depth`` below the object's top, or lower on a
+short object; a lift that leaves the object behind goes back to ``above`` (``retries``).
+The episode usually ends before the release: LIBERO's check holds once the object is in.
 """
 
 from __future__ import annotations
@@ -22,9 +25,10 @@ import dataclasses
 import numpy as np
 
 from byovla_jax.libero.backend import require_mujoco
+from byovla_jax.libero.grasp import geom_box, plan_grasp, yaw_matrix
 
 # A moving phase that times out (fingers on the floor, an object in the way) goes on.
-NEXT = {"above": "descend", "descend": "close", "lift": "over", "over": "lower"}
+NEXT = {"above": "descend", "descend": "close", "over": "lower"}  # lift checks its grasp
 NEXT |= {"lower": "release", "retreat": "idle"}
 POS_SCALE = 0.05  # metres per unit position action (robosuite OSC_POSE output_max)
 ROT_SCALE = 0.5  # radians per unit rotation action
@@ -42,19 +46,9 @@ class ExpertConfig:
     close_steps: int = 12
     release_steps: int = 10
     phase_steps: int = 40  # a moving phase that has not arrived by then goes on regardless
+    held_height: float = 0.02  # lifted at least this much: the object is in the hand
+    retries: int = 2  # grasps tried again after a lift that left the object behind
     gain: float = 1.5
-
-
-def _geom_box(model, data, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """World-aligned (lo, hi) corners around the geoms' bounding boxes."""
-    lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
-    for g in geoms:
-        centre, half = model.geom_aabb[g, :3], model.geom_aabb[g, 3:]
-        rot = data.geom_xmat[g].reshape(3, 3)
-        c = data.geom_xpos[g] + rot @ centre
-        h = np.abs(rot) @ half
-        lo, hi = np.minimum(lo, c - h), np.maximum(hi, c + h)
-    return lo, hi
 
 
 def _rotation_error(goal: np.ndarray, current: np.ndarray) -> np.ndarray:
@@ -88,8 +82,29 @@ class PickPlaceExpert:
         self._target_geoms = self._collision_geoms(owner)
         robot = inner.robots[0]
         self._eef_site = robot.eef_site_id
-        self._goal_rot = env.data.site_xmat[self._eef_site].reshape(3, 3).copy()
+        start = env.data.site_xmat[self._eef_site].reshape(3, 3).copy()
+        turn, self._grasp_offset = self._plan()
+        self._goal_rot = yaw_matrix(turn) @ start
+        self._rest_z = geom_box(env.model, env.data, self._obj_geoms)[0][2]
+        self._retries = 0
         self._advance("above")
+
+    def _plan(self) -> tuple[float, np.ndarray]:
+        """The grasp's yaw and xy offset from the object's centre (``grasp.plan_grasp``)."""
+        m, d = self.env.model, self.env.data
+        j = m.joint("gripper0_finger_joint1").id
+        fingers = (d.xmat[m.jnt_bodyid[j]].reshape(3, 3) @ m.jnt_axis[j])[:2]  # slide axis
+        fingers = fingers / np.linalg.norm(fingers)
+        others = [n for n in self.env.inner.objects_dict if n != self.obj]
+        obstacles = [self._collision_geoms(n) for n in others]
+        lo, hi = geom_box(m, d, self._obj_geoms)
+        grasp_z = self._grasp_z(lo, hi)
+        return plan_grasp(m, d, self._obj_geoms, obstacles, fingers, grasp_z)
+
+    def _grasp_z(self, lo: np.ndarray, hi: np.ndarray) -> float:
+        """The grip site's height at the grasp: ``grasp_depth`` below the top, or lower
+        for short objects (at 40% of their height)."""
+        return max(hi[2] - self.config.grasp_depth, lo[2] + 0.4 * (hi[2] - lo[2]))
 
     def _owner(self, site: str) -> str:
         names = [n for n in self.env.inner.objects_dict if site.startswith(n + "_")]
@@ -122,12 +137,11 @@ class PickPlaceExpert:
     def act(self) -> np.ndarray:
         """The action float[7] for the current state (advances the phase)."""
         c, m, d = self.config, self.env.model, self.env.data
-        lo, hi = _geom_box(m, d, self._obj_geoms)
+        lo, hi = geom_box(m, d, self._obj_geoms)
         centre = (lo + hi) / 2
         eef = d.site_xpos[self._eef_site].copy()
-        t_lo, t_hi = _geom_box(m, d, self._target_geoms)
-        height = hi[2] - lo[2]
-        grasp_z = max(hi[2] - c.grasp_depth, lo[2] + 0.4 * height)
+        t_lo, t_hi = geom_box(m, d, self._target_geoms)
+        grasp_z = self._grasp_z(lo, hi)
         carry_z = t_hi[2] + c.carry_margin + (eef[2] - lo[2])
         phase = self.phase
         action = getattr(self, f"_{phase}")(centre, hi, lo, eef, grasp_z, carry_z, t_lo)
@@ -146,13 +160,15 @@ class PickPlaceExpert:
         self.phase, self._count, self._waypoint, self._steps = phase, 0, None, 0
 
     def _above(self, centre, hi, lo, eef, grasp_z, carry_z, t_lo):
-        goal = np.array([centre[0], centre[1], hi[2] + self.config.clearance])
+        x, y = centre[:2] + self._grasp_offset
+        goal = np.array([x, y, hi[2] + self.config.clearance])
         if self._reached(goal):
             self._advance("descend")
         return self._move(goal, -1.0)
 
     def _descend(self, centre, hi, lo, eef, grasp_z, carry_z, t_lo):
-        goal = np.array([centre[0], centre[1], grasp_z])
+        x, y = centre[:2] + self._grasp_offset
+        goal = np.array([x, y, grasp_z])
         if self._reached(goal):
             self._advance("close")
         return self._move(goal, -1.0)
@@ -166,8 +182,12 @@ class PickPlaceExpert:
 
     def _lift(self, centre, hi, lo, eef, grasp_z, carry_z, t_lo):
         goal = self._hold(np.array([eef[0], eef[1], carry_z]))
-        if self._reached(goal):
-            self._advance("over")
+        if self._reached(goal) or self._steps >= self.config.phase_steps:
+            held = lo[2] > self._rest_z + self.config.held_height
+            retry = not held and self._retries < self.config.retries
+            self._retries += retry
+            self._advance("over" if held or not retry else "above")
+            return self._move(goal, 1.0 if held or not retry else -1.0)
         return self._move(goal, 1.0)
 
     def _over(self, centre, hi, lo, eef, grasp_z, carry_z, t_lo):
