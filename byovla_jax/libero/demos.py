@@ -64,26 +64,26 @@ def episode_specs(image_size: int) -> list[FeatureSpec]:
     """The RLDS features of a LIBERO demonstration."""
     img = (image_size, image_size, 3)
 
-    def step(key, kind, dtype, shape, encoding="none"):
+    def _step(key, kind, dtype, shape, encoding="none"):
         return FeatureSpec(f"steps/{key}", kind, dtype, shape, encoding, True)
 
-    def meta(key, kind, dtype):
+    def _meta(key, kind, dtype):
         return FeatureSpec(f"episode_metadata/{key}", kind, dtype, (), "none", False)
 
     return [
-        step("observation/image", "image", "uint8", img, "png"),
-        step("observation/state", "tensor", "float32", (8,)),
-        step("action", "tensor", "float32", (7,)),
-        step("reward", "tensor", "float32", ()),
-        step("discount", "tensor", "float32", ()),
-        step("is_first", "tensor", "bool", ()),
-        step("is_last", "tensor", "bool", ()),
-        step("is_terminal", "tensor", "bool", ()),
-        step("language_instruction", "text", "str", (), "utf-8"),
-        meta("suite", "text", "str"),
-        meta("task_id", "tensor", "int64"),
-        meta("seed", "tensor", "int64"),
-        meta("file_path", "text", "str"),
+        _step("observation/image", "image", "uint8", img, "png"),
+        _step("observation/state", "tensor", "float32", (8,)),
+        _step("action", "tensor", "float32", (7,)),
+        _step("reward", "tensor", "float32", ()),
+        _step("discount", "tensor", "float32", ()),
+        _step("is_first", "tensor", "bool", ()),
+        _step("is_last", "tensor", "bool", ()),
+        _step("is_terminal", "tensor", "bool", ()),
+        _step("language_instruction", "text", "str", (), "utf-8"),
+        _meta("suite", "text", "str"),
+        _meta("task_id", "tensor", "int64"),
+        _meta("seed", "tensor", "int64"),
+        _meta("file_path", "text", "str"),
     ]
 
 
