@@ -6,15 +6,17 @@ the bundled initial states) is the ``libero`` extra; nothing else in the package
 to install it; ``gl_renderer(model, h, w)`` makes a MuJoCo offscreen renderer or raises
 :class:`LiberoGLError`, one line that names ``MUJOCO_GL`` and what to install.
 
-Rendering is headless: ``MUJOCO_GL`` defaults to ``egl`` here (set before MuJoCo is
-imported; an explicit value is kept), which renders in software where no GPU driver is
-present (about 100 ms a 128 px frame on a loaded CPU).
+Rendering is headless: ``MUJOCO_GL`` defaults to ``egl``, set when this module is
+imported (so import ``byovla_jax.libero`` before ``mujoco``, ``robosuite`` or ``libero``;
+an explicit value is kept), which renders in software where no GPU driver is present
+(about 100 ms a 128 px frame on a loaded CPU).
 """
 
 from __future__ import annotations
 
 import importlib
 import os
+import sys
 from types import ModuleType
 from typing import Any
 
@@ -37,8 +39,13 @@ class LiberoGLError(RuntimeError):
     """MuJoCo cannot render offscreen (the message names ``MUJOCO_GL`` and what to install)."""
 
 
-# MUJOCO_GL as the first import saw it (robosuite later rewrites it to "egl" on import).
+# MUJOCO_GL as MuJoCo's import saw it (robosuite later rewrites it to "egl" on import).
 _requested: dict[str, str | None] = {}
+if "MUJOCO_GL" not in os.environ:
+    # set on this module's import, before anything here imports LIBERO, robosuite or MuJoCo
+    if "mujoco" in sys.modules:  # too late: MuJoCo picked its backend (glfw) on import
+        _requested["MUJOCO_GL"] = "unset when mujoco was imported"
+    os.environ["MUJOCO_GL"] = "egl"
 
 
 def _gl_error(error: BaseException) -> LiberoGLError:

@@ -116,6 +116,7 @@ def init_states(suite: str, task_id: int) -> np.ndarray:
 
 def _predicates(suite: str, task_id: int) -> tuple[set, set]:
     """The task's BDDL goal and initial predicates, as sets of tuples."""
+    require_libero()
     from libero.libero.envs.bddl_utils import robosuite_parse_problem
 
     problem = robosuite_parse_problem(task_spec(suite, task_id).bddl_file)

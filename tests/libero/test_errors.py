@@ -3,6 +3,10 @@ one line names MUJOCO_GL and what to install. These run with or without the extr
 
 from __future__ import annotations
 
+import os
+import subprocess
+import sys
+
 import pytest
 
 from byovla_jax.libero import suites
@@ -57,3 +61,12 @@ def test_without_a_gl_backend_one_line_names_mujoco_gl(backend):
     (line,) = [x for x in done.stderr.splitlines() if x.startswith("byovla_jax.libero.")]
     assert line.startswith("byovla_jax.libero.backend.LiberoGLError: MuJoCo found no working")
     assert f"MUJOCO_GL={backend!r}" in line and "MUJOCO_GL=egl (apt-get install libegl1)" in line
+
+
+def test_importing_the_package_defaults_mujoco_gl_to_egl_and_keeps_a_choice():
+    code = "import os, byovla_jax.libero.suites; print(os.environ['MUJOCO_GL'])"
+    root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    env = {k: v for k, v in os.environ.items() if k != "MUJOCO_GL"} | {"PYTHONPATH": root}
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env)
+    assert done.stdout.strip() == "egl", done.stderr
+    assert run_python(code, MUJOCO_GL="osmesa").stdout.strip() == "osmesa"
