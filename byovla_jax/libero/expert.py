@@ -1,8 +1,9 @@
 """A scripted pick-and-place expert for LIBERO, reading the simulator's true poses.
 
-It serves the tasks whose BDDL goal is one predicate ``(In obj region)`` or ``(On obj
-target)`` (libero_object: "put X in the basket"; libero_spatial: "put the black bowl on
-the plate"). Each step it reads the object's collision-geometry box and the target's
+It takes the tasks whose BDDL goal is one predicate ``(In obj region)`` or ``(On obj
+target)``, and is made for libero_object ("put X in the basket": 200 of 200 sampled scenes,
+20 per task). libero_spatial's black bowl needs a rim grasp it does not have (0 of 12
+tries, tasks 0, 2, 4, 7). Each step it reads the object's collision-geometry box and the target's
 position from MuJoCo, and drives the end effector through phases:
 
     above -> descend -> close -> lift -> over -> lower -> release -> retreat -> idle
