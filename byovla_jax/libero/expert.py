@@ -26,7 +26,7 @@ import dataclasses
 import numpy as np
 
 from byovla_jax.libero.backend import require_mujoco
-from byovla_jax.libero.grasp import geom_box, plan_grasp, yaw_matrix
+from byovla_jax.libero.grasp import geom_box, is_rim_grasp, plan_grasp, yaw_matrix
 
 # A moving phase that times out (fingers on the floor, an object in the way) goes on.
 NEXT = {"above": "descend", "descend": "close", "over": "lower"}  # lift checks its grasp
@@ -41,6 +41,7 @@ class ExpertConfig:
 
     clearance: float = 0.10  # above the object's top before descending
     grasp_depth: float = 0.035  # fingertips this far below the object's top
+    rim_depth: float = 0.02  # ... or below a bowl's rim
     carry_margin: float = 0.06  # the object's bottom this far above the target's top
     place_height: float = 0.02  # lower until the object's bottom is this far above the target's
     tolerance: float = 0.01  # a waypoint is reached within this distance
@@ -79,6 +80,7 @@ class PickPlaceExpert:
             raise ValueError(f"{env.task.name}: the expert needs one In/On goal, got {goal}")
         self.predicate, self.obj, self.target = goal[0]
         self._obj_geoms = self._collision_geoms(self.obj)
+        self._rim = is_rim_grasp(env.model, env.data, self._obj_geoms)
         owner = self.target if self.predicate == "on" else self._owner(self.target)
         self._target_geoms = self._collision_geoms(owner)
         robot = inner.robots[0]
@@ -104,7 +106,9 @@ class PickPlaceExpert:
 
     def _grasp_z(self, lo: np.ndarray, hi: np.ndarray) -> float:
         """The grip site's height at the grasp: ``grasp_depth`` below the top, or lower
-        for short objects (at 40% of their height)."""
+        for short objects (at 40% of their height); ``rim_depth`` below a bowl's rim."""
+        if self._rim:
+            return hi[2] - self.config.rim_depth
         return max(hi[2] - self.config.grasp_depth, lo[2] + 0.4 * (hi[2] - lo[2]))
 
     def _owner(self, site: str) -> str:

@@ -20,6 +20,8 @@ import numpy as np
 HAND_HALF = np.array([0.035, 0.105])  # half extents across / along the fingers' axis (metres)
 HAND_ABOVE_TIPS = 0.025  # the hand's bottom above the grip site
 ENOUGH = 0.02  # clearance beyond which a grasp is not preferred for more of it
+OPENING = 0.075  # round objects wider than this (the open fingers' span) are held by the rim
+RIM_INSET = 0.012  # the rim grasp's fingertips' centre this far inside the outer edge
 
 
 def geom_box(model, data, geoms: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -76,6 +78,27 @@ def _clearance(centre: np.ndarray, along: np.ndarray, boxes: list) -> float:
     return best
 
 
+def _rim_grasp(centre: np.ndarray, radius: float, base: float, tall: list):
+    """The rim point (of 8 around) whose grasp, fingers along the radius, has the most
+    room, preferring small turns; returns (turn, offset)."""
+    best, choice = -np.inf, (0.0, np.zeros(2))
+    for angle in np.deg2rad(np.arange(0, 360, 45)):
+        radial = np.array([np.cos(angle), np.sin(angle)])
+        turn = _wrap(angle - base)
+        along = np.array([np.cos(base + turn), np.sin(base + turn)])
+        room = min(_clearance(centre + radius * radial, along, tall), ENOUGH)
+        score = room - 0.005 * abs(turn)
+        if score > best:
+            best, choice = score, (turn, radius * radial)
+    return choice
+
+
+def is_rim_grasp(model, data, geoms: np.ndarray) -> bool:
+    """Whether ``plan_grasp`` holds the object by its rim (round, wider than the open fingers)."""
+    lo, hi = geom_box(model, data, geoms)
+    return long_axis(model, data, geoms) is None and float(np.min(hi[:2] - lo[:2])) > OPENING
+
+
 def plan_grasp(
     model, data, geoms: np.ndarray, obstacles: list, fingers: np.ndarray, grasp_z: float
 ) -> tuple[float, np.ndarray]:
@@ -94,6 +117,9 @@ def plan_grasp(
     tall = [(b_lo, b_hi) for b_lo, b_hi in boxes if b_hi[2] > grasp_z + HAND_ABOVE_TIPS - 0.01]
     side = long_axis(model, data, geoms)
     base = np.arctan2(fingers[1], fingers[0])
+    width = float(np.min(hi[:2] - lo[:2]))
+    if side is None and width > OPENING:  # a bowl: one finger in, one out, on the rim
+        return _rim_grasp(centre, width / 2 - RIM_INSET, base, tall)
     if side is None:  # round: any yaw, at the centre
         options = [(_wrap(d), 0.0) for d in np.deg2rad([0, 30, -30, 60, -60, 90])]
         axis = np.zeros(2)

@@ -50,3 +50,30 @@ def test_a_box_is_grasped_across_its_short_side_away_from_a_tall_neighbour():
     turned = np.array([1.0, 0.0])  # fingers along the long side: turn a quarter
     turn, _ = grasp.plan_grasp(model, data, cheese, [], turned, grasp_z=0.01)
     assert abs(turn) == pytest.approx(np.pi / 2)
+
+
+_BOWL = """
+<mujoco><worldbody>
+  <body name="bowl" pos="0 0 0.025"><geom type="cylinder" size="0.053 0.025"/></body>
+  <body name="cup" pos="0.09 0 0.05"><geom type="cylinder" size="0.02 0.05"/></body>
+</worldbody></mujoco>
+"""
+
+
+@needs_libero
+def test_a_bowl_is_held_by_its_rim_on_the_side_away_from_a_neighbour():
+    import mujoco
+
+    model = mujoco.MjModel.from_xml_string(_BOWL)
+    data = mujoco.MjData(model)
+    mujoco.mj_forward(model, data)
+    bowl, cup = np.array([0]), np.array([1])
+    assert grasp.is_rim_grasp(model, data, bowl) and not grasp.is_rim_grasp(model, data, cup)
+    fingers = np.array([0.0, 1.0])
+    turn, offset = grasp.plan_grasp(model, data, bowl, [cup], fingers, grasp_z=0.03)
+    radius = 0.053 - grasp.RIM_INSET
+    assert np.linalg.norm(offset) == pytest.approx(radius)
+    assert offset[0] < 1e-9  # the cup stands at +x: not the rim point that faces it
+    assert turn == pytest.approx(0.0)  # the +y point is clear without turning the hand
+    along = grasp.yaw_matrix(turn)[:2, :2] @ fingers
+    assert abs(along @ offset / radius) == pytest.approx(1.0)  # fingers along the radius
