@@ -6,8 +6,11 @@
                  policy calls, proprioception, regions, the oracle's re-render, success
     scene.py     named regions from the BDDL file and MuJoCo's segmentation
     vector.py    LiberoBatch: several environments stepped together, one trial each
+    environment.py  LiberoEnvironment, the benchmark's Environment over a LiberoBatch, and
+                 ORACLE, its FrameOracle (true regions; re-render without objects)
     expert.py    a scripted pick-and-place expert reading the simulator's true poses
-    demos.py     expert demonstrations as RLDS shards (data/rlds_writer.py)
+    grasp.py     where and how it grasps (MuJoCo geometry: yaw, rim, clearance)
+    demos.py     expert demonstrations as RLDS episodes; collect.py: resumable shards
     backend.py   LIBERO and MuJoCo imported on first use, with one-line errors
 
 Nothing here imports LIBERO or MuJoCo until an environment is made, so the package

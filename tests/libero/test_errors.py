@@ -17,7 +17,7 @@ _WITHOUT = "import sys; sys.modules['libero'] = None; sys.modules['mujoco'] = No
 
 
 def test_package_imports_without_the_extra():
-    done = run_python(_WITHOUT + "import byovla_jax.libero.vector, byovla_jax.libero.expert")
+    done = run_python(_WITHOUT + "import byovla_jax.libero.environment, byovla_jax.libero.collect")
     assert done.returncode == 0, done.stderr
 
 

@@ -1,0 +1,219 @@
+"""LIBERO behind the benchmark's environment interface (``benchmark/environment.py``).
+
+    env = LiberoEnvironment([Trial("libero_object", 0, init_state=10), ...], [10, ...],
+                            seed=0, size=128)
+    images = env.render()            # uint8[B, H, W, 3], B MuJoCo renders
+    frames = env.frames(images)      # each carrying its env, state, regions and ORACLE
+    env.step(chunks)                 # f32[B, T, 7] open loop; finished trials frozen
+    env.done                         # bool[B]: LIBERO's success so far
+
+A batch is a ``LiberoBatch`` (one host MuJoCo environment per trial). A trial's root key is
+``trial_root_key(seed, trial)``, from which the closed loop derives its policy and edit
+streams (``benchmark.environment.trial_key``); the scene itself is the trial's bundled
+initial state (or its sampler seed), so it does not depend on the key.
+
+``ORACLE`` (a ``benchmark.oracle.FrameOracle``) builds LIBERO's oracle parts from a frame's
+truth: the localizer lists the task-irrelevant regions with their true masks (every
+object and fixture but the goal's, and the floor, table and walls); the object editor
+re-renders the frame's state with the objects under a mask hidden. LIBERO's conditions
+change objects, never surfaces, so the background editor has nothing to restore and
+returns the frame unchanged ("unchanged").
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import jax
+import numpy as np
+
+from byovla_jax.libero.env import LiberoEnv
+from byovla_jax.libero.vector import LiberoBatch, Trial
+from byovla_jax.types import Region, annotate, frame_info
+
+
+def trial_root_key(seed: int, trial: int) -> jax.Array:
+    """The root key of trial ``trial`` of run ``seed``: ``fold_in(key(seed), trial)``."""
+    return jax.random.fold_in(jax.random.key(seed), trial)
+
+
+class LiberoEnvironment:
+    """B LIBERO trials stepped together; an ``Environment`` (``benchmark.environment``).
+
+    Args:
+      scenes: the B trials' scenes (suite, task, bundled initial state or sampler seed).
+      trials: the B trial indices, in row order.
+      seed: the run's seed (the root keys').
+      size: frame side in pixels.
+      batch: a ``LiberoBatch`` to reuse (its environments are kept by task), or None.
+    """
+
+    def __init__(
+        self,
+        scenes: Sequence[Trial],
+        trials: Sequence[int],
+        seed: int,
+        size: int,
+        batch: LiberoBatch | None = None,
+    ):
+        if len(scenes) != len(trials):
+            raise ValueError(f"{len(scenes)} scenes for {len(trials)} trials")
+        self.batch = batch or LiberoBatch(image_size=size)
+        self.batch.reset(scenes)
+        self.trials = [int(i) for i in trials]
+        self.scenes = list(scenes)
+        self.instructions = self.batch.instructions
+        self.root_keys = jax.numpy.stack([trial_root_key(seed, i) for i in self.trials])
+
+    @property
+    def done(self) -> np.ndarray:
+        """bool[B]: the trials that succeeded so far (by LIBERO's own check)."""
+        return self.batch.success
+
+    def render(self) -> np.ndarray:
+        """uint8[B, H, W, 3]: the B agentview frames now (upright)."""
+        return self.batch.render()
+
+    def frames(self, images: np.ndarray) -> list[np.ndarray]:
+        """The images of the last render, each carrying its env, MuJoCo state, regions and
+        ``ORACLE`` (``types.frame_info``)."""
+        return [
+            annotate(np.asarray(img), env=e, state=_state(e), regions=e.regions(), oracle=ORACLE)
+            for img, e in zip(images, self.batch.envs, strict=True)
+        ]
+
+    def step(self, chunks: np.ndarray) -> None:
+        """Executes chunks f32[B, T, 7] open loop; a trial stops at its success or horizon."""
+        chunks = np.asarray(chunks)
+        if chunks.ndim != 3 or chunks.shape[0] != self.batch.size:
+            raise ValueError(f"chunks must be [{self.batch.size}, T, 7], got {chunks.shape}")
+        for t in range(chunks.shape[1]):
+            if self.batch.done.all():
+                return
+            self.batch.step(chunks[:, t])
+
+    def records(self) -> list[dict]:
+        """Per trial: trial, suite, task, init_state, seed, success, control steps taken."""
+        return [
+            dict(
+                trial=i,
+                suite=s.suite,
+                task=s.task_id,
+                init_state=s.init_state,
+                seed=s.seed,
+                success=bool(ok),
+                steps=int(t),
+            )
+            for i, s, ok, t in zip(
+                self.trials, self.scenes, self.batch.success, self.batch.steps, strict=True
+            )
+        ]
+
+    def states(self) -> list[np.ndarray]:
+        """Per trial: its flattened MuJoCo state, float64[D] (``LiberoEnv.sim``'s)."""
+        return [_state(e) for e in self.batch.envs]
+
+
+def _state(env: LiberoEnv) -> np.ndarray:
+    return np.asarray(env.sim.get_state().flatten(), np.float64)
+
+
+def _truth(image) -> tuple[LiberoEnv, np.ndarray, list]:
+    info = frame_info(image)
+    if "env" not in info:
+        raise ValueError("a LIBERO oracle part needs a frame from LiberoEnvironment.frames")
+    return info["env"], info["state"], info["regions"]
+
+
+class OracleLocalizer:
+    """The true task-irrelevant regions of a LIBERO frame (names, kinds, visible masks).
+
+    Args:
+      include_backgrounds: list the floor, table and walls as well as the objects.
+    """
+
+    needs_frame_info = True
+
+    def __init__(self, include_backgrounds: bool = True):
+        self.include_backgrounds = include_backgrounds
+
+    def localize(self, image, instruction: str) -> list[Region]:
+        """The frame's visible regions that are not the goal's, as ``types.Region``."""
+        del instruction  # relevance comes from the task's BDDL goal
+        _, _, regions = _truth(image)
+        keep = [r for r in regions if not r.info.relevant]
+        if not self.include_backgrounds:
+            keep = [r for r in keep if r.info.kind == "object"]
+        return [r.region for r in keep]
+
+    def reset(self) -> None:
+        """Starts an episode (nothing to draw: this oracle never misses)."""
+
+
+class OracleObjectEditor:
+    """The frame's state re-rendered without the objects a mask covers (half their pixels)."""
+
+    needs_frame_info = True
+
+    def __call__(self, image, mask: np.ndarray) -> np.ndarray:
+        """uint8[H, W, 3]: ``image`` without the objects under ``mask`` (bool[H, W])."""
+        env, state, regions = _truth(image)
+        mask = np.asarray(mask, bool)
+        keys = [
+            r.info.key
+            for r in regions
+            if r.info.kind == "object" and (r.mask & mask).sum() * 2 >= r.mask.sum()
+        ]
+        if not keys:
+            return np.array(image, copy=True)
+        now = _state(env)
+        if not np.array_equal(now, state):  # the frame's state, not the env's latest
+            env.sim.set_state_from_flattened(state)
+            env.sim.forward()
+        try:
+            return env.render_without(keys)
+        finally:
+            if not np.array_equal(now, state):
+                env.sim.set_state_from_flattened(now)
+                env.sim.forward()
+
+
+class OracleBackgroundEditor:
+    """LIBERO's surfaces are nominal in every condition: the frame comes back unchanged."""
+
+    needs_frame_info = True
+
+    def __call__(self, key, policy, image, mask, instruction: str, *, tau: float, probe=None):
+        """(the frame unchanged, info with outcome "unchanged")."""
+        del key, policy, mask, instruction, tau, probe
+        info: dict[str, Any] = dict(outcome="unchanged", edited=False, colour=None, surface=None)
+        return np.array(image, copy=True), info | {"why": "LIBERO's surfaces are nominal"}
+
+    def fill(self, image, mask: np.ndarray, colour=None) -> np.ndarray:
+        """Between probes: the frame unchanged."""
+        del mask, colour
+        return np.array(image, copy=True)
+
+
+class LiberoOracle:
+    """LIBERO's oracle parts by kind, from keyword options (a ``FrameOracle``)."""
+
+    def localizer(self, **options) -> OracleLocalizer:
+        """The oracle localizer (option: ``include_backgrounds``)."""
+        return OracleLocalizer(**options)
+
+    def object_editor(self, **options) -> OracleObjectEditor:
+        """The oracle object editor (no options)."""
+        if options:
+            raise ValueError(f"LIBERO's oracle object editor takes no options, got {options}")
+        return OracleObjectEditor()
+
+    def background_editor(self, **options) -> OracleBackgroundEditor:
+        """The oracle background editor (no options)."""
+        if options:
+            raise ValueError(f"LIBERO's oracle background editor takes no options, got {options}")
+        return OracleBackgroundEditor()
+
+
+ORACLE = LiberoOracle()
