@@ -2,9 +2,12 @@
 
 It takes the tasks whose BDDL goal is one predicate ``(In obj region)`` or ``(On obj
 target)``, and is made for libero_object ("put X in the basket": 200 of 200 sampled scenes,
-20 per task). libero_spatial's black bowl needs a rim grasp it does not have (0 of 12
-tries, tasks 0, 2, 4, 7). Each step it reads the object's collision-geometry box and the target's
-position from MuJoCo, and drives the end effector through phases:
+20 per task). On libero_spatial (the bowl held by its rim) it solves 123 of 200: tasks 4
+(the drawer), 5 and 7 fail, and there the bowl often slides off the ramekin or the stove
+before the robot moves (task 5 even from bundled initial state 0).
+
+Each step it reads the object's collision-geometry box and the target's position from
+MuJoCo, and drives the end effector through phases:
 
     above -> descend -> close -> lift -> over -> lower -> release -> retreat -> idle
 
