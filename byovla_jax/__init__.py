@@ -30,7 +30,7 @@ __version__ = "0.1.0"
 _EXPORTS: dict[str, str] = {
     # Algorithm 1 and its settings
     "Byovla": "byovla_jax.byovla:Byovla",
-    "ByovlaConfig": "byovla_jax.byovla:ByovlaConfig",
+    "ByovlaConfig": "byovla_jax.config:ByovlaConfig",
     "SELECTORS": "byovla_jax.selectors:SELECTORS",
     "PartSpec": "byovla_jax.settings:PartSpec",
     "ProbeConfig": "byovla_jax.probe:ProbeConfig",
@@ -76,7 +76,8 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # what type checkers and IDEs see (the names of __all__)
-    from byovla_jax.byovla import Byovla, ByovlaConfig  # noqa: F401
+    from byovla_jax.byovla import Byovla  # noqa: F401
+    from byovla_jax.config import ByovlaConfig  # noqa: F401
     from byovla_jax.editors.base import OBJECT_EDITORS  # noqa: F401
     from byovla_jax.editors.recolor import BACKGROUND_EDITORS, RecolorConfig  # noqa: F401
     from byovla_jax.factory import (  # noqa: F401

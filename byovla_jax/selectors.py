@@ -1,15 +1,19 @@
-"""The selectors of Algorithm 1: which task-irrelevant regions ``Byovla`` edits on a probe frame.
+"""The selectors of Algorithm 1: which task-irrelevant regions are edited on a probe frame.
 
     SELECTORS       the registry of selectors by name ("probe", "all", "gradcam")
-    probe_selector  "probe" (BYOVLA): the visual sensitivity probe, Delta >= tau
+    probe_selector  "probe" (BYOVLA): the visual sensitivity probe, Delta >= tau; it
+                    batches many episodes' frames (``ProbeSelector.select_batch``)
     probe_select    the probe selector for many frames (one batched probe call, and at most
-                    one more for the group rule), which ``step`` and ``probe_selector`` run
+                    one more for the group rule)
     all_selector    "all" (BYOVLA\\Sens): every task-irrelevant region, no probe
     not_edited      the decision "leave this region as it is"
-    make_selector   the selector a ``PartSpec`` names, with its options bound
+    make_selector   the ``Selector`` a ``PartSpec`` names, with its options bound
 
-A selector is called as ``selector(key, policy, image, regions, instruction, config)`` with
-the ``ByovlaConfig`` of the wrapper and returns one ``RegionResult`` per region (``Selector``).
+A selector is a ``selection.Selector``: called as ``selector(key, policy, image, regions,
+instruction, config)`` with the episode's ``ByovlaConfig``, it returns one ``RegionResult``
+per region; it declares whether frames of many episodes share one call (``batch_key``,
+``select_batch``). A registered plain function of that signature is a selector too
+(``selection.FunctionSelector``).
 
 The group rule (``ProbeConfig(group=True)``). The probe then also measures each region kind
 with two or more regions perturbed together (``ProbeResult.group_deltas``). When a kind's
@@ -35,29 +39,21 @@ group kind's members ``extra["group_delta"]``.
 from __future__ import annotations
 
 import dataclasses
-import functools
-import inspect
-from collections.abc import Callable, Sequence
-from typing import TYPE_CHECKING
+from collections.abc import Hashable, Sequence
 
 import jax
 import numpy as np
 
 from byovla_jax.batched import run_probe_batch
+from byovla_jax.config import ByovlaConfig
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeResult
 from byovla_jax.registry import Registry
+from byovla_jax.selection import FunctionSelector, Selector
 from byovla_jax.settings import PartSpec
 from byovla_jax.types import Region, RegionResult
 
-if TYPE_CHECKING:
-    from byovla_jax.byovla import ByovlaConfig
-
-
-Selector = Callable[
-    [jax.Array, Policy, np.ndarray, list[Region], str, "ByovlaConfig"], list[RegionResult]
-]
-SELECTORS: Registry[list[RegionResult]] = Registry(
+SELECTORS: Registry[Selector] = Registry(
     "selector",
     {
         "probe": "byovla_jax.selectors:probe_selector",
@@ -72,12 +68,25 @@ def not_edited(region: Region, tau: float, why: str, extra: dict | None = None) 
     return RegionResult(region.name, region.kind, None, tau, False, False, why, dict(extra or {}))
 
 
-def probe_selector(
-    key, policy, image, regions, instruction, config: ByovlaConfig
-) -> list[RegionResult]:
+class ProbeSelector(Selector):
     """BYOVLA: edit the regions whose Delta (Eq. 1, one batched probe) reaches tau (with the
-    group probe, also the members the group rule picks; the module docstring)."""
-    return probe_select(policy, [key], [image], [regions], [instruction], config)[0]
+    group probe, also the members the group rule picks; the module docstring). The frames
+    of many episodes with one policy, probe settings and thresholds share one probe call."""
+
+    def __call__(self, key, policy, image, regions, instruction, config) -> list[RegionResult]:
+        """The decisions of one frame: ``probe_select`` of one."""
+        return probe_select(policy, [key], [image], [regions], [instruction], config)[0]
+
+    def select_batch(self, keys, policy, images, regions, instructions, config):
+        """The decisions of every frame: ``probe_select`` (one batched probe call)."""
+        return probe_select(policy, keys, images, regions, instructions, config)
+
+    def batch_key(self, config: ByovlaConfig) -> Hashable:
+        """Frames with the same probe settings and thresholds share one call."""
+        return config.probe, (config.tau("object"), config.tau("background"))
+
+
+probe_selector = ProbeSelector()
 
 
 def probe_select(
@@ -99,9 +108,13 @@ def probe_select(
     rests = [[rest for plan in plans[f] for rest in _rests(regions[f], plan)] for f in todo]
     if todo:
         rest_results = run_probe_batch(
-            policy, [keys[f] for f in todo], [images[f] for f in todo], rests,
-            [instructions[f] for f in todo], dataclasses.replace(config.probe, group=False),
-        )  # fmt: skip
+            policy,
+            [keys[f] for f in todo],
+            [images[f] for f in todo],
+            rests,
+            [instructions[f] for f in todo],
+            dataclasses.replace(config.probe, group=False),
+        )
         for f, rest in zip(todo, rest_results, strict=True):
             out[f] = _apply_rule(out[f], plans[f], rest.deltas.tolist(), config)
     for f, (r, res) in enumerate(zip(regions, results, strict=True)):
@@ -183,29 +196,33 @@ def probe_decisions(regions, result, config: ByovlaConfig) -> list[RegionResult]
     return out
 
 
-def all_selector(
-    key, policy, image, regions, instruction, config: ByovlaConfig
-) -> list[RegionResult]:
+class AllSelector(Selector):
     """BYOVLA\\Sens: edit every task-irrelevant region, no probe."""
-    del key, policy, image, instruction
-    why = "selector 'all' edits every task-irrelevant region"
-    return [
-        RegionResult(r.name, r.kind, None, config.tau(r.kind), True, False, why) for r in regions
-    ]
+
+    def __call__(self, key, policy, image, regions, instruction, config) -> list[RegionResult]:
+        """Every region selected (``sensitive``), no Delta."""
+        del key, policy, image, instruction
+        why = "selector 'all' edits every task-irrelevant region"
+        return [
+            RegionResult(r.name, r.kind, None, config.tau(r.kind), True, False, why)
+            for r in regions
+        ]
+
+
+all_selector = AllSelector()
 
 
 def make_selector(spec: PartSpec) -> Selector:
-    """The selector ``spec`` names, with its options bound (an unknown option fails here,
-    not inside the robot's fallback at the first probe). A selector that takes
-    ``**options`` checks them with its ``check_options(**options)`` attribute, if any."""
-    selector = SELECTORS.get(spec.name)
+    """The ``Selector`` ``spec`` names, with its options bound (``Selector.with_options``; a
+    registered plain function becomes a ``FunctionSelector``). An unknown option fails here
+    with ValueError, not inside the robot's fallback at the first probe."""
+    entry = SELECTORS.get(spec.name)
+    selector = entry if isinstance(entry, Selector) else FunctionSelector(entry)
     if not spec.options:
         return selector
     try:
-        inspect.signature(selector).bind_partial(**spec.kwargs)
-        getattr(selector, "check_options", dict)(**spec.kwargs)
+        return selector.with_options(**spec.kwargs)
     except TypeError as e:
         raise ValueError(
             f"selector {spec.name!r} does not take the options {spec.kwargs}: {e}"
         ) from e
-    return functools.partial(selector, **spec.kwargs)

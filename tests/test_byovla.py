@@ -153,13 +153,23 @@ def test_act_returns_actions_on_the_edited_frame(key):
     assert edited.shape == (29, 35, 3) and report.edited_names
 
 
-def test_sample_actions_is_a_policy_over_a_batch_of_frames(key):
+def test_the_state_carries_the_probes_decisions_to_the_next_frames(key):
     byovla = make()
-    frames = np.stack([scene_image(0), scene_image(1), scene_image(2)])
-    out = np.asarray(byovla.sample_actions(key, frames, INSTR, 2))
-    assert out.shape == (3, 2, 4, 7)
-    assert [r.probed for r in byovla.last_reports] == [True, False, False]
-    assert all(set(r.edited_names) == TOUCHING for r in byovla.last_reports)
+    reports = []
+    for seed in range(3):
+        _, report = byovla.edit(jax.random.fold_in(key, seed), scene_image(seed), INSTR)
+        reports.append(report)
+        assert byovla.state.report is report and byovla.step == seed + 1
+    assert [r.probed for r in reports] == [True, False, False]
+    assert all(set(r.edited_names) == TOUCHING for r in reports)
+    state = byovla.state
+    assert state.probed_at == 0 and {name for name, _ in state.decisions} == {
+        r.name for r in scene_regions()
+    }
+    assert all(d.step == 0 for d in state.decisions.values())
+    assert state.decisions[("tiles", "background")].colour is not None  # found at the probe
+    byovla.reset()
+    assert byovla.step == 0 and not byovla.state.decisions and byovla.state.report is None
 
 
 def test_bad_input_errors_and_no_edit_reports(key):
@@ -226,12 +236,11 @@ def test_every_entry_rejects_a_missing_instruction(key, bad):
     for call in (
         lambda: byovla.edit(key, img, bad),
         lambda: byovla.act(key, img, bad, 2),
-        lambda: byovla.sample_actions(key, img[None], bad, 2),
     ):
         with pytest.raises(ValueError, match="instruction must be a"):
             call()
     # Rejected before any work: no probe, no policy call, no frame counted.
-    assert byovla.policy.batches == [] and byovla._step == 0
+    assert byovla.policy.batches == [] and byovla.step == 0
 
 
 @pytest.mark.slow

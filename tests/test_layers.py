@@ -5,12 +5,13 @@ below it, never one above:
 
     shared      types, registry, validate, paths, stats, rng, xla, settings, padding
     data        reading datasets
-    seam        the benchmark's environment interface and the oracle's generic parts
-                (``benchmark.environment``, ``benchmark.oracle``: what a simulator
-                implements and what the part registries may name)
+    seam        the benchmark's environment interface (``benchmark.environment``: what a
+                simulator implements)
     pieces      perturb, probe (its program, its memo), batched, models, policies, localize,
-                editors, gradcam
-    algorithm   byovla (Algorithm 1), selectors, viz
+                editors, gradcam, config (ByovlaConfig), selection (the selector contract),
+                ``benchmark.oracle`` (the oracle's generic parts, on the parts' contracts)
+    algorithm   episode (parts, state), selectors, stages, algorithm (Algorithm 1), byovla
+                (its one-episode facade), step, viz
     simulator   a simulator behind that interface: the kitchenette (every module of
                 ``byovla_jax.kitchenette`` but its training and its bindings named above it)
     factory     the policy factory, the run spec, the public API (``byovla_jax/__init__.py``)
@@ -47,15 +48,18 @@ LAYERS: dict[str, tuple[str, ...]] = {
         )
     ),
     "data": ("byovla_jax.data",),
-    "seam": ("byovla_jax.benchmark.environment", "byovla_jax.benchmark.oracle"),
+    "seam": ("byovla_jax.benchmark.environment",),
     "pieces": tuple(
         f"byovla_jax.{m}"
         for m in (
             "perturb", "probe", "probe_program", "probe_memo", "batched", "models", "policies",
-            "localize", "editors", "gradcam",
+            "localize", "editors", "gradcam", "config", "selection", "benchmark.oracle",
         )
     ),
-    "algorithm": ("byovla_jax.byovla", "byovla_jax.selectors", "byovla_jax.step", "byovla_jax.viz"),
+    "algorithm": tuple(
+        f"byovla_jax.{m}"
+        for m in ("episode", "selectors", "stages", "algorithm", "byovla", "step", "viz")
+    ),
     "simulator": (_K, "byovla_jax.libero"),
     "factory": ("byovla_jax.factory", "byovla_jax.spec", "byovla_jax"),
     "training": (f"{_K}.training",),
@@ -128,7 +132,7 @@ def _in(module: str, *packages: str) -> bool:
 
 def test_the_walk_sees_the_package_and_its_registry_strings():
     assert "byovla_jax.byovla" in MODULES and "byovla_jax.sweep.runner" in MODULES
-    assert "byovla_jax.probe" in MODULES["byovla_jax.byovla"]
+    assert "byovla_jax.probe" in MODULES["byovla_jax.config"]
     # the selector table names GradCAM's selector: a string the walk reads as an import
     assert "byovla_jax.gradcam.selector" in MODULES["byovla_jax.selectors"]
 

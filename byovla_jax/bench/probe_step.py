@@ -27,9 +27,12 @@ import numpy as np
 
 from byovla_jax import probe, xla
 from byovla_jax.byovla import Byovla, ByovlaConfig
+from byovla_jax.editors.base import OBJECT_EDITORS, FunctionBackgroundEditor
 from byovla_jax.editors.recolor import NeutralRecolor, RecolorConfig
 from byovla_jax.localize import FixedLocalizer
 from byovla_jax.policies.base import Policy
+from byovla_jax.selection import FunctionSelector
+from byovla_jax.selectors import make_selector
 from byovla_jax.settings import PartSpec
 
 STAGES = ("probe", "inpaint", "colour_search", "act")
@@ -100,16 +103,20 @@ def timed_step(
         probe=probe.ProbeConfig(num_samples=num_samples),
         background_editor=PartSpec("neutral_search", dataclasses.asdict(recolor)),
     )
-    byovla = Byovla(timed, FixedLocalizer(regions), background_editor=background, config=bcfg)
-    byovla.selector = _Timer(byovla.selector)
-    byovla.object_editor = _Timer(byovla.object_editor)
-    byovla.background_editor = _Timer(byovla.background_editor)
     timers = {
-        "probe": byovla.selector,
-        "inpaint": byovla.object_editor,
-        "colour_search": byovla.background_editor,
+        "probe": _Timer(make_selector(bcfg.selector)),
+        "inpaint": _Timer(bcfg.object_editor.create(OBJECT_EDITORS)),
+        "colour_search": _Timer(background),
         "act": timed.timer,
     }
+    byovla = Byovla(
+        timed,
+        FixedLocalizer(regions),
+        bcfg,
+        selector=FunctionSelector(timers["probe"]),
+        object_editor=timers["inpaint"],
+        background_editor=FunctionBackgroundEditor(timers["colour_search"]),
+    )
 
     def fn():
         for t in timers.values():

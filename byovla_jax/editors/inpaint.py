@@ -18,6 +18,7 @@ from typing import Literal
 import cv2
 import numpy as np
 
+from byovla_jax.editors.base import ObjectEditor
 from byovla_jax.validate import check_images
 
 _METHODS = {"telea": cv2.INPAINT_TELEA, "ns": cv2.INPAINT_NS}
@@ -85,7 +86,7 @@ class FrameScale:
         return f"{self.what}_frac={self.frac:.6g} of the width"
 
 
-class OpenCVInpainter:
+class OpenCVInpainter(ObjectEditor):
     """Fills a mask from its surroundings with ``cv2.inpaint``.
 
     Args:

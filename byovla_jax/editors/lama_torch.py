@@ -32,6 +32,7 @@ from typing import Any
 import numpy as np
 
 from byovla_jax import paths
+from byovla_jax.editors.base import ObjectEditor
 from byovla_jax.editors.inpaint import DILATION_FRAC, FrameScale, check_mask, dilate
 from byovla_jax.validate import check_images
 
@@ -50,7 +51,7 @@ def pad_to_multiple(x: np.ndarray, multiple: int = PAD_MULTIPLE) -> np.ndarray:
     return np.pad(x, pad, mode="symmetric")
 
 
-class LamaEditor:
+class LamaEditor(ObjectEditor):
     """An ``ObjectEditor`` running a big-lama TorchScript module.
 
     Args:

@@ -41,8 +41,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from byovla_jax import perturb, xla
+from byovla_jax import xla
+from byovla_jax.editors.base import BackgroundEditor
 from byovla_jax.editors.inpaint import check_mask
+from byovla_jax.editors.paint import candidate_batch, fill_colour, shade_of
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig, check_actions, paired_deltas, trim_horizon
 from byovla_jax.registry import Registry
@@ -138,23 +140,6 @@ def candidate_colours(k_colour: jax.Array, config: RecolorConfig) -> jax.Array:
     return jax.vmap(lambda k: draw_colours(k, 1, config)[0])(k_colour)
 
 
-def shade_of(image, mask, shading: str):
-    """The fill's shade map: None for flat colours, else ``perturb.luminance_ratio``."""
-    return None if shading == "flat" else perturb.luminance_ratio(image, mask)
-
-
-def candidate_batch(k_noise: jax.Array, image, mask, colours, noise_std: float, shade=None):
-    """uint8[M, 2, H, W, 3]: per candidate its recoloured image and the same with noise in
-    the mask (candidate m's noise from ``k_noise[m]``); ``shade`` as in ``fill_in_mask``."""
-    recoloured = jax.vmap(perturb.fill_in_mask, in_axes=(None, None, 0, None))(
-        image, mask, colours, shade
-    )
-    noised = jax.vmap(perturb.noise_in_mask, in_axes=(0, 0, None, None))(
-        k_noise, recoloured, mask, noise_std
-    )
-    return jnp.stack([recoloured, noised], axis=1)
-
-
 def candidate_deltas(actions, probe: ProbeConfig) -> jax.Array:
     """f32[M]: Eq. 1 between each candidate's recoloured and noised rows, [M, 2, K, T, A]."""
     m = actions.shape[0]
@@ -171,9 +156,18 @@ def _candidates(key, start, image, mask, shade, size: int, recolor: RecolorConfi
 
 
 def colour_round(
-    fn, params, key, start, image, mask, shade, *, size: int, recolor: RecolorConfig,
+    fn,
+    params,
+    key,
+    start,
+    image,
+    mask,
+    shade,
+    *,
+    size: int,
+    recolor: RecolorConfig,
     probe: ProbeConfig,
-):  # fmt: skip
+):
     """Candidates start .. start + size - 1 of one search: (colours uint8[M, 3], Deltas
     f32[M]). The candidates are painted in one small program, then ``pair_deltas`` runs the
     policy on their 2 M rows (each candidate's policy key), so a candidate's Delta does not
@@ -188,16 +182,13 @@ _candidates_jit = jax.jit(_candidates, static_argnums=(5, 6, 7))
 _shade_jit = xla.jit(shade_of, static_argnums=(2,))
 
 
-@functools.partial(xla.jit, static_argnums=(3,))
-def _shaded_fill(image, mask, colour, shading: str):
-    return perturb.fill_in_mask(image, mask, colour, shade_of(image, mask, shading))
-
-
-def _host_round(policy, instruction, key, start, image, mask, shade, size, recolor, probe):
+def _host_round(policy, instruction, s: _Search, start: int, size, recolor, probe):
+    """One round of search ``s`` with a host-side policy: one call of 2 ``size`` rows with
+    the round's first policy key."""
     colours, pairs, k_policy = _candidates_jit(
-        key, start, image, mask, shade, size, recolor, probe.noise_std
+        s.key, np.int32(start), s.image, s.mask, s.shade, size, recolor, probe.noise_std
     )
-    images = np.asarray(pairs).reshape(2 * size, *image.shape)
+    images = np.asarray(pairs).reshape(2 * size, *s.image.shape)
     actions = np.asarray(policy.sample_actions(k_policy[0], images, instruction, probe.num_samples))
     check_actions(
         actions.shape, 2 * size, probe.num_samples, f"{type(policy).__name__}.sample_actions"
@@ -222,19 +213,6 @@ def program_configs(recolor: RecolorConfig, probe: ProbeConfig):
     )
 
 
-def fill_colour(image: np.ndarray, mask: np.ndarray, colour, shading: str = "flat") -> np.ndarray:
-    """A copy of ``image`` with ``mask`` painted ``colour`` (re-applying a cached decision).
-
-    ``shading="keep"`` multiplies the colour by the frame's local luminance ratio in the mask.
-    """
-    if shading != "flat":
-        inputs = jax.device_put((np.asarray(image), mask, np.asarray(colour, np.uint8)))
-        return jax.device_get(_shaded_fill(*inputs, shading))
-    out = np.array(image, copy=True)
-    out[mask] = np.asarray(colour, np.uint8)
-    return out
-
-
 @functools.partial(jax.jit, static_argnames=("size", "recolor", "noise_std"))
 def _candidates_of_searches(keys, starts, images, masks, shades, *, size, recolor, noise_std):
     """``_candidates`` of J searches: colours uint8[J, M, 3], pairs uint8[J, M, 2, H, W, 3],
@@ -257,9 +235,18 @@ def pair_deltas(fn, params, keys, pairs, *, probe: ProbeConfig):
 
 
 def colour_rounds(
-    fn, params, keys, starts, images, masks, shades, *, size: int, recolor: RecolorConfig,
+    fn,
+    params,
+    keys,
+    starts,
+    images,
+    masks,
+    shades,
+    *,
+    size: int,
+    recolor: RecolorConfig,
     probe: ProbeConfig,
-):  # fmt: skip
+):
     """``colour_round`` for J searches at once (keys [J], starts [J], images [J, H, W, 3],
     masks [J, H, W], shades [J, H, W] or None): (colours uint8[J, M, 3], Deltas f32[J, M]).
     The candidates are painted in one small program, then the policy sees all 2 J M rows in
@@ -292,7 +279,7 @@ class _Search:
     result: tuple[np.ndarray, dict[str, Any]] | None = None
 
 
-class NeutralRecolor:
+class NeutralRecolor(BackgroundEditor):
     """The bounded colour search; ``__call__`` returns (image, info), ``search_batch`` runs
     several regions' searches together (one policy call per round for all of them).
 
@@ -304,9 +291,16 @@ class NeutralRecolor:
     def __init__(self, config: RecolorConfig = RecolorConfig()):
         self.config = config
 
-    def fill(self, image: np.ndarray, mask: np.ndarray, colour) -> np.ndarray:
-        """Paints a colour found earlier into a new frame, as the search painted it."""
+    def fill(self, image: np.ndarray, mask: np.ndarray, colour, *, shading=None) -> np.ndarray:
+        """Paints a colour found earlier (3 ints) into a new frame (uint8[H, W, 3]) in
+        ``mask`` (bool[H, W]), as the search painted it: with this search's own shading
+        (``shading`` is not used)."""
+        del shading
         return fill_colour(image, mask, colour, self.config.shading)
+
+    def batch_key(self) -> RecolorConfig:
+        """Searches with equal settings share one ``search_batch`` call."""
+        return self.config
 
     def __call__(
         self,
@@ -319,6 +313,7 @@ class NeutralRecolor:
         tau: float,
         probe: ProbeConfig = _DEFAULT_PROBE,
     ) -> tuple[np.ndarray, dict[str, Any]]:
+        """One region's search: ``search_batch`` of one (see the class docstring)."""
         return self.search_batch([key], policy, [image], [mask], instruction, [tau], probe)[0]
 
     def search_batch(
@@ -338,40 +333,43 @@ class NeutralRecolor:
             if not running:
                 break
             size = min(m, total - start)
-            if sampler is not None and len(running) > 1:
-                rounds = self._batched_round(sampler, running, start, size, cfg, probe)
-            elif sampler is not None:
-                s = running[0]
-                inputs = jax.device_put((np.int32(start), s.image, s.mask))  # explicitly
-                rounds = [jax.device_get(colour_round(
-                    sampler.fn, sampler.params, s.key, *inputs, s.shade, size=size, recolor=cfg,
-                    probe=probe,
-                ))]  # fmt: skip
-            else:
-                rounds = [
-                    _host_round(
-                        policy,
-                        instruction,
-                        s.key,
-                        np.int32(start),
-                        s.image,
-                        s.mask,
-                        s.shade,
-                        size,
-                        cfg,
-                        probe,
-                    )  # fmt: skip
-                    for s in running
-                ]
+            rounds = self._round(policy, sampler, instruction, running, start, size, cfg, probe)
             for s, (colours, deltas) in zip(running, rounds, strict=True):
                 self._update(s, np.asarray(colours), np.asarray(deltas, np.float64), size)
         return [s.result or self._no_colour_passed(s) for s in searches]
 
+    def _round(self, policy, sampler, instruction, running, start, size, recolor, probe):
+        """Round ``start`` of the running searches: [(colours, Deltas)] per search; one
+        policy call for all of them (a pure sampler), else one host call per search."""
+        if sampler is not None and len(running) > 1:
+            return self._batched_round(sampler, running, start, size, recolor, probe)
+        if sampler is not None:
+            s = running[0]
+            inputs = jax.device_put((np.int32(start), s.image, s.mask))  # explicitly
+            out = colour_round(
+                sampler.fn,
+                sampler.params,
+                s.key,
+                *inputs,
+                s.shade,
+                size=size,
+                recolor=recolor,
+                probe=probe,
+            )
+            return [jax.device_get(out)]
+        return [_host_round(policy, instruction, s, start, size, recolor, probe) for s in running]
+
     def _begin(self, key, image, mask, tau, m: int) -> _Search:
         image = np.asarray(check_images(image, name="image", batched=False))
         mask = check_mask(mask, image.shape)
-        info: dict[str, Any] = {"colour": None, "delta": None, "rounds": 0, "candidates": 0,
-                                "policy_calls": 0, "candidates_per_call": m}  # fmt: skip
+        info: dict[str, Any] = {
+            "colour": None,
+            "delta": None,
+            "rounds": 0,
+            "candidates": 0,
+            "policy_calls": 0,
+            "candidates_per_call": m,
+        }
         shading = self.config.shading
         shade = None
         if shading != "flat" and mask.any():
@@ -387,14 +385,22 @@ class NeutralRecolor:
         n = next((b for b in SEARCH_BUCKETS if b >= j), j)
         pad = running + [running[0]] * (n - j)  # padding rows repeat search 0; dropped
         shades = None if pad[0].shade is None else jnp.stack([s.shade for s in pad])
-        inputs = jax.device_put(  # the frames and masks cross explicitly, the results back
-            (np.full(n, start, np.int32), np.stack([s.image for s in pad]),
-             np.stack([s.mask for s in pad]))
-        )  # fmt: skip
-        colours, deltas = jax.device_get(colour_rounds(
-            sampler.fn, sampler.params, jnp.stack([s.key for s in pad]), *inputs, shades,
-            size=size, recolor=recolor, probe=probe,
-        ))  # fmt: skip
+        starts = np.full(n, start, np.int32)
+        images, masks = np.stack([s.image for s in pad]), np.stack([s.mask for s in pad])
+        # the frames and masks cross explicitly, the results back
+        inputs = jax.device_put((starts, images, masks))
+        keys = jnp.stack([s.key for s in pad])
+        out = colour_rounds(
+            sampler.fn,
+            sampler.params,
+            keys,
+            *inputs,
+            shades,
+            size=size,
+            recolor=recolor,
+            probe=probe,
+        )
+        colours, deltas = jax.device_get(out)
         return [(colours[i], deltas[i]) for i in range(j)]
 
     def _update(self, s: _Search, colours, deltas, size: int) -> None:
@@ -437,4 +443,6 @@ def _outcome(info: dict[str, Any], outcome: str, edited: bool, why: str) -> dict
 
 
 def neutral_search(**kwargs) -> NeutralRecolor:
+    """The "neutral_search" background editor: ``NeutralRecolor`` with ``RecolorConfig``
+    fields as keyword options."""
     return NeutralRecolor(RecolorConfig(**kwargs))

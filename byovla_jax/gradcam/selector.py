@@ -1,8 +1,9 @@
-"""GradCAM as a ``Byovla`` selector: edit the task-irrelevant regions the map points at.
+"""GradCAM as a selector of Algorithm 1: edit the task-irrelevant regions the map points at.
 
-``SELECTORS`` resolves "gradcam" to ``gradcam_selector``: the paper's baseline with the
-default ``GradCamConfig``, or with the settings a config names as the selector's options,
-``ByovlaConfig(selector=PartSpec("gradcam", {"layer": 1}))``.
+``SELECTORS`` resolves "gradcam" to ``gradcam_selector``, a ``GradCamSelector`` with the
+paper's baseline (the default ``GradCamConfig``); a config's options are ``GradCamConfig``
+fields, ``ByovlaConfig(selector=PartSpec("gradcam", {"layer": 1}))``
+(``GradCamSelector.with_options``). It runs one frame at a time (no ``batch_key``).
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import numpy as np
 
 from byovla_jax.gradcam.maps import GradCamMap, overlap_fractions
 from byovla_jax.gradcam.octo import GradCamConfig, octo_gradcam
+from byovla_jax.selection import Selector
 from byovla_jax.types import Region, RegionResult
 
 
@@ -37,22 +39,39 @@ def select_regions(
     out = []
     for r, f in zip(regions, fractions.tolist(), strict=True):
         hit = f > min_overlap
-        why = (f"GradCAM top quarter covers {f:.0%} of the region "
-               f"({'>' if hit else '<='} {min_overlap:.0%})")
-        extra = {"gradcam_overlap": f, "gradcam_layer": cam.layer,
-                 "gradcam_direction": cam.direction}
+        why = (
+            f"GradCAM top quarter covers {f:.0%} of the region "
+            f"({'>' if hit else '<='} {min_overlap:.0%})"
+        )
+        extra = {
+            "gradcam_overlap": f,
+            "gradcam_layer": cam.layer,
+            "gradcam_direction": cam.direction,
+        }
         out.append(RegionResult(r.name, r.kind, None, min_overlap, hit, False, why, extra))
     return out
 
 
-def gradcam_selector(key, policy, image, regions, instruction, byovla_config, **options):
-    """A ``Byovla`` selector: edit the task-irrelevant regions hit by the GradCAM top-quarter
-    mask; ``options`` are ``GradCamConfig`` fields (none: the paper's baseline)."""
-    del byovla_config  # GradCAM's settings are its own
-    config = GradCamConfig(**options)
-    cam = octo_gradcam(key, policy, image, instruction, config)
-    return select_regions(cam, regions, config.min_overlap)
+class GradCamSelector(Selector):
+    """A selector: edit the task-irrelevant regions hit by the GradCAM top-quarter mask.
+
+    Args:
+      config: GradCAM's settings (None: ``GradCamConfig()``, the paper's baseline).
+    """
+
+    def __init__(self, config: GradCamConfig | None = None):
+        self.config = GradCamConfig() if config is None else config
+
+    def __call__(self, key, policy, image, regions, instruction, config) -> list[RegionResult]:
+        """GradCAM's decision per region (``select_regions``); Algorithm 1's ``config`` is
+        not read (GradCAM's settings are its own)."""
+        del config
+        cam = octo_gradcam(key, policy, image, instruction, self.config)
+        return select_regions(cam, regions, self.config.min_overlap)
+
+    def with_options(self, **options) -> GradCamSelector:
+        """The selector with ``GradCamConfig(**options)`` (TypeError on an unknown field)."""
+        return GradCamSelector(GradCamConfig(**options))
 
 
-# ``Byovla`` checks a config's options with this when it is built (not at the first probe).
-gradcam_selector.check_options = GradCamConfig
+gradcam_selector = GradCamSelector()

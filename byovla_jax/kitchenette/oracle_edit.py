@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from byovla_jax.editors.base import BackgroundEditor, ObjectEditor
 from byovla_jax.editors.inpaint import check_mask
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, protocol, render
@@ -102,7 +103,7 @@ def masked_slots(state: env.State, labels: np.ndarray, mask: np.ndarray) -> list
     return out
 
 
-class OracleObjectEditor:
+class OracleObjectEditor(ObjectEditor):
     """An ``ObjectEditor``: the frame re-rendered without the objects the mask covers."""
 
     needs_frame_info = True  # reads the simulator state the frame carries (serving refuses it)
@@ -118,7 +119,7 @@ class OracleObjectEditor:
         return _paste(image, labels, counterfactual(state, removed), np.isin(labels, removed))
 
 
-class OracleSurfaceEditor:
+class OracleSurfaceEditor(BackgroundEditor):
     """A background editor: the frame with the masked surface re-rendered in its nominal look.
 
     Same call as the neutral-colour search, ``(key, policy, image, mask, instruction, *, tau,
@@ -136,9 +137,10 @@ class OracleSurfaceEditor:
         del key, policy, instruction, tau, probe  # the oracle needs no search
         return self.edit(image, mask)
 
-    def fill(self, image: np.ndarray, mask: np.ndarray, colour=None) -> np.ndarray:
-        """Between probes: the surface re-rendered nominal on this frame (``colour`` unused)."""
-        del colour
+    def fill(self, image: np.ndarray, mask: np.ndarray, colour=None, *, shading=None) -> np.ndarray:
+        """Between probes: the surface re-rendered nominal on this frame (``colour`` and
+        ``shading`` unused)."""
+        del colour, shading
         return self.edit(image, mask)[0]
 
     def edit(self, image: np.ndarray, mask: np.ndarray) -> tuple[np.ndarray, dict[str, Any]]:
