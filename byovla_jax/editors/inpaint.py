@@ -81,6 +81,7 @@ class FrameScale:
         return self.pixels if self.pixels is not None else scaled_pixels(self.frac, width)
 
     def describe(self) -> str:
+        """The size as its option reads ("dilation=3 px", "dilation_frac=0.0156 of the width")."""
         if self.pixels is not None:
             return f"{self.what}={self.pixels} px"
         return f"{self.what}_frac={self.frac:.6g} of the width"
@@ -131,6 +132,8 @@ class OpenCVInpainter(ObjectEditor):
         return float(self.radius_scale.at(width)), int(self.dilation_scale.at(width))
 
     def __call__(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """A copy of ``image`` (uint8[H, W, 3]) with ``mask`` (bool[H, W]), grown by the
+        dilation, inpainted by ``cv2.inpaint``."""
         image = np.asarray(check_images(image, name="image", batched=False))
         mask = check_mask(mask, image.shape)
         if not mask.any():

@@ -99,6 +99,8 @@ class LamaEditor(ObjectEditor):
         return None if p is None else int(p)
 
     def __call__(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
+        """A copy of ``image`` (uint8[H, W, 3]) with ``mask`` (bool[H, W]), grown by the
+        dilation, filled in by LaMa (padded to a multiple of 8 and cropped back)."""
         import torch
 
         image = np.asarray(check_images(image, name="image", batched=False))  # [H, W, 3]
