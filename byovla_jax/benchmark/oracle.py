@@ -20,6 +20,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
+from byovla_jax.editors.base import BackgroundEditor, ObjectEditor
+from byovla_jax.localize.base import Localizer
 from byovla_jax.types import Region, frame_info
 
 
@@ -80,7 +82,7 @@ class _OracleSide:
         return self._part if self._part is not None else self.bind(frame_oracle(image))
 
 
-class OracleLocalizer(_OracleSide):
+class OracleLocalizer(_OracleSide, Localizer):
     """The localizer "oracle": the regions the frame's simulator knows are task-irrelevant.
 
     ``options`` are the simulator oracle's (the kitchenette's: ``OracleConfig``'s fields).
@@ -110,7 +112,7 @@ class OracleLocalizer(_OracleSide):
             self._part.reset()
 
 
-class OracleObjectEditor(_OracleSide):
+class OracleObjectEditor(_OracleSide, ObjectEditor):
     """The object editor "oracle": the frame re-rendered without the masked objects."""
 
     _kind = "object_editor"
@@ -120,7 +122,7 @@ class OracleObjectEditor(_OracleSide):
         return self._built(image)(image, mask)
 
 
-class OracleBackgroundEditor(_OracleSide):
+class OracleBackgroundEditor(_OracleSide, BackgroundEditor):
     """The background editor "oracle": the masked surface re-rendered in its nominal look
     (no search: the key, the policy and tau are not used)."""
 
@@ -130,6 +132,8 @@ class OracleBackgroundEditor(_OracleSide):
         """(the frame with the surface under ``mask`` nominal, info) (see the simulator's)."""
         return self._built(image)(key, policy, image, mask, instruction, tau=tau, probe=probe)
 
-    def fill(self, image: np.ndarray, mask: np.ndarray, colour=None) -> np.ndarray:
-        """Between probes: the surface re-rendered nominal on this frame."""
+    def fill(self, image: np.ndarray, mask: np.ndarray, colour=None, *, shading=None) -> np.ndarray:
+        """Between probes: the surface re-rendered nominal on this frame (``shading`` is not
+        used)."""
+        del shading
         return self._built(image).fill(image, mask, colour)
