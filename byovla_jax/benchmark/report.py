@@ -90,6 +90,8 @@ def paired_tests(episodes: dict, methods, conditions) -> list[dict]:
 
 
 def format_tests(tests: list[dict]) -> str:
+    """The paired tests of :func:`paired_tests` as a Markdown table: one row per comparison
+    (its pairs, the discordant counts ``a_only``/``b_only`` and the exact McNemar p)."""
     lines = [
         "| comparison | pairs | only first succeeded | only second succeeded | exact McNemar p |",
         "|---|---|---|---|---|",
@@ -103,6 +105,7 @@ def format_tests(tests: list[dict]) -> str:
 
 
 def label(cell: str) -> str:
+    """A ``"method/condition"`` key as the tables print it: ``"BYOVLA (objects)"``."""
     m, c = cell.split("/")
     return f"{METHOD_LABELS.get(m, m)} ({c})"
 
@@ -132,6 +135,9 @@ def git_commit(repo, path: str | None = None) -> str | None:
 
 
 def format_table(cells: list[dict], methods, conditions) -> str:
+    """The results table in Markdown: one row per method, one column per condition, each
+    cell ``rate [ci_low, ci_high] (successes/trials)`` (Wilson 95% interval). Every (method,
+    condition) pair must have a cell (KeyError otherwise)."""
     by = {(c["method"], c["condition"]): c for c in cells}
     head = "| method | " + " | ".join(conditions) + " |"
     lines = [head, "|" + "---|" * (len(conditions) + 1)]
@@ -200,6 +206,9 @@ def format_decomposition(rows: list[dict]) -> str:
 
 
 def plot_bars(cells, methods, conditions, path):
+    """Writes the success-rate bar chart (PNG at ``path``): one group of bars per condition,
+    one bar per method, with its Wilson 95% interval as error bars and its rate (%) above it;
+    the legend sits below the axes."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -262,6 +271,10 @@ def plot_bars(cells, methods, conditions, path):
 
 
 def plot_example(example: dict, path):
+    """Writes the example figure (PNG at ``path``) of an :func:`example_record`: the
+    original frame, its per-region Delta map in mm (each kind's tau marked on the colour
+    bar; pixels in no region in green) and the edited frame. An empty ``example`` (no
+    method probed a frame) gives a placeholder figure."""
     import matplotlib
 
     matplotlib.use("Agg")

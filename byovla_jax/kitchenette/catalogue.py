@@ -27,6 +27,13 @@ ELLIPSE, BOX = 0, 1
 
 @dataclasses.dataclass(frozen=True)
 class ObjectKind:
+    """One object kind: its footprint, height and paint (fields: see the module docstring).
+
+    ``shape`` is ``ELLIPSE`` or ``BOX``; ``a``, ``b`` and ``height`` are in metres;
+    ``pattern_freq`` is the texture's spatial frequency in radians per metre; ``graspable``
+    says whether the gripper can pick it up (not the plates, the pot or the bowl).
+    """
+
     name: str
     shape: int
     a: float
@@ -270,6 +277,8 @@ TRAIN_CLUTTER_SLOTS: tuple[int, ...] = tuple(range(NUM_OBJECTS - len(TRAIN_CLUTT
 
 @dataclasses.dataclass(frozen=True)
 class Task:
+    """A task: its instruction and the slots of its task object and goal in ``OBJECTS``."""
+
     instruction: str
     object_slot: int
     goal_slot: int

@@ -51,6 +51,9 @@ def run(workdir, checkpoint, steps, trials: int, output_dir, config) -> dict:
 
 
 def plot(curve: dict, path) -> None:
+    """Writes ``curve.png`` (at ``path``) of a :func:`run` result: the diffusion loss (log
+    scale, left axis) and the screening success rate in % with its Wilson 95% interval
+    (right axis) against the training step."""
     import matplotlib
 
     matplotlib.use("Agg")

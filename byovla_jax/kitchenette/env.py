@@ -228,10 +228,13 @@ def reset(key: jax.Array, scene: Scene) -> State:
 
 
 def goal_slot_of(state: State) -> IntScalar:
+    """The slot (index into ``catalogue.OBJECTS``) of the state's goal, int32[] (vmappable)."""
     return jnp.asarray([t.goal_slot for t in cat.TASKS])[state.scene.task]
 
 
 def object_slot_of(state: State) -> IntScalar:
+    """The slot (index into ``catalogue.OBJECTS``) of the state's task object, int32[]
+    (vmappable)."""
     return jnp.asarray([t.object_slot for t in cat.TASKS])[state.scene.task]
 
 

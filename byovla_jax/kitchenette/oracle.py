@@ -44,6 +44,14 @@ from byovla_jax.validate import check_images, check_regions
 
 @dataclasses.dataclass(frozen=True)
 class OracleConfig:
+    """How the oracle degrades (all off by default: the exact truth); see the module docstring.
+
+    Attributes:
+      include_backgrounds: whether background surfaces are listed at all (objects only when
+        False).
+      seed: seeds the degradation draws (with the episode's index, ``OracleLocalizer``).
+    """
+
     miss_prob: float = 0.0  # per region and episode: never named
     frame_drop_prob: float = 0.0  # per object region and frame: mask missing
     dilate_px: int = 0  # object masks grown by up to this many pixels (random per frame)
@@ -70,6 +78,7 @@ class OracleConfig:
 
     @property
     def degraded(self) -> bool:
+        """Whether any degradation is on (misses, frame drops, dilation or erosion)."""
         return bool(self.miss_prob or self.frame_drop_prob or self.dilate_px or self.erode_px)
 
 
@@ -163,11 +172,16 @@ class OracleLocalizer:
         self.reset()
 
     def reset(self) -> None:
+        """Starts the next episode: a fresh generator seeded by (``config.seed``, episode
+        index), and the missed regions drawn again on the next frame."""
         self._episode += 1
         self._rng = np.random.default_rng([self.config.seed, self._episode])
         self._missed = None
 
     def localize(self, image: np.ndarray, instruction: str) -> list[Region]:
+        """The task-irrelevant regions of a rendered frame ([H, W, 3], carrying its state),
+        with bool[H, W] masks degraded per ``config``. ``instruction`` is unused (the state's
+        task says what is relevant); a frame without a state is a ValueError."""
         check_images(image, name="image", batched=False)
         state, labels = frame_truth(image)
         if self._missed is None:  # the episode's "VLM" names regions once

@@ -77,6 +77,7 @@ class KitchenetteRobot:
 
     @property
     def done(self) -> bool:
+        """Whether the episode is over: the task succeeded or ``max_steps`` were executed."""
         return self.success or self.steps >= self.max_steps
 
     def frame(self) -> AnnotatedFrame:
@@ -112,13 +113,23 @@ class KitchenetteRobot:
 
 @dataclasses.dataclass
 class EpisodeResult:
-    actions: np.ndarray  # f32[calls, T, A]
+    """One episode of :func:`run_episode`.
+
+    Attributes:
+      actions: f32[calls, T, A], the chunk of each actor call (the last may stop part-way).
+      success: whether the task object ended on / in its goal.
+      steps: control steps executed.
+      object_goal_cm: final horizontal distance of the task object from its goal, in cm.
+    """
+
+    actions: np.ndarray
     success: bool
     steps: int
     object_goal_cm: float
     reports: list  # per call: the BYOVLA report dict (or None)
 
     def outcome(self) -> str:
+        """The one-line summary the robot client prints (success, steps, calls, distance)."""
         return (
             f"outcome: success={self.success} steps={self.steps} calls={len(self.actions)} "
             f"object_goal_cm={self.object_goal_cm:.3f}"

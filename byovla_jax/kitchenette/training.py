@@ -7,7 +7,7 @@ Data flow:
                      task ids.
   ``action_stats``   Octo-format dataset statistics (translations normalised, the
                      gripper dimension masked out as in Bridge's statistics).
-  ``build_model``    an Octo from ``policy_config`` (primary camera only, window 1, a
+  ``build_model``    an Octo from ``octo_config`` (primary camera only, window 1, a
                      tiny random frozen T5, a word-level tokenizer built offline).
   ``train``          optax AdamW on Octo's diffusion loss (the T5 stays frozen).
   ``save``           ``OctoModel.save`` + ``tokenizer/``: a checkpoint ``load_octo``
@@ -49,10 +49,6 @@ from byovla_jax.rng import named_keys
 
 TEXT_LENGTH = 16
 PAD, UNK, EOS = "<pad>", "<unk>", "</s>"
-
-
-# --------------------------------------------------------------------------------------
-# Tokenizer
 
 
 def build_tokenizer():
@@ -194,6 +190,7 @@ def action_stats(actions: np.ndarray, mask: np.ndarray) -> dict:
 
 
 def normalize_actions(actions, stats):
+    """f32 actions [..., 7] in Octo's scale: (a - mean) / std where ``stats["mask"]`` is on."""
     mean, std = np.asarray(stats["mean"], np.float32), np.asarray(stats["std"], np.float32)
     m = np.asarray(stats["mask"])
     return np.where(m, (actions - mean) / (std + 1e-8), actions).astype(np.float32)
@@ -204,6 +201,7 @@ def normalize_actions(actions, stats):
 
 
 def octo_config(config: ml_collections.ConfigDict, vocab_size: int) -> OctoConfig:
+    """The policy's ``OctoConfig``: primary camera, window 1, a tiny T5, a diffusion head."""
     t5 = T5Config(
         vocab_size=vocab_size,
         d_model=config.t5_d_model,
@@ -238,6 +236,7 @@ def octo_config(config: ml_collections.ConfigDict, vocab_size: int) -> OctoConfi
 def build_model(
     key: jax.Array, config: ml_collections.ConfigDict, tokenizer, stats: dict
 ) -> OctoModel:
+    """A freshly initialised Octo of ``octo_config``, carrying ``stats`` and ``tokenizer``."""
     from byovla_jax.models.octo.text import from_hf
 
     oc = octo_config(config, len(tokenizer))
@@ -259,6 +258,8 @@ def _frozen(path) -> bool:
 
 @dataclasses.dataclass
 class TrainResult:
+    """What ``train`` returns: the trained model, its (host) params and the loss log."""
+
     model: OctoModel
     params: dict
     losses: list[float]  # one per ``log_every`` steps, from step 0 (resumed runs included)
