@@ -301,7 +301,7 @@ def _cell_row(method: str, condition: str, successes: int, n: int, episodes) -> 
 def _run_cells(policy, config, methods, conditions, simulator) -> tuple[list, dict, dict]:
     """(cell rows, episodes by "method/condition", the example frame) of every cell."""
     calls = math.ceil(config.max_steps / horizon(policy))
-    total = len(methods) * len(conditions) * config.trials * calls
+    total = len(methods) * len(conditions) * len(trial_indices(config)) * calls
     cells, episodes, example = [], {}, {}
     with tqdm(total=total, desc=f"{simulator.name} episodes x policy calls") as bar:
         for condition in conditions:
