@@ -1,4 +1,4 @@
-"""The policy contract every VLA adapter (and BYOVLA itself) implements.
+"""The policy contract every VLA adapter implements (``byovla.Byovla`` wraps one).
 
 A policy samples action chunks for a batch of images and one instruction:
 
