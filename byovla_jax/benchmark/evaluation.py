@@ -20,7 +20,7 @@ the trials each with the default, even count): the simulator is vmapped, and eve
 ``action_horizon`` steps the B frames are rendered (each frame carries its simulator state,
 which the oracle localizer reads), each running episode's frame is edited by its own
 ``Byovla`` (one per episode, since BYOVLA keeps per-episode state; its localizer built by
-name, ``LOCALIZERS.create(config.localizer.name, **localizer_options(method, config))``),
+name, ``localizer_spec(method, config)``; a method's parts are one ``RunSpec``, ``run_spec``),
 and the policy samples one chunk for all B frames in one call (independent diffusion noise
 per episode). The chunk is executed open loop (Octo's 4 actions). An episode stops at its
 first success or after ``max_steps``.
@@ -82,9 +82,11 @@ from byovla_jax.benchmark.report import (
     write_outputs,
 )
 from byovla_jax.byovla import Byovla
-from byovla_jax.factory import create_policy
+from byovla_jax.factory import create_localizer
 from byovla_jax.localize.base import LOCALIZERS, Localizer
 from byovla_jax.paths import PathError
+from byovla_jax.settings import PartSpec
+from byovla_jax.spec import RunSpec
 from byovla_jax.stats import wilson_interval
 
 __all__ = [
@@ -194,21 +196,33 @@ def _check_localizer(config) -> None:
 def episode_localizer(method: str, config) -> Localizer:
     """A fresh localizer for one episode of ``method``, built by name like every localizer
     (``methods.localizer_spec``: the config's with the method's options)."""
-    return localizer_spec(method, config).create(LOCALIZERS)
+    spec = localizer_spec(method, config)
+    return create_localizer(spec.name, **spec.kwargs)
+
+
+def run_spec(method: str, config, simulator: Simulator) -> RunSpec:
+    """The parts of ``method``'s episodes as one ``RunSpec``: the simulator's policy from
+    ``config.checkpoint``, the config's localizer with the method's options
+    (``methods.localizer_spec``) and the method's BYOVLA settings (None for the raw policy,
+    "vla")."""
+    settings = None if method == "vla" else byovla_config(method, config, simulator.calibrated_tau)
+    policy = PartSpec(simulator.name, {"path": str(config.checkpoint)})
+    return RunSpec(policy, localizer_spec(method, config), settings)
 
 
 def _policy(config, simulator: Simulator):
-    """The config's policy (``config.checkpoint``: relative to the CWD, ~, or absolute)."""
+    """The config's policy (``config.checkpoint``: relative to the CWD, ~, or absolute),
+    built once for every method from the raw policy's spec."""
     try:
-        return create_policy(simulator.name, config.checkpoint).policy
+        return run_spec("vla", config, simulator).create_policy().policy
     except PathError as e:
         raise type(e)(f"config.checkpoint: {e}") from e
 
 
 def _wrapper(policy, method: str, config, simulator: Simulator) -> Byovla:
-    """One episode's BYOVLA around ``policy`` for ``method``, its parts by name."""
-    settings = byovla_config(method, config, simulator.calibrated_tau)
-    return Byovla(policy, episode_localizer(method, config), settings)
+    """One episode's BYOVLA around ``policy`` for ``method``: its run spec's parts, with a
+    fresh localizer."""
+    return run_spec(method, config, simulator).create_byovla(policy)
 
 
 def trial_indices(config) -> list[int]:

@@ -230,3 +230,22 @@ def test_report_decomposes_the_gap_and_tests_the_oracle_rows():
     for variant in ("byovla_oracle_edit", "byovla_nosens_oracle_edit"):
         assert (f"{variant}/objects", "byovla/objects") in pairs
         assert (f"{variant}/objects", "vla/objects") in pairs
+
+
+def test_every_methods_parts_are_one_run_spec_that_round_trips():
+    """A method's policy, localizer and BYOVLA settings are one ``RunSpec`` (what its
+    episodes are built from); the raw policy's has no BYOVLA settings."""
+    from byovla_jax.benchmark import evaluation
+    from byovla_jax.kitchenette.environment import KITCHENETTE
+    from byovla_jax.spec import RunSpec
+
+    config = eval_configs.get_config("smoke")
+    for method in KITCHENETTE.methods:
+        spec = evaluation.run_spec(method, config, KITCHENETTE)
+        assert RunSpec.from_dict(spec.to_dict()) == spec
+        assert spec.policy.name == "kitchenette"
+        assert spec.localizer == methods.localizer_spec(method, config)
+        want = None if method == "vla" else methods.byovla_config(
+            method, config, KITCHENETTE.calibrated_tau
+        )
+        assert spec.byovla == want
