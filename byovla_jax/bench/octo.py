@@ -1,8 +1,8 @@
 """Latency of Octo's transformer forward pass and of the policy's sample_actions.
 
-Random weights (no checkpoint needed: the factory's ``octo_random``), float32, on whatever backend JAX picks. For each
-size (octo-small-1.5, octo-base-1.5), window (1: the paper's setting, primary camera only;
-2) and batch (1, and R+1 = 6 for a probe with 5 regions) it times:
+Random weights (no checkpoint needed: the factory's ``octo_random``), float32, on whatever
+backend JAX picks. For each size (octo-small-1.5, octo-base-1.5), window (1: the paper's
+setting, primary camera only; 2) and batch (1, and R+1 = 6 for a probe with 5 regions) it times:
 
 * ``forward``: ``run_transformer`` (T5 + stems + transformer) on B frames;
 * ``sample``: the policy's jitted sampler (transformer once per frame + K = 5 diffusion

@@ -74,6 +74,7 @@ from byovla_jax.benchmark.methods import (
     byovla_config,
     localizer_spec,
 )
+from byovla_jax.benchmark.oracle import OracleLocalizer
 from byovla_jax.benchmark.report import (
     checkpoint_hash,
     git_commit,
@@ -162,11 +163,9 @@ def validate(config, simulator: Simulator) -> tuple[list[str], list[str]]:
     for method in methods:  # built as each episode builds its own (bad options fail here)
         try:
             localizer = episode_localizer(method, config)
-            # a part reading the frame's truth is checked against the simulator's oracle
-            # (``getattr``: until every part class declares ``needs_frame_info``)
-            if getattr(localizer, "needs_frame_info", False):
-                localizer.bind(simulator.oracle)
-        except TypeError as e:
+            if isinstance(localizer, OracleLocalizer):  # checked against the simulator's
+                localizer.bind(simulator.oracle)  # oracle: bad oracle options fail here
+        except (TypeError, ValueError) as e:
             raise ValueError(
                 f"{method}'s localizer {localizer_spec(method, config)}: {e}"
             ) from None

@@ -18,13 +18,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from byovla_jax.localize.base import Localizer
 from byovla_jax.types import Region, frame_info
 from byovla_jax.validate import check_images, check_regions
 
 NAME = "client_regions"
 
 
-class ClientRegionsLocalizer:
+class ClientRegionsLocalizer(Localizer):
     """Localizer protocol over the regions the frame carries (``frame_info(image)["regions"]``)."""
 
     name = NAME

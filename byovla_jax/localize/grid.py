@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from byovla_jax.localize.base import Localizer
 from byovla_jax.types import REGION_KINDS, Region
 from byovla_jax.validate import check_images
 
@@ -28,7 +29,7 @@ def grid_masks(height: int, width: int, rows: int, cols: int) -> np.ndarray:
     return masks
 
 
-class GridLocalizer:
+class GridLocalizer(Localizer):
     """Returns the same ``rows x cols`` grid cells for every frame.
 
     Args:

@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 
+from byovla_jax.localize.base import Localizer
 from byovla_jax.localize.detections import (  # re-exported
     Assignment,
     Detection,
@@ -332,7 +333,7 @@ class GroundedSegmenter:
 Segmenter = Callable[[Image, Sequence[str], Sequence[str]], list[Region]]
 
 
-class VlmGroundedLocalizer:
+class VlmGroundedLocalizer(Localizer):
     """VLM names once per episode, grounded masks on every frame it is asked about.
 
     Registered in ``LOCALIZERS`` as "vlm_grounded".

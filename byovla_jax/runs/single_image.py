@@ -29,7 +29,7 @@ from byovla_jax.types import Region
 from byovla_jax.validate import unique_region_names
 
 
-class RecordingLocalizer:
+class RecordingLocalizer(Localizer):
     """Passes calls through to a localizer and keeps the regions of the last frame."""
 
     def __init__(self, inner: Localizer):

@@ -37,7 +37,7 @@ import jax
 import numpy as np
 
 from byovla_jax.byovla import Byovla, ByovlaConfig
-from byovla_jax.editors.base import OBJECT_EDITORS
+from byovla_jax.editors.base import OBJECT_EDITORS, BackgroundEditor, ObjectEditor
 from byovla_jax.editors.recolor import BACKGROUND_EDITORS
 from byovla_jax.factory import LOCALIZERS, create_localizer
 from byovla_jax.localize.base import Localizer
@@ -62,9 +62,11 @@ def _needs_frame_info(factory: Any) -> bool:
     """True for a part (a registered class or factory) that reads what a frame carries in
     process (a simulator's state, true regions), which a frame that arrives over the network
     does not carry."""
-    # TODO(coordinator): the part base classes (editors.base, localize.base) declare
-    # ``needs_frame_info``; read the attribute directly once they land.
-    return bool(getattr(factory, "needs_frame_info", False))
+    # A part that reads frame info is registered as its class, which declares it (the
+    # contracts' base classes default to False); a factory function builds a part that
+    # does not.
+    contracts = (Localizer, ObjectEditor, BackgroundEditor)
+    return isinstance(factory, type) and issubclass(factory, contracts) and factory.needs_frame_info
 
 
 @dataclasses.dataclass(frozen=True)

@@ -24,9 +24,9 @@ sharded with the frames.
 
 Frame sources are chosen by name (``config.source``; see ``frames.py``: "rlds", "kitchenette").
 Every frame is localized by the localizer the config names (``config.localizer``, built with
-the config's ``RunSpec``, ``runs.components.run_spec``). A source that knows the true regions of its frames (the
-kitchenette's oracle masks) attaches them to the frame (``types.annotate(image,
-regions=...)``); the ``"client_regions"`` localizer reads them back.
+the config's ``RunSpec``, ``runs.components.run_spec``). A source that knows the true
+regions of its frames (the kitchenette's oracle masks) attaches them to the frame
+(``types.annotate(image, regions=...)``); the ``"client_regions"`` localizer reads them back.
 
 Resuming: rows already in the results file (same dataset, episode, step, region and config
 hash) are not recomputed; a frame whose rows are all present is skipped.

@@ -429,12 +429,15 @@ def test_scripts_accept_the_localizer_by_name(checkpoints):
     config = eval_config.get_config("smoke")
     config.localizer.name = "vlm_sam3"
     config.localizer.options = options
+    with pytest.raises(ValueError, match="byovla_support_relevant's localizer"):
+        kitchenette_eval.validate(config)  # that method gives the oracle its counter
+    config.methods = "vla,byovla,byovla_nosens"
     kitchenette_eval.validate(config)
     episode = kitchenette_eval.episode_localizer("byovla", config)
     assert isinstance(episode, VlmSam3Localizer)
     assert episode.segmenter.detector is loc.segmenter.detector  # weights loaded once
     config.localizer.options = {**options, "vlm_kwargs": None}
-    with pytest.raises(ValueError, match="vlm_kwargs left None"):
+    with pytest.raises(ValueError, match="localizer PartSpec.name='vlm_sam3'.*no API key"):
         kitchenette_eval.validate(config)
     config.localizer.name = "sam4"
     with pytest.raises(ValueError, match="unknown localizer 'sam4'"):

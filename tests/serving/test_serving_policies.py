@@ -7,9 +7,10 @@ import pytest
 from serving_utils import observation
 
 from byovla_jax.byovla import ByovlaConfig
-from byovla_jax.editors.base import OBJECT_EDITORS
+from byovla_jax.editors.base import OBJECT_EDITORS, ObjectEditor
 from byovla_jax.factory import LOCALIZERS, create_policy
 from byovla_jax.kitchenette.policy import SHIPPED_CHECKPOINT
+from byovla_jax.localize.base import Localizer
 from byovla_jax.probe import ProbeConfig
 from byovla_jax.serving import policies, wire
 from byovla_jax.serving.session import ByovlaSpec, ServedPolicy, spec_from_metadata
@@ -97,7 +98,7 @@ def test_missing_regions_fall_back_to_the_unedited_frame():
     np.testing.assert_array_equal(reply["edited_image"], obs.image)
 
 
-class _PeekingLocalizer:
+class _PeekingLocalizer(Localizer):
     """A localizer that reads what the frame carries in process, under a name of its own."""
 
     needs_frame_info = True
@@ -105,21 +106,19 @@ class _PeekingLocalizer:
     def localize(self, image, instruction):
         return []
 
-    def reset(self):
-        pass
 
+class _PeekingEditor(ObjectEditor):
+    """An object editor that declares it reads what the frame carries."""
 
-def _peeking_editor(**options):
-    """An object editor factory that declares it reads what the frame carries."""
-    raise AssertionError("never built: the spec is refused first")
+    needs_frame_info = True
 
-
-_peeking_editor.needs_frame_info = True
+    def __call__(self, image, mask):
+        raise AssertionError("never called: the spec is refused first")
 
 
 def test_serving_refuses_any_part_that_needs_frame_info_whatever_its_name():
     LOCALIZERS.register("peeking_localizer_for_a_test")(_PeekingLocalizer)
-    OBJECT_EDITORS.register("peeking_editor_for_a_test")(_peeking_editor)
+    OBJECT_EDITORS.register("peeking_editor_for_a_test")(_PeekingEditor)
     with pytest.raises(ValueError, match="the localizer 'peeking_localizer_for_a_test' reads"):
         ByovlaSpec(localizer="peeking_localizer_for_a_test")
     config = ByovlaConfig(object_editor="peeking_editor_for_a_test")
