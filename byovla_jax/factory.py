@@ -5,6 +5,8 @@
                  ``~``) or ``hf://owner/name``; ``dataset`` picks the action statistics;
                  the other options go to ``OctoPolicy``
     kitchenette  the kitchenette's small Octo (``path`` default: the shipped checkpoint)
+    libero       a LIBERO Octo trained here (``experiments/train_libero_policy.py``); its
+                 metadata lists the instructions it knows
     openvla      a local openvla-7b folder (torch); ``unnorm_key`` picks the action
                  statistics; the other options go to ``load_openvla``
     octo_random  an Octo of a released size (``config``) with random weights (timings and
@@ -222,11 +224,37 @@ def openvla(path: str = "", *, unnorm_key: str = "bridge_orig", **options: Any) 
     return TrainedPolicy(policy, {"checkpoint": str(path), "unnorm_key": unnorm_key})
 
 
+def libero(path: str = "", *, dataset: str = "", **options: Any) -> TrainedPolicy:
+    """The LIBERO Octo of checkpoint ``path`` (``experiments/train_libero_policy.py``
+    writes one) with the action statistics ``dataset`` ("": the LIBERO suite's); its
+    metadata carries the instructions it was trained on (``instructions.json``);
+    ``options`` go to ``OctoPolicy``."""
+    import json
+    import pathlib
+
+    from byovla_jax.models.octo import load_octo
+
+    if not path:
+        raise ValueError(
+            "the libero policy needs a checkpoint path; train one with "
+            "`python experiments/train_libero_policy.py --output_dir <dir>`"
+        )
+    model = load_octo(path)
+    dataset = dataset or next(iter(model.dataset_statistics))
+    policy = _octo_policy(model, dataset=dataset, **options)
+    texts = pathlib.Path(path).expanduser() / "instructions.json"
+    instructions = json.loads(texts.read_text()) if texts.is_file() else []
+    return TrainedPolicy(
+        policy, {"checkpoint": str(path), "dataset": policy.dataset, "instructions": instructions}
+    )
+
+
 # policy name -> its builder, as "module:attribute" (resolved on first use).
 POLICY_BUILTINS: Mapping[str, str] = {
     "analytic": "byovla_jax.factory:analytic",
     "octo": "byovla_jax.factory:octo",
     "kitchenette": "byovla_jax.factory:kitchenette",
+    "libero": "byovla_jax.factory:libero",
     "openvla": "byovla_jax.factory:openvla",
     "octo_random": "byovla_jax.factory:octo_random",
 }

@@ -15,7 +15,7 @@ below it, never one above:
     simulator   a simulator behind that interface: the kitchenette (every module of
                 ``byovla_jax.kitchenette`` but its training and its bindings named above it)
     factory     the policy factory, the run spec, the public API (``byovla_jax/__init__.py``)
-    training    the kitchenette policy's training
+    training    the trainer (``byovla_jax.training``) and each simulator's binding to it
     runners     runs, sweep, bench, the benchmark (methods, closed loop, report, removal)
     serving     the policy server, the kitchenette as a robot
     scripts     experiments/ (never imported by the package)
@@ -62,7 +62,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
     ),
     "simulator": (_K, "byovla_jax.libero"),
     "factory": ("byovla_jax.factory", "byovla_jax.spec", "byovla_jax"),
-    "training": (f"{_K}.training",),
+    "training": ("byovla_jax.training", f"{_K}.training", "byovla_jax.libero.training"),
     "runners": (
         "byovla_jax.runs", "byovla_jax.sweep", "byovla_jax.bench", "byovla_jax.benchmark",
         # the kitchenette's bindings to the runners: the benchmark run, the training curve,
@@ -189,7 +189,7 @@ def test_inference_never_imports_training():
         for m, imports in MODULES.items()
         if _in(m, *users)
         for i in imports
-        if _in(i, f"{_K}.training")
+        if _in(i, "byovla_jax.training", f"{_K}.training", "byovla_jax.libero.training")
     )
     assert bad == []
 

@@ -1,0 +1,31 @@
+"""Settings of the LIBERO policy (``byovla_jax.libero.training``, the project's trainer).
+
+    python experiments/train_libero_policy.py --config.num_steps=500
+
+The model is the kitchenette's small Octo; the images are 64 px (the demonstrations'
+128 px frames, area-averaged): on 2 CPU cores a step costs about a quarter of a 128 px
+one and the frames fit in memory (about 1 GB for 75,000 frames instead of 4 GB).
+"""
+
+import ml_collections
+
+from experiments.configs import train_kitchenette
+
+
+def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
+    if arg:
+        raise ValueError(f"train_libero takes no config argument, got {arg!r}")
+    return policy_config()
+
+
+def policy_config() -> ml_collections.ConfigDict:
+    """The kitchenette's model and optimiser settings, LIBERO's data settings."""
+    c = train_kitchenette.policy_config()
+    for k in ("num_episodes", "episode_steps", "expert_noise"):
+        del c[k]  # the kitchenette's collector only
+    c.image_size = 64
+    c.action_horizon = 4
+    c.max_episodes = ml_collections.config_dict.placeholder(int)  # None: every episode
+    c.num_steps = 12000
+    c.milestone_every = 2000
+    return c
