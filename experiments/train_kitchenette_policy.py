@@ -25,10 +25,10 @@ import jax
 from absl import app, flags
 from ml_collections import config_flags
 
-from byovla_jax import paths
 from byovla_jax.kitchenette import training as kitchenette
 from byovla_jax.rng import named_keys
 from byovla_jax.runs import cli
+from experiments.train_paths import check_paths  # noqa: F401 - re-exported (tests)
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", str(pathlib.Path(__file__).parent / "configs" / "train_kitchenette.py")
@@ -45,31 +45,6 @@ _WORKDIR = flags.DEFINE_string(
 )
 _RESUME = flags.DEFINE_bool("resume", False, "continue the run saved in --workdir")
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
-
-
-def check_paths(output_dir: str, workdir: str | None, overwrite: bool, resume: bool):
-    """``(output_dir, workdir)`` as absolute paths (relative to the CWD, ``~``), or a
-    UsageError naming the flag, the path and what was expected; checked before any work."""
-    try:
-        out = paths.local_path(output_dir)
-        work = paths.local_path(workdir) if workdir else None
-    except ValueError as e:
-        raise app.UsageError(f"--output_dir/--workdir: {e}") from e
-    if out.exists() and not out.is_dir():
-        raise app.UsageError(f"--output_dir {out} is a file, expected a checkpoint folder")
-    if out.exists() and not overwrite:
-        raise app.UsageError(f"--output_dir {out} exists; pass --overwrite to replace it")
-    if work is not None and work.exists() and not work.is_dir():
-        raise app.UsageError(f"--workdir {work} is a file, expected a folder")
-    if resume:
-        if work is None:
-            raise app.UsageError("--resume needs --workdir (the folder of the run to continue)")
-        if not paths.step_folders(work / "state"):
-            raise app.UsageError(
-                f"--resume: no saved training state in {work / 'state'} (expected step folders "
-                "written by an earlier run with this --workdir)"
-            )
-    return out, work
 
 
 def main(argv):

@@ -29,7 +29,7 @@ from byovla_jax.rng import named_keys
 from byovla_jax.runs import cli
 from byovla_jax.training import loop
 from byovla_jax.training import model as trainer
-from experiments.train_kitchenette_policy import check_paths
+from experiments.train_paths import check_paths
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", str(pathlib.Path(__file__).parent / "configs" / "train_libero.py")
