@@ -76,7 +76,7 @@ def test_cli_rejects_bad_flags(tmp_path):
         # Both override forms reach the nested localizer settings.
         (["--config.localizer.name=sam4"], "unknown localizer 'sam4'"),
         (['--config.localizer.options={"rows": 1}'], "unknown oracle option"),
-        (["--config.localizer.name=grid"], "unexpected keyword argument 'dilate_px'"),
+        (["--config.localizer.name=grid"], "unknown option(s) 'dilate_px'"),
     ]:
         r = subprocess.run(
             [
