@@ -17,7 +17,6 @@ forces the CPU (default: JAX picks the device).
 
 from __future__ import annotations
 
-import json
 import pathlib
 import shutil
 
@@ -28,7 +27,7 @@ from ml_collections import config_flags
 from byovla_jax.kitchenette import training as kitchenette
 from byovla_jax.rng import named_keys
 from byovla_jax.runs import cli
-from experiments.train_paths import check_paths  # noqa: F401 - re-exported (tests)
+from experiments.train_paths import check_paths, write_training_log  # noqa: F401 - re-exported (tests)
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", str(pathlib.Path(__file__).parent / "configs" / "train_kitchenette.py")
@@ -67,16 +66,7 @@ def main(argv):
     if out.exists():
         shutil.rmtree(out)
     kitchenette.save(result.model, out, tokenizer)
-    log = {
-        "config": config.to_dict(),
-        "losses": result.losses,
-        "log": result.log,
-        "train_seconds": result.log[-1]["elapsed_s"] if result.log else result.seconds,
-        "frames": int(len(data["images"])),
-        "expert_success": float(data["episode_success"].mean()),
-    }
-    (out / "training_log.json").write_text(json.dumps(log, indent=1, default=list))
-    print(f"saved {out} (training {result.seconds:.0f} s, final loss {result.losses[-1]:.4f})")
+    write_training_log(out, config, result, data)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ the same batches. ``--seed`` sets the init, batch and noise streams.
 
 from __future__ import annotations
 
-import json
 import pathlib
 import shutil
 
@@ -29,7 +28,7 @@ from byovla_jax.rng import named_keys
 from byovla_jax.runs import cli
 from byovla_jax.training import loop
 from byovla_jax.training import model as trainer
-from experiments.train_paths import check_paths
+from experiments.train_paths import check_paths, write_training_log
 
 _CONFIG = config_flags.DEFINE_config_file(
     "config", str(pathlib.Path(__file__).parent / "configs" / "train_libero.py")
@@ -81,17 +80,7 @@ def main(argv):
         shutil.rmtree(out)
     loop.save(result.model, out, tokenizer)
     libero.write_instructions(out, instructions)
-    log = {
-        "config": config.to_dict(),
-        "losses": result.losses,
-        "log": result.log,
-        "train_seconds": result.log[-1]["elapsed_s"] if result.log else result.seconds,
-        "frames": int(len(data["images"])),
-        "episodes": int(len(data["episode_success"])),
-        "expert_success": float(data["episode_success"].mean()),
-    }
-    (out / "training_log.json").write_text(json.dumps(log, indent=1, default=list))
-    print(f"saved {out} (training {result.seconds:.0f} s, final loss {result.losses[-1]:.4f})")
+    write_training_log(out, config, result, data, episodes=int(len(data["episode_success"])))
 
 
 if __name__ == "__main__":

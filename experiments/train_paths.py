@@ -1,8 +1,12 @@
-"""The training scripts' path checks (``--output_dir``, ``--workdir``, ``--resume``), shared
-by ``train_kitchenette_policy.py`` and ``train_libero_policy.py`` (a module without flags, so
-either script imports it without defining the other's)."""
+"""The training scripts' path checks (``--output_dir``, ``--workdir``, ``--resume``) and the
+training log they write beside the checkpoint, shared by ``train_kitchenette_policy.py`` and
+``train_libero_policy.py`` (a module without flags, so either script imports it without
+defining the other's)."""
 
 from __future__ import annotations
+
+import json
+import pathlib
 
 from absl import app
 
@@ -32,3 +36,20 @@ def check_paths(output_dir: str, workdir: str | None, overwrite: bool, resume: b
                 "written by an earlier run with this --workdir)"
             )
     return out, work
+
+
+def write_training_log(out: pathlib.Path, config, result, data: dict, **extra) -> None:
+    """``out/training_log.json``: the config, the losses and milestone log of ``result`` (a
+    ``TrainResult``), the training seconds, the frame count and the expert's success rate of
+    ``data`` (the demos), and ``extra`` fields; then prints where the checkpoint is."""
+    log = {
+        "config": config.to_dict(),
+        "losses": result.losses,
+        "log": result.log,
+        "train_seconds": result.log[-1]["elapsed_s"] if result.log else result.seconds,
+        "frames": int(len(data["images"])),
+        **extra,
+        "expert_success": float(data["episode_success"].mean()),
+    }
+    (out / "training_log.json").write_text(json.dumps(log, indent=1, default=list))
+    print(f"saved {out} (training {result.seconds:.0f} s, final loss {result.losses[-1]:.4f})")
