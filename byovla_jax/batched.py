@@ -51,6 +51,7 @@ from byovla_jax.policies.base import Policy, PureSampler
 from byovla_jax.probe_memo import SMALL_LEAF
 from byovla_jax.probe_memo import reuse_identical_probes as reuse_identical_probes
 from byovla_jax.probe_program import (
+    NOISE_FLOOR_REGIONS,
     ProbeConfig,
     ProbeResult,
     actions_deltas,
@@ -60,6 +61,8 @@ from byovla_jax.probe_program import (
     probe_deltas,
     probe_keys,
     rows_deltas,
+    subtract_noise_floor,
+    with_empty_regions,
 )
 from byovla_jax.types import Region
 from byovla_jax.validate import check_instruction, check_regions, check_sample_count
@@ -364,17 +367,20 @@ def _frame_probe(policy, sampler, key, prepared: Prepared, num, instruction, con
         )
         return ProbeResult(np.asarray(deltas, np.float32)[:num], config.rows(padded), padded, True)
     k_perturb, k_policy = probe_keys(key)
-    rows = config.rows(num)
+    floor = 0 if policy.shared_noise else NOISE_FLOOR_REGIONS
+    masks, is_object = with_empty_regions(masks, is_object, num + floor)
+    rows = config.rows(num + floor)
     perturbed = perturb_regions_jit(k_perturb, image, masks, is_object, config=config)
-    images = np.asarray(perturbed)[:rows]  # [R + 1, H, W, 3]
+    images = np.asarray(perturbed)[:rows]  # [R + 1 (+ floor rows), H, W, 3]
     actions = np.asarray(
         policy.sample_actions(k_policy, images, instruction, config.samples_per_row)
     )
     check_actions(
         actions.shape, rows, config.samples_per_row, f"{type(policy).__name__}.sample_actions"
     )
-    deltas = actions_deltas(jnp.asarray(actions, jnp.float32), config=config)
-    return ProbeResult(np.asarray(deltas, np.float32), rows, num, False)
+    deltas = np.asarray(actions_deltas(jnp.asarray(actions, jnp.float32), config=config))
+    deltas, noise_floor = subtract_noise_floor(deltas.astype(np.float32), num)
+    return ProbeResult(deltas, rows, num, False, noise_floor=noise_floor)
 
 
 def stack_frames(prepared: Sequence[Prepared], order: list[int]) -> Prepared:

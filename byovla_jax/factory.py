@@ -11,6 +11,8 @@
                  statistics; the other options go to ``load_openvla``
     octo_random  an Octo of a released size (``config``) with random weights (timings and
                  tests: no checkpoint); see ``octo_random``
+    remote       the policy an openpi-protocol server serves (``path``: ``ws://host:port``),
+                 through openpi-client; the options go to ``RemotePolicy`` (``keys``, ...)
 
     trained = create_policy("octo", "hf://rail-berkeley/octo-small-1.5", dataset="bridge_dataset")
     trained.policy      # a Policy
@@ -249,6 +251,21 @@ def libero(path: str = "", *, dataset: str = "", **options: Any) -> TrainedPolic
     )
 
 
+def remote(path: str = "", **options: Any) -> TrainedPolicy:
+    """``RemotePolicy(path, **options)``: the policy served at ``ws://host:port``; its
+    metadata is the server's (``upstream``) and the address."""
+    if not path:
+        raise ValueError("the remote policy needs the server's address: ws://host:port")
+    from byovla_jax.policies.remote import RemotePolicy
+
+    check_options(options, keyword_names(RemotePolicy), "the remote policy")
+    policy = RemotePolicy(path, **options)
+    upstream = policy.metadata.get("policy")
+    return TrainedPolicy(
+        policy, {"remote": policy.uri, "dataset": policy.dataset, "upstream": upstream}
+    )
+
+
 # policy name -> its builder, as "module:attribute" (resolved on first use).
 POLICY_BUILTINS: Mapping[str, str] = {
     "analytic": "byovla_jax.factory:analytic",
@@ -257,6 +274,7 @@ POLICY_BUILTINS: Mapping[str, str] = {
     "libero": "byovla_jax.factory:libero",
     "openvla": "byovla_jax.factory:openvla",
     "octo_random": "byovla_jax.factory:octo_random",
+    "remote": "byovla_jax.factory:remote",
 }
 POLICIES: Registry[TrainedPolicy] = Registry("policy", POLICY_BUILTINS)
 

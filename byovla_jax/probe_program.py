@@ -38,6 +38,10 @@ from byovla_jax.types import Region
 from byovla_jax.validate import check_images, check_regions
 
 DEFAULT_WEIGHTS: tuple[float, ...] = (1.0, 1.0, 1.0, 0.0, 0.0, 0.0, 0.0)  # x, y, z translations
+# Repeats of the original frame (empty regions) whose mean Delta is the noise floor of a
+# policy without shared noise (``Policy.shared_noise``); each adds ``ProbeConfig.rows(1) - 1``
+# rows to the probe.
+NOISE_FLOOR_REGIONS = 2
 ProbeMode = Literal["single", "k_observations"]
 
 # Trace counts of the jitted probe pieces (a Python side effect runs only while tracing).
@@ -345,6 +349,9 @@ class ProbeResult:
       padded_regions: R after padding up to the bucket size.
       jitted: True when perturbation, policy and Eq. 1 ran as one jitted function.
       group_deltas: {kind: Delta} of the group rows (``config.group``; else empty).
+      noise_floor: metres; for a policy without shared noise, the mean Delta of the original
+        frame against ``NOISE_FLOOR_REGIONS`` repeats of itself, already subtracted from
+        ``deltas`` (0 otherwise).
     """
 
     deltas: np.ndarray
@@ -352,11 +359,32 @@ class ProbeResult:
     padded_regions: int
     jitted: bool
     group_deltas: dict[str, float] = dataclasses.field(default_factory=dict)
+    noise_floor: float = 0.0
 
     @property
     def nonfinite(self) -> np.ndarray:
         """bool[R]: the regions whose Delta is NaN (non-finite actions)."""
         return ~np.isfinite(self.deltas)
+
+
+def with_empty_regions(masks: np.ndarray, is_object: np.ndarray, num: int):
+    """(masks bool[max(Rp, num), H, W], is_object bool[...]): padded with empty masks (rows
+    that repeat the original frame) up to ``num`` regions."""
+    extra = num - masks.shape[0]
+    if extra <= 0:
+        return masks, is_object
+    empty = np.zeros((extra, *masks.shape[1:]), bool)
+    return np.concatenate([masks, empty]), np.concatenate([is_object, np.zeros(extra, bool)])
+
+
+def subtract_noise_floor(deltas: np.ndarray, num: int) -> tuple[np.ndarray, float]:
+    """(f32[num] Deltas minus the floor, the floor): the floor is the mean Delta of the
+    regions after the first ``num``, empty ones (the original frame again); with none, the
+    Deltas as they are and 0."""
+    if deltas.shape[0] == num:
+        return deltas, 0.0
+    floor = float(np.mean(deltas[num:]))
+    return (deltas[:num] - np.float32(floor)).astype(np.float32), floor
 
 
 def prepare_masks(

@@ -22,6 +22,7 @@ import jax
 import numpy as np
 
 from byovla_jax.episode import Decision, EpisodeState, Parts
+from byovla_jax.policies.base import PolicyUnavailable
 from byovla_jax.rng import fold_in
 from byovla_jax.selectors import not_edited
 from byovla_jax.types import ProbeReport, Region, RegionResult
@@ -73,8 +74,10 @@ class SearchJob:
 
 def fail(f: Frame, stage: str, err: Exception) -> None:
     """The robot fallback: note that ``stage`` failed (the first failure names
-    ``report.fallback``), or re-raise with ``fallback_on_error=False``."""
-    if not f.parts.config.fallback_on_error:
+    ``report.fallback``), or re-raise with ``fallback_on_error=False``. A policy that
+    cannot be reached (``PolicyUnavailable``) always re-raises: the step fails and the
+    episode's state stays as it was, so the probe runs again when the policy is back."""
+    if not f.parts.config.fallback_on_error or isinstance(err, PolicyUnavailable):
         raise err
     if f.report.fallback is None:
         f.report.fallback = stage

@@ -141,11 +141,13 @@ def candidate_colours(k_colour: jax.Array, config: RecolorConfig) -> jax.Array:
 
 
 def candidate_deltas(actions, probe: ProbeConfig) -> jax.Array:
-    """f32[M]: Eq. 1 between each candidate's recoloured and noised rows, [M, 2, K, T, A]."""
-    m = actions.shape[0]
-    flat = trim_horizon(actions.reshape(2 * m, *actions.shape[2:]), probe)
-    pairs = flat.reshape(m, 2, *flat.shape[1:])
-    return paired_deltas(pairs[:, 0], pairs[:, 1], jnp.asarray(probe.weights, jnp.float32))
+    """f32[M]: Eq. 1 between each candidate's recoloured and noised rows, [M, 2, K, T, A];
+    minus that to a third row, the recoloured frame again (no shared noise), if given."""
+    m, n = actions.shape[:2]
+    flat = trim_horizon(actions.reshape(n * m, *actions.shape[2:]), probe)
+    rows, w = flat.reshape(m, n, *flat.shape[1:]), jnp.asarray(probe.weights, jnp.float32)
+    deltas = paired_deltas(rows[:, 0], rows[:, 1], w)
+    return deltas if n == 2 else deltas - paired_deltas(rows[:, 0], rows[:, 2], w)
 
 
 def _candidates(key, start, image, mask, shade, size: int, recolor: RecolorConfig, noise_std):
@@ -183,17 +185,17 @@ _shade_jit = xla.jit(shade_of, static_argnums=(2,))
 
 
 def _host_round(policy, instruction, s: _Search, start: int, size, recolor, probe):
-    """One round of search ``s`` with a host-side policy: one call of 2 ``size`` rows with
-    the round's first policy key."""
+    """One round of search ``s`` on a host policy: one call (2 or 3 rows per colour)."""
     colours, pairs, k_policy = _candidates_jit(
         s.key, np.int32(start), s.image, s.mask, s.shade, size, recolor, probe.noise_std
     )
-    images = np.asarray(pairs).reshape(2 * size, *s.image.shape)
+    pairs = np.asarray(pairs)  # [M, 2, H, W, 3]; without shared noise a third row: the floor
+    rows = pairs if policy.shared_noise else np.concatenate([pairs, pairs[:, :1]], 1)
+    images = rows.reshape(-1, *s.image.shape)
     actions = np.asarray(policy.sample_actions(k_policy[0], images, instruction, probe.num_samples))
-    check_actions(
-        actions.shape, 2 * size, probe.num_samples, f"{type(policy).__name__}.sample_actions"
-    )
-    actions = jnp.asarray(actions, jnp.float32).reshape(size, 2, *actions.shape[1:])
+    name = f"{type(policy).__name__}.sample_actions"
+    check_actions(actions.shape, len(images), probe.num_samples, name)
+    actions = jnp.asarray(actions, jnp.float32).reshape(rows.shape[:2] + actions.shape[1:])
     return colours, candidate_deltas(actions, probe)
 
 

@@ -32,6 +32,17 @@ Optional abilities, declared on ``Policy`` with their defaults (callers read the
                                      (a no-op for a policy without one)
     dataset: str | None = None       the dataset whose action statistics un-normalise
     reset() -> None                  the start of an episode (clears ``observe``'s history)
+    shared_noise: bool = True        rows of one call share sample k's randomness (common
+                                     random numbers); False for a policy that cannot promise
+                                     it (a remote server that draws fresh noise per request):
+                                     the probe then measures the noise floor, the Delta of
+                                     the original frame against itself, and subtracts it
+    observe_fields(fields) -> None   the robot's other inputs (state, other cameras) for the
+                                     coming calls (a served policy forwards them; a no-op)
+
+A policy that cannot be reached (a remote server gone or too slow) raises
+``PolicyUnavailable``: BYOVLA then fails the step instead of falling back, so nothing of the
+episode advances on a half-run probe.
 
 JAX policies expose a *pure* sampler, ``pure_sampler(instruction, K)``, returning
 ``PureSampler(fn, params, K)`` with ``fn(params, key, images) -> actions`` pure and
@@ -59,6 +70,7 @@ from byovla_jax.validate import check_images, check_num_samples
 __all__ = [  # the checks are re-exported from ``validate`` for older imports
     "JaxPolicy",
     "Policy",
+    "PolicyUnavailable",
     "PureSampler",
     "SampleFn",
     "check_images",
@@ -67,6 +79,11 @@ __all__ = [  # the checks are re-exported from ``validate`` for older imports
 
 PyTree = Any
 SampleFn = Callable[[PyTree, jax.Array, jax.Array], jax.Array]
+
+
+class PolicyUnavailable(ConnectionError):
+    """The policy could not be reached (a remote server gone, refusing or too slow); the
+    message names it."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -94,6 +111,8 @@ class Policy(abc.ABC):
     window: int = 1
     #: The dataset whose action statistics un-normalise the actions (None: not applicable).
     dataset: str | None = None
+    #: False: rows of one call draw their own noise (the probe subtracts the noise floor).
+    shared_noise: bool = True
 
     @abc.abstractmethod
     def sample_actions(
@@ -110,6 +129,10 @@ class Policy(abc.ABC):
     def observe(self, image: Any) -> None:  # noqa: B027 - optional hook, a no-op by default
         """Pushes the frame just acted on, uint8[H, W, 3], into the history a policy with
         ``window > 1`` keeps; a policy without a history ignores it."""
+
+    def observe_fields(self, fields: Any) -> None:  # noqa: B027 - optional hook, a no-op
+        """The robot's other observation fields ({key: value}: state, other cameras) for the
+        coming calls; a policy that forwards them to a server keeps them, others ignore them."""
 
     def reset(self) -> None:  # noqa: B027 - optional hook, stateless policies keep it
         """Called at the start of an episode (clears per-episode state, if any)."""
