@@ -5,10 +5,15 @@ r"""Serve a policy, optionally wrapped in BYOVLA, to robots over openpi-client's
         --checkpoint=hf://rail-berkeley/octo-small-1.5 --host=0.0.0.0 --api_key=...
     python experiments/serve_policy.py --policy=openvla --checkpoint=/models/openvla-7b --byovla \
         --config.byovla.tau_object=0.004 --config.byovla.probe.num_samples=3
+    # BYOVLA in front of a running openpi policy server (a middlebox; robots connect here):
+    python experiments/serve_policy.py --policy=remote --remote=ws://gpu-box:8000 --byovla \
+        --port=8001 --remote_keys=libero
 
 The parts are one ``RunSpec``: the policy ``--policy`` (built by
 ``byovla_jax.factory.create_policy``; ``--checkpoint`` is its option ``path``, ``--dataset``
-and ``--unnorm_key`` its options of those names when given). BYOVLA's
+and ``--unnorm_key`` its options of those names when given; ``--remote`` is the remote
+policy's path, ``--remote_keys`` and ``--remote_timeout`` its options ``keys`` and
+``request_timeout``). BYOVLA's
 settings and the localizer are ``experiments/configs/serve_policy.py`` (``--config=<file>``,
 fields overridden with ``--config.byovla.<field>=`` and ``--config.localizer.<field>=``); the
 metadata announces them. A robot connects with
@@ -60,6 +65,18 @@ _API_KEY = flags.DEFINE_string(
     "api_key", None, "required API key (default: $BYOVLA_SERVER_API_KEY; empty: none)"
 )
 _SEED = flags.DEFINE_integer("seed", 0, "seed of episodes whose start sends none")
+_FRESH_NOISE = flags.DEFINE_bool(
+    "fresh_noise", False, "ignore requests' seeds, fresh noise per episode (a stock openpi server)"
+)
+_REMOTE = flags.DEFINE_string("remote", "", "--policy=remote: the server, ws://host:port")
+_REMOTE_KEYS = flags.DEFINE_string(
+    "remote_keys",
+    "byovla",
+    "--policy=remote: the server's observation keys (byovla, libero, droid)",
+)
+_REMOTE_TIMEOUT = flags.DEFINE_float(
+    "remote_timeout", 30.0, "--policy=remote: seconds the server may take per request"
+)
 _IMAGE_KEY = flags.DEFINE_string("image_key", "observation/image", "observation key of the image")
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 _MAX_FRAME = flags.DEFINE_integer("max_frame_bytes", DEFAULT_MAX_FRAME_BYTES, "frame size limit")
@@ -91,11 +108,15 @@ def policy_part(config) -> PartSpec:
     ``--checkpoint`` and the option flags that were given (``--dataset``, ``--unnorm_key``;
     a policy that takes no such option says so)."""
     options = config.policy.options.to_dict()
-    if _CHECKPOINT.value:
-        options["path"] = _CHECKPOINT.value
+    if _CHECKPOINT.value or _REMOTE.value:
+        options["path"] = _REMOTE.value or _CHECKPOINT.value
     for holder in (_DATASET, _UNNORM):
         if flags.FLAGS[holder.name].present:
             options[holder.name] = holder.value
+    remote = {"keys": _REMOTE_KEYS, "request_timeout": _REMOTE_TIMEOUT}
+    for option, holder in remote.items():
+        if flags.FLAGS[holder.name].present:
+            options[option] = holder.value
     return PartSpec(_POLICY.value, options)
 
 
@@ -113,8 +134,10 @@ def served_policy(config) -> ServedPolicy:
     """The policy of the flags, ready to serve (a bad name or checkpoint: a usage error)."""
     spec = run_spec(config)
     try:
-        return policies.serve(spec, seed=_SEED.value, image_key=_IMAGE_KEY.value)
-    except (KeyError, ValueError, PathError) as e:
+        return policies.serve(
+            spec, seed=_SEED.value, image_key=_IMAGE_KEY.value, fresh_noise=_FRESH_NOISE.value
+        )
+    except (KeyError, ValueError, PathError, ConnectionError) as e:
         hint = "" if _CHECKPOINT.value else " (give it with --checkpoint)"
         raise app.UsageError(f"--policy={_POLICY.value}: {_message(e)}{hint}") from None
 

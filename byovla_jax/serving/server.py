@@ -14,6 +14,10 @@ exists), then the metadata frame is sent, then each binary frame is answered in 
     observation      -> {"actions": f32[T, A], "byovla", "episode", "server_timing"}
     anything bad     -> a text frame "byovla-jax server: ..." (the client raises
                         RuntimeError); the connection and its episode stay usable
+    policy down      -> a text frame "byovla-jax server: the policy is unavailable, ..."
+                        (``PolicyUnavailable``: a remote policy's server is gone or too
+                        slow); the episode has not advanced, so the robot sends the same
+                        observation again once the upstream is back
 
 Concurrency: connections are asyncio tasks; every session call (all model work) runs on ONE
 worker thread (``batching.ModelWorker``), first come first served, so sessions never run the
@@ -44,6 +48,7 @@ import traceback
 import websockets
 from websockets.asyncio.server import ServerConnection, serve
 
+from byovla_jax.policies.base import PolicyUnavailable
 from byovla_jax.serving import wire
 from byovla_jax.serving.batching import DEFAULT_MAX_BATCH, DEFAULT_MAX_WAIT_MS, ModelWorker
 from byovla_jax.serving.session import ServedPolicy, Session
@@ -241,6 +246,10 @@ class PolicyServer:
         except ProtocolError as e:
             self.counts["errors"] += 1
             return f"{ERROR_PREFIX}bad request: {e}"
+        except PolicyUnavailable as e:  # the upstream of a remote policy: retry later
+            self.counts["errors"] += 1
+            log.warning("the policy is unavailable: %s", e)
+            return f"{ERROR_PREFIX}the policy is unavailable, the episode is kept: {e}"
         except Exception as e:  # noqa: BLE001 - a failing request must not end the server
             self.counts["errors"] += 1
             log.exception("request failed")

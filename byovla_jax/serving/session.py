@@ -168,6 +168,9 @@ class ServedPolicy:
       image_key: the observation key of the camera image.
       seed: the seed of an episode whose start does not send one.
       info: extra metadata about the policy (checkpoint, dataset, ...).
+      fresh_noise: ignore the seeds requests send and draw each episode's seed at random,
+        so every request gets fresh noise (what a stock openpi server does; a client's
+        handling of such a server can be tested against this one).
     """
 
     def __init__(
@@ -179,6 +182,7 @@ class ServedPolicy:
         image_key: str = wire.OBS_IMAGE,
         seed: int = 0,
         info: dict[str, Any] | None = None,
+        fresh_noise: bool = False,
     ):
         if not isinstance(policy, Policy):
             raise ValueError(f"policy must be a Policy, got {type(policy).__name__}")
@@ -186,6 +190,8 @@ class ServedPolicy:
         self.image_key = image_key
         self.seed = wire.parse_seed(seed, "seed")
         self.info = dict(info or {})
+        self.fresh_noise = bool(fresh_noise)
+        self._rng = np.random.default_rng()  # fresh_noise's seeds (OS entropy)
         self.image_size = _image_size(policy)
         # Raw steps of several sessions share one call where it is correct (batching.py).
         self.batchable = not _has_history(policy) and policy.pure_sampler("warm up", 1) is not None
@@ -224,7 +230,8 @@ class ServedPolicy:
                 ],
                 "flag_key": wire.EPISODE_START,
                 "seed_key": wire.SEED,
-                "default_seed": self.seed,
+                "honours_seeds": not self.fresh_noise,
+                "default_seed": None if self.fresh_noise else self.seed,
                 "seed_range": list(wire.SEED_RANGE),
                 "step_key": "fold_in(key(seed), step)",
                 "ctrl": [wire.EPISODE_START_CTRL, wire.EPISODE_END_CTRL],
@@ -235,6 +242,13 @@ class ServedPolicy:
     def new_session(self) -> Session:
         """A fresh connection's state (its own policy copy, localizer and wrapper)."""
         return Session(self)
+
+    def episode_seed(self, requested: int | None) -> int:
+        """The seed of a new episode: ``requested``, else the default (with ``fresh_noise``:
+        a random one, whatever was requested)."""
+        if self.fresh_noise:
+            return int(self._rng.integers(*wire.SEED_RANGE))
+        return self.seed if requested is None else requested
 
 
 @dataclasses.dataclass
@@ -279,7 +293,7 @@ class Session:
             self.wrapper.reset()  # resets the localizer and the policy too
         else:
             self.policy.reset()
-        seed = self.served.seed if seed is None else seed
+        seed = self.served.episode_seed(seed)
         self.episode = _Episode(self.episodes, seed, info=dict(info or {}))
         self.episodes += 1
         return self.episode.summary()
@@ -328,7 +342,9 @@ class Session:
         the first frame); returns whether the episode is new (the step's key is
         ``step_key(episode.seed, episode.step)``)."""
         new = self.episode is None or obs.episode_start
-        if not new and obs.seed is not None and obs.seed != self.episode.seed:
+        self.policy.observe_fields(obs.fields)  # a served policy forwards them (remote)
+        mismatch = not new and obs.seed is not None and obs.seed != self.episode.seed
+        if mismatch and not self.served.fresh_noise:  # with fresh noise, seeds are ignored
             raise ProtocolError(
                 f"'{wire.SEED}' {obs.seed} differs from this episode's seed "
                 f"{self.episode.seed}; a seed is set at an episode's start only "

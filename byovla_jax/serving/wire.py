@@ -28,7 +28,9 @@ observation, checked by :func:`parse_observation`:
     SEED      ("seed")               int in [0, 2**31): the episode's seed (at its start only)
     RETURN_EDITED ("return_edited")  bool: the reply carries the edited frame
 
-Any other key (``observation/state``, wrist cameras, ...) is ignored. Every input is bounded:
+Any other key (``observation/state``, wrist cameras, ...) is kept, unchecked, in
+``Observation.fields`` (a policy that forwards them to a server reads them; others ignore
+them). Every input is bounded:
 the frame (the server's ``max_frame_bytes``), the prompt (``MAX_PROMPT_BYTES``), the regions
 (``MAX_REGIONS``, names of at most ``MAX_NAME_BYTES``), arrays (``MAX_ARRAY_NDIM``) and the
 control message's name (``MAX_NAME_BYTES``).
@@ -63,6 +65,7 @@ MAX_REGIONS = 256
 MAX_PROMPT_BYTES = 4096  # an instruction is a sentence; the T5 tokenizer keeps 16-64 tokens
 MAX_NAME_BYTES = 256  # a region's name, a control message's name
 MAX_ARRAY_NDIM = 16
+_RESERVED = (PROMPT, REGIONS, EPISODE_START, SEED, RETURN_EDITED)  # not forwarded
 _ARRAY_KINDS = "biuf"  # bool, signed, unsigned, float: nothing that can carry objects
 
 
@@ -184,6 +187,7 @@ class Observation:
     episode_start: bool = False
     seed: int | None = None
     return_edited: bool = False
+    fields: dict[str, Any] = dataclasses.field(default_factory=dict)  # the other keys
 
 
 def _text(value, key: str, limit: int = MAX_NAME_BYTES) -> str:
@@ -291,6 +295,7 @@ def parse_observation(request: Mapping, image_key: str = OBS_IMAGE) -> Observati
         episode_start=_flag(request, EPISODE_START),
         seed=parse_seed(request.get(SEED)),
         return_edited=_flag(request, RETURN_EDITED),
+        fields={k: v for k, v in request.items() if k not in (image_key, *_RESERVED)},
     )
 
 
