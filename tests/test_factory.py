@@ -15,7 +15,7 @@ from byovla_jax.policies.octo import OctoPolicy
 
 def test_every_policy_is_registered_in_the_factory_only():
     assert POLICIES.names() == [
-        "analytic", "kitchenette", "libero", "octo", "octo_random", "openvla"
+        "analytic", "kitchenette", "libero", "octo", "octo_random", "openvla", "remote"
     ]
     assert set(POLICY_BUILTINS) == set(POLICIES.names())
 

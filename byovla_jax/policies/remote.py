@@ -260,6 +260,7 @@ class RemotePolicy(Policy):
                 ) from None
             except BaseException:
                 link.close()
+                self._drop_idle()  # they are connections to the same (gone) server
                 raise
             self._idle.put(link)
             return reply
@@ -275,14 +276,17 @@ class RemotePolicy(Policy):
             )
         return np.asarray(actions, np.float32)
 
-    def close(self) -> None:
-        """Closes every idle connection and the request threads."""
-        self._pool.shutdown(wait=False, cancel_futures=True)
+    def _drop_idle(self) -> None:
         while True:
             try:
                 self._idle.get_nowait().close()
             except queue.Empty:
                 return
+
+    def close(self) -> None:
+        """Closes every idle connection and the request threads."""
+        self._pool.shutdown(wait=False, cancel_futures=True)
+        self._drop_idle()
 
     # ------------------------------------------------------------------ the policy
 

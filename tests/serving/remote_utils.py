@@ -45,15 +45,16 @@ def upstream(served: ServedPolicy, port: int = 0):
 
 
 @contextlib.contextmanager
-def hung_upstream(metadata: dict):
-    """A websocket server that sends ``metadata`` and then never answers (a stuck model)."""
+def hung_upstream(metadata: dict, port: int = 0):
+    """A websocket server on ``port`` (0: any free one) that sends ``metadata`` and then never
+    answers (a stuck model)."""
 
     def handler(ws):
         ws.send(wire.pack(metadata))
         for _ in ws:  # read and never reply
             pass
 
-    server = websockets.sync.server.serve(handler, "127.0.0.1", 0)
+    server = websockets.sync.server.serve(handler, "127.0.0.1", port)
     thread = threading.Thread(target=server.serve_forever, daemon=True)
     thread.start()
     try:
