@@ -8,6 +8,7 @@ import subprocess
 import sys
 import urllib.request
 
+import numpy as np
 import pytest
 from serving_utils import free_port, wait_for
 
@@ -96,3 +97,54 @@ def test_serve_policy_says_what_is_wrong_in_one_line(flags, message):
     lines = run.stderr.strip().splitlines()
     assert len(lines) == 2 and message in lines[0], run.stderr[-2000:]
     assert lines[0].startswith("serve_policy.py: error: ") and "--help" in lines[1]
+
+
+@pytest.mark.slow  # a middlebox process loads JAX; the upstream runs in this process
+def test_serve_policy_as_a_middlebox_in_front_of_a_policy_server(tmp_path):
+    from remote_utils import upstream
+    from serving_utils import client
+
+    from byovla_jax.serving.policies import build_served
+
+    port = free_port()
+    env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
+    log = (tmp_path / "middlebox.log").open("w")
+    with upstream(build_served("kitchenette")) as up:
+        box = subprocess.Popen(
+            [
+                sys.executable,
+                "experiments/serve_policy.py",
+                "--policy=remote",
+                f"--remote=ws://127.0.0.1:{up.port}",
+                "--remote_timeout=20",
+                "--byovla",
+                "--config.byovla.probe.num_samples=2",
+                f"--port={port}",
+            ],
+            cwd=REPO,
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+        )
+        try:
+            wait_for(lambda: box.poll() is not None or _healthy(port), 600, "the middlebox up")
+            assert box.poll() is None, (tmp_path / "middlebox.log").read_text()[-3000:]
+            robot = client(port, timeout=300)
+            meta = robot.get_server_metadata()
+            assert meta["policy"]["remote"] == f"ws://127.0.0.1:{up.port}"
+            assert meta["policy"]["upstream"]["name"] == "kitchenette"
+            obs = {"observation/image": np.zeros((64, 64, 3), np.uint8), "prompt": "pick it up"}
+            mask = np.zeros((64, 64), bool)
+            mask[:20, :20] = True
+            reply = robot.infer(
+                {**obs, "regions": [{"name": "cup", "kind": "object", "mask": mask}]}
+            )
+            assert reply["actions"].shape == (4, 7) and reply["byovla"]["probed"]
+            assert reply["byovla"]["regions"][0]["name"] == "cup"
+            box.terminate()
+            assert box.wait(120) == 0
+        finally:
+            if box.poll() is None:
+                box.kill()
+                box.wait(60)
+            log.close()
