@@ -15,24 +15,16 @@ from serving_utils import free_port, wait_for
 REPO = pathlib.Path(__file__).resolve().parents[2]
 
 
-def _healthy(port: int) -> bool:
-    try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=2) as r:
-            return r.status == 200
-    except OSError:
-        return False
-
-
-@pytest.mark.slow  # two processes load JAX and the policy: about a minute on 2 CPU cores
-def test_serve_policy_and_robot_client_scripts(tmp_path):
-    port = free_port()
+def _serve(log_path: pathlib.Path, *flags: str, port: int):
+    """``serve_policy.py --byovla`` (probe K = 2) with ``flags`` on 127.0.0.1:``port``, its
+    output to ``log_path``; returns (the process, the open log) once it is healthy."""
     env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
-    log = (tmp_path / "server.log").open("w")
+    log = log_path.open("w")
     server = subprocess.Popen(
         [
             sys.executable,
             "experiments/serve_policy.py",
-            "--policy=kitchenette",
+            *flags,
             "--byovla",
             "--config.byovla.probe.num_samples=2",
             "--host=127.0.0.1",
@@ -45,7 +37,29 @@ def test_serve_policy_and_robot_client_scripts(tmp_path):
     )
     try:
         wait_for(lambda: server.poll() is not None or _healthy(port), 600, "the server up")
-        assert server.poll() is None, (tmp_path / "server.log").read_text()[-3000:]
+        assert server.poll() is None, log_path.read_text()[-3000:]
+    except BaseException:
+        server.kill()
+        server.wait(60)
+        log.close()
+        raise
+    return server, log
+
+
+def _healthy(port: int) -> bool:
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=2) as r:
+            return r.status == 200
+    except OSError:
+        return False
+
+
+@pytest.mark.slow  # two processes load JAX and the policy: about a minute on 2 CPU cores
+def test_serve_policy_and_robot_client_scripts(tmp_path):
+    port = free_port()
+    env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
+    server, log = _serve(tmp_path / "server.log", "--policy=kitchenette", port=port)
+    try:
         robot = subprocess.run(
             [
                 sys.executable,
@@ -107,28 +121,10 @@ def test_serve_policy_as_a_middlebox_in_front_of_a_policy_server(tmp_path):
     from byovla_jax.serving.policies import build_served
 
     port = free_port()
-    env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
-    log = (tmp_path / "middlebox.log").open("w")
     with upstream(build_served("kitchenette")) as up:
-        box = subprocess.Popen(
-            [
-                sys.executable,
-                "experiments/serve_policy.py",
-                "--policy=remote",
-                f"--remote=ws://127.0.0.1:{up.port}",
-                "--remote_timeout=20",
-                "--byovla",
-                "--config.byovla.probe.num_samples=2",
-                f"--port={port}",
-            ],
-            cwd=REPO,
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-        )
+        remote = (f"--remote=ws://127.0.0.1:{up.port}", "--remote_timeout=20")
+        box, log = _serve(tmp_path / "middlebox.log", "--policy=remote", *remote, port=port)
         try:
-            wait_for(lambda: box.poll() is not None or _healthy(port), 600, "the middlebox up")
-            assert box.poll() is None, (tmp_path / "middlebox.log").read_text()[-3000:]
             robot = client(port, timeout=300)
             meta = robot.get_server_metadata()
             assert meta["policy"]["remote"] == f"ws://127.0.0.1:{up.port}"
