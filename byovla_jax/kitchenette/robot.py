@@ -4,12 +4,16 @@
     obs = robot.observation()        # {"observation/image", "prompt", "regions"} (oracle)
     frame = robot.frame()            # the camera image, carrying the simulator state
     robot.execute(actions)           # f32[T, A] open loop; stops at success or max_steps
+                                     # (control_hz > 0: in real time, 1 / control_hz s a step)
 
 Episodes are driven by :func:`run_episode` with one of two actors, so the only difference
 between them is where the policy runs:
 
-    remote_actor(client, seed)       every step through an openpi ``WebsocketClientPolicy``
-                                     (the oracle's regions travel with the observation)
+    remote_actor(client, seed, retry)
+                                     every step through an openpi ``WebsocketClientPolicy``
+                                     (the oracle's regions travel with the observation);
+                                     with ``retry`` the step's observation is resent while
+                                     the server says its policy is unavailable
     in_process_actor(spec, policy, seed)
                                      ``Byovla`` + an ``OracleLocalizer`` in this process,
                                      reading the state the frame carries (the kitchenette
@@ -26,6 +30,7 @@ condition)``, the episode with root key ``key(seed)``; so seed ``protocol.episod
 from __future__ import annotations
 
 import dataclasses
+import time
 
 import jax
 import numpy as np
@@ -34,6 +39,7 @@ from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render, trials, truth
 from byovla_jax.kitchenette import protocol as kitchen
 from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer
+from byovla_jax.serving import retry as retrying
 from byovla_jax.serving import wire
 from byovla_jax.serving.session import ByovlaSpec, step_key
 from byovla_jax.types import AnnotatedFrame
@@ -61,6 +67,7 @@ class KitchenetteRobot:
         size: int = render.DEFAULT_SIZE,
         oracle: OracleConfig | None = None,
         send_regions: bool = True,
+        control_hz: float = 0.0,
     ):
         if condition not in CONDITIONS:
             raise ValueError(f"condition must be one of {CONDITIONS}, got {condition!r}")
@@ -68,11 +75,14 @@ class KitchenetteRobot:
             raise ValueError(f"task must be in [0, {len(cat.TASKS)}), got {task}")
         if max_steps < 1:
             raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        if not control_hz >= 0:
+            raise ValueError(f"control_hz must be >= 0, got {control_hz}")
         self.state = trials.root_state(seed, task, condition)
         self.task, self.condition, self.size, self.max_steps = task, condition, size, max_steps
         self.instruction = cat.INSTRUCTIONS[task]
         self.oracle = OracleLocalizer(oracle or OracleConfig())  # the robot's own perception
         self.send_regions = send_regions
+        self.period_s = 1.0 / control_hz if control_hz else 0.0  # 0: as fast as it computes
         self.steps, self.success = 0, False
 
     @property
@@ -95,16 +105,20 @@ class KitchenetteRobot:
         return obs
 
     def execute(self, actions) -> None:
-        """Runs a chunk f32[T, A] open loop; stops at success or ``max_steps``."""
+        """Runs a chunk f32[T, A] open loop, each step taking at least ``1 / control_hz`` s
+        (a real robot's pace); stops at success or ``max_steps``."""
         actions = np.asarray(actions, np.float32)
         if actions.ndim != 2 or actions.shape[1] != 7:
             raise ValueError(f"expected an action chunk [T, 7], got shape {actions.shape}")
         for a in actions:
             if self.done:
                 return
+            t0 = time.monotonic()
             self.state, ok = _step(self.state, a)
             self.steps += 1
             self.success = bool(ok)
+            if self.period_s:
+                time.sleep(max(0.0, self.period_s - (time.monotonic() - t0)))
 
     def object_goal_cm(self) -> float:
         """Horizontal distance of the task object from its goal, in cm."""
@@ -152,14 +166,20 @@ def run_episode(robot: KitchenetteRobot, actor) -> EpisodeResult:
     )
 
 
-def remote_actor(client, seed: int):
-    """Each step through an openpi client; the first observation starts the episode."""
+def remote_actor(client, seed: int, retry: retrying.Retry | None = None, say=print):
+    """Each step through an openpi client; the first observation starts the episode. With
+    ``retry``, a step the server could not answer because its policy is unavailable is sent
+    again (``serving.retry.infer``, one line to ``say`` per failure); without, the client's
+    error is raised."""
 
     def act(t: int, robot: KitchenetteRobot):
         obs = robot.observation()
         if t == 0:
             obs[wire.EPISODE_START], obs[wire.SEED] = True, seed
-        reply = client.infer(obs)
+        if retry is None:
+            reply = client.infer(obs)
+        else:
+            reply = retrying.infer(client, obs, retry, what=f"call {t}", say=say)
         return reply["actions"], reply.get("byovla")
 
     return act

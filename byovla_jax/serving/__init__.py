@@ -10,6 +10,8 @@
     policies.py     build_served: a policy of ``byovla_jax.factory`` by name, optionally in
                     BYOVLA (default localizer: ``localize.client_regions``, the robot's
                     own regions)
+    retry.py        the robot's side: resend an observation while the server says its
+                    policy is unavailable (bounded backoff, bounded total wait)
 
 The kitchenette as a robot (remote and in-process episode actors) is
 ``byovla_jax.kitchenette.robot``. Start a server with ``experiments/serve_policy.py``; drive

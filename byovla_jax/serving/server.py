@@ -15,9 +15,9 @@ exists), then the metadata frame is sent, then each binary frame is answered in 
     anything bad     -> a text frame "byovla-jax server: ..." (the client raises
                         RuntimeError); the connection and its episode stay usable
     policy down      -> a text frame "byovla-jax server: the policy is unavailable, ..."
-                        (``PolicyUnavailable``: a remote policy's server is gone or too
-                        slow); the episode has not advanced, so the robot sends the same
-                        observation again once the upstream is back
+                        (``wire.UNAVAILABLE``; ``PolicyUnavailable``: a remote policy's
+                        server is gone or too slow); the episode has not advanced, so the
+                        robot sends the same observation again (``serving.retry``)
 
 Concurrency: connections are asyncio tasks; every session call (all model work) runs on ONE
 worker thread (``batching.ModelWorker``), first come first served, so sessions never run the
@@ -249,7 +249,7 @@ class PolicyServer:
         except PolicyUnavailable as e:  # the upstream of a remote policy: retry later
             self.counts["errors"] += 1
             log.warning("the policy is unavailable: %s", e)
-            return f"{ERROR_PREFIX}the policy is unavailable, the episode is kept: {e}"
+            return f"{ERROR_PREFIX}{wire.UNAVAILABLE}, the episode is kept: {e}"
         except Exception as e:  # noqa: BLE001 - a failing request must not end the server
             self.counts["errors"] += 1
             log.exception("request failed")

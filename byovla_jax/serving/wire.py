@@ -34,6 +34,10 @@ them). Every input is bounded:
 the frame (the server's ``max_frame_bytes``), the prompt (``MAX_PROMPT_BYTES``), the regions
 (``MAX_REGIONS``, names of at most ``MAX_NAME_BYTES``), arrays (``MAX_ARRAY_NDIM``) and the
 control message's name (``MAX_NAME_BYTES``).
+
+An error text that contains ``UNAVAILABLE`` ("the policy is unavailable") says the policy
+behind the server could not be reached and the episode did not advance: the robot may send
+the same observation again (``serving.retry``); any other error text is final.
 """
 
 from __future__ import annotations
@@ -65,6 +69,7 @@ MAX_REGIONS = 256
 MAX_PROMPT_BYTES = 4096  # an instruction is a sentence; the T5 tokenizer keeps 16-64 tokens
 MAX_NAME_BYTES = 256  # a region's name, a control message's name
 MAX_ARRAY_NDIM = 16
+UNAVAILABLE = "the policy is unavailable"  # in an error text: resend the observation later
 _RESERVED = (PROMPT, REGIONS, EPISODE_START, SEED, RETURN_EDITED)  # not forwarded
 _ARRAY_KINDS = "biuf"  # bool, signed, unsigned, float: nothing that can carry objects
 
