@@ -1,13 +1,21 @@
-"""Helpers for the serving tests: bounded openpi clients, free ports, observations."""
+"""Helpers for the serving tests: bounded openpi clients, free ports, observations, the
+scripts as processes."""
 
 from __future__ import annotations
 
 import concurrent.futures
 import functools
+import os
+import pathlib
 import socket
+import subprocess
+import sys
 import time
+import urllib.request
 
 import numpy as np
+
+REPO = pathlib.Path(__file__).resolve().parents[2]
 
 # Seconds any single client call may take: generous, since the first probe compiles and a
 # shared 2-core machine can be slow; the point is that nothing waits forever.
@@ -65,3 +73,43 @@ def observation(size: int = 64, **extra) -> dict:
         "regions": [],
         **extra,
     }
+
+
+def script_env() -> dict[str, str]:
+    """The environment of a script run from the repository (CPU, unbuffered output)."""
+    return {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu", "PYTHONUNBUFFERED": "1"}
+
+
+def healthy(port: int) -> bool:
+    """Whether a server answers ``GET /healthz`` with 200 on 127.0.0.1:``port``."""
+    try:
+        with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=2) as r:
+            return r.status == 200
+    except OSError:
+        return False
+
+
+def start_server(log_path: pathlib.Path, *flags: str, port: int, timeout: float = 600):
+    """``experiments/serve_policy.py`` with ``flags`` on 127.0.0.1:``port``, its output to
+    ``log_path``; returns (the process, the open log) once it is healthy, and kills it if it
+    exits or is not healthy within ``timeout`` s."""
+    log = log_path.open("w")
+    cmd = [sys.executable, "experiments/serve_policy.py", *flags, "--host=127.0.0.1"]
+    server = subprocess.Popen(
+        [*cmd, f"--port={port}"], cwd=REPO, env=script_env(), stdout=log, stderr=subprocess.STDOUT
+    )
+    try:
+        wait_for(lambda: server.poll() is not None or healthy(port), timeout, "the server up")
+        assert server.poll() is None, log_path.read_text()[-3000:]
+    except BaseException:
+        stop(server)
+        log.close()
+        raise
+    return server, log
+
+
+def stop(process: subprocess.Popen, timeout: float = 60) -> None:
+    """Kills ``process`` (SIGKILL) if it still runs and waits for it."""
+    if process.poll() is None:
+        process.kill()
+    process.wait(timeout)

@@ -6,52 +6,17 @@ import os
 import pathlib
 import subprocess
 import sys
-import urllib.request
 
 import numpy as np
 import pytest
-from serving_utils import free_port, wait_for
-
-REPO = pathlib.Path(__file__).resolve().parents[2]
+from serving_utils import REPO, free_port, start_server
 
 
 def _serve(log_path: pathlib.Path, *flags: str, port: int):
     """``serve_policy.py --byovla`` (probe K = 2) with ``flags`` on 127.0.0.1:``port``, its
     output to ``log_path``; returns (the process, the open log) once it is healthy."""
-    env = {**os.environ, "PYTHONPATH": str(REPO), "JAX_PLATFORMS": "cpu"}
-    log = log_path.open("w")
-    server = subprocess.Popen(
-        [
-            sys.executable,
-            "experiments/serve_policy.py",
-            *flags,
-            "--byovla",
-            "--config.byovla.probe.num_samples=2",
-            "--host=127.0.0.1",
-            f"--port={port}",
-        ],
-        cwd=REPO,
-        env=env,
-        stdout=log,
-        stderr=subprocess.STDOUT,
-    )
-    try:
-        wait_for(lambda: server.poll() is not None or _healthy(port), 600, "the server up")
-        assert server.poll() is None, log_path.read_text()[-3000:]
-    except BaseException:
-        server.kill()
-        server.wait(60)
-        log.close()
-        raise
-    return server, log
-
-
-def _healthy(port: int) -> bool:
-    try:
-        with urllib.request.urlopen(f"http://127.0.0.1:{port}/healthz", timeout=2) as r:
-            return r.status == 200
-    except OSError:
-        return False
+    byovla = ("--byovla", "--config.byovla.probe.num_samples=2")
+    return start_server(log_path, *flags, *byovla, port=port)
 
 
 @pytest.mark.slow  # two processes load JAX and the policy: about a minute on 2 CPU cores
