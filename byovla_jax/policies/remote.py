@@ -79,7 +79,13 @@ class ObservationKeys:
 
 
 _WRIST = ((224, 224, 3), "uint8")
-# openpi's example clients: examples/libero/main.py and examples/droid/main.py.
+# What openpi's example clients send (Physical-Intelligence/openpi at 15a9616, 2026-06-16):
+# examples/libero/main.py: "observation/image" and "observation/wrist_image" (uint8 224 x 224
+# x 3, resize_with_pad), "observation/state" (8: eef position, axis-angle, gripper qpos),
+# "prompt"; examples/droid/main.py: "observation/exterior_image_1_left" and
+# "observation/wrist_image_left" (uint8 224 x 224 x 3), "observation/joint_position" (7),
+# "observation/gripper_position" (1), "prompt". Their servers read the same keys
+# (src/openpi/policies/libero_policy.py, droid_policy.py: make_*_example).
 KEY_PRESETS: dict[str, ObservationKeys] = {
     "byovla": ObservationKeys(),
     "libero": ObservationKeys(

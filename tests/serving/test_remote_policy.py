@@ -73,6 +73,33 @@ def test_the_droid_preset_maps_the_frame_onto_the_servers_camera_key(kitchenette
             remote.close()
 
 
+# What openpi's example clients send, {key: shape} besides "prompt" (Physical-Intelligence/
+# openpi at 15a9616: examples/libero/main.py, examples/droid/main.py).
+OPENPI_CLIENTS = {
+    "libero": {
+        "observation/image": (224, 224, 3),
+        "observation/wrist_image": (224, 224, 3),
+        "observation/state": (8,),
+    },
+    "droid": {
+        "observation/exterior_image_1_left": (224, 224, 3),
+        "observation/wrist_image_left": (224, 224, 3),
+        "observation/joint_position": (7,),
+        "observation/gripper_position": (1,),
+    },
+}
+
+
+@pytest.mark.parametrize("name", sorted(OPENPI_CLIENTS))
+def test_the_presets_send_the_keys_of_openpis_example_clients(name):
+    keys = KEY_PRESETS[name]
+    assert keys.prompt == "prompt"
+    sent = {keys.image: (224, 224, 3), **{k: v.shape for k, v in keys.zeros().items()}}
+    assert sent == OPENPI_CLIENTS[name]
+    cameras = [dtype for shape, dtype in keys.fill.values() if len(shape) == 3]
+    assert cameras == ["uint8"]  # the wrist camera, as the clients send it
+
+
 def test_no_server_is_a_clear_error_naming_it_within_a_bounded_time():
     port = free_port()
     t0 = time.monotonic()
