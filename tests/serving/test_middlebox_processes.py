@@ -93,7 +93,7 @@ def test_the_upstream_killed_mid_episode_and_restarted_the_episode_finishes(tmp_
         calm = _calm_run(box_port)
         assert len(calm) == 4 and "BYOVLA edited" in calm[0], calm  # 3 calls, the outcome
 
-        robot = _robot(box_port, "--control_hz=4", "--retry_s=240")  # 1 s a chunk
+        robot = _robot(box_port, "--control_hz=2", "--retry_s=240")  # 2 s a chunk
         procs.append(robot)
         lines = Lines(robot)
         lines.wait(lambda ln: ln.startswith("call 0: 4 actions"))
