@@ -5,8 +5,9 @@ registry is declared beside the parts it holds, with its built-in parts as a tab
 ``"module:attribute"`` strings:
 
     SELECTORS           byovla_jax.selectors          probe, all, gradcam
-    OBJECT_EDITORS      byovla_jax.editors.base       opencv_telea, opencv_ns, lama, oracle
-    BACKGROUND_EDITORS  byovla_jax.editors.recolor    neutral_search, oracle
+    OBJECT_EDITORS      byovla_jax.editors.base       opencv_telea, opencv_ns, lama, oracle,
+                                                      reference
+    BACKGROUND_EDITORS  byovla_jax.editors.recolor    neutral_search, oracle, reference
     LOCALIZERS          byovla_jax.localize.base      fixed, client_regions, grid, vlm_grounded,
                                                       vlm_sam3, oracle (the oracle parts read a
                                                       simulator's truth from the frame:

@@ -21,6 +21,7 @@ import dataclasses
 import jax
 import numpy as np
 
+from byovla_jax.editors.base import ObjectEditor
 from byovla_jax.episode import Decision, EpisodeState, Parts
 from byovla_jax.policies.base import PolicyUnavailable
 from byovla_jax.rng import fold_in
@@ -203,17 +204,24 @@ def _inpaint(f: Frame) -> np.ndarray:
     objects = [r for r in f.present if r.kind == "object" and f.results[r.name].sensitive]
     if not objects:
         return f.frame
-    union = np.logical_or.reduce([r.mask for r in objects])
+    editor, reports = f.parts.object_editor, [{}] * len(objects)
     try:
-        out = f.parts.object_editor(f.frame, union)
+        if isinstance(editor, ObjectEditor):  # it may report per region
+            out, reports = editor.edit_regions(f.frame, [r.mask for r in objects])
+            if len(reports) != len(objects):
+                raise ValueError(f"{len(reports)} reports for {len(objects)} regions")
+        else:
+            out = editor(f.frame, np.logical_or.reduce([r.mask for r in objects]))
         edited = np.asanyarray(check_images(out, name="edited", batched=False))
     except Exception as err:  # noqa: BLE001 - documented robot fallback
         fail(f, "object editor", err)
         for r in objects:
             f.results[r.name].why += "; not edited: the object editor failed (see notes)"
         return f.frame
-    for r in objects:
+    for r, report in zip(objects, reports, strict=True):
         f.results[r.name].edited = True
+        if report:
+            f.results[r.name].extra["editor"] = report
     return edited
 
 

@@ -1,6 +1,7 @@
 """The editors' contracts (step 3 of Algorithm 1) and the object editors' registry.
 
     ObjectEditor        editor(image uint8[H, W, 3], mask bool[H, W]) -> uint8[H, W, 3]
+                        editor.edit_regions(image, masks) -> (image, [report] per mask)
     BackgroundEditor    editor(key, policy, image, mask, instruction, *, tau, probe)
                             -> (uint8[H, W, 3], info)
                         editor.fill(image, mask, colour, shading=...)   between probes
@@ -48,6 +49,16 @@ class ObjectEditor(abc.ABC):
     def __call__(self, image: np.ndarray, mask: np.ndarray) -> np.ndarray:
         """A copy of ``image`` (uint8[H, W, 3]) with the ``mask`` area (bool[H, W], the union
         of the objects to remove) filled in; the pixels outside the (dilated) mask unchanged."""
+
+    def edit_regions(
+        self, image: np.ndarray, masks: Sequence[np.ndarray]
+    ) -> tuple[np.ndarray, list[dict[str, Any]]]:
+        """(the frame with every object of ``masks`` (bool[H, W] each, one per region)
+        removed, a JSON-ready report per mask). The default is one call on their union
+        and empty reports; an editor that can say what it did per region (the reference
+        editor) overrides it. The step puts a non-empty report in the region's
+        ``extra["editor"]``."""
+        return self(image, np.logical_or.reduce([np.asarray(m) for m in masks])), [{}] * len(masks)
 
 
 class BackgroundEditor(abc.ABC):
@@ -139,5 +150,6 @@ OBJECT_EDITORS: Registry[ObjectEditor] = Registry(
         "opencv_ns": "byovla_jax.editors.inpaint:opencv_ns",
         "lama": "byovla_jax.editors.lama_torch:lama",
         "oracle": "byovla_jax.benchmark.oracle:OracleObjectEditor",  # a simulator's re-render
+        "reference": "byovla_jax.editors.reference:ReferenceObjectEditor",  # a clean view
     },
 )

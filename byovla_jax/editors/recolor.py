@@ -114,6 +114,7 @@ BACKGROUND_EDITORS: Registry[Any] = Registry(
     {
         "neutral_search": "byovla_jax.editors.recolor:neutral_search",
         "oracle": "byovla_jax.benchmark.oracle:OracleBackgroundEditor",  # a simulator's re-render
+        "reference": "byovla_jax.editors.reference:ReferenceBackgroundEditor",  # a clean view
     },
 )
 _DEFAULT_PROBE = ProbeConfig()
@@ -445,6 +446,5 @@ def _outcome(info: dict[str, Any], outcome: str, edited: bool, why: str) -> dict
 
 
 def neutral_search(**kwargs) -> NeutralRecolor:
-    """The "neutral_search" background editor: ``NeutralRecolor`` with ``RecolorConfig``
-    fields as keyword options."""
+    """The "neutral_search" editor: ``NeutralRecolor`` of ``RecolorConfig`` fields."""
     return NeutralRecolor(RecolorConfig(**kwargs))
