@@ -39,6 +39,10 @@ class ByovlaConfig:
       fold_in_step: fold the frame index into the key of every frame.
       fallback_on_error: on a failure inside a stage, act on the unedited regions and say
         why (True), or re-raise (False).
+      composite: edit once per probe, then composite the probe's clean pixels into each
+        later frame under that frame's (tracked) masks of the regions selected, instead of
+        editing every frame (the CGVD anchor's idea; ``stages.composite``). False (the
+        paper): every frame edited.
     """
 
     tau_object: float = 0.002
@@ -50,6 +54,7 @@ class ByovlaConfig:
     background_editor: PartSpec = dataclasses.field(default_factory=_default_background_editor)
     fold_in_step: bool = False
     fallback_on_error: bool = True
+    composite: bool = False
 
     def __post_init__(self):
         for name in ("selector", "object_editor", "background_editor"):

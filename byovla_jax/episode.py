@@ -3,8 +3,8 @@
     Parts          the policy, localizer, selector, object editor, background editor and
                    config of one episode (``make_parts`` builds them from a config)
     EpisodeState   frozen: the frame index, the decisions of the last probe by (name, kind)
-                   with the step and the colour found, the step of the last probe, and the
-                   last frame's report
+                   with the step and the colour found, the step of the last probe, the
+                   last frame's report (and, compositing, the last probe's edit)
     Decision       one region's decision at a probe
 
 The step core (``algorithm``) takes both and returns new states; it never changes the
@@ -56,6 +56,8 @@ class EpisodeState:
       decisions: the last probe's ``Decision`` per region, keyed by (name, kind); read-only.
       probed_at: the frame index of the last probe, None before the first.
       report: the last frame's ``ProbeReport`` (None at the start).
+      clean: with ``ByovlaConfig.composite``, the last probe frame's edit (uint8[H, W, 3]),
+        composited into the frames until the next probe; None otherwise.
     """
 
     step: int = 0
@@ -64,6 +66,7 @@ class EpisodeState:
     )
     probed_at: int | None = None
     report: ProbeReport | None = None
+    clean: np.ndarray | None = None
 
     def __post_init__(self):
         object.__setattr__(self, "decisions", types.MappingProxyType(dict(self.decisions)))

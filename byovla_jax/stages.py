@@ -2,7 +2,8 @@
 
     begin          the frame's keys; localize; off a probe frame, reuse the decisions
     accept/reject  a probe frame's selector result (or its failure)
-    edit_objects   the selected objects inpainted in one call (the union of their masks)
+    edit_objects   the selected objects inpainted in one call (the union of their masks);
+                   compositing between probes, the probe's edit pasted instead (``composite``)
     next_search    the queued backgrounds: re-painted between probes; on a probe frame the
                    next one whose search is due (a ``SearchJob``)
     searched       a background search's result (or its failure)
@@ -194,6 +195,9 @@ def edit_objects(f: Frame) -> None:
     if f.regions is None:  # the localizer failed: act on the unedited frame
         f.edited, f.backgrounds = f.image.copy(), []
         return
+    if _compositing(f):
+        f.edited, f.backgrounds = composite(f), []
+        return
     f.edited = _inpaint(f)
     backgrounds = [x for x in f.present if x.kind == "background" and f.results[x.name].sensitive]
     f.backgrounds = list(enumerate(backgrounds))
@@ -223,6 +227,32 @@ def _inpaint(f: Frame) -> np.ndarray:
         if report:
             f.results[r.name].extra["editor"] = report
     return edited
+
+
+def _compositing(f: Frame) -> bool:
+    clean = f.state.clean
+    return (
+        f.parts.config.composite
+        and not f.probing
+        and clean is not None
+        and clean.shape == f.image.shape
+    )
+
+
+def composite(f: Frame) -> np.ndarray:
+    """Between probes with ``ByovlaConfig.composite``: the frame with the last probe's
+    edit (``state.clean``) pasted under this frame's masks of the regions selected there;
+    no editor runs. A mask's pixels that the probe did not edit (a region that moved or
+    grew) come from the probe frame as it was; the regions not selected stay as they are."""
+    clean, out = f.state.clean, f.image.copy()
+    for r in f.present:
+        res = f.results[r.name]
+        if not res.sensitive:
+            continue
+        out[r.mask] = clean[r.mask]
+        res.edited = True
+        res.why += f"; composited from the edit of step {f.state.probed_at}"
+    return out
 
 
 def next_search(f: Frame) -> SearchJob | None:
@@ -276,5 +306,8 @@ def close(f: Frame) -> tuple[EpisodeState, np.ndarray, ProbeReport]:
     """The episode's next state, the frame edited with its decisions, and its report."""
     if f.regions is not None:
         f.report.regions = [f.results[r.name] for r in f.regions]
-    state = EpisodeState(f.state.step + 1, f.decisions, f.probed_at, f.report)
+    clean = f.state.clean
+    if f.parts.config.composite and f.report.probed and f.regions is not None:
+        clean = np.array(f.edited, copy=True)  # this probe's edit, for the frames until the next
+    state = EpisodeState(f.state.step + 1, f.decisions, f.probed_at, f.report, clean)
     return state, np.asarray(f.edited), f.report
