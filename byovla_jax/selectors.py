@@ -6,6 +6,7 @@
     probe_select    the probe selector for many frames (one batched probe call, and at most
                     one more for the group rule)
     all_selector    "all" (BYOVLA\\Sens): every task-irrelevant region, no probe
+    objects_all_selector  "objects_all": every object; the backgrounds left to the probe
     not_edited      the decision "leave this region as it is"
     make_selector   the ``Selector`` a ``PartSpec`` names, with its options bound
 
@@ -58,6 +59,7 @@ SELECTORS: Registry[Selector] = Registry(
     {
         "probe": "byovla_jax.selectors:probe_selector",
         "all": "byovla_jax.selectors:all_selector",
+        "objects_all": "byovla_jax.selectors:objects_all_selector",
         "gradcam": "byovla_jax.gradcam.selector:gradcam_selector",
     },
 )
@@ -210,6 +212,52 @@ class AllSelector(Selector):
 
 
 all_selector = AllSelector()
+
+
+class ObjectsAllSelector(ProbeSelector):
+    """Every task-irrelevant object edited, no probe; the backgrounds decided by the probe
+    (Delta >= tau, the group rule with ``ProbeConfig.group``), on the backgrounds alone.
+
+    The v3 decomposition's rule: at the paper's scale editing every object costs little
+    and the probe selects too few, while every background edit costs. The probe's rows are
+    the backgrounds' only; a frame without backgrounds makes no policy call.
+    """
+
+    def __call__(self, key, policy, image, regions, instruction, config) -> list[RegionResult]:
+        """The decisions of one frame: ``select_batch`` of one."""
+        return self.select_batch([key], policy, [image], [regions], [instruction], config)[0]
+
+    def select_batch(self, keys, policy, images, regions, instructions, config):
+        """The decisions of every frame: objects selected, one batched probe of the
+        backgrounds of the frames that have any."""
+        why = "selector 'objects_all' edits every task-irrelevant object"
+        out = [
+            [
+                RegionResult(r.name, r.kind, None, config.tau(r.kind), True, False, why)
+                if r.kind == "object"
+                else None
+                for r in rs
+            ]
+            for rs in regions
+        ]
+        backgrounds = [[r for r in rs if r.kind == "background"] for rs in regions]
+        todo = [f for f, b in enumerate(backgrounds) if b]
+        if todo:
+            probed = probe_select(
+                policy,
+                [keys[f] for f in todo],
+                [images[f] for f in todo],
+                [backgrounds[f] for f in todo],
+                [instructions[f] for f in todo],
+                config,
+            )
+            for f, results in zip(todo, probed, strict=True):
+                it = iter(results)
+                out[f] = [next(it) if c is None else c for c in out[f]]
+        return out
+
+
+objects_all_selector = ObjectsAllSelector()
 
 
 def make_selector(spec: PartSpec) -> Selector:

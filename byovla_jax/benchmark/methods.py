@@ -16,6 +16,10 @@
     byovla_plus_group        byovla_plus without the recolour probe (noise, as BYOVLA)
     byovla_plus_recolour     byovla_plus without the group probe
 
+``CANDIDATES`` holds kitchenette v4's candidate rows (objects always edited, the group
+probe, the reference editor), built like the declared methods but not declared by any
+protocol yet.
+
 A method is its parts by name: ``byovla_config(method, config)`` (the run's BYOVLA settings
 with the method's one change; the oracle-edit variants name the "oracle" object and
 background editors, registered like any editor) and ``localizer_spec(method, config)`` (the
@@ -48,6 +52,7 @@ class MethodSpec:
     oracle_edit: bool = False  # the "oracle" object and background editors
     group_probe: bool = False  # the probe's group rows and the group rule (ProbeConfig.group)
     background_probe: str = "noise"  # ProbeConfig.background_perturbation
+    reference_edit: bool = False  # the "reference" editors, the config's as their fallback
 
 
 METHODS: dict[str, MethodSpec | None] = {
@@ -91,6 +96,29 @@ METHOD_LABELS = {
 }
 
 
+# Kitchenette v4's candidate rows (issue 39), not declared yet: a simulator's protocol
+# declares the ones it runs, in one commit before any evaluation-split episode of them.
+CANDIDATES: dict[str, MethodSpec] = {
+    "byovla_objects_all": MethodSpec("objects_all"),
+    "byovla_objects_all_group": MethodSpec("objects_all", shading="keep", group_probe=True),
+    "byovla_reference": MethodSpec("probe", reference_edit=True),
+    "byovla_objects_all_reference": MethodSpec(
+        "objects_all", group_probe=True, reference_edit=True
+    ),
+}
+CANDIDATE_LABELS = {
+    "byovla_objects_all": "BYOVLA (objects all)",
+    "byovla_objects_all_group": "BYOVLA (objects all, group probe, shading kept)",
+    "byovla_reference": "BYOVLA (reference editor)",
+    "byovla_objects_all_reference": "BYOVLA (objects all, group probe, reference editor)",
+}
+
+
+def method_spec(method: str) -> MethodSpec | None:
+    """The ``MethodSpec`` of a declared method or a candidate row (KeyError otherwise)."""
+    return METHODS[method] if method in METHODS else CANDIDATES[method]
+
+
 def available_methods() -> tuple[str, ...]:
     """Every method whose selector is registered (``gradcam`` resolves lazily)."""
     return tuple(m for m, s in METHODS.items() if s is None or s.selector in SELECTORS)
@@ -99,7 +127,7 @@ def available_methods() -> tuple[str, ...]:
 def thresholds(method: str, config, calibrated_tau: dict | None = None) -> tuple[float, float]:
     """(tau_object, tau_background) of ``method``: the config's (``config.byovla``), or the
     simulator's calibrated ones (``calibrated_tau``: {"object", "background"})."""
-    spec = METHODS[method]
+    spec = method_spec(method)
     if spec is not None and spec.calibrated_tau:
         if calibrated_tau is None:
             raise ValueError(
@@ -115,7 +143,7 @@ def byovla_config(method: str, config, calibrated_tau: dict | None = None) -> By
     selector, probe schedule, thresholds, probe options and editors (the background
     editor's shading; the "oracle" editors for the oracle-edit variants); ``ValueError``
     for ``vla``."""
-    spec = METHODS[method]
+    spec = method_spec(method)
     if spec is None:
         raise ValueError(f"method {method!r} runs the raw policy; it has no BYOVLA config")
     base = ByovlaConfig.from_dict(config.byovla)
@@ -123,6 +151,8 @@ def byovla_config(method: str, config, calibrated_tau: dict | None = None) -> By
     editors = {"background_editor": base.background_editor.with_options(shading=spec.shading)}
     if spec.oracle_edit:
         editors = {"object_editor": ORACLE, "background_editor": ORACLE}
+    if spec.reference_edit:
+        editors = reference_editors(base, editors["background_editor"], config)
     return dataclasses.replace(
         base,
         tau_object=tau_object,
@@ -136,9 +166,23 @@ def byovla_config(method: str, config, calibrated_tau: dict | None = None) -> By
     )
 
 
+def reference_editors(base: ByovlaConfig, background: PartSpec, config) -> dict[str, PartSpec]:
+    """The "reference" object and background editors with the config's editors as their
+    fallbacks; the references are ``config.references`` (files; none: the frames' own)."""
+    references = tuple(config.get("references", ()) or ())
+    return {
+        "object_editor": PartSpec(
+            "reference", {"references": references, "fallback": base.object_editor.to_dict()}
+        ),
+        "background_editor": PartSpec(
+            "reference", {"references": references, "fallback": background.to_dict()}
+        ),
+    }
+
+
 def localizer_spec(method: str, config) -> PartSpec:
     """The localizer of ``method``'s episodes: ``config.localizer`` ({name, options}) with
     the method's own options set (``MethodSpec.localizer_options``)."""
     spec = PartSpec.of(config.localizer, "config.localizer")
-    own = METHODS[method]
+    own = method_spec(method)
     return spec.with_options(**dict(own.localizer_options)) if own is not None else spec
