@@ -9,6 +9,7 @@ import subprocess
 
 import numpy as np
 
+from byovla_jax.benchmark.heatmap import plot_heatmap
 from byovla_jax.benchmark.methods import METHOD_LABELS, VARIANTS
 from byovla_jax.benchmark.removal_summary import format_summary, plot_scatter
 from byovla_jax.stats import mcnemar_exact
@@ -359,6 +360,7 @@ def write_outputs(results: dict, output_dir, example: dict | None = None) -> str
         plot_scatter(removal["rows"], out / "delta_scatter.png")
     (out / "results.md").write_text(md)
     plot_bars(cells, methods, conditions, out / "success_rates.png")
+    plot_heatmap(cells, methods, conditions, out / "success_heatmap.png")
     plot_example(example or {}, out / "example_frames.png")
     return table
 

@@ -87,7 +87,7 @@ def main(argv):
                 print(f"rewrote the results block of {_README.value}")
         except (FileNotFoundError, ValueError) as e:
             raise app.UsageError(str(e)) from None
-        figures = "success_rates, example_frames, delta_scatter, removal_sets_frames"
+        figures = "success_rates, success_heatmap, example_frames, delta_scatter"
         print(f"redrew results.md and the figures ({figures}) in {out}")
         return
     config = _CONFIG.value

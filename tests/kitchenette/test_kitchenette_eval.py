@@ -179,6 +179,7 @@ def test_shipped_checkpoint_loads_and_acts(shipped_policy):
 
 FIGURES = (
     "success_rates.png",
+    "success_heatmap.png",
     "example_frames.png",
     "delta_scatter.png",
     "removal_sets_frames.png",
