@@ -22,7 +22,10 @@ results.json, results.md, example.npz, success_rates.png, example_frames.png and
 delta_scatter.png and removal_sets_frames.png to ``--output_dir``
 (default ``outputs/kitchenette``; ``outputs/kitchenette_smoke`` with ``--smoke``, which
 never writes into the main results folder). JAX picks the device; ``--platform=cpu``
-forces the CPU. The logic lives in
+forces the CPU. Compiled programs are kept in JAX's persistent compilation cache under
+``outputs/jax_compilation_cache`` (``--compilation_cache=<folder>``; ``''`` turns it off),
+so a second run skips most compiles; the job prints how many programs it compiled. The
+logic lives in
 ``byovla_jax.kitchenette.evaluation.run`` (the benchmark's
 ``byovla_jax.benchmark.evaluation.run`` on the kitchenette).
 """
@@ -38,7 +41,7 @@ from ml_collections import config_flags
 from byovla_jax.benchmark import report as kitchenette_report
 from byovla_jax.kitchenette import eval_config
 from byovla_jax.kitchenette import evaluation as kitchenette_eval
-from byovla_jax.runs import cli
+from byovla_jax.runs import cli, compile_cache
 
 CONFIG_FILE = pathlib.Path(eval_config.__file__)
 
@@ -67,6 +70,11 @@ _TRIAL_INDICES = flags.DEFINE_string(
 _PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
 _README = flags.DEFINE_string(
     "update_readme", None, "with --replot: rewrite this README's generated results block"
+)
+_CACHE = flags.DEFINE_string(
+    "compilation_cache",
+    compile_cache.DEFAULT_DIR,
+    "JAX's persistent compilation cache folder (a warm start reuses its programs); '' off",
 )
 _REPLOT = flags.DEFINE_bool(
     "replot", False, "redraw results.md and the figures in --output_dir from its results.json"
@@ -110,7 +118,14 @@ def main(argv):
         output_dir = kitchenette_eval.choose_output_dir(_OUTPUT_DIR.value, _SMOKE.value)
     except ValueError as e:
         raise app.UsageError(str(e)) from None
-    kitchenette_eval.run(config, output_dir)
+    if _CACHE.value:
+        print(f"JAX's persistent compilation cache: {compile_cache.enable(_CACHE.value)}")
+    counter = compile_cache.CompileCounter().start()
+    try:
+        kitchenette_eval.run(config, output_dir)
+    finally:
+        counter.stop()
+        print(counter.summary())
 
 
 def run() -> None:
