@@ -227,22 +227,21 @@ def openvla(path: str = "", *, unnorm_key: str = "bridge_orig", **options: Any) 
 
 
 def libero(path: str = "", *, dataset: str = "", **options: Any) -> TrainedPolicy:
-    """The LIBERO Octo of checkpoint ``path`` (``experiments/train_libero_policy.py``
-    writes one) with the action statistics ``dataset`` ("": the LIBERO suite's); its
+    """The LIBERO Octo of checkpoint ``path`` ("": the shipped one,
+    ``libero.policy.SHIPPED_CHECKPOINT``; ``experiments/train_libero_policy.py`` writes
+    others) with the action statistics ``dataset`` ("": the LIBERO suite's); its
     metadata carries the instructions it was trained on (``instructions.json``);
     ``options`` go to ``OctoPolicy``."""
     import json
     import pathlib
 
+    from byovla_jax.libero.policy import SHIPPED_CHECKPOINT
     from byovla_jax.models.octo import load_octo
 
-    if not path:
-        raise ValueError(
-            "the libero policy needs a checkpoint path; train one with "
-            "`python experiments/train_libero_policy.py --output_dir <dir>`"
-        )
+    path = path or str(SHIPPED_CHECKPOINT)
     model = load_octo(path)
     dataset = dataset or next(iter(model.dataset_statistics))
+    options.setdefault("resize_method", "area")  # the training frames' (OpenCV INTER_AREA)
     policy = _octo_policy(model, dataset=dataset, **options)
     texts = pathlib.Path(path).expanduser() / "instructions.json"
     instructions = json.loads(texts.read_text()) if texts.is_file() else []

@@ -115,6 +115,8 @@ class Simulator(Protocol):
       protocol_file: the repository path of the frozen protocol (provenance).
       distraction_conditions: the conditions the removal analysis covers.
       oracle: the simulator's ``benchmark.oracle.FrameOracle`` (what its frames carry).
+      frame_size: the side of the frames it renders for a policy, pixels, or None for the
+        policy's own input size (``frame_size(simulator, policy)``).
     """
 
     name: str
@@ -125,9 +127,14 @@ class Simulator(Protocol):
     protocol_file: str
     distraction_conditions: tuple[str, ...]
     oracle: Any
+    frame_size: int | None
 
     def batch_of(self, trial: int) -> int:
-        """The batch a trial runs in: trials of one batch share their instruction."""
+        """The batch a trial runs in (the kitchenette's: its task)."""
+        ...
+
+    def task_of(self, trial: int) -> int:
+        """The task of trial ``trial`` (what the removal analysis' rows name)."""
         ...
 
     def environment(
@@ -146,6 +153,12 @@ class Simulator(Protocol):
         """uint8[F, rows, H, W, 3]: frame f's image, then each of its cases' counterfactual
         rendered, padded to ``rows`` with the image."""
         ...
+
+
+def frame_size(simulator: Simulator, policy) -> int:
+    """The side of the frames ``simulator`` renders for ``policy``, pixels: its own
+    ``frame_size``, else the policy's input size (``policy.image_size[0]``)."""
+    return int(simulator.frame_size or policy.image_size[0])
 
 
 @dataclasses.dataclass

@@ -66,7 +66,7 @@ from tqdm.auto import tqdm
 
 from byovla_jax import batched
 from byovla_jax.benchmark import removal as benchmark_removal
-from byovla_jax.benchmark.environment import Simulator
+from byovla_jax.benchmark.environment import Simulator, frame_size
 from byovla_jax.benchmark.episodes import EpisodeBatch
 from byovla_jax.benchmark.methods import (
     METHOD_LABELS,
@@ -278,7 +278,7 @@ def run_cell(
     """
     n_calls = math.ceil(config.max_steps / horizon(policy))
     indices = trial_indices(config)
-    size = policy.image_size[0]
+    size = frame_size(simulator, policy)
     episodes = []
     for idx in _batches(simulator, indices):
         environment = simulator.environment(config.split, config.seed, condition, idx, size)

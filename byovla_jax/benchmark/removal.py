@@ -43,7 +43,14 @@ import jax
 from tqdm.auto import tqdm
 
 from byovla_jax import batched, probe
-from byovla_jax.benchmark.environment import EDIT, SET_NAME, RemovalFrame, Simulator, trial_key
+from byovla_jax.benchmark.environment import (
+    EDIT,
+    SET_NAME,
+    RemovalFrame,
+    Simulator,
+    frame_size,
+    trial_key,
+)
 from byovla_jax.benchmark.episodes import raw_states
 from byovla_jax.benchmark.methods import byovla_config
 from byovla_jax.benchmark.removal_summary import format_summary, scatter_figure, summarize
@@ -239,7 +246,7 @@ def _frames(policy, config, condition: str, indices, simulator: Simulator) -> li
         groups.setdefault(simulator.batch_of(i), []).append(i)
     for g in sorted(groups):
         environment = simulator.environment(
-            config.split, config.seed, condition, groups[g], policy.image_size[0]
+            config.split, config.seed, condition, groups[g], frame_size(simulator, policy)
         )
         for b, i in enumerate(environment.trials):
             about[i] = (environment.root_keys[b], environment.instructions[b])
@@ -254,7 +261,7 @@ def removal_rows(policy, config, conditions: Sequence[str], indices, simulator, 
     """Rows of every distraction condition's first and later frames for trials ``indices``
     (the simulator's trials of ``config.split`` and ``config.seed``), ``FRAME_BATCH``
     frames at a time (``batch_rows``)."""
-    size = policy.image_size[0]
+    size = frame_size(simulator, policy)
     conditions = [c for c in conditions if c in simulator.distraction_conditions]
     rows = []
     for condition in conditions:
@@ -267,7 +274,7 @@ def removal_rows(policy, config, conditions: Sequence[str], indices, simulator, 
                 states, texts = [c[2] for c in chunk], [c[4] for c in chunk]
                 got = batch_rows(policy, keys, states, size, texts, config, simulator)
                 for (i, q, *_), frame_rows_ in zip(chunk, got, strict=True):
-                    head = {"trial": int(i), "condition": condition, "task": simulator.batch_of(i)}
+                    head = {"trial": int(i), "condition": condition, "task": simulator.task_of(i)}
                     head.update(frame="first" if q == 0 else "later", call=q)
                     rows += [{**head, **r} for r in frame_rows_]
                 bar.update(len(chunk))

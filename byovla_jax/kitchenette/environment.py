@@ -105,9 +105,14 @@ class Kitchenette:
     protocol_file: str = "byovla_jax/kitchenette/protocol.py"
     distraction_conditions: tuple[str, ...] = kitchenette_removal.DISTRACTION_CONDITIONS
     oracle: truth.KitchenetteOracle = truth.ORACLE
+    frame_size: int | None = None  # the policy's input size
 
     def batch_of(self, trial: int) -> int:
         """The task of trial ``trial``: a batch holds the trials of one task."""
+        return trials.trial_task(trial)
+
+    def task_of(self, trial: int) -> int:
+        """The task of trial ``trial`` (``trials.trial_task``)."""
         return trials.trial_task(trial)
 
     def environment(

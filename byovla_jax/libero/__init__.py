@@ -12,6 +12,11 @@
     grasp.py     where and how it grasps (MuJoCo geometry: yaw, rim, clearance)
     demos.py     expert demonstrations as RLDS episodes; collect.py: resumable shards
     backend.py   LIBERO and MuJoCo imported on first use, with one-line errors
+    protocol.py  the frozen protocol: conditions, splits of the bundled states, keys, tau
+    simulator.py LIBERO, the benchmark's Simulator (batches of trials, removal frames)
+    evaluation.py, eval_config.py, main_job.py   the benchmark run, its settings, its CLI
+                 (``python experiments/libero_eval.py``, ``python -m byovla_jax.libero``)
+    policy.py    where the shipped policy is (assets/libero_octo); training.py: its data
 
 Nothing here imports LIBERO or MuJoCo until an environment is made, so the package
 imports without the extra; making one without it raises ``LiberoMissing``, whose one line

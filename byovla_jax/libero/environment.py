@@ -1,16 +1,17 @@
 """LIBERO behind the benchmark's environment interface (``benchmark/environment.py``).
 
     env = LiberoEnvironment([Trial("libero_object", 0, init_state=10), ...], [10, ...],
-                            seed=0, size=128)
+                            root_keys, size=128)
     images = env.render()            # uint8[B, H, W, 3], B MuJoCo renders
     frames = env.frames(images)      # each carrying its env, state, regions and ORACLE
     env.step(chunks)                 # f32[B, T, 7] open loop; finished trials frozen
     env.done                         # bool[B]: LIBERO's success so far
 
 A batch is a ``LiberoBatch`` (one host MuJoCo environment per trial). A trial's root key is
-``trial_root_key(seed, trial)``, from which the closed loop derives its policy and edit
-streams (``benchmark.environment.trial_key``); the scene itself is the trial's bundled
-initial state (or its sampler seed), so it does not depend on the key.
+the protocol's (``protocol.trial_root_key(split, seed, trial)``), from which the closed loop
+derives its policy and edit streams (``benchmark.environment.trial_key``); the scene itself
+is the trial's bundled initial state (or its sampler seed), so it does not depend on the
+key. ``simulator.LIBERO`` builds these batches from the protocol.
 
 ``ORACLE`` (a ``benchmark.oracle.FrameOracle``) builds LIBERO's oracle parts from a frame's
 truth: the localizer lists the task-irrelevant regions with their true masks (every
@@ -23,7 +24,7 @@ returns the frame unchanged ("unchanged").
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -33,9 +34,12 @@ from byovla_jax.libero.vector import LiberoBatch, Trial
 from byovla_jax.types import Region, annotate, frame_info
 
 
-def trial_root_key(seed: int, trial: int) -> jax.Array:
-    """The root key of trial ``trial`` of run ``seed``: ``fold_in(key(seed), trial)``."""
-    return jax.random.fold_in(jax.random.key(seed), trial)
+class LiberoState(NamedTuple):
+    """A trial's state on the host: its scene (the task's environment) and its flattened
+    MuJoCo state, float64[D] (``LiberoEnv.sim``'s)."""
+
+    scene: Trial
+    state: np.ndarray
 
 
 class LiberoEnvironment:
@@ -44,7 +48,7 @@ class LiberoEnvironment:
     Args:
       scenes: the B trials' scenes (suite, task, bundled initial state or sampler seed).
       trials: the B trial indices, in row order.
-      seed: the run's seed (the root keys').
+      root_keys: the B trials' root keys [B] (or a sequence of B keys).
       size: frame side in pixels.
       batch: a ``LiberoBatch`` to reuse (its environments are kept by task), or None.
     """
@@ -53,7 +57,7 @@ class LiberoEnvironment:
         self,
         scenes: Sequence[Trial],
         trials: Sequence[int],
-        seed: int,
+        root_keys,
         size: int,
         batch: LiberoBatch | None = None,
     ):
@@ -64,7 +68,9 @@ class LiberoEnvironment:
         self.trials = [int(i) for i in trials]
         self.scenes = list(scenes)
         self.instructions = self.batch.instructions
-        self.root_keys = jax.numpy.stack([trial_root_key(seed, i) for i in self.trials])
+        self.root_keys = jax.numpy.stack(list(root_keys))
+        if len(self.root_keys) != len(self.trials):
+            raise ValueError(f"{len(self.root_keys)} root keys for {len(self.trials)} trials")
 
     @property
     def done(self) -> np.ndarray:
@@ -110,9 +116,11 @@ class LiberoEnvironment:
             )
         ]
 
-    def states(self) -> list[np.ndarray]:
-        """Per trial: its flattened MuJoCo state, float64[D] (``LiberoEnv.sim``'s)."""
-        return [_state(e) for e in self.batch.envs]
+    def states(self) -> list[LiberoState]:
+        """Per trial: its scene and flattened MuJoCo state (``LiberoState``)."""
+        return [
+            LiberoState(s, _state(e)) for s, e in zip(self.scenes, self.batch.envs, strict=True)
+        ]
 
 
 def _state(env: LiberoEnv) -> np.ndarray:

@@ -76,6 +76,17 @@ class LiberoBatch:
             env.reset(init_state=t.init_state, seed=t.seed)
 
     @property
+    def image_size(self) -> int:
+        """The side of the frames, pixels."""
+        return self._options["image_size"]
+
+    def environment_of(self, scene: Trial) -> LiberoEnv:
+        """An environment of ``scene``'s task from the pool (made when there is none), for
+        re-rendering saved states between batches: its state is the caller's to set, so a
+        running batch's episode may be disturbed if it is one of them."""
+        return self._take(scene, {k: list(v) for k, v in self._pool.items()})
+
+    @property
     def size(self) -> int:
         """B, the number of episodes."""
         return len(self.envs)

@@ -47,55 +47,16 @@ from byovla_jax.models.octo.normalization import NORMALIZATION_TYPES, action_sta
 from byovla_jax.models.octo.octo_module import OctoModule, encode_language, language_tokenizer
 from byovla_jax.models.octo.text import make_text_processor
 from byovla_jax.policies.base import JaxPolicy, PureSampler
+from byovla_jax.policies.images import (  # noqa: F401 - re-exported
+    WARM_CURVE_BLUE,
+    WARM_CURVE_RED,
+    WARM_CURVE_X,
+    apply_lut,
+    preprocess_images,
+    resize_images,
+    warm_filter_lut,
+)
 from byovla_jax.validate import check_images, check_num_samples
-
-# The paper's warm filter: per-channel tone curves through these points (green unchanged).
-WARM_CURVE_X = (0, 64, 128, 255)
-WARM_CURVE_RED = (0, 95, 175, 255)
-WARM_CURVE_BLUE = (0, 55, 105, 255)
-
-
-def warm_filter_lut() -> np.ndarray:
-    """uint8[3, 256] lookup table (R, G, B). Four points fix one cubic (the interpolating
-    cubic spline with not-a-knot ends), evaluated on 0..255, rounded and clipped."""
-    x = np.arange(256, dtype=np.float64)
-    lut = [
-        np.polyval(np.polyfit(WARM_CURVE_X, ys, 3), x) for ys in (WARM_CURVE_RED, WARM_CURVE_BLUE)
-    ]
-    red, blue = (np.clip(np.round(v), 0, 255).astype(np.uint8) for v in lut)
-    return np.stack([red, x.astype(np.uint8), blue])
-
-
-def apply_lut(images: jax.Array, lut: jax.Array) -> jax.Array:
-    """uint8[..., 3] through a per-channel uint8[3, 256] table."""
-    idx = images.astype(jnp.int32)
-    return jnp.stack([lut[c][idx[..., c]] for c in range(3)], axis=-1)
-
-
-def resize_images(images: jax.Array, size: tuple[int, int], method: str = "lanczos3") -> jax.Array:
-    """uint8[B, H, W, 3] -> uint8[B, *size, 3] (antialiased, rounded, clipped), as Octo's
-    ``resize_image`` (lanczos3). Identity when already that size."""
-    if tuple(images.shape[1:3]) == tuple(size):
-        return images
-    x = jax.image.resize(
-        images.astype(jnp.float32),
-        (images.shape[0], *size, images.shape[-1]),
-        method=method,
-        antialias=True,
-    )
-    return jnp.clip(jnp.round(x), 0, 255).astype(jnp.uint8)
-
-
-def preprocess_images(
-    images: jax.Array,
-    size: tuple[int, int],
-    lut: np.ndarray | None = None,
-    method: str = "lanczos3",
-) -> jax.Array:
-    """Optional warm filter (``lut``), then resize to ``size``: uint8 in, uint8 out."""
-    if lut is not None:
-        images = apply_lut(images, jnp.asarray(lut))
-    return resize_images(images, size, method)
 
 
 def _check_settings(window, normalization_type: str, max_horizon: int) -> None:
@@ -123,7 +84,7 @@ class OctoPolicy(JaxPolicy):
         wrist images); False drops the wrist tokens altogether (the paper's setting).
       warm_filter: apply the paper's warm tone curve before resizing.
       normalization_type: "normal" (mean/std) or "bounds" (p01/p99).
-      resize_method: ``jax.image.resize`` method.
+      resize_method: ``jax.image.resize`` method, or "area" (block means, integer factors).
     """
 
     deterministic = False

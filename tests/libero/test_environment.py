@@ -16,19 +16,21 @@ def test_the_seam_runs_two_trials_to_success_with_the_oracle_parts():
     from byovla_jax.benchmark.environment import Environment, trial_key
     from byovla_jax.editors.base import OBJECT_EDITORS
     from byovla_jax.editors.recolor import BACKGROUND_EDITORS
-    from byovla_jax.libero.environment import LiberoEnvironment, trial_root_key
+    from byovla_jax.libero.environment import LiberoEnvironment
     from byovla_jax.libero.expert import PickPlaceExpert
+    from byovla_jax.libero.protocol import trial_root_key
     from byovla_jax.libero.vector import Trial
     from byovla_jax.localize.base import LOCALIZERS
 
     scenes = [Trial("libero_object", 0, init_state=i) for i in (10, 11)]
-    env = LiberoEnvironment(scenes, trials=[10, 11], seed=3, size=64)
+    keys = [trial_root_key("evaluation", 3, i) for i in (10, 11)]
+    env = LiberoEnvironment(scenes, trials=[10, 11], root_keys=keys, size=64)
     assert isinstance(env, Environment)
     assert env.instructions[0] == "pick up the alphabet soup and place it in the basket"
     data = jax.random.key_data
     assert np.array_equal(
         data(trial_key(env.root_keys[1], "policy", 0)),
-        data(trial_key(trial_root_key(3, 11), "policy", 0)),
+        data(trial_key(trial_root_key("evaluation", 3, 11), "policy", 0)),
     )  # a trial's keys are its own, whatever batch it runs in
     images = env.render()
     assert images.shape == (2, 64, 64, 3) and images.dtype == np.uint8
@@ -53,5 +55,7 @@ def test_the_seam_runs_two_trials_to_success_with_the_oracle_parts():
     records = env.records()
     assert [r["success"] for r in records] == [True, True]
     assert [r["trial"] for r in records] == [10, 11] and records[0]["init_state"] == 10
-    assert len(env.states()) == 2 and env.states()[0].dtype == np.float64
+    states = env.states()
+    assert len(states) == 2 and states[0].state.dtype == np.float64
+    assert states[1].scene == scenes[1]
     env.batch.close()
