@@ -72,6 +72,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
         f"{_K}.main_job", f"{_K}.__main__", f"{_K}.eval_config",
         # LIBERO's: the benchmark run, its settings, its main job
         "byovla_jax.libero.evaluation", "byovla_jax.libero.eval_config",
+        "byovla_jax.libero.calibration",
         "byovla_jax.libero.main_job", "byovla_jax.libero.__main__",
     ),
     "serving": ("byovla_jax.serving", f"{_K}.robot"),

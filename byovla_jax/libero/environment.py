@@ -51,6 +51,7 @@ class LiberoEnvironment:
       root_keys: the B trials' root keys [B] (or a sequence of B keys).
       size: frame side in pixels.
       batch: a ``LiberoBatch`` to reuse (its environments are kept by task), or None.
+      instructions: the B instructions the policy gets (None: each task's own).
     """
 
     def __init__(
@@ -60,6 +61,7 @@ class LiberoEnvironment:
         root_keys,
         size: int,
         batch: LiberoBatch | None = None,
+        instructions: Sequence[str] | None = None,
     ):
         if len(scenes) != len(trials):
             raise ValueError(f"{len(scenes)} scenes for {len(trials)} trials")
@@ -67,7 +69,9 @@ class LiberoEnvironment:
         self.batch.reset(scenes)
         self.trials = [int(i) for i in trials]
         self.scenes = list(scenes)
-        self.instructions = self.batch.instructions
+        self.instructions = list(instructions or self.batch.instructions)
+        if len(self.instructions) != len(self.trials):
+            raise ValueError(f"{len(self.instructions)} instructions for {len(self.trials)} trials")
         self.root_keys = jax.numpy.stack(list(root_keys))
         if len(self.root_keys) != len(self.trials):
             raise ValueError(f"{len(self.root_keys)} root keys for {len(self.trials)} trials")

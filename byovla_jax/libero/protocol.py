@@ -14,9 +14,12 @@ the freeze, is ``docs/libero.md``.
 * Trials: trial i is task ``i % 10`` of ``libero_object`` (in a distractor suite, the task
   with the same goal and placements, ``suites.matching_task``) started from bundled
   initial state ``SPLIT_STATES[split][i // 10]``: the same task and initial-state index in
-  every condition. A distractor suite's state i is its own (LIBERO sampled it with the
-  extra object), so the other objects do not stand exactly where they do in nominal state
-  i: ``docs/libero.md`` gives the measured offsets.
+  every condition, with the same instruction: the nominal task's (LIBERO-PRO's
+  ``libero_object_with_mug`` words every task "pick the ..." where ``libero_object`` says
+  "pick up the ...": a condition changes the scene, never the words). A distractor
+  suite's state i is its own (LIBERO sampled it with the extra object), so the other
+  objects do not stand exactly where they do in nominal state i: ``docs/libero.md`` gives
+  the measured offsets.
 * Splits of the 50 bundled initial states per task: ``calibration`` 0-4 (the thresholds),
   ``screening`` 5-14 (the raw policy's screening, development), ``evaluation`` 15-49 (the
   table only).

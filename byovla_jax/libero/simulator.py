@@ -37,6 +37,14 @@ def _matching_task(suite: str, task: int) -> int:
     return matching_task(protocol.SUITE, task, suite)
 
 
+@functools.cache
+def _instruction(task: int) -> str:
+    """The nominal task's instruction, the policy's in every condition (``protocol``)."""
+    from byovla_jax.libero.suites import task_spec
+
+    return task_spec(protocol.SUITE, task).instruction
+
+
 class Libero:
     """LIBERO's ``Simulator``: ``libero_object`` and its distractor suites (``protocol``).
 
@@ -85,7 +93,8 @@ class Libero:
         ``size`` x ``size`` frames."""
         scenes = [self.scene(split, condition, i) for i in trials]
         keys = [protocol.trial_root_key(split, seed, i) for i in trials]
-        return LiberoEnvironment(scenes, trials, keys, size, batch=self._pool(size))
+        texts = [_instruction(protocol.trial_task(i)) for i in trials]
+        return LiberoEnvironment(scenes, trials, keys, size, self._pool(size), texts)
 
     def _env_of(self, state: LiberoState, size: int):
         """An environment of the state's task, set to the state (nothing else moves)."""
