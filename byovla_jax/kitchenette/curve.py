@@ -16,6 +16,7 @@ import tempfile
 
 from byovla_jax.kitchenette import evaluation as kitchenette_eval
 from byovla_jax.kitchenette import training as kitchenette
+from byovla_jax.viz import training_curve
 
 
 def run(workdir, checkpoint, steps, trials: int, output_dir, config) -> dict:
@@ -51,41 +52,5 @@ def run(workdir, checkpoint, steps, trials: int, output_dir, config) -> dict:
 
 
 def plot(curve: dict, path) -> None:
-    """Writes ``curve.png`` (at ``path``) of a :func:`run` result: the diffusion loss (log
-    scale, left axis) and the screening success rate in % with its Wilson 95% interval
-    (right axis) against the training step."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.2))
-    ax.plot([r["step"] for r in curve["loss"]], [r["loss"] for r in curve["loss"]], color="0.4")
-    ax.set_yscale("log")
-    ax.set_xlabel("training step")
-    ax.set_ylabel("diffusion loss", color="0.4")
-    ax2 = ax.twinx()
-    s = curve["screening"]
-    x = [p["step"] for p in s]
-    y = [100 * p["rate"] for p in s]
-    err = [
-        [100 * (p["rate"] - p["ci_low"]) for p in s],
-        [100 * (p["ci_high"] - p["rate"]) for p in s],
-    ]
-    ax2.errorbar(x, y, yerr=err, fmt="o-", color="tab:blue", capsize=3)
-    for xi, yi in zip(x, y, strict=True):
-        ax2.annotate(
-            f"{yi:.0f}%",
-            (xi, yi),
-            textcoords="offset points",
-            xytext=(0, 6),
-            ha="center",
-            fontsize=8,
-            color="tab:blue",
-        )
-    ax2.set_ylim(0, 105)
-    ax2.set_ylabel("nominal screening success (%)", color="tab:blue")
-    ax.set_title("Kitchenette Octo: training curve (95% Wilson intervals)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    """Writes ``curve.png`` (at ``path``) of a :func:`run` result (``viz.training_curve``)."""
+    training_curve.plot(curve, path, "Kitchenette Octo: training curve (95% Wilson intervals)")

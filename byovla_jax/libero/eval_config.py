@@ -50,6 +50,7 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     c.removal_later_every = 16
     c.removal_later_frames = 2
     if arg == "smoke":
+        c.split = "screening"  # a smoke never runs an evaluation-split episode
         c.trials = 2
         c.max_steps = 8
         c.byovla.probe.num_samples = 2

@@ -62,5 +62,9 @@ removal_rows = functools.partial(benchmark_removal.removal_rows, simulator=LIBER
 
 def run(config, output_dir) -> list[dict]:
     """Evaluates every method x condition of ``config`` on LIBERO, then the removal
-    analysis; writes tables, JSON and figures to ``output_dir`` (``benchmark.evaluation``)."""
-    return benchmark.run(config, output_dir, LIBERO, removal_rows)
+    analysis; writes tables, JSON and figures to ``output_dir`` (``benchmark.evaluation``).
+    The MuJoCo environments it made are closed at the end."""
+    try:
+        return benchmark.run(config, output_dir, LIBERO, removal_rows)
+    finally:
+        LIBERO.close()
