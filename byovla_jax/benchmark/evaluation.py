@@ -66,6 +66,7 @@ from tqdm.auto import tqdm
 
 from byovla_jax import batched
 from byovla_jax.benchmark import removal as benchmark_removal
+from byovla_jax.benchmark.cells import CellStore
 from byovla_jax.benchmark.environment import Simulator, frame_size
 from byovla_jax.benchmark.episodes import EpisodeBatch
 from byovla_jax.benchmark.methods import (
@@ -311,21 +312,36 @@ def _cell_row(method: str, condition: str, successes: int, n: int, episodes) -> 
     }
 
 
-def _run_cells(policy, config, methods, conditions, simulator) -> tuple[list, dict, dict]:
-    """(cell rows, episodes by "method/condition", the example frame) of every cell."""
+def _run_cells(
+    policy, config, methods, conditions, simulator, store: CellStore
+) -> tuple[list, dict, dict]:
+    """(cell rows, episodes by "method/condition", the example frame) of every cell; each
+    finished cell is saved in ``store``, and with ``config.resume`` a saved one is reused."""
     calls = math.ceil(config.max_steps / horizon(policy))
-    total = len(methods) * len(conditions) * len(trial_indices(config)) * calls
+    per_cell = len(trial_indices(config)) * calls
     cells, episodes, example = [], {}, {}
-    with tqdm(total=total, desc=f"{simulator.name} episodes x policy calls") as bar:
+    resumed = 0
+    with tqdm(
+        total=len(methods) * len(conditions) * per_cell,
+        desc=f"{simulator.name} episodes x policy calls",
+    ) as bar:
         for condition in conditions:
             for method in methods:
                 bar.set_postfix_str(f"{method}/{condition}")
-                want_example = example if (condition != "nominal" or len(conditions) == 1) else None
-                s, n, eps = run_cell(
-                    policy, method, condition, config, simulator, bar, want_example
-                )
-                cells.append(_cell_row(method, condition, s, n, eps))
+                saved = store.load(method, condition) if config.get("resume", False) else None
+                if saved is not None:
+                    row, eps = saved
+                    resumed += 1
+                    bar.update(per_cell)
+                else:
+                    want = example if (condition != "nominal" or len(conditions) == 1) else None
+                    s, n, eps = run_cell(policy, method, condition, config, simulator, bar, want)
+                    row = _cell_row(method, condition, s, n, eps)
+                    store.save(method, condition, row, eps)
+                cells.append(row)
                 episodes[f"{method}/{condition}"] = eps
+    if resumed:
+        print(f"resumed {resumed} saved cells of {len(cells)} ({store.folder})")
     return cells, episodes, example
 
 
@@ -383,7 +399,10 @@ def run(
     # The methods probe the same first frames of the same paired trials with the same keys:
     # each such batch is computed once (the same bits as computing it again).
     with batched.reuse_identical_probes() as memo:
-        cells, episodes, example = _run_cells(octo_policy, config, methods, conditions, simulator)
+        store = CellStore(workdir, config)
+        cells, episodes, example = _run_cells(
+            octo_policy, config, methods, conditions, simulator, store
+        )
         removal = _removal(octo_policy, config, conditions, removal_rows)
     seconds = time.time() - t0
     print(f"{memo.hits} of {memo.calls} batched probe calls reused an identical earlier one")

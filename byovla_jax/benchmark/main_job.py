@@ -10,7 +10,8 @@ kitchenette's ``kitchenette.evaluation``, LIBERO's ``libero.evaluation``): ``val
 overrides; ``--smoke`` (short for ``--config=<file>:smoke``); ``--methods``,
 ``--conditions``, ``--trials``, ``--seed``, ``--split`` and ``--trial_indices``, short for
 ``--config.<same name>=`` (giving both for one field is an error); ``--output_dir``;
-``--platform``; ``--replot`` (redraw a results folder) with ``--update_readme``.
+``--platform``; ``--resume`` (reuse the finished cells a stopped run saved,
+``benchmark.cells``); ``--replot`` (redraw a results folder) with ``--update_readme``.
 """
 
 from __future__ import annotations
@@ -65,6 +66,11 @@ class BenchmarkJob:
                 "trial_indices", None, "re-run only these trials of every cell, e.g. 3,17"
             ),
         )
+        self._resume = flags.DEFINE_bool(
+            "resume",
+            False,
+            "reuse the cells a stopped run saved in --output_dir/cells (same settings only)",
+        )
         self._platform = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
         self._cache = flags.DEFINE_string(
             "compilation_cache",
@@ -98,7 +104,10 @@ class BenchmarkJob:
             if flags.FLAGS["config"].present:
                 raise app.UsageError("--smoke and --config both choose the config; give one")
             config = cli.with_overrides(cli.load_config(self.config_file, "smoke"))
-        return cli.apply_aliases(config, self._aliases)
+        config = cli.apply_aliases(config, self._aliases)
+        if self._resume.value:
+            config.resume = True
+        return config
 
     def main(self, argv) -> None:
         """The absl main: ``--replot`` redraws saved results, otherwise runs the benchmark."""

@@ -341,3 +341,22 @@ def test_readme_block_is_generated_from_results(smoke_run, tmp_path):
     readme.write_text("no markers")
     with pytest.raises(ValueError, match="markers"):
         report.update_readme(readme, saved)
+
+
+@pytest.mark.slow
+def test_a_stopped_run_resumes_from_its_saved_cells(smoke_run, tmp_path):
+    out, cells = smoke_run
+    saved = json.loads((out / "cells" / "vla__objects.json").read_text())
+    assert saved["row"] in cells  # every finished cell was saved as it finished
+    saved["row"]["note"] = "from the saved cell"  # so a reused cell can be told apart
+    (tmp_path / "cells").mkdir()
+    (tmp_path / "cells" / "vla__objects.json").write_text(json.dumps(saved))
+    c = eval_configs.get_config("smoke")
+    c.methods, c.conditions, c.resume = "vla,byovla", "objects", True
+    again = evaluate.run(c, tmp_path)
+    assert again[0]["note"] == "from the saved cell"  # reused, not run again
+    assert again[1] in cells  # the missing cell ran, with the same episodes as in one go
+    assert (tmp_path / "cells" / "byovla__objects.json").is_file()
+    c.max_steps += 1  # other settings: the saved cells are not this run's
+    with pytest.raises(ValueError, match="vla__objects.json was saved by a run with other"):
+        evaluate.run(c, tmp_path)
