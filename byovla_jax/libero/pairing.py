@@ -47,14 +47,15 @@ def state_offsets(nominal: LiberoEnv, other: LiberoEnv) -> dict[str, np.ndarray]
 
 def summary(offsets: list[dict[str, np.ndarray]]) -> dict[str, float]:
     """Median, 90th percentile and maximum offset (cm) over every object and state of the
-    tasks' ``state_offsets``, and the share of (task, state) pairs whose shared objects all
-    lie within 1 cm."""
+    tasks' ``state_offsets``, the share of (object, state) pairs that moved more than 1 mm,
+    and the share of (task, state) pairs whose shared objects all lie within 1 cm."""
     flat = np.concatenate([v for o in offsets for v in o.values()]) * 100
     worst = np.concatenate([np.max(np.stack(list(o.values())), axis=0) for o in offsets]) * 100
     return {
         "median_cm": float(np.median(flat)),
         "p90_cm": float(np.percentile(flat, 90)),
         "max_cm": float(flat.max()),
+        "moved_over_1mm": float(np.mean(flat > 0.1)),  # share of (object, state) pairs
         "all_within_1cm": float(np.mean(worst <= 1.0)),
         "objects_x_states": int(flat.size),
     }
