@@ -98,6 +98,13 @@ def test_trains_saves_and_loads_as_the_libero_policy(data_dir, tmp_path):
     np.testing.assert_array_equal(again["images"], data["images"])
 
 
-def test_the_libero_policy_needs_a_path():
-    with pytest.raises(ValueError, match="train_libero_policy"):
-        create_policy("libero")
+def test_the_shipped_libero_policy_loads_by_default(tmp_path):
+    from byovla_jax.libero.policy import SHIPPED_CHECKPOINT
+    from byovla_jax.paths import PathError
+
+    made = create_policy("libero")
+    assert made.metadata["checkpoint"] == str(SHIPPED_CHECKPOINT)
+    assert len(made.metadata["instructions"]) == 10  # the libero_object tasks it learned
+    assert made.policy.image_size == (64, 64) and made.policy.resize_method == "area"
+    with pytest.raises(PathError, match="nowhere"):
+        create_policy("libero", str(tmp_path / "nowhere"))
