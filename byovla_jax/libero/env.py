@@ -89,6 +89,8 @@ class LiberoEnv:
         self._seg_option.sitegroup[:] = 0  # invisible sites would cover pixels
         self.region_infos = scene.scene_regions(self.model, self._env.env.parsed_problem)
         self._lut = scene.region_lookup(self.model, self.region_infos)
+        floor = [r for r in self.region_infos if r.key == "floor"]
+        self.floor_look = scene.SurfaceLook(self.model, floor[0]) if floor else None
         self._init_states: np.ndarray | None = None
         self._obs: dict[str, np.ndarray] = {}
         self.t = 0
@@ -104,14 +106,21 @@ class LiberoEnv:
         """The episode is over: LIBERO's goal check holds or the horizon is reached."""
         return self.success or self.t >= self.task.horizon
 
-    def reset(self, init_state: int | None = None, seed: int | None = None) -> None:
+    def reset(self, init_state: int | None = None, seed: int | None = None, floor=None) -> None:
         """Starts an episode: bundled initial state ``init_state``, or a sampled scene.
 
         Args:
           init_state: index into the task's bundled initial states (the evaluation
             scenes); None samples a scene with LIBERO's placement sampler.
           seed: seeds the sampler (NumPy's global generator) when sampling.
+          floor: the floor's colour for this episode, float[4] RGBA in [0, 1], untextured
+            (None: its nominal texture).
         """
+        if self.floor_look is None:
+            if floor is not None:
+                raise ValueError(f"{self.task.name} has no floor to recolour")
+        else:
+            self.floor_look.set(floor)
         if seed is not None:
             np.random.seed(seed)
         self._obs = self._env.reset()
@@ -148,6 +157,18 @@ class LiberoEnv:
         if unknown:
             raise KeyError(f"no regions {unknown} in {self.task.name} (has {sorted(by_key)})")
         with scene.hidden(self.model, [by_key[k] for k in keys]):
+            return self.render()
+
+    @property
+    def floor_changed(self) -> bool:
+        """The floor does not have its nominal look this episode."""
+        return self.floor_look is not None and self.floor_look.changed
+
+    def render_nominal_floor(self) -> np.ndarray:
+        """The oracle's background edit: this state re-rendered with the nominal floor."""
+        if self.floor_look is None:
+            return self.render()
+        with self.floor_look.nominal():
             return self.render()
 
     def segmentation(self) -> np.ndarray:

@@ -16,9 +16,9 @@ key. ``simulator.LIBERO`` builds these batches from the protocol.
 ``ORACLE`` (a ``benchmark.oracle.FrameOracle``) builds LIBERO's oracle parts from a frame's
 truth: the localizer lists the task-irrelevant regions with their true masks (every
 object and fixture but the goal's, and the floor, table and walls); the object editor
-re-renders the frame's state with the objects under a mask hidden. LIBERO's conditions
-change objects, never surfaces, so the background editor has nothing to restore and
-returns the frame unchanged ("unchanged").
+re-renders the frame's state with the objects under a mask hidden; the background editor
+re-renders it with the nominal floor where the ``floor`` condition recoloured it (every
+other surface is nominal in every condition: "unchanged").
 """
 
 from __future__ import annotations
@@ -163,6 +163,21 @@ class OracleLocalizer:
         """Starts an episode (nothing to draw: this oracle never misses)."""
 
 
+def _render_at(env: LiberoEnv, state: np.ndarray, render) -> np.ndarray:
+    """``render()`` of the frame's state (``state``), not the env's latest; the env's state
+    is put back after."""
+    now = _state(env)
+    if np.array_equal(now, state):
+        return render()
+    env.sim.set_state_from_flattened(state)
+    env.sim.forward()
+    try:
+        return render()
+    finally:
+        env.sim.set_state_from_flattened(now)
+        env.sim.forward()
+
+
 class OracleObjectEditor:
     """The frame's state re-rendered without the objects a mask covers (half their pixels)."""
 
@@ -179,33 +194,38 @@ class OracleObjectEditor:
         ]
         if not keys:
             return np.array(image, copy=True)
-        now = _state(env)
-        if not np.array_equal(now, state):  # the frame's state, not the env's latest
-            env.sim.set_state_from_flattened(state)
-            env.sim.forward()
-        try:
-            return env.render_without(keys)
-        finally:
-            if not np.array_equal(now, state):
-                env.sim.set_state_from_flattened(now)
-                env.sim.forward()
+        return _render_at(env, state, lambda: env.render_without(keys))
 
 
 class OracleBackgroundEditor:
-    """LIBERO's surfaces are nominal in every condition: the frame comes back unchanged."""
+    """The masked surface re-rendered in its nominal look: the floor of the ``floor``
+    condition; every other surface is nominal in every condition and comes back unchanged."""
 
     needs_frame_info = True
 
     def __call__(self, key, policy, image, mask, instruction: str, *, tau: float, probe=None):
-        """(the frame unchanged, info with outcome "unchanged")."""
-        del key, policy, mask, instruction, tau, probe
-        info: dict[str, Any] = dict(outcome="unchanged", edited=False, colour=None, surface=None)
-        return np.array(image, copy=True), info | {"why": "LIBERO's surfaces are nominal"}
+        """(the frame with the floor nominal under ``mask``, info: outcome "oracle" when the
+        floor was restored, else "unchanged")."""
+        del key, policy, instruction, tau, probe
+        edited = self.fill(image, mask)
+        changed = bool((edited != np.asarray(image)).any())
+        info: dict[str, Any] = dict(
+            outcome="oracle" if changed else "unchanged", edited=changed, colour=None, surface=None
+        )
+        why = "the floor re-rendered nominal" if changed else "the surface is nominal"
+        return edited, info | {"why": why}
 
     def fill(self, image, mask: np.ndarray, colour=None) -> np.ndarray:
-        """Between probes: the frame unchanged."""
-        del mask, colour
-        return np.array(image, copy=True)
+        """uint8[H, W, 3]: ``image`` with the nominal floor's render under ``mask``."""
+        del colour
+        env, state, _ = _truth(image)
+        out = np.array(image, copy=True)
+        if not env.floor_changed:
+            return out
+        nominal = _render_at(env, state, env.render_nominal_floor)
+        mask = np.asarray(mask, bool)
+        out[mask] = nominal[mask]
+        return out
 
 
 class LiberoOracle:

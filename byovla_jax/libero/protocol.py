@@ -7,10 +7,12 @@ the freeze, is ``docs/libero.md``.
   demonstrations of the 10 ``libero_object`` tasks (``experiments/libero_demos.py``), every
   one from a scene of LIBERO's own placement sampler (seeds 0-499 per task), never from a
   bundled initial state. It ships as ``libero/assets/libero_octo``.
-* Conditions: ``nominal`` (``libero_object``) and one held-out novel object added to the
+* Conditions: ``nominal`` (``libero_object``); one held-out novel object added to the
   same tasks (``with_mug``: ``libero_object_with_mug``; ``with_yellow_book``:
-  ``libero_object_with_yellow_book``). LIBERO has no ``libero_object_with_milk`` (the
-  object suite already has a milk carton). The demonstrations never show a mug or a book.
+  ``libero_object_with_yellow_book``; LIBERO has no ``libero_object_with_milk``, the
+  object suite already has a milk carton); ``floor``: the nominal scene with the wooden
+  floor drawn in a held-out plain colour (``FLOOR_RGBA``). The demonstrations never show a
+  mug, a book or another floor.
 * Trials: trial i is task ``i % 10`` of ``libero_object`` (in a distractor suite, the task
   with the same goal and placements, ``suites.matching_task``) started from bundled
   initial state ``SPLIT_STATES[split][i // 10]``: the same task and initial-state index in
@@ -43,12 +45,16 @@ from byovla_jax.rng import named_key
 
 SUITE = "libero_object"
 NUM_TASKS = 10
-CONDITIONS = ("nominal", "with_mug", "with_yellow_book")
+CONDITIONS = ("nominal", "with_mug", "with_yellow_book", "floor")
 CONDITION_SUITES = {
     "nominal": SUITE,
     "with_mug": f"{SUITE}_with_mug",
     "with_yellow_book": f"{SUITE}_with_yellow_book",
+    "floor": SUITE,
 }
+# The ``floor`` condition's held-out look: the wooden floor drawn untextured in a dark slate
+# blue (RGBA in [0, 1]); the demonstrations only ever show the wooden floor.
+FLOOR_RGBA = (0.20, 0.22, 0.30, 1.0)
 HORIZON = BASE_HORIZONS[SUITE]  # control steps per episode, after the settle steps
 FRAME_SIZE = 128  # agentview frames, pixels (the demonstrations' resolution)
 SPLIT_STATES = {
@@ -81,6 +87,7 @@ __all__ = [
     "TAU",
     "VARIANTS",
     "CONDITION_SUITES",
+    "FLOOR_RGBA",
     "FRAME_SIZE",
     "HORIZON",
     "SETTLE_STEPS",
@@ -137,7 +144,8 @@ def trial_scene(split: str, condition: str, trial: int, task_of=None) -> Trial:
                 return matching_task(SUITE, t, other)
 
         task = task_of(suite, base)
-    return Trial(suite, task, init_state=SPLIT_STATES[split][int(trial) // NUM_TASKS])
+    floor = FLOOR_RGBA if condition == "floor" else None
+    return Trial(suite, task, SPLIT_STATES[split][int(trial) // NUM_TASKS], floor=floor)
 
 
 def trial_root_key(split: str, seed: int, trial: int) -> jax.Array:

@@ -175,3 +175,42 @@ def hidden(model: Any, regions: Sequence[RegionInfo]) -> Iterator[None]:
         yield
     finally:
         model.geom_group[ids] = saved
+
+
+class SurfaceLook:
+    """A background's look, swappable: its geoms' materials drawn with a plain colour.
+
+    ``set(rgba)`` draws every material of the region's geoms untextured in ``rgba``
+    (float[4] in [0, 1]); ``set(None)`` restores the model's own textures and colours.
+    """
+
+    def __init__(self, model: Any, region: RegionInfo):
+        self.model = model
+        self.materials = np.asarray(
+            sorted({int(model.geom_matid[g]) for g in region.geoms} - {-1}), np.int64
+        )
+        self._texid = model.mat_texid[self.materials].copy()
+        self._rgba = model.mat_rgba[self.materials].copy()
+        self.changed = False
+
+    def set(self, rgba) -> None:
+        """Draws the surface in ``rgba`` (None: its nominal look)."""
+        self.changed = rgba is not None
+        if rgba is None:
+            self.model.mat_texid[self.materials] = self._texid
+            self.model.mat_rgba[self.materials] = self._rgba
+            return
+        self.model.mat_texid[self.materials] = -1
+        self.model.mat_rgba[self.materials] = np.asarray(rgba, np.float32)
+
+    @contextlib.contextmanager
+    def nominal(self) -> Iterator[None]:
+        """Within the block the surface has its nominal look; its current look after."""
+        texid = self.model.mat_texid[self.materials].copy()
+        rgba = self.model.mat_rgba[self.materials].copy()
+        self.set(None)
+        try:
+            yield
+        finally:
+            self.model.mat_texid[self.materials] = texid
+            self.model.mat_rgba[self.materials] = rgba

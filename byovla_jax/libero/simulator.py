@@ -9,8 +9,9 @@ and reuses it for every later batch and cell (``LiberoBatch`` keeps them by task
 one takes 5-20 s). The environments live as long as the simulator object (``close``).
 
 Removal analysis: a region's counterfactual is the same MuJoCo state re-rendered with the
-region's geoms hidden (``LiberoEnv.render_without``): objects only (LIBERO's surfaces are
-nominal in every condition), then all the frame's object regions together.
+region's geoms hidden (``LiberoEnv.render_without``) for an object, with its nominal look
+for the floor of the ``floor`` condition (every other surface is nominal), then all the
+frame's object regions together.
 """
 
 from __future__ import annotations
@@ -99,6 +100,8 @@ class Libero:
     def _env_of(self, state: LiberoState, size: int):
         """An environment of the state's task, set to the state (nothing else moves)."""
         env = self._pool(size).environment_of(state.scene)
+        if env.floor_look is not None:
+            env.floor_look.set(state.scene.floor)
         env.sim.set_state_from_flattened(np.asarray(state.state, np.float64))
         env.sim.forward()
         return env
@@ -126,7 +129,10 @@ class Libero:
         for j, f in enumerate(frames):
             renders = []
             for _, (state, keys), _ in f.cases:
-                renders.append(self._env_of(state, size).render_without(keys))
+                env = self._env_of(state, size)
+                renders.append(
+                    env.render_nominal_floor() if keys == FLOOR else env.render_without(keys)
+                )
             out[j] = [f.image, *renders, *[f.image] * (rows - 1 - len(renders))]
         return out
 
@@ -136,10 +142,18 @@ class Libero:
             self._batch.close()
 
 
+FLOOR = "nominal floor"  # a case's counterfactual: the floor re-rendered nominal
+
+
 def _cases(state: LiberoState, regions: list[SceneRegion]) -> list[tuple]:
-    """(region, (state, keys to hide), members) per object region, then the set of all."""
+    """(region, (state, keys to hide or ``FLOOR``), members) per object region and, where
+    the floor is recoloured, the floor; then the set of all the object regions."""
     objects = [r for r in regions if r.info.kind == "object"]
     cases = [(r.region, (state, [r.info.key]), [r.info.name]) for r in objects]
+    if state.scene.floor is not None:
+        cases += [
+            (r.region, (state, FLOOR), [r.info.name]) for r in regions if r.info.key == "floor"
+        ]
     if len(objects) >= 2:
         union = Region(SET_NAME, "object", np.logical_or.reduce([r.mask for r in objects]))
         cases.append(

@@ -34,12 +34,14 @@ class Trial:
       task_id: the task's index in the suite.
       init_state: a bundled initial state (evaluation), or None to sample a scene.
       seed: the placement sampler's seed when ``init_state`` is None.
+      floor: the floor's colour, RGBA in [0, 1] (None: its nominal texture).
     """
 
     suite: str
     task_id: int
     init_state: int | None = None
     seed: int | None = None
+    floor: tuple[float, float, float, float] | None = None
 
 
 class LiberoBatch:
@@ -73,7 +75,7 @@ class LiberoBatch:
         self.envs = [self._take(t, free) for t in trials]
         self.trials = list(trials)
         for env, t in zip(self.envs, self.trials, strict=True):
-            env.reset(init_state=t.init_state, seed=t.seed)
+            env.reset(init_state=t.init_state, seed=t.seed, floor=t.floor)
 
     @property
     def image_size(self) -> int:

@@ -47,7 +47,7 @@ def test_the_smoke_runs_every_method_and_writes_its_outputs(tmp_path):
 def test_bad_flags_get_one_clear_line(tmp_path):
     done = _run("--smoke", "--conditions=with_milk", f"--output_dir={tmp_path}", timeout=300)
     assert done.returncode != 0
-    assert "unknown condition 'with_milk'; known: nominal, with_mug, with_yellow_book" in (
+    assert "unknown condition 'with_milk'; known: nominal, with_mug, with_yellow_book, floor" in (
         done.stderr
     )
     done = _run("--split=screening", "--trial_indices=100", "--methods=vla", timeout=300)

@@ -20,6 +20,9 @@ def test_trial_i_is_the_same_task_and_state_index_in_every_condition():
         assert nominal.suite == "libero_object" and mug.suite == "libero_object_with_mug"
         assert nominal.task_id == i % 10 and mug.task_id == (i % 10 + 3) % 10
         assert nominal.init_state == mug.init_state == 5 + i // 10
+        floor = protocol.trial_scene("screening", "floor", i)
+        assert floor == nominal.__class__(**{**vars(nominal), "floor": protocol.FLOOR_RGBA})
+        assert nominal.floor is None and mug.floor is None
 
 
 def test_the_splits_use_disjoint_bundled_states():

@@ -57,3 +57,27 @@ def test_removal_frames_rerender_the_state_without_each_object(libero):
     region = frame.cases[mug][0]
     assert (images[0, 1 + mug] != image)[region.mask].any()  # the mug's pixels changed
     assert not (images[0, 1 + mug] != image)[~region.mask].any(axis=-1).mean() > 0.2
+
+
+def test_the_floor_condition_recolours_the_floor_and_the_oracle_restores_it(libero):
+    from byovla_jax.benchmark.environment import trial_key
+    from byovla_jax.libero.environment import ORACLE
+
+    nominal = libero.environment("screening", 0, "nominal", [4], 128).render()[0]
+    env = libero.environment("screening", 0, "floor", [4], 128)
+    image = env.render()[0]
+    [frame] = env.frames(image[None])
+    regions = ORACLE.localizer().localize(frame, env.instructions[0])
+    floor = next(r for r in regions if r.name == "floor")
+    assert (image != nominal)[floor.mask].any(axis=-1).mean() > 0.9  # a held-out look
+    edited, info = ORACLE.background_editor()(None, None, frame, floor.mask, "", tau=0.1)
+    assert info["outcome"] == "oracle"
+    assert (edited == nominal)[floor.mask].all(axis=-1).mean() > 0.99  # the nominal floor
+    np.testing.assert_array_equal(edited[~floor.mask], image[~floor.mask])
+    key = trial_key(env.root_keys[0], "edit", 0)
+    [removal] = libero.removal_frames([key], env.states(), 128, env.instructions)
+    names = [c[0].name for c in removal.cases]
+    assert "floor" in names
+    images = libero.counterfactual_images([removal], len(names) + 1)
+    restored = images[0, 1 + names.index("floor")]
+    assert (restored == nominal)[floor.mask].all(axis=-1).mean() > 0.99
