@@ -52,6 +52,8 @@ class LiberoEnvironment:
       size: frame side in pixels.
       batch: a ``LiberoBatch`` to reuse (its environments are kept by task), or None.
       instructions: the B instructions the policy gets (None: each task's own).
+      tasks: the B trials' task ids as the records name them (None: each suite's own; the
+        protocol names a distractor suite's task by its nominal task).
     """
 
     def __init__(
@@ -62,6 +64,7 @@ class LiberoEnvironment:
         size: int,
         batch: LiberoBatch | None = None,
         instructions: Sequence[str] | None = None,
+        tasks: Sequence[int] | None = None,
     ):
         if len(scenes) != len(trials):
             raise ValueError(f"{len(scenes)} scenes for {len(trials)} trials")
@@ -69,6 +72,7 @@ class LiberoEnvironment:
         self.batch.reset(scenes)
         self.trials = [int(i) for i in trials]
         self.scenes = list(scenes)
+        self.tasks = [int(t) for t in (tasks or [s.task_id for s in scenes])]
         self.instructions = list(instructions or self.batch.instructions)
         if len(self.instructions) != len(self.trials):
             raise ValueError(f"{len(self.instructions)} instructions for {len(self.trials)} trials")
@@ -104,20 +108,23 @@ class LiberoEnvironment:
             self.batch.step(chunks[:, t])
 
     def records(self) -> list[dict]:
-        """Per trial: trial, suite, task, init_state, seed, success, control steps taken."""
+        """Per trial: trial, task (``tasks``'), suite, the suite's task id, init_state, seed,
+        success, control steps taken."""
+        rows = zip(
+            self.trials, self.tasks, self.scenes, self.batch.success, self.batch.steps, strict=True
+        )
         return [
             dict(
                 trial=i,
+                task=task,
                 suite=s.suite,
-                task=s.task_id,
+                suite_task=s.task_id,
                 init_state=s.init_state,
                 seed=s.seed,
                 success=bool(ok),
                 steps=int(t),
             )
-            for i, s, ok, t in zip(
-                self.trials, self.scenes, self.batch.success, self.batch.steps, strict=True
-            )
+            for i, task, s, ok, t in rows
         ]
 
     def states(self) -> list[LiberoState]:

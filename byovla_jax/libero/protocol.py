@@ -3,6 +3,11 @@
 The prose version, with the screening figures and the record of every change made before
 the freeze, is ``docs/libero.md``.
 
+Status: a DRAFT, not frozen. The shipped policy screened at 49% nominal success, short of
+the 70% the table needs (``docs/libero.md``), so a better policy comes first; the freeze
+(the policy, ``TAU`` from its calibration, ``DEFAULT_TRIALS``) is one later commit, and no
+BYOVLA episode runs on LIBERO before it.
+
 * Policy: the small Octo of ``experiments/train_libero_policy.py``, trained on 500 scripted
   demonstrations of the 10 ``libero_object`` tasks (``experiments/libero_demos.py``), every
   one from a scene of LIBERO's own placement sampler (seeds 0-499 per task), never from a

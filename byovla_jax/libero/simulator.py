@@ -95,7 +95,8 @@ class Libero:
         scenes = [self.scene(split, condition, i) for i in trials]
         keys = [protocol.trial_root_key(split, seed, i) for i in trials]
         texts = [_instruction(protocol.trial_task(i)) for i in trials]
-        return LiberoEnvironment(scenes, trials, keys, size, self._pool(size), texts)
+        tasks = [protocol.trial_task(i) for i in trials]
+        return LiberoEnvironment(scenes, trials, keys, size, self._pool(size), texts, tasks)
 
     def _env_of(self, state: LiberoState, size: int):
         """An environment of the state's task, set to the state (nothing else moves)."""
