@@ -6,7 +6,9 @@ names, its batches of trials, and its side of the removal analysis.
 A batch is one bundled initial-state index: its trials are the 10 tasks of that state
 (``batch_of``), so a run of N states per task makes one environment per task and condition
 and reuses it for every later batch and cell (``LiberoBatch`` keeps them by task; making
-one takes 5-20 s). The environments live as long as the simulator object (``close``).
+one takes 5-20 s). A batch of another suite (the next condition) closes the previous
+suite's environments, so at most one suite's 10 are held (each holds its simulation and
+renderer); ``close`` closes the rest.
 
 Removal analysis: a region's counterfactual is the same MuJoCo state re-rendered with the
 region's geoms hidden (``LiberoEnv.render_without``) for an object, with its nominal look
@@ -93,10 +95,13 @@ class Libero:
         """Trials ``trials`` of run ``seed`` in ``split`` and ``condition`` at reset, rendering
         ``size`` x ``size`` frames."""
         scenes = [self.scene(split, condition, i) for i in trials]
+        pool = self._pool(size)
+        pool.envs = []  # the previous batch is over (its environments stay pooled)
+        pool.keep_suites({s.suite for s in scenes})  # at most one condition's suite in memory
         keys = [protocol.trial_root_key(split, seed, i) for i in trials]
         texts = [_instruction(protocol.trial_task(i)) for i in trials]
         tasks = [protocol.trial_task(i) for i in trials]
-        return LiberoEnvironment(scenes, trials, keys, size, self._pool(size), texts, tasks)
+        return LiberoEnvironment(scenes, trials, keys, size, pool, texts, tasks)
 
     def _env_of(self, state: LiberoState, size: int):
         """An environment of the state's task, set to the state (nothing else moves)."""

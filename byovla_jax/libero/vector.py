@@ -141,6 +141,22 @@ class LiberoBatch:
             raise ValueError(f"need {self.size} lists of region keys, got {len(keys)}")
         return np.stack([e.render_without(k) for e, k in zip(self.envs, keys, strict=True)])
 
+    @property
+    def pooled(self) -> list[tuple[str, int]]:
+        """The (suite, task) of every environment made and not closed, sorted."""
+        return sorted(k for k, envs in self._pool.items() for _ in envs)
+
+    def keep_suites(self, suites) -> None:
+        """Closes the pooled environments of every suite not in ``suites`` (each one holds
+        its own simulation and renderer: hundreds of MB), e.g. when a run moves on to the
+        next condition."""
+        keep = set(suites)
+        for key in [k for k in self._pool if k[0] not in keep]:
+            for env in self._pool.pop(key):
+                if env in self.envs:
+                    raise RuntimeError(f"the running batch still uses an environment of {key}")
+                env.close()
+
     def close(self) -> None:
         """Closes every environment made so far."""
         for envs in self._pool.values():

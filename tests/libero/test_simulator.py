@@ -34,6 +34,8 @@ def test_a_trial_is_the_same_task_and_state_in_every_condition(libero):
     assert [s.init_state for s in (nominal.scenes[0], mug.scenes[0])] == [5, 5]
     assert mug.scenes[0].suite == "libero_object_with_mug"
     assert any("mug" in r.info.name for r in mug.batch.envs[0].regions())
+    # one suite's environments at a time (each holds about 1 GB): the nominal one is closed
+    assert mug.batch.pooled == [("libero_object_with_mug", mug.scenes[0].task_id)]
 
 
 def test_removal_frames_rerender_the_state_without_each_object(libero):
