@@ -34,7 +34,6 @@ from absl import app, flags
 
 from byovla_jax.factory import create_policy
 from byovla_jax.kitchenette import robot as kitchenette
-from byovla_jax.policies.remote import RemotePolicy
 from byovla_jax.probe import ProbeConfig, actions_deltas
 from byovla_jax.runs import cli
 from byovla_jax.serving import wire
@@ -54,6 +53,12 @@ def _frame(seed: int) -> tuple[dict, str]:
     return bot.observation(), bot.instruction
 
 
+def _remote(port: int):
+    """The remote policy of the upstream on ``port``, built by the factory."""
+    uri = f"127.0.0.1:{port}"
+    return create_policy("remote", uri, connections=_CONNECTIONS.value).policy
+
+
 def noise_floor(octo, frames: int) -> dict:
     """Eq. 1 between repeated unperturbed rows, in mm: fresh noise vs seeds honoured."""
     config, out = ProbeConfig(), {}
@@ -61,7 +66,7 @@ def noise_floor(octo, frames: int) -> dict:
         with PolicyServer(
             ServedPolicy(octo, "kitchenette", fresh_noise=fresh), port=0
         ).start() as up:
-            remote = RemotePolicy(f"127.0.0.1:{up.port}", connections=_CONNECTIONS.value)
+            remote = _remote(up.port)
             deltas = []
             for seed in range(frames):
                 obs, prompt = _frame(seed)
@@ -108,7 +113,7 @@ def latency(octo) -> dict:
     out = {}
     with PolicyServer(ServedPolicy(octo, "kitchenette"), port=0).start() as up:
         out["upstream_alone"] = _summary(_round_trips(up.port, _STEPS.value, False))
-        remote = RemotePolicy(f"127.0.0.1:{up.port}", connections=_CONNECTIONS.value)
+        remote = _remote(up.port)
         with PolicyServer(ServedPolicy(remote, "remote", byovla=spec), port=0).start() as box:
             out["middlebox_plain"] = _summary(_round_trips(box.port, _STEPS.value, False))
             out["middlebox_probe"] = _summary(_round_trips(box.port, _PROBE_STEPS.value, True))
