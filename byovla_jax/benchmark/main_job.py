@@ -106,7 +106,8 @@ class BenchmarkJob:
             config = cli.with_overrides(cli.load_config(self.config_file, "smoke"))
         config = cli.apply_aliases(config, self._aliases)
         if self._resume.value:
-            config.resume = True
+            with config.unlocked():  # a config file's ConfigDict is locked
+                config.resume = True
         return config
 
     def main(self, argv) -> None:

@@ -360,3 +360,34 @@ def test_a_stopped_run_resumes_from_its_saved_cells(smoke_run, tmp_path):
     c.max_steps += 1  # other settings: the saved cells are not this run's
     with pytest.raises(ValueError, match="vla__objects.json was saved by a run with other"):
         evaluate.run(c, tmp_path)
+
+
+@pytest.mark.slow
+def test_the_resume_flag_reuses_the_saved_cells(tmp_path):
+    flags = [
+        "--smoke",
+        "--methods=vla",
+        "--conditions=nominal",
+        "--config.removal_analysis=False",
+        "--compilation_cache=",
+        f"--output_dir={tmp_path}",
+    ]
+
+    def run(*extra):
+        done = subprocess.run(
+            [sys.executable, str(REPO / "experiments/kitchenette_eval.py"), *flags, *extra],
+            env={**os.environ, "PYTHONPATH": str(REPO)},  # this checkout, not an install
+            capture_output=True,
+            text=True,
+            timeout=600,
+            cwd=REPO,
+        )
+        assert done.returncode == 0, done.stderr[-2000:]
+        return done.stdout
+
+    first = run()
+    assert "resumed" not in first and (tmp_path / "cells" / "vla__nominal.json").is_file()
+    again = run("--resume")
+    assert "resumed 1 saved cells of 1" in again
+    table = [line for line in first.splitlines() if line.startswith("| Octo (raw)")]
+    assert table and table == [x for x in again.splitlines() if x.startswith("| Octo (raw)")]

@@ -10,6 +10,8 @@ kitchenette's (``benchmark.episodes``), on LIBERO's oracle parts (``test_simulat
 from __future__ import annotations
 
 import json
+import os
+import pathlib
 import subprocess
 import sys
 
@@ -23,8 +25,14 @@ SCRIPT = "experiments/libero_eval.py"
 
 
 def _run(*flags: str, timeout: int = 900) -> subprocess.CompletedProcess:
+    root = pathlib.Path(__file__).resolve().parents[2]
     return subprocess.run(
-        [sys.executable, SCRIPT, *flags], capture_output=True, text=True, timeout=timeout
+        [sys.executable, str(root / SCRIPT), *flags],
+        env={**os.environ, "PYTHONPATH": str(root)},  # this checkout, not an install
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+        cwd=root,
     )
 
 
