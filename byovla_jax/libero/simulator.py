@@ -96,7 +96,6 @@ class Libero:
         ``size`` x ``size`` frames."""
         scenes = [self.scene(split, condition, i) for i in trials]
         pool = self._pool(size)
-        pool.envs = []  # the previous batch is over (its environments stay pooled)
         pool.keep_suites({s.suite for s in scenes})  # at most one condition's suite in memory
         keys = [protocol.trial_root_key(split, seed, i) for i in trials]
         texts = [_instruction(protocol.trial_task(i)) for i in trials]

@@ -148,14 +148,16 @@ class LiberoBatch:
 
     def keep_suites(self, suites) -> None:
         """Closes the pooled environments of every suite not in ``suites`` (each one holds
-        its own simulation and renderer: hundreds of MB), e.g. when a run moves on to the
-        next condition."""
+        its own simulation and renderer: about 1 GB), between batches, e.g. when a run moves
+        on to the next condition; a batch that used one of them is over (empty)."""
         keep = set(suites)
-        for key in [k for k in self._pool if k[0] not in keep]:
-            for env in self._pool.pop(key):
-                if env in self.envs:
-                    raise RuntimeError(f"the running batch still uses an environment of {key}")
-                env.close()
+        closing = [
+            e for k in [k for k in self._pool if k[0] not in keep] for e in self._pool.pop(k)
+        ]
+        if any(e is b for e in closing for b in self.envs):
+            self.envs, self.trials = [], []
+        for env in closing:
+            env.close()
 
     def close(self) -> None:
         """Closes every environment made so far."""
