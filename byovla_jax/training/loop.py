@@ -2,6 +2,8 @@
 
 train             the loop: batches a function of (seed, step), the T5 frozen, the
                   state saved with orbax every few minutes and every milestone
+random_shift      the augmentation ``config.random_shift`` turns on: each frame moved by
+                  up to that many pixels (edge padding)
 milestone_params  the params saved at a step (for screening)
 save              ``OctoModel.save`` + ``tokenizer/``: a checkpoint ``load_octo`` reads
 """
@@ -70,10 +72,21 @@ def batch_indices(seed: int, step: int, n: int, batch_size: int) -> np.ndarray:
     return np.random.default_rng([seed, step]).integers(0, n, batch_size)
 
 
-def _update_fn(model: OctoModel, tx, lang):
+def random_shift(key: jax.Array, images: jax.Array, pad: int) -> jax.Array:
+    """uint8[B, H, W, C] frames, each moved by an independent offset of up to ``pad``
+    pixels in both axes (the frame padded with its edge pixels, then cropped back)."""
+    b, h, w, c = images.shape
+    padded = jnp.pad(images, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
+    offsets = jax.random.randint(key, (b, 2), 0, 2 * pad + 1)
+    crop = lambda im, o: jax.lax.dynamic_slice(im, (o[0], o[1], 0), (h, w, c))  # noqa: E731
+    return jax.vmap(crop)(padded, offsets)
+
+
+def _update_fn(model: OctoModel, tx, lang, shift: int = 0):
     """The jitted training step ``(params, opt_state, key, images, actions, action_mask,
     task_ids) -> (params, opt_state, loss)``: Octo's diffusion loss, the task ids selecting
-    rows of ``lang`` (the tokenized instructions)."""
+    rows of ``lang`` (the tokenized instructions). ``shift`` > 0 moves each frame by up to
+    that many pixels first (``random_shift``, its key folded from the step's)."""
 
     def loss_fn(params, key, obs, tasks, act, apm):
         loss, _ = model.diffusion_loss(params, key, obs, tasks, act[:, None], apm)
@@ -82,6 +95,8 @@ def _update_fn(model: OctoModel, tx, lang):
     @jax.jit
     def update(params, opt_state, key, img, act, am, tid):
         b = img.shape[0]
+        if shift:
+            img = random_shift(jax.random.fold_in(key, 1 << 30), img, shift)
         obs = {
             "image_primary": img[:, None],
             "timestep_pad_mask": jnp.ones((b, 1), bool),
@@ -185,7 +200,7 @@ def train(
         if saver is None:
             raise ValueError("resume=True needs a workdir holding a saved training state")
         state, start, log = saver.restore(state)
-    update = _update_fn(model, tx, lang)
+    update = _update_fn(model, tx, lang, config.get("random_shift", 0))
     t0 = time.time()
     elapsed0 = log[-1]["elapsed_s"] if log else 0.0
     steps = range(start, config.num_steps)

@@ -44,6 +44,7 @@ def policy_config() -> ml_collections.ConfigDict:
     c.warmup_steps = 100
     c.weight_decay = 0.01
     c.grad_clip = 1.0
+    c.random_shift = 0  # augmentation: frames moved by up to this many pixels (0: none)
     c.log_every = 100
     # Interruptions: the training state is saved to --workdir (outside the repository).
     c.checkpoint_every = 500
