@@ -23,17 +23,15 @@ identical. The last line printed is the outcome.
 
 from __future__ import annotations
 
-import functools
 import os
 import time
 
-import numpy as np
 from absl import app, flags
 
 from byovla_jax.kitchenette import robot as kitchenette
-from byovla_jax.policies.base import PolicyUnavailable
 from byovla_jax.runs import cli
-from byovla_jax.serving.retry import Retry, one_line
+from byovla_jax.serving import robot as robots
+from byovla_jax.serving.retry import Retry
 
 _HOST = flags.DEFINE_string("host", "127.0.0.1", "policy server host")
 _PORT = flags.DEFINE_integer("port", 8000, "policy server port")
@@ -55,52 +53,6 @@ _COMPARE = flags.DEFINE_bool(
 )
 
 
-def connect(host: str, port: int, api_key: str | None, timeout: float):
-    """openpi's client, retrying while the server is not up yet (the 0.1.2 client fails at once)."""
-    from openpi_client import websocket_client_policy
-
-    deadline = time.monotonic() + timeout
-    while True:
-        try:
-            return websocket_client_policy.WebsocketClientPolicy(host, port, api_key=api_key)
-        except (ConnectionRefusedError, OSError):
-            if time.monotonic() > deadline:
-                raise
-            time.sleep(0.5)
-
-
-def announced(actor, say):
-    """``actor`` that says one line per answered call (its chunk, the step it starts at and
-    what BYOVLA edited)."""
-
-    def act(t: int, robot: kitchenette.KitchenetteRobot):
-        actions, report = actor(t, robot)
-        edited = f"; BYOVLA edited {report['edited']}" if report and report.get("edited") else ""
-        say(f"call {t}: {len(actions)} actions from step {robot.steps}{edited}")
-        return actions, report
-
-    return act
-
-
-def remote_episode(client, robot: kitchenette.KitchenetteRobot, seed: int, retry: Retry):
-    """The episode through ``client``; a policy unavailable past the retry budget or any
-    other error stops the client with one line."""
-    say = functools.partial(print, flush=True)
-    actor = announced(kitchenette.remote_actor(client, seed, retry, say=say), say)
-    try:
-        return kitchenette.run_episode(robot, actor)
-    except PolicyUnavailable as e:
-        raise SystemExit(f"robot client: giving up at step {robot.steps}: {e}") from None
-    except RuntimeError as e:  # openpi's client: the server's error text
-        raise SystemExit(
-            f"robot client: the server refused the call at step {robot.steps}: {one_line(e)}"
-        ) from None
-    except Exception as e:  # noqa: BLE001 - a closed connection, a bad reply: say it, stop
-        raise SystemExit(
-            f"robot client: stopped at step {robot.steps}: {type(e).__name__}: {one_line(e)}"
-        ) from None
-
-
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
@@ -110,7 +62,7 @@ def main(argv):
     except ValueError as e:
         raise app.UsageError(f"--retry_s: {e}") from None
     api_key = _API_KEY.value or os.environ.get("BYOVLA_SERVER_API_KEY")
-    client = connect(_HOST.value, _PORT.value, api_key, _CONNECT_TIMEOUT.value)
+    client = robots.connect(_HOST.value, _PORT.value, api_key, _CONNECT_TIMEOUT.value)
     meta = client.get_server_metadata()
     print(f"server: {meta['policy']}; BYOVLA: {meta['byovla']}", flush=True)
 
@@ -124,34 +76,16 @@ def main(argv):
         )
 
     t0 = time.perf_counter()
-    remote = remote_episode(client, robot(_CONTROL_HZ.value), _SEED.value, retry)
+    remote = robots.client_episode(client, robot(_CONTROL_HZ.value), _SEED.value, retry)
     seconds = time.perf_counter() - t0
-    edited = sorted({n for r in remote.reports if r for n in r.get("edited", [])})
-    print(f"{len(remote.actions)} policy calls in {seconds:.2f} s; BYOVLA edited: {edited}")
+    calls = len(remote.actions)
+    print(f"{calls} policy calls in {seconds:.2f} s; BYOVLA edited: {remote.edited()}")
     if _COMPARE.value:
-        compare_in_process(meta, robot, remote)
+        try:
+            robots.compare_in_process(meta, "kitchenette", robot, remote, _SEED.value)
+        except ValueError as e:
+            raise app.UsageError(f"--compare_in_process: {e}") from None
     print(remote.outcome())
-
-
-def compare_in_process(meta, robot, remote) -> None:
-    """Runs the episode in this process (policy, BYOVLA and oracle here) and stops the
-    client if any action differs from the one over the network."""
-    from byovla_jax.factory import create_policy
-    from byovla_jax.serving.session import spec_from_metadata
-
-    if meta["policy"]["name"] != "kitchenette":
-        raise app.UsageError("--compare_in_process needs a server of --policy=kitchenette")
-    policy = create_policy("kitchenette", meta["policy"].get("checkpoint", "")).policy
-    spec = spec_from_metadata(meta["byovla"])
-    local = kitchenette.run_episode(
-        robot(), kitchenette.in_process_actor(spec, policy, _SEED.value)
-    )
-    same = local.actions.shape == remote.actions.shape and np.array_equal(
-        local.actions, remote.actions
-    )
-    print(f"in-process: {local.outcome()}; identical actions: {same}")
-    if not same:
-        raise SystemExit("the in-process episode differs from the one over the network")
 
 
 if __name__ == "__main__":

@@ -6,8 +6,8 @@
     robot.execute(actions)           # f32[T, A] open loop; stops at success or max_steps
                                      # (control_hz > 0: in real time, 1 / control_hz s a step)
 
-Episodes are driven by :func:`run_episode` with one of two actors, so the only difference
-between them is where the policy runs:
+Episodes are driven by ``serving.robot.run_episode`` (re-exported here) with one of two
+actors, so the only difference between them is where the policy runs:
 
     remote_actor(client, seed, retry)
                                      every step through an openpi ``WebsocketClientPolicy``
@@ -29,7 +29,6 @@ condition)``, the episode with root key ``key(seed)``; so seed ``protocol.episod
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import jax
@@ -39,12 +38,19 @@ from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import env, render, trials, truth
 from byovla_jax.kitchenette import protocol as kitchen
 from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer
-from byovla_jax.serving import retry as retrying
 from byovla_jax.serving import wire
-from byovla_jax.serving.session import ByovlaSpec, step_key
+from byovla_jax.serving.robot import EpisodeResult, in_process_actor, remote_actor, run_episode
 from byovla_jax.types import AnnotatedFrame
 
 CONDITIONS = kitchen.CONDITIONS
+__all__ = [
+    "CONDITIONS",
+    "EpisodeResult",
+    "KitchenetteRobot",
+    "in_process_actor",
+    "remote_actor",
+    "run_episode",
+]
 
 
 @jax.jit
@@ -124,85 +130,10 @@ class KitchenetteRobot:
         """Horizontal distance of the task object from its goal, in cm."""
         return float(trials.object_goal_distance(self.state) * 100)
 
+    def measures(self) -> dict[str, float]:
+        """What an episode's outcome line reports: ``object_goal_cm``."""
+        return {"object_goal_cm": self.object_goal_cm()}
 
-@dataclasses.dataclass
-class EpisodeResult:
-    """One episode of :func:`run_episode`.
-
-    Attributes:
-      actions: f32[calls, T, A], the chunk of each actor call (the last may stop part-way).
-      success: whether the task object ended on / in its goal.
-      steps: control steps executed.
-      object_goal_cm: final horizontal distance of the task object from its goal, in cm.
-    """
-
-    actions: np.ndarray
-    success: bool
-    steps: int
-    object_goal_cm: float
-    reports: list  # per call: the BYOVLA report dict (or None)
-
-    def outcome(self) -> str:
-        """The one-line summary the robot client prints (success, steps, calls, distance)."""
-        return (
-            f"outcome: success={self.success} steps={self.steps} calls={len(self.actions)} "
-            f"object_goal_cm={self.object_goal_cm:.3f}"
-        )
-
-
-def run_episode(robot: KitchenetteRobot, actor) -> EpisodeResult:
-    """Closed loop: ``actor(t, observation) -> (actions f32[T, A], report)`` until done."""
-    chunks, reports = [], []
-    for t in range(robot.max_steps):  # every call executes at least one action
-        if robot.done:
-            break
-        actions, report = actor(t, robot)
-        actions = np.asarray(actions, np.float32)
-        chunks.append(actions)
-        reports.append(report)
-        robot.execute(actions)
-    return EpisodeResult(
-        np.stack(chunks), robot.success, robot.steps, robot.object_goal_cm(), reports
-    )
-
-
-def remote_actor(client, seed: int, retry: retrying.Retry | None = None, say=print):
-    """Each step through an openpi client; the first observation starts the episode. With
-    ``retry``, a step the server could not answer because its policy is unavailable is sent
-    again (``serving.retry.infer``, one line to ``say`` per failure); without, the client's
-    error is raised."""
-
-    def act(t: int, robot: KitchenetteRobot):
-        obs = robot.observation()
-        if t == 0:
-            obs[wire.EPISODE_START], obs[wire.SEED] = True, seed
-        if retry is None:
-            reply = client.infer(obs)
-        else:
-            reply = retrying.infer(client, obs, retry, what=f"call {t}", say=say)
-        return reply["actions"], reply.get("byovla")
-
-    return act
-
-
-def in_process_actor(spec: ByovlaSpec | None, policy, seed: int):
-    """The same episode without a server: ``Byovla`` with the simulator oracle (the robot's
-    oracle settings), which reads the state each frame carries."""
-    wrapper = None
-
-    def act(t: int, robot: KitchenetteRobot):
-        nonlocal wrapper
-        frame = robot.frame()
-        key = step_key(seed, t)
-        if spec is None:
-            if t == 0:
-                policy.reset()
-            image = np.asarray(frame)[None]
-            out = np.asarray(policy.sample_actions(key, image, robot.instruction, 1))
-            return out[0, 0], None
-        if t == 0:
-            wrapper = spec.wrap(policy, OracleLocalizer(robot.oracle.config))
-        actions, _, report = wrapper.act(key, frame, robot.instruction, 1)
-        return actions[0], report.to_dict()
-
-    return act
+    def localizer(self) -> OracleLocalizer:
+        """A fresh oracle localizer with this robot's settings (the in-process episode's)."""
+        return OracleLocalizer(self.oracle.config)

@@ -52,7 +52,7 @@ def local_episode(served, seed, task, condition):
 def assert_same_episode(a, b):
     assert a.actions.shape == b.actions.shape
     np.testing.assert_array_equal(a.actions, b.actions)  # bit for bit
-    assert (a.success, a.steps, a.object_goal_cm) == (b.success, b.steps, b.object_goal_cm)
+    assert (a.success, a.steps, a.measures) == (b.success, b.steps, b.measures)
 
 
 def test_metadata_on_connect(server, byovla_served):
