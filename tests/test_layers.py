@@ -17,7 +17,7 @@ below it, never one above:
     factory     the policy factory, the run spec, the public API (``byovla_jax/__init__.py``)
     training    the trainer (``byovla_jax.training``) and each simulator's binding to it
     runners     runs, sweep, bench, the benchmark (methods, closed loop, report, removal)
-    serving     the policy server, the kitchenette as a robot
+    serving     the policy server, the kitchenette and LIBERO as robots
     scripts     experiments/ (never imported by the package)
 
 A registry names its built-in parts as ``"module:attribute"`` strings, resolved on first
@@ -75,7 +75,7 @@ LAYERS: dict[str, tuple[str, ...]] = {
         "byovla_jax.libero.calibration",
         "byovla_jax.libero.main_job", "byovla_jax.libero.__main__",
     ),
-    "serving": ("byovla_jax.serving", f"{_K}.robot"),
+    "serving": ("byovla_jax.serving", f"{_K}.robot", "byovla_jax.libero.robot"),
     "scripts": ("experiments",),
 }
 ORDER = list(LAYERS)

@@ -85,6 +85,11 @@ class Libero:
         """The ``libero_object`` task of trial ``trial`` (``protocol.trial_task``)."""
         return protocol.trial_task(trial)
 
+    def instruction_of(self, trial: int) -> str:
+        """The instruction the policy gets in trial ``trial``: its nominal task's, in every
+        condition (``protocol``)."""
+        return _instruction(protocol.trial_task(trial))
+
     def scene(self, split: str, condition: str, trial: int):
         """The trial's scene (``protocol.trial_scene``, tasks matched across suites)."""
         return protocol.trial_scene(split, condition, trial, task_of=_matching_task)
@@ -98,7 +103,7 @@ class Libero:
         pool = self._pool(size)
         pool.keep_suites({s.suite for s in scenes})  # at most one condition's suite in memory
         keys = [protocol.trial_root_key(split, seed, i) for i in trials]
-        texts = [_instruction(protocol.trial_task(i)) for i in trials]
+        texts = [self.instruction_of(i) for i in trials]
         tasks = [protocol.trial_task(i) for i in trials]
         return LiberoEnvironment(scenes, trials, keys, size, pool, texts, tasks)
 

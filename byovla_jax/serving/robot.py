@@ -97,7 +97,8 @@ def remote_actor(client, seed: int, retry: retrying.Retry | None = None, say=pri
 
 def in_process_actor(spec: ByovlaSpec | None, policy, seed: int):
     """The same episode without a server: the raw policy (``spec`` None), or ``Byovla``
-    with the robot's oracle localizer, which reads the truth each frame carries."""
+    with the robot's oracle localizer, which reads the truth each frame carries; its
+    report is the server's "byovla" map (``ProbeReport.to_dict`` and the edited names)."""
     wrapper = None
 
     def act(t: int, robot):
@@ -113,7 +114,7 @@ def in_process_actor(spec: ByovlaSpec | None, policy, seed: int):
         if t == 0:
             wrapper = spec.wrap(policy, robot.localizer())
         actions, _, report = wrapper.act(key, frame, robot.instruction, 1)
-        return actions[0], report.to_dict()
+        return actions[0], {**report.to_dict(), "edited": report.edited_names}  # as the server
 
     return act
 
@@ -175,11 +176,20 @@ def same_actions(local: EpisodeResult, remote: EpisodeResult) -> bool:
     )
 
 
+def same_edits(local: EpisodeResult, remote: EpisodeResult) -> bool:
+    """Whether BYOVLA edited the same regions at every call of the two episodes."""
+
+    def edits(result: EpisodeResult) -> list:
+        return [list(r.get("edited", [])) if r else None for r in result.reports]
+
+    return edits(local) == edits(remote)
+
+
 def compare_in_process(meta: dict, policy_name: str, make_robot, remote: EpisodeResult, seed: int):
     """Runs ``remote``'s episode again in this process (the server's policy from its
     metadata, BYOVLA with the settings it reports, the robot's oracle here) on a fresh
     ``make_robot()``, prints the outcome, and stops the client (``SystemExit``) if any
-    action differs from the one over the network."""
+    action or edit differs from the one over the network."""
     from byovla_jax.factory import create_policy
     from byovla_jax.serving.session import spec_from_metadata
 
@@ -192,7 +202,11 @@ def compare_in_process(meta: dict, policy_name: str, make_robot, remote: Episode
     spec = spec_from_metadata(meta["byovla"])
     local = run_episode(make_robot(), in_process_actor(spec, policy, seed))
     same = same_actions(local, remote)
-    print(f"in-process: {local.outcome()}; identical actions: {same}", flush=True)
-    if not same:
+    edits = same_edits(local, remote)
+    print(
+        f"in-process: {local.outcome()}; identical actions: {same}; identical edits: {edits}",
+        flush=True,
+    )
+    if not (same and edits):
         raise SystemExit("the in-process episode differs from the one over the network")
     return local
