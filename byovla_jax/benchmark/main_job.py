@@ -27,6 +27,7 @@ from byovla_jax.benchmark import report
 from byovla_jax.runs import cli, compile_cache
 
 ALIASES = ("methods", "conditions", "trials", "seed", "split", "trial_indices")
+COMPILE_SUMMARY_TOP = 6  # the most expensive jitted functions the job's last lines name
 FIGURES = "success_rates, success_heatmap, example_frames, delta_scatter, removal_sets_frames"
 
 
@@ -132,7 +133,7 @@ class BenchmarkJob:
             self.evaluation.run(config, output_dir)
         finally:
             counter.stop()
-            print(counter.summary())
+            print(counter.summary(top=COMPILE_SUMMARY_TOP))
 
     def run(self) -> None:
         """Parses the command line and runs ``main`` (console scripts and ``-m`` entries)."""

@@ -3,6 +3,7 @@
 import json
 import os
 import pathlib
+import re
 import subprocess
 import sys
 
@@ -387,6 +388,10 @@ def test_the_resume_flag_reuses_the_saved_cells(tmp_path):
 
     first = run()
     assert "resumed" not in first and (tmp_path / "cells" / "vla__nominal.json").is_file()
+    # The job ends with its count of compiled programs, their seconds and the costliest.
+    count = re.search(r"^(\d+) programs compiled, (\d+) s backend compile \(", first, re.M)
+    assert count and int(count[1]) > 0, first[-2000:]
+    assert re.search(r"^ +\d+ programs +[\d.]+ s  jit\(", first, re.M), first[-2000:]
     again = run("--resume")
     assert "resumed 1 saved cells of 1" in again
     table = [line for line in first.splitlines() if line.startswith("| Octo (raw)")]
