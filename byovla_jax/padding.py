@@ -27,6 +27,13 @@ from collections.abc import Callable, Sequence
 DEFAULT_BUCKETS: tuple[int, ...] = (1, 2, 3, 4, 5, 6, 8, 10, 12, 16, 24, 32)
 #: Beyond the last bucket, ``bucket_size`` pads to multiples of this.
 BEYOND_LAST_BUCKET = 16
+#: The colour search's default buckets (``RecolorConfig.search_buckets``): the searches of
+#: one batched round, padded up (beyond the last: exactly that many).
+SEARCH_BUCKETS: tuple[int, ...] = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)
+#: Coarse buckets (powers of two), for a run that compiles fewer programs (each program
+#: family compiles once per bucket) at the price of up to twice the rows: the kitchenette's
+#: v4 table pads the probe's regions and frames and the colour search's rounds to them.
+COARSE_BUCKETS: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64)
 
 PadRule = Callable[[int], int]  # n >= 1 -> the padded size >= n
 
@@ -39,6 +46,14 @@ def bucket_size(n: int, buckets: Sequence[int] | None) -> int:
         if b >= n:
             return b
     return -(-n // BEYOND_LAST_BUCKET) * BEYOND_LAST_BUCKET
+
+
+def check_buckets(buckets: Sequence[int], name: str = "buckets") -> tuple[int, ...]:
+    """``buckets`` as a tuple of increasing positive ints (ValueError naming ``name``)."""
+    b = tuple(int(x) for x in buckets)
+    if not b or b[0] < 1 or any(x >= y for x, y in zip(b, b[1:], strict=False)):
+        raise ValueError(f"{name} must be increasing positive ints, got {tuple(buckets)}")
+    return b
 
 
 def power_of_two(n: int) -> int:

@@ -31,7 +31,7 @@ import numpy as np
 from jaxtyping import Array, Bool, Float, UInt8
 
 from byovla_jax import perturb, xla
-from byovla_jax.padding import DEFAULT_BUCKETS, bucket_size
+from byovla_jax.padding import DEFAULT_BUCKETS, bucket_size, check_buckets
 from byovla_jax.policies.base import SampleFn
 from byovla_jax.settings import fields_from_dict, fields_to_dict
 from byovla_jax.types import Region
@@ -114,10 +114,7 @@ class ProbeConfig:
         if self.horizon is not None and self.horizon < 1:
             raise ValueError(f"horizon must be >= 1 or None, got {self.horizon}")
         if self.buckets is not None:
-            b = tuple(int(x) for x in self.buckets)
-            if not b or b[0] < 1 or any(x >= y for x, y in zip(b, b[1:], strict=False)):
-                raise ValueError(f"buckets must be increasing positive ints, got {self.buckets}")
-            object.__setattr__(self, "buckets", b)
+            object.__setattr__(self, "buckets", check_buckets(self.buckets))
 
     def to_dict(self) -> dict[str, Any]:
         """The fields as plain types (tuples stay tuples; ``horizon``/``buckets`` may be None)."""

@@ -45,3 +45,15 @@ def test_pad_order_repeats_the_last_row():
         padding.pad_order(5, 4)
     with pytest.raises(ValueError, match="cannot pad"):
         padding.pad_order(0, 4)
+
+
+def test_coarse_buckets_are_powers_of_two_and_checked_buckets_are_tuples():
+    sizes = [padding.bucket_size(n, padding.COARSE_BUCKETS) for n in range(1, 66)]
+    assert sizes == [padding.power_of_two(n) for n in range(1, 65)] + [80]  # then 16s
+    assert padding.check_buckets([2, 4], "x") == (2, 4)
+    for bad in ((), (0, 2), (4, 2), (2, 2)):
+        with pytest.raises(ValueError, match="x must be increasing positive ints"):
+            padding.check_buckets(bad, "x")
+    assert probe.ProbeConfig(buckets=[1, 4]).buckets == (1, 4)
+    with pytest.raises(ValueError, match="buckets must be increasing"):
+        probe.ProbeConfig(buckets=(4, 1))

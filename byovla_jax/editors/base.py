@@ -16,7 +16,8 @@ editor that reads what the frame carries (``types.frame_info``: a simulator's st
 regions), so it cannot run on frames that arrive over the network.
 
 Object editors are chosen by name from ``OBJECT_EDITORS`` (OpenCV inpainting by default,
-LaMa through the torch adapter); background editors from ``recolor.BACKGROUND_EDITORS``.
+LaMa through the torch adapter), background editors from ``BACKGROUND_EDITORS`` (the
+neutral-colour search by default; ``recolor.BACKGROUND_EDITORS`` is the same registry).
 """
 
 from __future__ import annotations
@@ -151,5 +152,13 @@ OBJECT_EDITORS: Registry[ObjectEditor] = Registry(
         "lama": "byovla_jax.editors.lama_torch:lama",
         "oracle": "byovla_jax.benchmark.oracle:OracleObjectEditor",  # a simulator's re-render
         "reference": "byovla_jax.editors.reference:ReferenceObjectEditor",  # a clean view
+    },
+)
+BACKGROUND_EDITORS: Registry[BackgroundEditor] = Registry(
+    "background editor",
+    {
+        "neutral_search": "byovla_jax.editors.recolor:neutral_search",
+        "oracle": "byovla_jax.benchmark.oracle:OracleBackgroundEditor",  # a simulator's re-render
+        "reference": "byovla_jax.editors.reference:ReferenceBackgroundEditor",  # a clean view
     },
 )

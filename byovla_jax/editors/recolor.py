@@ -42,12 +42,13 @@ import jax.numpy as jnp
 import numpy as np
 
 from byovla_jax import xla
+from byovla_jax.editors.base import BACKGROUND_EDITORS as BACKGROUND_EDITORS
 from byovla_jax.editors.base import BackgroundEditor
 from byovla_jax.editors.inpaint import check_mask
 from byovla_jax.editors.paint import candidate_batch, fill_colour, shade_of
+from byovla_jax.padding import SEARCH_BUCKETS, check_buckets
 from byovla_jax.policies.base import Policy
 from byovla_jax.probe import ProbeConfig, check_actions, paired_deltas, trim_horizon
-from byovla_jax.registry import Registry
 from byovla_jax.validate import check_images
 
 AUTO_BATCH = 8  # candidates per call on an accelerator; the round of "auto"'s budget
@@ -71,6 +72,8 @@ class RecolorConfig:
       on_failure: "keep_best" (use the lowest-Delta colour tried) or "leave" (no edit).
       shading: "flat" (the paper: one colour) or "keep" (the colour times the region's
         local luminance ratio, ``perturb.luminance_ratio``).
+      search_buckets: the sizes a batched round's searches are padded up to (one program
+        each; beyond the last, exactly that many): speed only, up to float rounding.
     """
 
     num_candidates: int | Literal["auto"] = "auto"
@@ -79,8 +82,10 @@ class RecolorConfig:
     jitter: int = 30
     on_failure: Literal["keep_best", "leave"] = "keep_best"
     shading: Literal["flat", "keep"] = "flat"
+    search_buckets: tuple[int, ...] = SEARCH_BUCKETS
 
     def __post_init__(self):
+        object.__setattr__(self, "search_buckets", check_buckets(self.search_buckets))
         m = self.num_candidates
         if m != "auto" and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
             raise ValueError(f"num_candidates must be 'auto' or an int >= 1, got {m!r}")
@@ -109,14 +114,6 @@ class RecolorConfig:
         return min(m, self.max_candidates)
 
 
-BACKGROUND_EDITORS: Registry[Any] = Registry(
-    "background editor",
-    {
-        "neutral_search": "byovla_jax.editors.recolor:neutral_search",
-        "oracle": "byovla_jax.benchmark.oracle:OracleBackgroundEditor",  # a simulator's re-render
-        "reference": "byovla_jax.editors.reference:ReferenceBackgroundEditor",  # a clean view
-    },
-)
 _DEFAULT_PROBE = ProbeConfig()
 
 
@@ -263,9 +260,6 @@ def colour_rounds(
     return colours, pair_deltas(fn, params, flat_keys, flat_pairs, probe=probe).reshape(j, m)
 
 
-SEARCH_BUCKETS = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)  # searches per batched round, padded up
-
-
 @dataclasses.dataclass
 class _Search:
     """One region's bounded search between rounds (``NeutralRecolor.search_batch``)."""
@@ -324,7 +318,7 @@ class NeutralRecolor(BackgroundEditor):
     ) -> list[tuple[np.ndarray, dict[str, Any]]]:
         """The searches of J regions (one per key, image, mask and tau) with one policy and
         instruction: round r evaluates the r-th M colours of every search still running in
-        ONE policy call (padded to ``SEARCH_BUCKETS``); one search alone runs
+        ONE policy call (padded to ``config.search_buckets``); one search alone runs
         ``colour_round``. Each result is what ``__call__`` gives for that region alone, up to
         float rounding of the batched call (about 1e-6 on a Delta)."""
         m, total = self.config.batch_size(), self.config.max_candidates
@@ -385,7 +379,7 @@ class NeutralRecolor(BackgroundEditor):
     def _batched_round(self, sampler, running: list[_Search], start, size, recolor, probe):
         """One round of every running search in one call: [(colours, Deltas)] per search."""
         j = len(running)
-        n = next((b for b in SEARCH_BUCKETS if b >= j), j)
+        n = next((b for b in self.config.search_buckets if b >= j), j)
         pad = running + [running[0]] * (n - j)  # padding rows repeat search 0; dropped
         shades = None if pad[0].shade is None else jnp.stack([s.shade for s in pad])
         starts = np.full(n, start, np.int32)
