@@ -6,6 +6,7 @@ The main job's config file: ``python -m byovla_jax.kitchenette`` (an installed p
 
     python -m byovla_jax.kitchenette          # this file: 100 paired trials per cell
     python -m byovla_jax.kitchenette --smoke  # get_config("smoke")
+    python -m byovla_jax.kitchenette --config=byovla_jax/kitchenette/eval_config.py:v4
     python experiments/kitchenette_eval.py --methods=vla,byovla --conditions=objects \
         --config.max_steps=80 --output_dir=outputs/kitchenette_objects
 
@@ -14,23 +15,34 @@ nested ConfigDict, e.g. ``--config.byovla.tau_object=0.004``,
 ``--config.byovla.probe.num_samples=3``, ``--config.byovla.object_editor.name=opencv_ns``;
 each method derives its own settings from them (``benchmark.methods.byovla_config``).
 The oracle's noise defaults to ``OracleConfig``'s.
+
+``"v4"`` (and ``"v4_smoke"``, its smoke run) is kitchenette v4's table (issue 39): the
+default settings with coarser padding, so the job compiles fewer programs (the probe's
+regions and frames and the colour search's rounds padded to ``padding.COARSE_BUCKETS``,
+powers of two; its episodes are not the v3 table's bit for bit), and the reference editor's
+committed reference (``config.references``: ``kitchenette.reference.REFERENCE_FILE``).
 """
 
 import ml_collections
 
+from byovla_jax import padding
 from byovla_jax.byovla import ByovlaConfig
 from byovla_jax.kitchenette import evaluation as kitchenette_eval
 from byovla_jax.kitchenette import protocol
 from byovla_jax.kitchenette.oracle import OracleConfig
 from byovla_jax.kitchenette.policy import SHIPPED_CHECKPOINT
+from byovla_jax.kitchenette.reference import REFERENCE_FILE
 from byovla_jax.runs.components import settings_config
 
-ARGS = ("smoke",)
+ARGS = ("smoke", "v4", "v4_smoke")
 
 
 def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     """The default evaluation (100 paired trials per cell), or ``"smoke"``: a few short episodes per
-    cell that exercise every method and output (the test suite)."""
+    cell that exercise every method and output (the test suite); ``"v4"``: v4's table
+    (``v4_settings``), ``"v4_smoke"`` its smoke run."""
+    if arg not in (None, "", *ARGS):
+        raise ValueError(f"unknown kitchenette_eval config {arg!r}; known: {', '.join(ARGS)}")
     oracle = OracleConfig()
     c = ml_collections.ConfigDict()
     c.methods = ",".join(kitchenette_eval.available_methods())
@@ -72,13 +84,23 @@ def get_config(arg: str | None = None) -> ml_collections.ConfigDict:
     # removal_later_every-th policy call, at most removal_later_frames per trial (0: none).
     c.removal_later_every = 4
     c.removal_later_frames = 3
-    if arg == "smoke":
+    if arg in ("v4", "v4_smoke"):
+        v4_settings(c)
+    if arg in ("smoke", "v4_smoke"):
         c.trials = 2
         c.max_steps = 8
         c.byovla.probe.num_samples = 2
         c.full_probe_every = 1
         c.removal_later_every = 1  # the smoke run's one later frame: policy call 1
         c.removal_later_frames = 1
-    elif arg:
-        raise ValueError(f"unknown kitchenette_eval config {arg!r}; known: {', '.join(ARGS)}")
     return c
+
+
+def v4_settings(c: ml_collections.ConfigDict) -> None:
+    """Turns the default config ``c`` into v4's (in place): the probe's buckets (its regions
+    and the frames of a batched probe) and the colour search's (the searches of a round)
+    both ``padding.COARSE_BUCKETS``, and the reference editor's references the committed
+    ``REFERENCE_FILE`` (a training-split scene, ``kitchenette.reference``)."""
+    c.byovla.probe.buckets = padding.COARSE_BUCKETS
+    c.byovla.background_editor.options.search_buckets = padding.COARSE_BUCKETS
+    c.references = (str(REFERENCE_FILE),)

@@ -18,9 +18,17 @@ seed: ``env.State.light``) for a reference taken under another light; ``shift_px
 the image (dx, dy pixels) as a camera moved by a few pixels would (the renderer's camera is
 fixed, so the move is a translation of the image; the pixels it brings in from outside are
 occluded).
+
+``REFERENCE_FILE`` is the committed reference of kitchenette v4's table
+(``config.references`` of ``eval_config.get_config("v4")``): ``reference(0)`` (training
+episode 0, task 0, nominal, no clutter, 64 px) as ``save_reference`` writes it (image,
+occluded, name; about 12 KB), re-made by ``python -m byovla_jax.kitchenette.reference``
+(``write_reference_file``); a test checks that it equals what this code makes.
 """
 
 from __future__ import annotations
+
+import pathlib
 
 import cv2
 import jax.numpy as jnp
@@ -30,7 +38,15 @@ from byovla_jax.editors.align import Reference, save_reference
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import protocol, render, trials
 
-__all__ = ["reference", "reference_state", "save_reference"]
+__all__ = [
+    "REFERENCE_FILE",
+    "reference",
+    "reference_state",
+    "save_reference",
+    "write_reference_file",
+]
+
+REFERENCE_FILE = pathlib.Path(__file__).resolve().parent / "assets" / "reference_train0.npz"
 
 
 def reference_state(index: int = 0, split: str = "train", task: int | None = None):
@@ -77,3 +93,12 @@ def reference(
         name += f", light {list(np.round(np.asarray(light), 3)) if light is not None else 'own'}"
         name += f", shift {tuple(shift_px)} px"
     return Reference(image, occluded, name)
+
+
+def write_reference_file(path=REFERENCE_FILE) -> pathlib.Path:
+    """Writes ``reference(0)`` (the committed ``REFERENCE_FILE``) to ``path``; returns it."""
+    return save_reference(path, reference(0))
+
+
+if __name__ == "__main__":
+    print(f"wrote {write_reference_file()}")
