@@ -32,8 +32,9 @@ BEYOND_LAST_BUCKET = 16
 SEARCH_BUCKETS: tuple[int, ...] = (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64)
 #: Coarse buckets (powers of two), for a run that compiles fewer programs (each program
 #: family compiles once per bucket) at the price of up to twice the rows: the kitchenette's
-#: v4 table pads the probe's regions and frames and the colour search's rounds to them.
-COARSE_BUCKETS: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64)
+#: v4 table pads the probe's regions and frames and the colour search's rounds to them (128:
+#: the searches of 50 episodes' two surfaces).
+COARSE_BUCKETS: tuple[int, ...] = (1, 2, 4, 8, 16, 32, 64, 128)
 
 PadRule = Callable[[int], int]  # n >= 1 -> the padded size >= n
 

@@ -48,8 +48,8 @@ def test_pad_order_repeats_the_last_row():
 
 
 def test_coarse_buckets_are_powers_of_two_and_checked_buckets_are_tuples():
-    sizes = [padding.bucket_size(n, padding.COARSE_BUCKETS) for n in range(1, 66)]
-    assert sizes == [padding.power_of_two(n) for n in range(1, 65)] + [80]  # then 16s
+    sizes = [padding.bucket_size(n, padding.COARSE_BUCKETS) for n in range(1, 130)]
+    assert sizes == [padding.power_of_two(n) for n in range(1, 129)] + [144]  # then 16s
     assert padding.check_buckets([2, 4], "x") == (2, 4)
     for bad in ((), (0, 2), (4, 2), (2, 2)):
         with pytest.raises(ValueError, match="x must be increasing positive ints"):
