@@ -13,7 +13,9 @@ from __future__ import annotations
 
 from absl import app, flags
 
+from byovla_jax.factory import create_policy
 from byovla_jax.kitchenette import reference_check
+from byovla_jax.kitchenette.policy import SHIPPED_CHECKPOINT
 from byovla_jax.runs import cli
 
 _TRIALS = flags.DEFINE_integer("trials", 10, "screening trials 0 .. trials - 1")
@@ -33,11 +35,12 @@ def main(argv):
         raise app.UsageError("--trials must be >= 1 and --shift_px two numbers dx,dy")
     cli.force_platform(_PLATFORM.value)
     dx, dy = (float(v) for v in _SHIFT.value)
+    policy = create_policy("kitchenette", _CHECKPOINT.value or str(SHIPPED_CHECKPOINT)).policy
     try:
         results = reference_check.run(
+            policy,
             range(_TRIALS.value),
             _OUTPUT_DIR.value,
-            checkpoint=_CHECKPOINT.value,
             conditions=_CONDITIONS.value,
             shift_px=(dx, dy),
         )

@@ -38,12 +38,10 @@ import numpy as np
 from byovla_jax.config import ByovlaConfig
 from byovla_jax.editors.align import Reference
 from byovla_jax.editors.reference import ReferenceBackgroundEditor, ReferenceObjectEditor
-from byovla_jax.factory import create_policy
 from byovla_jax.kitchenette import catalogue as cat
 from byovla_jax.kitchenette import reference as kref
 from byovla_jax.kitchenette import render, trials
 from byovla_jax.kitchenette.oracle import oracle_regions
-from byovla_jax.kitchenette.policy import SHIPPED_CHECKPOINT
 from byovla_jax.types import Region
 
 SPLIT = "screening"  # the check's only split: the evaluation split stays untouched
@@ -274,21 +272,20 @@ def format_summary(summary: dict[str, dict[str, dict]]) -> str:
 
 
 def run(
+    policy,
     trial_indices: Sequence[int],
     output_dir,
     *,
-    checkpoint: str | None = None,
     conditions: Sequence[str] = CONDITIONS,
     shift_px: tuple[float, float] = SHIFT_PX,
 ) -> dict:
-    """The check of screening trials ``trial_indices``, written to
+    """The check of screening trials ``trial_indices`` with ``policy`` (the backgrounds'
+    fallback search; the script's: the shipped kitchenette policy), written to
     ``output_dir/results.json`` (``load`` reads it back) and ``results.md``; returns
     {split, trials, conditions, variants, rows, summary} as saved."""
     for c in conditions:
         if c not in CONDITIONS:
             raise ValueError(f"unknown condition {c!r}; known: {', '.join(CONDITIONS)}")
-    path = str(checkpoint or SHIPPED_CHECKPOINT)
-    policy = create_policy("kitchenette", path).policy
     chosen = variants(shift_px=shift_px)
     rows = check_trials(policy, trial_indices, chosen, conditions, progress=print)
     results = {

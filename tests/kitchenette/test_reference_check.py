@@ -4,7 +4,6 @@ error by hand, and on one screening trial each variant's alignment and fill."""
 import numpy as np
 import pytest
 
-from byovla_jax.kitchenette import policy as sim_policy
 from byovla_jax.kitchenette import reference_check as rc
 from byovla_jax.policies.analytic import BoxStatisticPolicy
 
@@ -70,10 +69,10 @@ def test_the_counter_is_restored_and_the_summary_counts_it(rows):
 
 
 def test_run_writes_results_that_load_back(tmp_path):
-    if not (sim_policy.SHIPPED_CHECKPOINT / "config.json").is_file():
-        pytest.skip("the shipped kitchenette checkpoint is absent")
-    results = rc.run([TRIAL], tmp_path, conditions=("objects",))
+    policy = BoxStatisticPolicy("top_left", gain=0.05)  # unused: objects need no search
+    results = rc.run(policy, [TRIAL], tmp_path, conditions=("objects",))
     assert rc.load(tmp_path) == results and results["split"] == "screening"
+    assert results["variants"]["shifted"]["true_shift"] == list(rc.SHIFT_PX)
     assert (tmp_path / "results.md").read_text().startswith("| reference |")
     with pytest.raises(ValueError, match="unknown condition 'nominal'"):
-        rc.run([TRIAL], tmp_path, conditions=("nominal",))
+        rc.run(policy, [TRIAL], tmp_path, conditions=("nominal",))
