@@ -77,6 +77,8 @@ def _settings(
                 "jitter": 30,
                 "on_failure": "keep_best",
                 "shading": shading,
+                # the colour search's padding, a module constant when they ran
+                "search_buckets": (1, 2, 3, 4, 6, 8, 12, 16, 24, 32, 48, 64),
             },
         ),
         fold_in_step=False,
