@@ -19,7 +19,19 @@ def test_area_resizing_equals_opencv_inter_area_bit_for_bit(factor):
     np.testing.assert_array_equal(ours, theirs)
 
 
-def test_area_resizing_refuses_a_fractional_factor():
-    images = jnp.zeros((1, 96, 96, 3), jnp.uint8)
-    with pytest.raises(ValueError, match="integer factors: 96x96 -> 64x64"):
-        resize_images(images, (64, 64), "area")
+@pytest.mark.parametrize("size", [(96, 96), (100, 72), (57, 128)])
+def test_fractional_area_resizing_equals_opencv_inter_area_bit_for_bit(size):
+    """128 px renders -> the 96 px LIBERO policy: weights, summation order and rounding."""
+    rng = np.random.default_rng(1)
+    noise = rng.integers(0, 256, (4, 128, 128, 3), dtype=np.uint8)
+    ramp = np.broadcast_to(np.arange(128, dtype=np.uint8)[None, :, None] * 2, (128, 128, 3))
+    images = np.concatenate([noise, ramp[None], (ramp[None] // 7 * 7)])  # ties in plenty
+    ours = np.asarray(resize_images(jnp.asarray(images), size, "area"))
+    theirs = np.stack([cv2.resize(f, size[::-1], interpolation=cv2.INTER_AREA) for f in images])
+    np.testing.assert_array_equal(ours, theirs)
+
+
+def test_area_resizing_refuses_to_enlarge():
+    images = jnp.zeros((1, 64, 64, 3), jnp.uint8)
+    with pytest.raises(ValueError, match="area resizing shrinks: 64 -> 96 pixels"):
+        resize_images(images, (96, 96), "area")

@@ -3,11 +3,16 @@
     preprocess_images(images, size, lut, method)   uint8[B, H, W, 3] -> uint8[B, *size, 3]
 
 ``method`` is a ``jax.image.resize`` method (antialiased; Octo's is lanczos3) or "area":
-block means for integer factors, OpenCV's INTER_AREA bit for bit (its rounding), which
-is how the LIBERO policy's training frames were made from the 128 px renders.
+OpenCV's INTER_AREA bit for bit (block means for integer factors; for others, such as
+128 -> 96, each output pixel the overlap-weighted sum of the input pixels it covers, with
+OpenCV's float32 weights, order of summation and rounding), which is how the LIBERO
+policy's training frames were made from the 128 px renders.
 """
 
 from __future__ import annotations
+
+import functools
+import math
 
 import jax
 import jax.numpy as jnp
@@ -47,13 +52,66 @@ def _area_resize(images: jax.Array, size: tuple[int, int]) -> jax.Array:
     return x.mean(axis=(2, 4))
 
 
+@functools.cache
+def area_weights(src: int, dst: int) -> tuple[np.ndarray, np.ndarray]:
+    """INTER_AREA's weights along one axis shrinking ``src`` pixels to ``dst``: (int[dst, K]
+    source indices, float32[dst, K] weights), the output pixel's cell ``[i s, (i + 1) s)``
+    (s = src / dst) split over the source pixels it overlaps, in OpenCV's order, with its
+    float32 weights (overlap / cell width) and its 1e-3 tolerance; unused slots weigh 0."""
+    if not 0 < dst <= src:
+        raise ValueError(f"area resizing shrinks: {src} -> {dst} pixels")
+    scale = 1.0 / (dst / src)
+    cells = []
+    for i in range(dst):
+        lo, hi = i * scale, i * scale + scale
+        width = min(scale, src - lo)
+        first, last = math.ceil(lo), min(math.floor(hi), src - 1)
+        first = min(first, last)
+        cell = [(first - 1, (first - lo) / width)] if first - lo > 1e-3 else []
+        cell += [(j, 1.0 / width) for j in range(first, last)]
+        if hi - last > 1e-3:
+            cell.append((last, min(hi - last, 1.0, width) / width))
+        cells.append(cell)
+    k = max(len(c) for c in cells)
+    index = np.zeros((dst, k), np.int32)
+    weight = np.zeros((dst, k), np.float32)
+    for i, cell in enumerate(cells):
+        for j, (at, w) in enumerate(cell):
+            index[i, j], weight[i, j] = at, np.float32(w)
+    return index, weight
+
+
+def _weighted_sum(x: jax.Array, axis: int, index: np.ndarray, weight: np.ndarray) -> jax.Array:
+    """f32 sums along ``axis``: output i is sum_k x[index[i, k]] * weight[i, k], added in k
+    order (as OpenCV does, so the float32 result is its bit for bit)."""
+    shape = [1] * x.ndim
+    shape[axis] = len(index)
+    total = None
+    for k in range(index.shape[1]):
+        term = jnp.take(x, index[:, k], axis=axis) * weight[:, k].reshape(shape)
+        total = term if total is None else total + term
+    return total
+
+
+def _fractional_area_resize(images: jax.Array, size: tuple[int, int]) -> jax.Array:
+    """uint8[B, H, W, C] -> uint8[B, *size, C]: INTER_AREA for any shrinking factors (the
+    rows of each input row first, then the columns of those), rounded half to even."""
+    x = images.astype(jnp.float32)
+    x = _weighted_sum(x, 2, *area_weights(images.shape[2], size[1]))
+    x = _weighted_sum(x, 1, *area_weights(images.shape[1], size[0]))
+    return jnp.clip(jnp.round(x), 0, 255).astype(jnp.uint8)
+
+
 def resize_images(images: jax.Array, size: tuple[int, int], method: str = "lanczos3") -> jax.Array:
     """uint8[B, H, W, 3] -> uint8[B, *size, 3] (antialiased, rounded, clipped), as Octo's
-    ``resize_image`` (lanczos3), or ``method="area"``: block means (integer factors only,
-    OpenCV's INTER_AREA, what the LIBERO policy's training frames went through). Identity
-    when already that size."""
+    ``resize_image`` (lanczos3), or ``method="area"``: OpenCV's INTER_AREA (what the LIBERO
+    policy's training frames went through; shrinking only). Identity when already that
+    size."""
     if tuple(images.shape[1:3]) == tuple(size):
         return images
+    integer = images.shape[1] % size[0] == 0 and images.shape[2] % size[1] == 0
+    if method == "area" and not integer:
+        return _fractional_area_resize(images, size)
     if method == "area":
         x = _area_resize(images, size)
         # OpenCV rounds a 2x2 block's halves up (its integer fast path), others to even.
