@@ -2,9 +2,10 @@
 
     python experiments/train_libero_policy.py --config.num_steps=500
 
-The model is the kitchenette's small Octo; the images are 64 px (the demonstrations'
-128 px frames, area-averaged): on 2 CPU cores a step costs about a quarter of a 128 px
-one and the frames fit in memory (about 1 GB for 75,000 frames instead of 4 GB).
+The shipped policy's settings: the kitchenette's small Octo made wider and deeper (128
+wide, 4 layers, MLP 256), on 96 px images (the demonstrations' 128 px frames,
+area-averaged: on 2 CPU cores a step costs about half a 128 px one, and 55,000 frames take
+1.5 GB instead of 2.7 GB), each training frame moved by up to 4 px (``random_shift``).
 """
 
 import ml_collections
@@ -23,7 +24,11 @@ def policy_config() -> ml_collections.ConfigDict:
     c = train_kitchenette.policy_config()
     for k in ("num_episodes", "episode_steps", "expert_noise"):
         del c[k]  # the kitchenette's collector only
-    c.image_size = 64
+    c.image_size = 96
+    c.random_shift = 4
+    c.token_embedding_size = 128
+    c.num_layers = 4
+    c.mlp_dim = 256
     c.action_horizon = 4
     c.max_episodes = ml_collections.config_dict.placeholder(int)  # None: every episode
     c.num_steps = 12000

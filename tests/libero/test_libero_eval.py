@@ -1,10 +1,8 @@
 """The LIBERO benchmark's command line: the smoke, and its clear errors (needs the ``libero``
 extra; the smoke runs screening-split trials only).
 
-Until LIBERO's protocol is frozen (``docs/libero.md``) no BYOVLA episode runs on LIBERO, so
-the smoke here is the raw policy's, in every condition, with the removal analysis (probes
-of raw-policy frames, no BYOVLA episode); BYOVLA's methods run the same closed loop as the
-kitchenette's (``benchmark.episodes``), on LIBERO's oracle parts (``test_simulator.py``).
+The smoke runs every method of the frozen protocol in every condition (two 8-step
+screening episodes per cell), then the removal analysis; the CI runs it.
 """
 
 from __future__ import annotations
@@ -37,15 +35,16 @@ def _run(*flags: str, timeout: int = 900) -> subprocess.CompletedProcess:
 
 
 @pytest.mark.slow
-def test_the_raw_smoke_runs_every_condition_and_writes_its_outputs(tmp_path):
+def test_the_smoke_runs_every_method_and_condition_and_writes_its_outputs(tmp_path):
     from byovla_jax.libero import protocol
 
     out = tmp_path / "smoke"
-    done = _run("--smoke", "--methods=vla", "--compilation_cache=", f"--output_dir={out}")
+    done = _run("--smoke", "--compilation_cache=", f"--output_dir={out}")
     assert done.returncode == 0, done.stderr[-3000:]
     results = json.loads((out / "results.json").read_text())
     cells = {(c["method"], c["condition"]) for c in results["results"]}
-    assert cells == {("vla", c) for c in protocol.CONDITIONS}
+    methods = (*protocol.METHODS, *protocol.VARIANTS)
+    assert cells == {(m, c) for m in methods for c in protocol.CONDITIONS}
     for eps in results["episodes"].values():  # two trials, tasks 0 and 1, screening state 5
         assert [(e["trial"], e["task"], e["init_state"]) for e in eps] == [(0, 0, 5), (1, 1, 5)]
         assert all(e["steps"] == 8 for e in eps if not e["success"])  # the smoke's 8 steps
@@ -57,7 +56,9 @@ def test_the_raw_smoke_runs_every_condition_and_writes_its_outputs(tmp_path):
     assert any("mug" in r["region"] for r in rows if r["condition"] == "with_mug")
     assert any(r["region"] == "floor" for r in rows if r["condition"] == "floor")
     assert all(r["removal_delta"] >= 0 for r in rows)
-    for name in ("results.md", "success_rates.png", "cells/vla__floor.json"):
+    for cell, eps in results["episodes"].items():  # no BYOVLA stage fell back to the raw frame
+        assert all(e.get("fallback_frames", 0) == 0 for e in eps), (cell, eps)
+    for name in ("results.md", "success_rates.png", "example_frames.png", "cells/vla__floor.json"):
         assert (out / name).stat().st_size > 0
 
 

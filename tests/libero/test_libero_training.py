@@ -105,6 +105,6 @@ def test_the_shipped_libero_policy_loads_by_default(tmp_path):
     made = create_policy("libero")
     assert made.metadata["checkpoint"] == str(SHIPPED_CHECKPOINT)
     assert len(made.metadata["instructions"]) == 10  # the libero_object tasks it learned
-    assert made.policy.image_size == (64, 64) and made.policy.resize_method == "area"
+    assert made.policy.image_size == (96, 96) and made.policy.resize_method == "area"
     with pytest.raises(PathError, match="nowhere"):
         create_policy("libero", str(tmp_path / "nowhere"))

@@ -14,7 +14,7 @@ def test_each_frame_is_its_own_shifted_copy_within_the_pad():
     assert out.shape == frames.shape and out.dtype == np.uint8
     padded = np.pad(frames, ((0, 0), (pad, pad), (pad, pad), (0, 0)), mode="edge")
     offsets = set()
-    for f, o in zip(padded, out):
+    for f, o in zip(padded, out, strict=True):
         found = [
             (dy, dx)
             for dy in range(2 * pad + 1)
