@@ -23,7 +23,6 @@ identical. The last line printed is the outcome.
 
 from __future__ import annotations
 
-import os
 import time
 
 from absl import app, flags
@@ -31,7 +30,6 @@ from absl import app, flags
 from byovla_jax.kitchenette import robot as kitchenette
 from byovla_jax.runs import cli
 from byovla_jax.serving import robot as robots
-from byovla_jax.serving.retry import Retry
 
 _HOST = flags.DEFINE_string("host", "127.0.0.1", "policy server host")
 _PORT = flags.DEFINE_integer("port", 8000, "policy server port")
@@ -58,13 +56,11 @@ def main(argv):
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
     cli.force_platform(_PLATFORM.value)
     try:
-        retry = Retry(total_s=_RETRY.value)
+        client, meta, retry = robots.open_client(
+            _HOST.value, _PORT.value, _API_KEY.value, _CONNECT_TIMEOUT.value, _RETRY.value
+        )
     except ValueError as e:
-        raise app.UsageError(f"--retry_s: {e}") from None
-    api_key = _API_KEY.value or os.environ.get("BYOVLA_SERVER_API_KEY")
-    client = robots.connect(_HOST.value, _PORT.value, api_key, _CONNECT_TIMEOUT.value)
-    meta = client.get_server_metadata()
-    print(f"server: {meta['policy']}; BYOVLA: {meta['byovla']}", flush=True)
+        raise app.UsageError(str(e)) from None
 
     def robot(control_hz: float = 0.0):
         return kitchenette.KitchenetteRobot(

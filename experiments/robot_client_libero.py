@@ -24,7 +24,6 @@ process and checks that every action is identical. The last line printed is the 
 
 from __future__ import annotations
 
-import os
 import time
 
 from absl import app, flags
@@ -34,7 +33,6 @@ from byovla_jax.libero.robot import LiberoRobot
 from byovla_jax.libero.vector import Trial
 from byovla_jax.runs import cli
 from byovla_jax.serving import robot as robots
-from byovla_jax.serving.retry import Retry
 
 _HOST = flags.DEFINE_string("host", "127.0.0.1", "policy server host")
 _PORT = flags.DEFINE_integer("port", 8000, "policy server port")
@@ -79,13 +77,11 @@ def main(argv):
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
     cli.force_platform(_PLATFORM.value)
     try:
-        retry = Retry(total_s=_RETRY.value)
+        client, meta, retry = robots.open_client(
+            _HOST.value, _PORT.value, _API_KEY.value, _CONNECT_TIMEOUT.value, _RETRY.value
+        )
     except ValueError as e:
-        raise app.UsageError(f"--retry_s: {e}") from None
-    api_key = _API_KEY.value or os.environ.get("BYOVLA_SERVER_API_KEY")
-    client = robots.connect(_HOST.value, _PORT.value, api_key, _CONNECT_TIMEOUT.value)
-    meta = client.get_server_metadata()
-    print(f"server: {meta['policy']}; BYOVLA: {meta['byovla']}", flush=True)
+        raise app.UsageError(str(e)) from None
     robot = make_robot(_CONTROL_HZ.value)
     t0 = time.perf_counter()
     remote = robots.client_episode(client, robot, _SEED.value, retry)

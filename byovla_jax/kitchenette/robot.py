@@ -29,8 +29,6 @@ condition)``, the episode with root key ``key(seed)``; so seed ``protocol.episod
 
 from __future__ import annotations
 
-import time
-
 import jax
 import numpy as np
 
@@ -39,7 +37,13 @@ from byovla_jax.kitchenette import env, render, trials, truth
 from byovla_jax.kitchenette import protocol as kitchen
 from byovla_jax.kitchenette.oracle import OracleConfig, OracleLocalizer
 from byovla_jax.serving import wire
-from byovla_jax.serving.robot import EpisodeResult, in_process_actor, remote_actor, run_episode
+from byovla_jax.serving.robot import (
+    EpisodeResult,
+    execute_chunk,
+    in_process_actor,
+    remote_actor,
+    run_episode,
+)
 from byovla_jax.types import AnnotatedFrame
 
 CONDITIONS = kitchen.CONDITIONS
@@ -113,18 +117,12 @@ class KitchenetteRobot:
     def execute(self, actions) -> None:
         """Runs a chunk f32[T, A] open loop, each step taking at least ``1 / control_hz`` s
         (a real robot's pace); stops at success or ``max_steps``."""
-        actions = np.asarray(actions, np.float32)
-        if actions.ndim != 2 or actions.shape[1] != 7:
-            raise ValueError(f"expected an action chunk [T, 7], got shape {actions.shape}")
-        for a in actions:
-            if self.done:
-                return
-            t0 = time.monotonic()
-            self.state, ok = _step(self.state, a)
-            self.steps += 1
-            self.success = bool(ok)
-            if self.period_s:
-                time.sleep(max(0.0, self.period_s - (time.monotonic() - t0)))
+        execute_chunk(self, actions, self._step, self.period_s)
+
+    def _step(self, action) -> None:
+        self.state, ok = _step(self.state, action)
+        self.steps += 1
+        self.success = bool(ok)
 
     def object_goal_cm(self) -> float:
         """Horizontal distance of the task object from its goal, in cm."""

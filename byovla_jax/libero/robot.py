@@ -19,14 +19,13 @@ openpi's LIBERO policies read and a policy without proprioception ignores.
 
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from byovla_jax.libero import protocol
 from byovla_jax.libero.environment import ORACLE, OracleLocalizer
 from byovla_jax.libero.vector import LiberoBatch, Trial
 from byovla_jax.serving import wire
+from byovla_jax.serving.robot import execute_chunk
 from byovla_jax.types import annotate
 
 OBS_STATE = "observation/state"  # openpi's LIBERO examples send the 8 proprio values here
@@ -111,18 +110,12 @@ class LiberoRobot:
     def execute(self, actions) -> None:
         """Runs a chunk f32[T, 7] open loop, each step taking at least ``1 / control_hz`` s;
         stops at success or ``max_steps``."""
-        actions = np.asarray(actions, np.float32)
-        if actions.ndim != 2 or actions.shape[1] != 7:
-            raise ValueError(f"expected an action chunk [T, 7], got shape {actions.shape}")
-        for a in actions:
-            if self.done:
-                return
-            t0 = time.monotonic()
-            self.env.step(a)
-            self.steps += 1
-            self.success = bool(self.env.success)
-            if self.period_s:
-                time.sleep(max(0.0, self.period_s - (time.monotonic() - t0)))
+        execute_chunk(self, actions, self._step, self.period_s)
+
+    def _step(self, action) -> None:
+        self.env.step(action)
+        self.steps += 1
+        self.success = bool(self.env.success)
 
     def measures(self) -> dict[str, float]:
         """What an episode's outcome line reports beside success and steps: nothing more

@@ -76,6 +76,25 @@ def run_episode(robot, actor) -> EpisodeResult:
     return EpisodeResult(np.stack(chunks), robot.success, robot.steps, reports, robot.measures())
 
 
+def execute_chunk(robot, actions, step, period_s: float = 0.0) -> None:
+    """Runs a chunk f32[T, 7] open loop on ``robot``: ``step(action)`` per action until the
+    robot is done, each step taking at least ``period_s`` s (a real robot's pace).
+
+    Raises:
+      ValueError: the chunk is not [T, 7].
+    """
+    actions = np.asarray(actions, np.float32)
+    if actions.ndim != 2 or actions.shape[1] != 7:
+        raise ValueError(f"expected an action chunk [T, 7], got shape {actions.shape}")
+    for a in actions:
+        if robot.done:
+            return
+        t0 = time.monotonic()
+        step(a)
+        if period_s:
+            time.sleep(max(0.0, period_s - (time.monotonic() - t0)))
+
+
 def remote_actor(client, seed: int, retry: retrying.Retry | None = None, say=print):
     """Each step through an openpi client; the first observation starts the episode. With
     ``retry``, a step the server could not answer because its policy is unavailable is sent
@@ -132,6 +151,26 @@ def connect(host: str, port: int, api_key: str | None, timeout: float):
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.5)
+
+
+def open_client(host: str, port: int, api_key: str | None, timeout: float, retry_s: float):
+    """A robot client's start: (openpi client, the server's metadata, its ``Retry``), with
+    the key from ``$BYOVLA_SERVER_API_KEY`` when none is given and one line naming the
+    server's policy and BYOVLA settings.
+
+    Raises:
+      ValueError: a bad ``retry_s``, named.
+    """
+    import os
+
+    try:
+        retry = retrying.Retry(total_s=retry_s)
+    except ValueError as e:
+        raise ValueError(f"--retry_s: {e}") from None
+    client = connect(host, port, api_key or os.environ.get("BYOVLA_SERVER_API_KEY"), timeout)
+    meta = client.get_server_metadata()
+    print(f"server: {meta['policy']}; BYOVLA: {meta['byovla']}", flush=True)
+    return client, meta, retry
 
 
 def announced(actor, say):
