@@ -185,8 +185,20 @@ def _render_at(env: LiberoEnv, state: np.ndarray, render) -> np.ndarray:
         env.sim.forward()
 
 
+def _hidden(image) -> list[str]:
+    """The region keys an earlier oracle edit of this frame hid (none on a rendered frame)."""
+    return list(frame_info(image).get("hidden", ()))
+
+
+def _carrying(out: np.ndarray, image, **more) -> np.ndarray:
+    """``out`` carrying ``image``'s truth (and ``more``), so a later oracle part reads it."""
+    return annotate(out, **{**frame_info(image), **more})
+
+
 class OracleObjectEditor:
-    """The frame's state re-rendered without the objects a mask covers (half their pixels)."""
+    """The frame's state re-rendered without the objects a mask covers (half their pixels),
+    and without those an earlier oracle edit hid; the result carries the frame's truth and
+    the hidden keys, so the background editor after it renders the same scene."""
 
     needs_frame_info = True
 
@@ -194,19 +206,25 @@ class OracleObjectEditor:
         """uint8[H, W, 3]: ``image`` without the objects under ``mask`` (bool[H, W])."""
         env, state, regions = _truth(image)
         mask = np.asarray(mask, bool)
+        hidden = _hidden(image)
         keys = [
             r.info.key
             for r in regions
-            if r.info.kind == "object" and (r.mask & mask).sum() * 2 >= r.mask.sum()
+            if r.info.kind == "object"
+            and r.info.key not in hidden
+            and (r.mask & mask).sum() * 2 >= r.mask.sum()
         ]
         if not keys:
-            return np.array(image, copy=True)
-        return _render_at(env, state, lambda: env.render_without(keys))
+            return _carrying(np.array(image, copy=True), image)
+        hidden += keys
+        out = _render_at(env, state, lambda: env.render_without(hidden))
+        return _carrying(out, image, hidden=tuple(hidden))
 
 
 class OracleBackgroundEditor:
     """The masked surface re-rendered in its nominal look: the floor of the ``floor``
-    condition; every other surface is nominal in every condition and comes back unchanged."""
+    condition; every other surface is nominal in every condition and comes back unchanged.
+    Objects an earlier oracle edit hid stay hidden in the re-render."""
 
     needs_frame_info = True
 
@@ -223,16 +241,23 @@ class OracleBackgroundEditor:
         return edited, info | {"why": why}
 
     def fill(self, image, mask: np.ndarray, colour=None) -> np.ndarray:
-        """uint8[H, W, 3]: ``image`` with the nominal floor's render under ``mask``."""
+        """uint8[H, W, 3]: ``image`` with the nominal floor's render under ``mask``, carrying
+        the frame's truth."""
         del colour
         env, state, _ = _truth(image)
         out = np.array(image, copy=True)
         if not env.floor_changed:
-            return out
-        nominal = _render_at(env, state, env.render_nominal_floor)
+            return _carrying(out, image)
+        hidden = _hidden(image)
+
+        def nominal_floor() -> np.ndarray:
+            with env.floor_look.nominal():
+                return env.render_without(hidden) if hidden else env.render()
+
+        nominal = _render_at(env, state, nominal_floor)
         mask = np.asarray(mask, bool)
         out[mask] = nominal[mask]
-        return out
+        return _carrying(out, image)
 
 
 class LiberoOracle:

@@ -83,3 +83,23 @@ def test_the_floor_condition_recolours_the_floor_and_the_oracle_restores_it(libe
     images = libero.counterfactual_images([removal], len(names) + 1)
     restored = images[0, 1 + names.index("floor")]
     assert (restored == nominal)[floor.mask].all(axis=-1).mean() > 0.99
+
+
+def test_the_oracle_editors_compose_objects_hidden_then_the_floor_restored(libero):
+    """BYOVLA edits objects, then surfaces, each on the last one's output: the background
+    oracle still reads the frame's truth and keeps the hidden objects hidden."""
+    from byovla_jax.libero.environment import ORACLE
+
+    env = libero.environment("screening", 0, "floor", [4], 128)
+    image = env.render()[0]
+    [frame] = env.frames(image[None])
+    regions = ORACLE.localizer().localize(frame, env.instructions[0])
+    objects = [r for r in regions if r.kind == "object"]
+    floor = next(r for r in regions if r.name == "floor")
+    union = np.logical_or.reduce([r.mask for r in objects])
+    no_objects = ORACLE.object_editor()(frame, union)
+    assert (no_objects != image)[union].any(axis=-1).mean() > 0.5  # the objects are gone
+    edited, info = ORACLE.background_editor()(None, None, no_objects, floor.mask, "", tau=0.1)
+    assert info["outcome"] == "oracle"
+    np.testing.assert_array_equal(edited[~floor.mask], no_objects[~floor.mask])
+    assert (edited != no_objects)[floor.mask].any(axis=-1).mean() > 0.9  # the floor restored
