@@ -23,44 +23,23 @@ identical. The last line printed is the outcome.
 
 from __future__ import annotations
 
-import time
-
 from absl import app, flags
 
 from byovla_jax.kitchenette import robot as kitchenette
 from byovla_jax.runs import cli
 from byovla_jax.serving import robot as robots
 
-_HOST = flags.DEFINE_string("host", "127.0.0.1", "policy server host")
-_PORT = flags.DEFINE_integer("port", 8000, "policy server port")
-_API_KEY = flags.DEFINE_string("api_key", None, "API key (default: $BYOVLA_SERVER_API_KEY)")
 _SEED = flags.DEFINE_integer("seed", 0, "seed of the scene and of the episode's policy keys")
 _TASK = flags.DEFINE_integer("task", 0, "kitchenette task index")
 _CONDITION = flags.DEFINE_enum("condition", "objects", kitchenette.CONDITIONS, "scene condition")
 _MAX_STEPS = flags.DEFINE_integer("max_steps", 60, "environment steps before giving up")
-_CONNECT_TIMEOUT = flags.DEFINE_float("connect_timeout", 60.0, "seconds to wait for the server")
-_RETRY = flags.DEFINE_float(
-    "retry_s", 120.0, "seconds to keep resending a step while the policy is unavailable (0: none)"
-)
-_CONTROL_HZ = flags.DEFINE_float(
-    "control_hz", 0.0, "execute actions at this rate, as a real robot (0: as fast as possible)"
-)
-_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
-_COMPARE = flags.DEFINE_bool(
-    "compare_in_process", False, "also run the episode in this process and compare actions"
-)
+_CLIENT = robots.define_client_flags()  # host, port, retry_s, control_hz, ...
 
 
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
-    cli.force_platform(_PLATFORM.value)
-    try:
-        client, meta, retry = robots.open_client(
-            _HOST.value, _PORT.value, _API_KEY.value, _CONNECT_TIMEOUT.value, _RETRY.value
-        )
-    except ValueError as e:
-        raise app.UsageError(str(e)) from None
+    cli.force_platform(_CLIENT.platform.value)
 
     def robot(control_hz: float = 0.0):
         return kitchenette.KitchenetteRobot(
@@ -71,17 +50,10 @@ def main(argv):
             control_hz=control_hz,
         )
 
-    t0 = time.perf_counter()
-    remote = robots.client_episode(client, robot(_CONTROL_HZ.value), _SEED.value, retry)
-    seconds = time.perf_counter() - t0
-    calls = len(remote.actions)
-    print(f"{calls} policy calls in {seconds:.2f} s; BYOVLA edited: {remote.edited()}")
-    if _COMPARE.value:
-        try:
-            robots.compare_in_process(meta, "kitchenette", robot, remote, _SEED.value)
-        except ValueError as e:
-            raise app.UsageError(f"--compare_in_process: {e}") from None
-    print(remote.outcome())
+    try:
+        robots.run_client_flags(robot, "kitchenette", _CLIENT, _SEED.value)
+    except ValueError as e:
+        raise app.UsageError(str(e)) from None
 
 
 if __name__ == "__main__":

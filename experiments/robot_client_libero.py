@@ -24,8 +24,6 @@ process and checks that every action is identical. The last line printed is the 
 
 from __future__ import annotations
 
-import time
-
 from absl import app, flags
 
 from byovla_jax.libero import protocol
@@ -34,9 +32,6 @@ from byovla_jax.libero.vector import Trial
 from byovla_jax.runs import cli
 from byovla_jax.serving import robot as robots
 
-_HOST = flags.DEFINE_string("host", "127.0.0.1", "policy server host")
-_PORT = flags.DEFINE_integer("port", 8000, "policy server port")
-_API_KEY = flags.DEFINE_string("api_key", None, "API key (default: $BYOVLA_SERVER_API_KEY)")
 _SEED = flags.DEFINE_integer("seed", 0, "seed of the episode's policy keys")
 _SPLIT = flags.DEFINE_enum("split", "screening", list(protocol.SPLIT_STATES), "protocol split")
 _CONDITION = flags.DEFINE_enum("condition", "nominal", protocol.CONDITIONS, "protocol condition")
@@ -46,17 +41,7 @@ _SCENE_SEED = flags.DEFINE_integer(
     "scene_seed", None, "draw the scene from LIBERO's placement sampler with this seed"
 )
 _MAX_STEPS = flags.DEFINE_integer("max_steps", None, "control steps (default: the horizon)")
-_CONNECT_TIMEOUT = flags.DEFINE_float("connect_timeout", 60.0, "seconds to wait for the server")
-_RETRY = flags.DEFINE_float(
-    "retry_s", 120.0, "seconds to keep resending a step while the policy is unavailable (0: none)"
-)
-_CONTROL_HZ = flags.DEFINE_float(
-    "control_hz", 0.0, "execute actions at this rate, as a real robot (0: as fast as possible)"
-)
-_PLATFORM = flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)")
-_COMPARE = flags.DEFINE_bool(
-    "compare_in_process", False, "also run the episode in this process and compare actions"
-)
+_CLIENT = robots.define_client_flags()  # host, port, retry_s, control_hz, ...
 
 
 def make_robot(control_hz: float = 0.0) -> LiberoRobot:
@@ -75,26 +60,11 @@ def make_robot(control_hz: float = 0.0) -> LiberoRobot:
 def main(argv):
     if len(argv) > 1:
         raise app.UsageError(f"unexpected arguments: {argv[1:]}")
-    cli.force_platform(_PLATFORM.value)
+    cli.force_platform(_CLIENT.platform.value)
     try:
-        client, meta, retry = robots.open_client(
-            _HOST.value, _PORT.value, _API_KEY.value, _CONNECT_TIMEOUT.value, _RETRY.value
-        )
+        robots.run_client_flags(make_robot, "libero", _CLIENT, _SEED.value)
     except ValueError as e:
         raise app.UsageError(str(e)) from None
-    robot = make_robot(_CONTROL_HZ.value)
-    t0 = time.perf_counter()
-    remote = robots.client_episode(client, robot, _SEED.value, retry)
-    seconds = time.perf_counter() - t0
-    calls = len(remote.actions)
-    print(f"{calls} policy calls in {seconds:.2f} s; BYOVLA edited: {remote.edited()}")
-    if _COMPARE.value:
-        robot.close()  # one environment at a time: each holds about 1 GB
-        try:
-            robots.compare_in_process(meta, "libero", make_robot, remote, _SEED.value)
-        except ValueError as e:
-            raise app.UsageError(f"--compare_in_process: {e}") from None
-    print(remote.outcome())
 
 
 if __name__ == "__main__":

@@ -22,7 +22,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import os
 import time
+import types
 
 import numpy as np
 
@@ -161,8 +163,6 @@ def open_client(host: str, port: int, api_key: str | None, timeout: float, retry
     Raises:
       ValueError: a bad ``retry_s``, named.
     """
-    import os
-
     try:
         retry = retrying.Retry(total_s=retry_s)
     except ValueError as e:
@@ -249,3 +249,81 @@ def compare_in_process(meta: dict, policy_name: str, make_robot, remote: Episode
     if not (same and edits):
         raise SystemExit("the in-process episode differs from the one over the network")
     return local
+
+
+def client_main(
+    make_robot, policy_name: str, *, seed: int, control_hz: float, compare: bool, **connection
+) -> EpisodeResult:
+    """A robot client's run: connect (``open_client``'s ``host``, ``port``, ``api_key``,
+    ``timeout``, ``retry_s``), one episode of ``make_robot(control_hz)`` through the server
+    with a line per call and one with the time and the edited regions, then with ``compare``
+    the same episode in process on a fresh robot (the first one closed, if it can be, to
+    free its environment), and the outcome line.
+
+    Raises:
+      ValueError: a bad setting, named by its flag (the scripts make it a usage error).
+    """
+    client, meta, retry = open_client(**connection)
+    robot = make_robot(control_hz)
+    t0 = time.perf_counter()
+    remote = client_episode(client, robot, seed, retry)
+    seconds = time.perf_counter() - t0
+    print(
+        f"{len(remote.actions)} policy calls in {seconds:.2f} s; BYOVLA edited: {remote.edited()}"
+    )
+    if compare:
+        if hasattr(robot, "close"):
+            robot.close()
+        try:
+            compare_in_process(meta, policy_name, make_robot, remote, seed)
+        except ValueError as e:
+            raise ValueError(f"--compare_in_process: {e}") from None
+    print(remote.outcome())
+    return remote
+
+
+def define_client_flags() -> types.SimpleNamespace:
+    """The absl flags every robot client script shares (call once, at the script's import):
+    ``host``, ``port``, ``api_key``, ``connect_timeout``, ``retry_s``, ``control_hz``,
+    ``platform`` and ``compare_in_process``, as flag holders."""
+    from absl import flags
+
+    return types.SimpleNamespace(
+        host=flags.DEFINE_string("host", "127.0.0.1", "policy server host"),
+        port=flags.DEFINE_integer("port", 8000, "policy server port"),
+        api_key=flags.DEFINE_string("api_key", None, "API key (default: $BYOVLA_SERVER_API_KEY)"),
+        connect_timeout=flags.DEFINE_float(
+            "connect_timeout", 60.0, "seconds to wait for the server"
+        ),
+        retry_s=flags.DEFINE_float(
+            "retry_s",
+            120.0,
+            "seconds to keep resending a step while the policy is unavailable (0: none)",
+        ),
+        control_hz=flags.DEFINE_float(
+            "control_hz",
+            0.0,
+            "execute actions at this rate, as a real robot (0: as fast as possible)",
+        ),
+        platform=flags.DEFINE_string("platform", None, "force a JAX platform (e.g. cpu)"),
+        compare=flags.DEFINE_bool(
+            "compare_in_process", False, "also run the episode in this process and compare actions"
+        ),
+    )
+
+
+def run_client_flags(make_robot, policy_name: str, client_flags, seed: int) -> EpisodeResult:
+    """``client_main`` with the settings of ``define_client_flags``' holders."""
+    f = client_flags
+    return client_main(
+        make_robot,
+        policy_name,
+        seed=seed,
+        control_hz=f.control_hz.value,
+        compare=f.compare.value,
+        host=f.host.value,
+        port=f.port.value,
+        api_key=f.api_key.value,
+        timeout=f.connect_timeout.value,
+        retry_s=f.retry_s.value,
+    )
